@@ -1,0 +1,182 @@
+//! `aha`: animate Gaussian-splat humans in 3DGS scenes. A thin command line over the library crates: each
+//! subcommand reads files and writes one file.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use gs_core::artifact::Artifact;
+use gs_core::stats::CloudSummary;
+use gs_core::{ReadOptions, Track, read_scene, write_scene};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "aha",
+    version,
+    about = "Animate Gaussian-splat humans inside 3D Gaussian Splatting scenes",
+    long_about = "aha animates Gaussian-splat humans inside 3D Gaussian Splatting (3DGS) scenes and renders them.\n\n\
+Each stage is a subcommand that reads files and writes one file, so stages can be run, replaced or skipped one at a \
+time (from a shell, a Makefile or Python).\n\n\
+Scene formats read (detected from the content, not the extension): INRIA 3DGS PLY (binary or ASCII, SH degree 0-3), \
+SuperSplat/PlayCanvas .compressed.ply, antimatter15 .splat, Niantic .spz (versions 2-4). Artifacts (*.bin) use the \
+safetensors layout and can be read from Python."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Summarise a scene file or an artifact
+    #[command(long_about = "Print a summary of FILE.\n\n\
+For a scene: its format, the number of Gaussians, the SH degree, the bounding box of the centres and a robust 2-98% \
+box that ignores floaters, and the spread of opacities and scales (activated values: opacity in [0, 1], σ in scene \
+units).\n\n\
+For an artifact (*.bin): its format and version, the program and command line that wrote it, the hashes of its \
+inputs, all other metadata and the table of tensors. For a Gaussian track, also the frame count and a summary of \
+frame 0.")]
+    Inspect {
+        /// The scene or artifact to inspect
+        file: PathBuf,
+        /// Print the summary as JSON instead of text
+        #[arg(long)]
+        json: bool,
+        /// Skip Gaussians with non-finite values (and report how many) instead of failing
+        #[arg(long)]
+        drop_invalid: bool,
+    },
+    /// Convert a scene between formats
+    #[command(long_about = "Read IN (any supported scene format, or a Gaussian track with --frame) and write OUT.\n\n\
+The output format follows OUT's extension: .ply writes an INRIA binary little-endian PLY (lossless; any SH degree), \
+.splat writes antimatter15's 32-byte records (8-bit colour, opacity and rotation; SH above degree 0 is dropped, with \
+a warning). The output is written to a temporary file and renamed into place, so a failed conversion leaves no \
+partial file.")]
+    Convert {
+        /// Input scene file, or a Gaussian track (posed_gaussians.bin / refined_gaussians.bin) with --frame
+        input: PathBuf,
+        /// Output file (.ply or .splat)
+        output: PathBuf,
+        /// Skip Gaussians with non-finite values (and report how many) instead of failing
+        #[arg(long)]
+        drop_invalid: bool,
+        /// For a Gaussian track input: the frame to export
+        #[arg(long, value_name = "T")]
+        frame: Option<usize>,
+        /// Change the SH degree of the output (0-3); higher bands are dropped, missing ones are zero [default: keep]
+        #[arg(long, value_name = "D", value_parser = clap::value_parser!(u8).range(0..=3))]
+        sh_degree: Option<u8>,
+    },
+}
+
+fn is_artifact(path: &Path) -> Result<bool> {
+    use std::io::Read;
+    let mut head = [0u8; 16];
+    let mut f = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+    let n = f.read(&mut head).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(gs_core::artifact::looks_like_safetensors(&head[..n]))
+}
+
+fn inspect(file: &Path, json: bool, drop_invalid: bool) -> Result<()> {
+    if is_artifact(file)? {
+        let a = Artifact::open(file)?;
+        let track = if a.format() == Some(gs_core::track::TRACK_FORMAT) { Some(Track::open(file)?) } else { None };
+        let frame0 = match &track {
+            Some(t) if t.frame_count > 0 => Some(CloudSummary::of(&t.frame_cloud(0)?)),
+            _ => None,
+        };
+        if json {
+            let tensors: serde_json::Map<String, serde_json::Value> = a
+                .order
+                .iter()
+                .map(|n| {
+                    let t = &a.tensors[n];
+                    (n.clone(), serde_json::json!({"dtype": t.dtype.name(), "shape": t.shape}))
+                })
+                .collect();
+            let v = serde_json::json!({"file": file, "kind": "artifact", "metadata": a.metadata, "tensors": tensors, "frame0": frame0});
+            println!("{}", serde_json::to_string_pretty(&v)?);
+            return Ok(());
+        }
+        println!("file:          {}", file.display());
+        println!(
+            "format:        {} (version {})",
+            a.format().unwrap_or("(none: plain safetensors)"),
+            a.metadata.get("format_version").map_or("?", String::as_str)
+        );
+        for (k, v) in &a.metadata {
+            if k != "format" && k != "format_version" {
+                println!("{:<14} {v}", format!("{k}:"));
+            }
+        }
+        println!("tensors:");
+        for n in &a.order {
+            let t = &a.tensors[n];
+            println!("  {n:<24} {} {:?}", t.dtype.name(), t.shape);
+        }
+        if let Some(s) = frame0 {
+            println!("frame 0:");
+            for line in s.to_string().lines() {
+                println!("  {line}");
+            }
+        }
+        return Ok(());
+    }
+    let scene = read_scene(file, &ReadOptions { drop_invalid })?;
+    let summary = CloudSummary::of(&scene.cloud);
+    if json {
+        let v = serde_json::json!({"file": file, "kind": "scene", "format": scene.format.to_string(), "dropped_invalid": scene.dropped, "summary": summary});
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("file:          {}", file.display());
+        println!("format:        {}", scene.format);
+        if scene.dropped > 0 {
+            println!("dropped:       {} Gaussians with invalid values", scene.dropped);
+        }
+        print!("{summary}");
+    }
+    Ok(())
+}
+
+fn convert(input: &Path, output: &Path, drop_invalid: bool, frame: Option<usize>, sh_degree: Option<u8>) -> Result<()> {
+    let mut cloud = if is_artifact(input)? {
+        let Some(t) = frame else {
+            bail!("{} is an artifact; give --frame T to export one frame of a Gaussian track", input.display());
+        };
+        Track::open(input)?.frame_cloud(t)?
+    } else {
+        if frame.is_some() {
+            bail!("--frame applies to Gaussian tracks, and {} is a scene file", input.display());
+        }
+        let scene = read_scene(input, &ReadOptions { drop_invalid })?;
+        if scene.dropped > 0 {
+            eprintln!("aha: dropped {} Gaussians with invalid values from {}", scene.dropped, input.display());
+        }
+        scene.cloud
+    };
+    if let Some(d) = sh_degree {
+        cloud.set_sh_degree(d);
+    }
+    let format = gs_core::WriteFormat::from_path(output)?;
+    if format == gs_core::WriteFormat::Splat && cloud.sh_degree > 0 {
+        eprintln!("aha: .splat keeps only the base colour; SH degree {} bands are dropped", cloud.sh_degree);
+    }
+    write_scene(output, &cloud)?;
+    eprintln!("aha: wrote {} Gaussians to {}", cloud.len(), output.display());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect { file, json, drop_invalid } => inspect(&file, json, drop_invalid),
+        Command::Convert { input, output, drop_invalid, frame, sh_degree } => convert(&input, &output, drop_invalid, frame, sh_degree),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("aha: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

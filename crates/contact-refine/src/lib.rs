@@ -1,0 +1,5 @@
+//! `contact-refine`: detects contact frames from joint kinematics, lifts the body contact points to Gaussians and
+//! optimises small per-frame translations so contacts touch the scene (soft nearest-neighbour distance to scene
+//! Gaussians) without penetration, with temporal smoothness (the AHA! contact refinement).
+//!
+//! Status: not implemented yet. This crate exposes nothing yet.

@@ -1,0 +1,28 @@
+//! `gs-core`: the data every `aha` stage shares.
+//!
+//! - [`GaussianCloud`]: 3D Gaussians as structure of arrays, in the parametrisation 3DGS optimises (log-scales,
+//!   logit opacities, unit w,x,y,z quaternions, SH coefficients `[N, K, 3]`), so files convert losslessly.
+//! - [`sh`]: the real spherical-harmonic basis of 3DGS (Kerbl et al. 2023, graphdeco-inria `sh_utils.py`) up to
+//!   degree 3 and exact per-band rotation of SH coefficients.
+//! - [`Similarity`]: `p' = sRp + t` applied to clouds (covariance `Σ' = s²RΣRᵀ`, SH rotated with `R`).
+//! - [`io`]: readers for INRIA PLY (binary/ASCII), SuperSplat compressed PLY, antimatter15 `.splat` and Niantic
+//!   SPZ v2-v4, detected from content; writers for INRIA PLY and `.splat`. Layouts follow
+//!   `shared/reference/formats_and_rasterizer.md`.
+//! - [`artifact`]: the safetensors-based container for every `.bin` artifact (versioned, hashed inputs, atomic
+//!   writes) and [`track`], the per-frame Gaussian track format.
+
+pub mod artifact;
+pub mod cloud;
+mod fsutil;
+pub mod io;
+pub mod sh;
+pub mod stats;
+pub mod track;
+pub mod transform;
+
+pub use artifact::{Artifact, ArtifactError, ArtifactMeta, ArtifactWriter};
+pub use cloud::GaussianCloud;
+pub use fsutil::write_atomically;
+pub use io::{LoadedScene, ReadOptions, SceneError, SceneFormat, WriteFormat, read_scene, write_scene};
+pub use track::{Track, TrackFrame, TrackWriter};
+pub use transform::Similarity;
