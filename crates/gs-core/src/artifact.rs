@@ -215,7 +215,7 @@ pub fn plan(meta: &ArtifactMeta, specs: &[(&str, DType, &[usize])]) -> Plan {
         rel += len;
     }
     let mut text = Value::Object(json).to_string().into_bytes();
-    while text.len() % 8 != 0 {
+    while !text.len().is_multiple_of(8) {
         text.push(b' ');
     }
     let data_start = 8 + text.len() as u64;

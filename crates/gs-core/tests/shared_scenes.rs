@@ -73,7 +73,9 @@ fn biker_spz_and_compressed_ply_hold_the_same_splats() {
         dq = dq.min(dot.abs());
         da = da.max((sigmoid(a.opacity_logits[i]) - sigmoid(b.opacity_logits[i])).abs());
     }
-    eprintln!("biker spz vs compressed: position {dp:.2e} (extent {extent}), |dot| {dq:.6}, colour {dc:.4}, alpha {da:.4}, log-scale {ds:.4}");
+    eprintln!(
+        "biker spz vs compressed: position {dp:.2e} (extent {extent}), |dot| {dq:.6}, colour {dc:.4}, alpha {da:.4}, log-scale {ds:.4}"
+    );
     assert!(dp <= 2e-4 * extent, "positions differ by {dp}");
     assert!(dq >= 0.9999, "quaternion |dot| {dq}");
     // SPZ colour steps are 1/(0.15·255) in DC units (C0/(0.15·255) ≈ 0.0074 in colour); 8-bit alpha in both files.

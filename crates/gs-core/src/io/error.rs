@@ -39,11 +39,8 @@ impl fmt::Display for SceneError {
     }
 }
 
-impl std::error::Error for SceneError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        Some(&self.problem)
-    }
-}
+// The message already includes the problem, so no `source` is given (error-chain printers would repeat it).
+impl std::error::Error for SceneError {}
 
 impl SceneError {
     pub fn new(path: &Path, problem: FormatError) -> Self {

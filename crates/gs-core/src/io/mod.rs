@@ -95,7 +95,7 @@ pub fn detect_format(bytes: &[u8]) -> Result<SceneFormat, FormatError> {
     if crate::artifact::looks_like_safetensors(bytes) {
         return Err(FormatError::Unrecognised("this is a safetensors/aha artifact, not a scene (try `aha inspect`)".into()));
     }
-    if bytes.len() % splat::RECORD == 0 {
+    if bytes.len().is_multiple_of(splat::RECORD) {
         return Ok(SceneFormat::Splat);
     }
     let head: String = bytes.iter().take(8).map(|b| format!("{b:02x}")).collect();

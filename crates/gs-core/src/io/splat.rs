@@ -11,7 +11,7 @@ pub(crate) fn read_splat(bytes: &[u8]) -> FResult<GaussianCloud> {
     if bytes.is_empty() {
         return Err(FormatError::Empty);
     }
-    if bytes.len() % RECORD != 0 {
+    if !bytes.len().is_multiple_of(RECORD) {
         return Err(FormatError::Invalid(format!(
             "{} bytes is not a whole number of 32-byte .splat records ({} left over)",
             bytes.len(),
