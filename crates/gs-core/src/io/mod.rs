@@ -107,7 +107,15 @@ pub fn detect_format(bytes: &[u8]) -> Result<SceneFormat, FormatError> {
 
 /// Decode a scene held in memory.
 pub fn decode_scene(bytes: &[u8], options: &ReadOptions) -> Result<LoadedScene, FormatError> {
-    let format = detect_format(bytes)?;
+    decode_as(bytes, detect_format(bytes)?, options)
+}
+
+/// Decode a scene with a given reader, bypassing detection (used by the fuzz targets, and for files whose content
+/// is ambiguous).
+pub fn decode_as(bytes: &[u8], format: SceneFormat, options: &ReadOptions) -> Result<LoadedScene, FormatError> {
+    if bytes.is_empty() {
+        return Err(FormatError::Empty);
+    }
     let mut cloud = match format {
         SceneFormat::InriaPly => ply::read_inria(bytes, &ply::parse_header(bytes)?)?,
         SceneFormat::CompressedPly => ply::read_compressed(bytes, &ply::parse_header(bytes)?)?,

@@ -122,6 +122,9 @@ pub(crate) fn is_ply(bytes: &[u8]) -> bool {
 }
 
 pub(crate) fn parse_header(bytes: &[u8]) -> FResult<Header> {
+    if !is_ply(bytes) {
+        return Err(FormatError::Header("does not start with the `ply` magic line".into()));
+    }
     let window = &bytes[..bytes.len().min(MAX_HEADER_BYTES)];
     let mut pos = 0;
     let mut lines = Vec::new();

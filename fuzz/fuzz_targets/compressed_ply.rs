@@ -1,0 +1,8 @@
+#![no_main]
+//! Any bytes given to the CompressedPly reader give a cloud or an error, never a panic.
+use gs_core::io::{SceneFormat, decode_as};
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = decode_as(data, SceneFormat::CompressedPly, &Default::default());
+});
