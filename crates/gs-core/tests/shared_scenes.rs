@@ -173,3 +173,49 @@ fn converting_real_scenes_to_ply_and_splat_keeps_them() {
         assert!(dot.abs() > 0.995, "quaternion dot {dot}");
     }
 }
+
+/// Re-packs the first `m` splats of the v4 biker as a gzip SPZ version 3 file (the legacy container), which must
+/// decode to the same splats: this exercises the gzip generation with real data.
+#[test]
+fn legacy_gzip_spz_decodes_like_version_4() {
+    use std::io::{Read, Write};
+    let path = shared_or_skip!("data/scenes/playcanvas_engine/biker.spz");
+    let b = std::fs::read(&path).unwrap();
+    let u32_at = |o: usize| u32::from_le_bytes(b[o..o + 4].try_into().unwrap());
+    let u64_at = |o: usize| u64::from_le_bytes(b[o..o + 8].try_into().unwrap());
+    let (n, streams, toc) = (u32_at(8) as usize, b[15] as usize, u32_at(16) as usize);
+    let mut off = toc + 16 * streams;
+    let mut raw = Vec::new();
+    for s in 0..streams {
+        let (c, u) = (u64_at(toc + 16 * s) as usize, u64_at(toc + 16 * s + 8) as usize);
+        let mut out = Vec::new();
+        ruzstd::decoding::StreamingDecoder::new(&b[off..off + c]).unwrap().read_to_end(&mut out).unwrap();
+        assert_eq!(out.len(), u);
+        raw.push(out);
+        off += c;
+    }
+    let m = 1000;
+    let per = [9, 1, 3, 3, 4];
+    let mut legacy = Vec::new();
+    legacy.extend_from_slice(&b[0..4]);
+    legacy.extend_from_slice(&3u32.to_le_bytes());
+    legacy.extend_from_slice(&(m as u32).to_le_bytes());
+    legacy.extend_from_slice(&[b[12], b[13], 0, 0]);
+    for (s, p) in raw.iter().zip(per) {
+        legacy.extend_from_slice(&s[..m * p]);
+    }
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    gz.write_all(&legacy).unwrap();
+    let file = gz.finish().unwrap();
+    let old = decode_scene(&file, &ReadOptions::default()).unwrap();
+    let new = decode_scene(&b, &ReadOptions::default()).unwrap();
+    assert_eq!((old.format, old.cloud.len(), n), (SceneFormat::Spz, m, new.cloud.len()));
+    assert_eq!(old.cloud.positions[..], new.cloud.positions[..m]);
+    assert_eq!(old.cloud.rotations[..], new.cloud.rotations[..m]);
+    assert_eq!(old.cloud.sh[..], new.cloud.sh[..m * 3]);
+    // The same header with version 4 inside gzip is refused.
+    legacy[4] = 4;
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    gz.write_all(&legacy).unwrap();
+    assert!(decode_scene(&gz.finish().unwrap(), &ReadOptions::default()).is_err());
+}
