@@ -54,3 +54,58 @@ pub fn scratch_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("cannot create {}: {e}", dir.display()));
     dir
 }
+
+/// One array from an `.npz` file, converted to f64.
+#[derive(Clone, Debug)]
+pub struct NpyArray {
+    pub shape: Vec<usize>,
+    pub data: Vec<f64>,
+}
+
+/// Read every array of an `.npz` (numpy `savez` / `savez_compressed`) with little-endian `f4`, `f8`, `i4`, `i8`,
+/// `u1` or `b1` data in C order. For tests only: panics on anything else.
+pub fn read_npz(path: &Path) -> std::collections::BTreeMap<String, NpyArray> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut zip = zip::ZipArchive::new(file).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut out = std::collections::BTreeMap::new();
+    for i in 0..zip.len() {
+        let mut entry = zip.by_index(i).expect("zip entry");
+        let name = entry.name().expect("entry name").trim_end_matches(".npy").to_string();
+        let mut bytes = Vec::new();
+        entry.read_to_end(&mut bytes).expect("read npy");
+        out.insert(name, parse_npy(&bytes));
+    }
+    out
+}
+
+fn parse_npy(b: &[u8]) -> NpyArray {
+    assert!(b.starts_with(b"\x93NUMPY"), "not an npy");
+    let (hlen, start) = if b[6] == 1 {
+        (u16::from_le_bytes([b[8], b[9]]) as usize, 10)
+    } else {
+        (u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize, 12)
+    };
+    let header = std::str::from_utf8(&b[start..start + hlen]).expect("npy header");
+    let field = |key: &str| {
+        let at = header.find(key).unwrap_or_else(|| panic!("npy header lacks {key}: {header}")) + key.len();
+        header[at..].trim_start_matches([':', ' ', '\'']).to_string()
+    };
+    let descr: String = field("'descr'").chars().take_while(|&c| c != '\'').collect();
+    assert!(field("'fortran_order'").starts_with("False"), "Fortran order is not supported");
+    let shape_txt = field("'shape'");
+    let inner = &shape_txt[shape_txt.find('(').expect("shape") + 1..shape_txt.find(')').expect("shape")];
+    let shape: Vec<usize> = inner.split(',').filter(|s| !s.trim().is_empty()).map(|s| s.trim().parse().expect("dim")).collect();
+    let body = &b[start + hlen..];
+    let n: usize = shape.iter().product();
+    let data: Vec<f64> = match descr.as_str() {
+        "<f4" => body.chunks_exact(4).take(n).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64).collect(),
+        "<f8" => body.chunks_exact(8).take(n).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))).collect(),
+        "<i4" => body.chunks_exact(4).take(n).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64).collect(),
+        "<i8" => body.chunks_exact(8).take(n).map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes")) as f64).collect(),
+        "|u1" | "|b1" => body.iter().take(n).map(|&v| v as f64).collect(),
+        other => panic!("unsupported npy dtype {other}"),
+    };
+    assert_eq!(data.len(), n, "npy body is short");
+    NpyArray { shape, data }
+}

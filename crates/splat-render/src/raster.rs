@@ -1,0 +1,542 @@
+//! The 3DGS forward rasteriser (Kerbl et al. 2023), in gsplat's "classic" conventions (nerfstudio gsplat v1.6
+//! `ProjectionEWA3DGSFused.cu`, `RasterizeToPixels3DGSFwd.cu`; see `shared/reference/formats_and_rasterizer.md` §2):
+//!
+//! 1. Projection, per Gaussian: `t = W μ + w`; cull `t.z` outside `[near, far]`; `Σ = R S Sᵀ Rᵀ`; EWA
+//!    `Σ₂ = J W Σ Wᵀ Jᵀ` with `t.x/t.z`, `t.y/t.z` clamped to `1.3·tan(fov/2)` (per side, for off-centre principal
+//!    points) inside `J`; `Σ₂ += 0.3 I`; conic `Σ₂⁻¹`; opacity-aware extent `min(3.33, √(2 ln(255 o)))·√diag(Σ₂)`;
+//!    colour from SH at `normalize(μ - camera centre)`, `+0.5`, clamped at 0.
+//! 2. Binning: 16x16 tiles; Gaussians sorted by view depth once (stable, so ties keep input order), then scattered
+//!    into per-tile lists, which are therefore front to back.
+//! 3. Blending, per pixel (centre `+0.5`), front to back: `σ = ½(a dx² + c dy²) + b dx dy`, skip `σ < 0`;
+//!    `α = min(0.99, o e^{-σ})`, skip `α < 1/255`; `T' = T(1-α)`; stop without blending once `T' ≤ 1e-4`;
+//!    `C += α T c`. Output `C + T·background`, alpha `1 - T`, and expected depth `Σ α T z / Σ α T`.
+//!
+//! For speed each Gaussian only visits the pixels of a tile where `α ≥ 1/255` is possible: the rows within its exact
+//! `σ ≤ ln(255 o)` ellipse and, per row, the span solving that quadratic (widened by a pixel, then tested exactly), so
+//! the result is the same as testing every pixel of every tile.
+
+use crate::RenderError;
+use crate::camera::Camera;
+use gs_core::GaussianCloud;
+use gs_core::cloud::sigmoid;
+use rayon::prelude::*;
+
+pub const TILE: usize = 16;
+const ALPHA_THRESHOLD: f32 = 1.0 / 255.0;
+const MAX_ALPHA: f32 = 0.99;
+const TRANSMITTANCE_THRESHOLD: f32 = 1e-4;
+const EPS_2D: f32 = 0.3;
+const GAUSSIAN_EXTEND: f32 = 3.33;
+
+/// Rendering parameters (defaults are gsplat's).
+#[derive(Clone, Copy, Debug)]
+pub struct RenderOptions {
+    pub background: [f32; 3],
+    pub near: f32,
+    pub far: f32,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self { background: [0.0; 3], near: 0.01, far: 1e10 }
+    }
+}
+
+/// Borrowed Gaussians in gs-core's parametrisation (a whole cloud, or one frame of a track).
+#[derive(Clone, Copy, Debug)]
+pub struct GaussianView<'a> {
+    pub positions: &'a [[f32; 3]],
+    pub rotations: &'a [[f32; 4]],
+    pub log_scales: &'a [[f32; 3]],
+    pub opacity_logits: &'a [f32],
+    /// `[N, (degree+1)², 3]`.
+    pub sh: &'a [f32],
+    pub sh_degree: u8,
+}
+
+impl<'a> From<&'a GaussianCloud> for GaussianView<'a> {
+    fn from(c: &'a GaussianCloud) -> Self {
+        GaussianView {
+            positions: &c.positions,
+            rotations: &c.rotations,
+            log_scales: &c.log_scales,
+            opacity_logits: &c.opacity_logits,
+            sh: &c.sh,
+            sh_degree: c.sh_degree,
+        }
+    }
+}
+
+impl GaussianView<'_> {
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+    fn check(&self) -> Result<(), RenderError> {
+        let n = self.len();
+        let k3 = gs_core::sh::coeff_count(self.sh_degree) * 3;
+        if self.rotations.len() != n || self.log_scales.len() != n || self.opacity_logits.len() != n || self.sh.len() != n * k3 {
+            return Err(RenderError::InvalidScene("Gaussian arrays of different lengths".into()));
+        }
+        Ok(())
+    }
+}
+
+/// One rendered image: row-major, top row first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    /// `[H, W, 3]`, background composited.
+    pub rgb: Vec<f32>,
+    /// `[H, W]`, `1 - T`.
+    pub alpha: Vec<f32>,
+    /// `[H, W]`, expected view depth of the blended Gaussians (0 where nothing was blended).
+    pub depth: Vec<f32>,
+}
+
+/// Work counters of one render.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RenderStats {
+    pub gaussians: usize,
+    /// Gaussians that survived culling.
+    pub visible: usize,
+    /// (Gaussian, tile) pairs.
+    pub tile_entries: usize,
+    /// (pixel, Gaussian) pairs whose `σ` was evaluated.
+    pub evaluated: u64,
+    /// (pixel, Gaussian) pairs actually blended.
+    pub blended: u64,
+}
+
+/// Screen-space data of the visible Gaussians (structure of arrays, indexed by visible id).
+#[derive(Default)]
+struct Projected {
+    xy: Vec<[f32; 2]>,
+    conic: Vec<[f32; 3]>,
+    /// Opacity, `ln(255 o)` (the `σ` bound for `α ≥ 1/255`) and the exact half-height of that ellipse.
+    opacity: Vec<[f32; 3]>,
+    colour: Vec<[f32; 3]>,
+    depth: Vec<f32>,
+    /// Tile rectangle `[x0, y0, x1, y1)`.
+    rect: Vec<[u16; 4]>,
+}
+
+struct CameraF32 {
+    r: [[f32; 3]; 3],
+    t: [f32; 3],
+    centre: [f64; 3],
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    width: u32,
+    height: u32,
+}
+
+impl CameraF32 {
+    fn new(cam: &Camera) -> Self {
+        let r = cam.rotation();
+        let t = cam.translation();
+        let k = cam.intrinsics;
+        CameraF32 {
+            r: [0, 1, 2].map(|i| [0, 1, 2].map(|j| r.col(j)[i] as f32)),
+            t: t.as_vec3().to_array(),
+            centre: cam.position().to_array(),
+            fx: k.fx as f32,
+            fy: k.fy as f32,
+            cx: k.cx as f32,
+            cy: k.cy as f32,
+            width: k.width,
+            height: k.height,
+        }
+    }
+}
+
+fn quat_to_mat(q: [f32; 4]) -> [[f32; 3]; 3] {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    let (w, x, y, z) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
+    [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+}
+
+/// Project one Gaussian; `None` when culled.
+#[allow(clippy::too_many_arguments)]
+fn project_one(
+    cam: &CameraF32,
+    opts: &RenderOptions,
+    tiles: (u32, u32),
+    p: [f32; 3],
+    q: [f32; 4],
+    log_scale: [f32; 3],
+    opacity_logit: f32,
+    sh: &[f32],
+    degree: u8,
+) -> Option<([f32; 2], [f32; 3], [f32; 3], [f32; 3], f32, [u16; 4])> {
+    let r = &cam.r;
+    let tc = [0, 1, 2].map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + cam.t[i]);
+    let [x, y, z] = tc;
+    if !(z >= opts.near && z <= opts.far) {
+        return None;
+    }
+    let o = sigmoid(opacity_logit);
+    if o < ALPHA_THRESHOLD {
+        return None;
+    }
+    // Σ = M Mᵀ with M = R(q) diag(s), then Σc = W Σ Wᵀ.
+    let rq = quat_to_mat(q);
+    let s = log_scale.map(f32::exp);
+    let m = [0, 1, 2].map(|i| [rq[i][0] * s[0], rq[i][1] * s[1], rq[i][2] * s[2]]);
+    // W M, then Σc = (W M)(W M)ᵀ.
+    let wm = [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[i][0] * m[0][j] + r[i][1] * m[1][j] + r[i][2] * m[2][j]));
+    let sc = |i: usize, j: usize| wm[i][0] * wm[j][0] + wm[i][1] * wm[j][1] + wm[i][2] * wm[j][2];
+    let (c00, c01, c02, c11, c12, c22) = (sc(0, 0), sc(0, 1), sc(0, 2), sc(1, 1), sc(1, 2), sc(2, 2));
+    let (w, h) = (cam.width as f32, cam.height as f32);
+    let tan_fovx = 0.5 * w / cam.fx;
+    let tan_fovy = 0.5 * h / cam.fy;
+    let lim_x_pos = (w - cam.cx) / cam.fx + 0.3 * tan_fovx;
+    let lim_x_neg = cam.cx / cam.fx + 0.3 * tan_fovx;
+    let lim_y_pos = (h - cam.cy) / cam.fy + 0.3 * tan_fovy;
+    let lim_y_neg = cam.cy / cam.fy + 0.3 * tan_fovy;
+    let rz = 1.0 / z;
+    let rz2 = rz * rz;
+    let tx = z * (x * rz).clamp(-lim_x_neg, lim_x_pos);
+    let ty = z * (y * rz).clamp(-lim_y_neg, lim_y_pos);
+    // J = [[fx/z, 0, -fx tx/z²], [0, fy/z, -fy ty/z²]]
+    let j00 = cam.fx * rz;
+    let j02 = -cam.fx * tx * rz2;
+    let j11 = cam.fy * rz;
+    let j12 = -cam.fy * ty * rz2;
+    // Σ₂ = J Σc Jᵀ
+    let a = j00 * (j00 * c00 + j02 * c02) + j02 * (j00 * c02 + j02 * c22) + EPS_2D;
+    let b = j00 * (j11 * c01 + j12 * c02) + j02 * (j11 * c12 + j12 * c22);
+    let c = j11 * (j11 * c11 + j12 * c12) + j12 * (j11 * c12 + j12 * c22) + EPS_2D;
+    let det = a * c - b * b;
+    if !(det > 0.0) {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let conic = [c * inv, -b * inv, a * inv];
+    let mean = [cam.fx * x * rz + cam.cx, cam.fy * y * rz + cam.cy];
+    let bound = (o / ALPHA_THRESHOLD).ln();
+    let extend = GAUSSIAN_EXTEND.min((2.0 * bound).sqrt());
+    let rx = (extend * a.sqrt()).ceil();
+    let ry = (extend * c.sqrt()).ceil();
+    if !(rx > 0.0 && ry > 0.0) || mean[0] + rx <= 0.0 || mean[0] - rx >= w || mean[1] + ry <= 0.0 || mean[1] - ry >= h {
+        return None;
+    }
+    let tile = TILE as f32;
+    let x0 = ((mean[0] - rx) / tile).floor().clamp(0.0, tiles.0 as f32) as u16;
+    let x1 = ((mean[0] + rx) / tile).ceil().clamp(0.0, tiles.0 as f32) as u16;
+    let y0 = ((mean[1] - ry) / tile).floor().clamp(0.0, tiles.1 as f32) as u16;
+    let y1 = ((mean[1] + ry) / tile).ceil().clamp(0.0, tiles.1 as f32) as u16;
+    if x0 >= x1 || y0 >= y1 {
+        return None;
+    }
+    let dir = [p[0] as f64 - cam.centre[0], p[1] as f64 - cam.centre[1], p[2] as f64 - cam.centre[2]];
+    let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+    let dir = if n > 0.0 { dir.map(|v| v / n) } else { [0.0, 0.0, 1.0] };
+    let colour = gs_core::sh::eval_colour(sh, degree, dir);
+    // Exact half-height of the σ ≤ bound ellipse: √(2·bound·Σ₂[1][1]).
+    let half_height = (2.0 * bound * c).sqrt();
+    Some((mean, conic, [o, bound, half_height], colour, z, [x0, y0, x1, y1]))
+}
+
+/// Stable LSD radix sort of `(key << 32 | value)` words by their high 32 bits.
+fn radix_sort_by_high(words: &mut Vec<u64>, scratch: &mut Vec<u64>) {
+    scratch.clear();
+    scratch.resize(words.len(), 0);
+    for pass in 0..4 {
+        let shift = 32 + pass * 8;
+        let mut counts = [0usize; 256];
+        for w in words.iter() {
+            counts[((w >> shift) & 0xff) as usize] += 1;
+        }
+        if counts.iter().any(|&c| c == words.len()) {
+            continue;
+        }
+        let mut sum = 0;
+        for c in counts.iter_mut() {
+            let n = *c;
+            *c = sum;
+            sum += n;
+        }
+        for &w in words.iter() {
+            let d = ((w >> shift) & 0xff) as usize;
+            scratch[counts[d]] = w;
+            counts[d] += 1;
+        }
+        std::mem::swap(words, scratch);
+    }
+}
+
+/// Reusable buffers, so rendering a sequence allocates once.
+#[derive(Default)]
+pub struct Renderer {
+    proj: Projected,
+    order: Vec<u64>,
+    scratch: Vec<u64>,
+    tile_offsets: Vec<u32>,
+    tile_entries: Vec<u32>,
+}
+
+impl Renderer {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Render the union of `sources` (e.g. a scene and any number of track frames) from `camera`.
+    pub fn render(
+        &mut self,
+        camera: &Camera,
+        sources: &[GaussianView<'_>],
+        opts: &RenderOptions,
+    ) -> Result<(Frame, RenderStats), RenderError> {
+        camera.intrinsics.validate()?;
+        let total: usize = sources.iter().map(GaussianView::len).sum();
+        if total == 0 {
+            return Err(RenderError::InvalidScene("there are no Gaussians to render (empty scene and tracks)".into()));
+        }
+        if total >= u32::MAX as usize {
+            return Err(RenderError::InvalidScene(format!("{total} Gaussians is more than one render can index")));
+        }
+        for s in sources {
+            s.check()?;
+        }
+        if !(opts.near > 0.0 && opts.far > opts.near) || !opts.background.iter().all(|v| v.is_finite()) {
+            return Err(RenderError::InvalidCamera(format!("near {} / far {} / background {:?}", opts.near, opts.far, opts.background)));
+        }
+        let cam = CameraF32::new(camera);
+        let (width, height) = (cam.width as usize, cam.height as usize);
+        let tiles = (width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32);
+        let n_tiles = tiles.0 as usize * tiles.1 as usize;
+
+        // 1. Project every Gaussian of every source (in parallel), keeping the visible ones in input order.
+        let mut projected: Vec<_> = Vec::with_capacity(sources.len());
+        for s in sources {
+            let k3 = gs_core::sh::coeff_count(s.sh_degree) * 3;
+            let part: Vec<_> = (0..s.len())
+                .into_par_iter()
+                .with_min_len(4096)
+                .filter_map(|i| {
+                    project_one(
+                        &cam,
+                        opts,
+                        tiles,
+                        s.positions[i],
+                        s.rotations[i],
+                        s.log_scales[i],
+                        s.opacity_logits[i],
+                        &s.sh[i * k3..(i + 1) * k3],
+                        s.sh_degree,
+                    )
+                })
+                .collect();
+            projected.push(part);
+        }
+        let p = &mut self.proj;
+        for v in [&mut p.xy as &mut dyn ClearVec, &mut p.conic, &mut p.opacity, &mut p.colour, &mut p.depth, &mut p.rect] {
+            v.clear_vec();
+        }
+        for (mean, conic, opa, colour, z, rect) in projected.into_iter().flatten() {
+            p.xy.push(mean);
+            p.conic.push(conic);
+            p.opacity.push(opa);
+            p.colour.push(colour);
+            p.depth.push(z);
+            p.rect.push(rect);
+        }
+        let visible = p.xy.len();
+
+        // 2. Depth order (positive floats sort as their bits), then per-tile lists in that order.
+        self.order.clear();
+        self.order.extend(p.depth.iter().enumerate().map(|(i, z)| ((z.to_bits() as u64) << 32) | i as u64));
+        radix_sort_by_high(&mut self.order, &mut self.scratch);
+        self.tile_offsets.clear();
+        self.tile_offsets.resize(n_tiles + 1, 0);
+        for r in &p.rect {
+            for ty in r[1]..r[3] {
+                let row = ty as usize * tiles.0 as usize;
+                for tx in r[0]..r[2] {
+                    self.tile_offsets[row + tx as usize + 1] += 1;
+                }
+            }
+        }
+        for t in 0..n_tiles {
+            self.tile_offsets[t + 1] += self.tile_offsets[t];
+        }
+        let entries = self.tile_offsets[n_tiles] as usize;
+        self.tile_entries.clear();
+        self.tile_entries.resize(entries, 0);
+        let mut cursor: Vec<u32> = self.tile_offsets[..n_tiles].to_vec();
+        for w in &self.order {
+            let g = (*w & 0xffff_ffff) as u32;
+            let r = p.rect[g as usize];
+            for ty in r[1]..r[3] {
+                let row = ty as usize * tiles.0 as usize;
+                for tx in r[0]..r[2] {
+                    let c = &mut cursor[row + tx as usize];
+                    self.tile_entries[*c as usize] = g;
+                    *c += 1;
+                }
+            }
+        }
+
+        // 3. Blend, one band of tile rows per task.
+        let mut frame = Frame {
+            width: cam.width,
+            height: cam.height,
+            rgb: vec![0.0; width * height * 3],
+            alpha: vec![0.0; width * height],
+            depth: vec![0.0; width * height],
+        };
+        let bg = opts.background;
+        let p = &self.proj;
+        let offsets = &self.tile_offsets;
+        let list = &self.tile_entries;
+        let counters: Vec<(u64, u64)> = frame
+            .rgb
+            .par_chunks_mut(TILE * width * 3)
+            .zip(frame.alpha.par_chunks_mut(TILE * width))
+            .zip(frame.depth.par_chunks_mut(TILE * width))
+            .enumerate()
+            .map(|(ty, ((rgb, alpha), depth))| {
+                let mut tile_counts = (0u64, 0u64);
+                for tx in 0..tiles.0 as usize {
+                    let t = ty * tiles.0 as usize + tx;
+                    let ids = &list[offsets[t] as usize..offsets[t + 1] as usize];
+                    let c = blend_tile(p, ids, tx * TILE, ty * TILE, width, height, bg, rgb, alpha, depth);
+                    tile_counts.0 += c.0;
+                    tile_counts.1 += c.1;
+                }
+                tile_counts
+            })
+            .collect();
+        let stats = RenderStats {
+            gaussians: total,
+            visible,
+            tile_entries: entries,
+            evaluated: counters.iter().map(|c| c.0).sum(),
+            blended: counters.iter().map(|c| c.1).sum(),
+        };
+        Ok((frame, stats))
+    }
+}
+
+/// Lets the projected arrays be cleared in one loop.
+trait ClearVec {
+    fn clear_vec(&mut self);
+}
+impl<T> ClearVec for Vec<T> {
+    fn clear_vec(&mut self) {
+        self.clear();
+    }
+}
+
+/// Blend one tile; the output slices are the tile's band of rows (`TILE` rows of the full width).
+#[allow(clippy::too_many_arguments)]
+fn blend_tile(
+    p: &Projected,
+    ids: &[u32],
+    x0: usize,
+    y0: usize,
+    width: usize,
+    height: usize,
+    bg: [f32; 3],
+    rgb: &mut [f32],
+    alpha_out: &mut [f32],
+    depth_out: &mut [f32],
+) -> (u64, u64) {
+    let tw = TILE.min(width - x0);
+    let th = TILE.min(height - y0);
+    let mut trans = [1.0f32; TILE * TILE];
+    let mut col = [[0.0f32; 3]; TILE * TILE];
+    let mut dep = [0.0f32; TILE * TILE];
+    let mut done = [false; TILE * TILE];
+    let mut remaining = tw * th;
+    let (mut evaluated, mut blended) = (0u64, 0u64);
+    let (fx0, fy0) = (x0 as f32 + 0.5, y0 as f32 + 0.5);
+    for &g in ids {
+        let g = g as usize;
+        let [mx, my] = p.xy[g];
+        let [a, b, c] = p.conic[g];
+        let [o, bound, half_h] = p.opacity[g];
+        let colour = p.colour[g];
+        let z = p.depth[g];
+        // Rows whose centre lies within the ellipse's height (plus a pixel of slack for rounding).
+        let r_lo = ((my - half_h - fy0).floor() - 1.0).clamp(0.0, th as f32) as usize;
+        let r_hi = ((my + half_h - fy0).ceil() + 2.0).clamp(0.0, th as f32) as usize;
+        for r in r_lo..r_hi {
+            let dy = my - (fy0 + r as f32);
+            // Solve ½a dx² + b dy dx + (½c dy² - bound) ≤ 0 for dx.
+            let disc = b * b * dy * dy - a * (c * dy * dy - 2.0 * bound);
+            if disc < -1e-3 * (2.0 * a * bound) {
+                continue;
+            }
+            let root = disc.max(0.0).sqrt();
+            let dx_lo = (-b * dy - root) / a;
+            let dx_hi = (-b * dy + root) / a;
+            // dx = mx - px, px = fx0 + i.
+            let i_lo = ((mx - dx_hi - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
+            let i_hi = ((mx - dx_lo - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
+            let row = r * TILE;
+            for i in i_lo..i_hi {
+                let k = row + i;
+                if done[k] {
+                    continue;
+                }
+                evaluated += 1;
+                let dx = mx - (fx0 + i as f32);
+                let sigma = 0.5 * (a * dx * dx + c * dy * dy) + b * dx * dy;
+                if sigma < 0.0 {
+                    continue;
+                }
+                let alpha = MAX_ALPHA.min(o * (-sigma).exp());
+                if alpha < ALPHA_THRESHOLD {
+                    continue;
+                }
+                let t = trans[k];
+                let next = t * (1.0 - alpha);
+                if next <= TRANSMITTANCE_THRESHOLD {
+                    done[k] = true;
+                    remaining -= 1;
+                    continue;
+                }
+                let w = alpha * t;
+                col[k][0] += colour[0] * w;
+                col[k][1] += colour[1] * w;
+                col[k][2] += colour[2] * w;
+                dep[k] += z * w;
+                trans[k] = next;
+                blended += 1;
+            }
+        }
+        if remaining == 0 {
+            break;
+        }
+    }
+    for r in 0..th {
+        for i in 0..tw {
+            let k = r * TILE + i;
+            let px = r * width + x0 + i;
+            let t = trans[k];
+            for ch in 0..3 {
+                rgb[px * 3 + ch] = col[k][ch] + t * bg[ch];
+            }
+            let a = 1.0 - t;
+            alpha_out[px] = a;
+            depth_out[px] = if a > 0.0 { dep[k] / a } else { 0.0 };
+        }
+    }
+    (evaluated, blended)
+}
+
+/// Render a single cloud (convenience for one-off renders).
+pub fn render_cloud(camera: &Camera, cloud: &GaussianCloud, opts: &RenderOptions) -> Result<Frame, RenderError> {
+    Renderer::new().render(camera, &[GaussianView::from(cloud)], opts).map(|(f, _)| f)
+}
