@@ -111,17 +111,19 @@ pub struct RenderStats {
     pub blended: u64,
 }
 
-/// Screen-space data of the visible Gaussians (structure of arrays, indexed by visible id).
-#[derive(Default)]
-struct Projected {
-    xy: Vec<[f32; 2]>,
-    conic: Vec<[f32; 3]>,
-    /// Opacity, `ln(255 o)` (the `σ` bound for `α ≥ 1/255`) and the exact half-height of that ellipse.
-    opacity: Vec<[f32; 3]>,
-    colour: Vec<[f32; 3]>,
-    depth: Vec<f32>,
-    /// Tile rectangle `[x0, y0, x1, y1)`.
-    rect: Vec<[u16; 4]>,
+/// Screen-space data of one visible Gaussian, packed into one cache line: blending reads these in depth order.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+struct Splat {
+    xy: [f32; 2],
+    conic: [f32; 3],
+    opacity: f32,
+    /// `ln(255 o)`: `α ≥ 1/255` exactly where `σ ≤ bound`.
+    bound: f32,
+    /// Half-height of the `σ ≤ bound` ellipse, `√(2·bound·Σ₂[1][1])`.
+    half_height: f32,
+    colour: [f32; 3],
+    depth: f32,
 }
 
 struct CameraF32 {
@@ -177,7 +179,7 @@ fn project_one(
     opacity_logit: f32,
     sh: &[f32],
     degree: u8,
-) -> Option<([f32; 2], [f32; 3], [f32; 3], [f32; 3], f32, [u16; 4])> {
+) -> Option<(Splat, [u16; 4])> {
     let r = &cam.r;
     let tc = [0, 1, 2].map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + cam.t[i]);
     let [x, y, z] = tc;
@@ -244,7 +246,7 @@ fn project_one(
     let colour = gs_core::sh::eval_colour(sh, degree, dir);
     // Exact half-height of the σ ≤ bound ellipse: √(2·bound·Σ₂[1][1]).
     let half_height = (2.0 * bound * c).sqrt();
-    Some((mean, conic, [o, bound, half_height], colour, z, [x0, y0, x1, y1]))
+    Some((Splat { xy: mean, conic, opacity: o, bound, half_height, colour, depth: z }, [x0, y0, x1, y1]))
 }
 
 /// Stable LSD radix sort of `(key << 32 | value)` words by their high 32 bits.
@@ -278,7 +280,9 @@ fn radix_sort_by_high(words: &mut Vec<u64>, scratch: &mut Vec<u64>) {
 /// Reusable buffers, so rendering a sequence allocates once.
 #[derive(Default)]
 pub struct Renderer {
-    proj: Projected,
+    unsorted: Vec<(Splat, [u16; 4])>,
+    splats: Vec<Splat>,
+    rects: Vec<[u16; 4]>,
     order: Vec<u64>,
     scratch: Vec<u64>,
     tile_offsets: Vec<u32>,
@@ -316,6 +320,13 @@ impl Renderer {
         let tiles = (width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32);
         let n_tiles = tiles.0 as usize * tiles.1 as usize;
 
+        let clock = std::time::Instant::now();
+        let profile = std::env::var_os("AHA_RENDER_PROFILE").is_some();
+        let phase = |name: &str| {
+            if profile {
+                eprintln!("render: {name} done at {:.1} ms", clock.elapsed().as_secs_f64() * 1e3);
+            }
+        };
         // 1. Project every Gaussian of every source (in parallel), keeping the visible ones in input order.
         let mut projected: Vec<_> = Vec::with_capacity(sources.len());
         for s in sources {
@@ -339,27 +350,25 @@ impl Renderer {
                 .collect();
             projected.push(part);
         }
-        let p = &mut self.proj;
-        for v in [&mut p.xy as &mut dyn ClearVec, &mut p.conic, &mut p.opacity, &mut p.colour, &mut p.depth, &mut p.rect] {
-            v.clear_vec();
-        }
-        for (mean, conic, opa, colour, z, rect) in projected.into_iter().flatten() {
-            p.xy.push(mean);
-            p.conic.push(conic);
-            p.opacity.push(opa);
-            p.colour.push(colour);
-            p.depth.push(z);
-            p.rect.push(rect);
-        }
-        let visible = p.xy.len();
+        self.unsorted.clear();
+        self.unsorted.extend(projected.into_iter().flatten());
+        let visible = self.unsorted.len();
+        phase("projection");
 
-        // 2. Depth order (positive floats sort as their bits), then per-tile lists in that order.
+        // 2. Depth order (positive floats sort as their bits; the sort is stable), then per-tile lists in that order.
         self.order.clear();
-        self.order.extend(p.depth.iter().enumerate().map(|(i, z)| ((z.to_bits() as u64) << 32) | i as u64));
+        self.order.extend(self.unsorted.iter().enumerate().map(|(i, (sp, _))| ((sp.depth.to_bits() as u64) << 32) | i as u64));
         radix_sort_by_high(&mut self.order, &mut self.scratch);
+        self.splats.clear();
+        self.rects.clear();
+        for w in &self.order {
+            let (sp, rect) = self.unsorted[(*w & 0xffff_ffff) as usize];
+            self.splats.push(sp);
+            self.rects.push(rect);
+        }
         self.tile_offsets.clear();
         self.tile_offsets.resize(n_tiles + 1, 0);
-        for r in &p.rect {
+        for r in &self.rects {
             for ty in r[1]..r[3] {
                 let row = ty as usize * tiles.0 as usize;
                 for tx in r[0]..r[2] {
@@ -374,19 +383,18 @@ impl Renderer {
         self.tile_entries.clear();
         self.tile_entries.resize(entries, 0);
         let mut cursor: Vec<u32> = self.tile_offsets[..n_tiles].to_vec();
-        for w in &self.order {
-            let g = (*w & 0xffff_ffff) as u32;
-            let r = p.rect[g as usize];
+        for (g, r) in self.rects.iter().enumerate() {
             for ty in r[1]..r[3] {
                 let row = ty as usize * tiles.0 as usize;
                 for tx in r[0]..r[2] {
                     let c = &mut cursor[row + tx as usize];
-                    self.tile_entries[*c as usize] = g;
+                    self.tile_entries[*c as usize] = g as u32;
                     *c += 1;
                 }
             }
         }
 
+        phase("sort and binning");
         // 3. Blend, one band of tile rows per task.
         let mut frame = Frame {
             width: cam.width,
@@ -396,7 +404,7 @@ impl Renderer {
             depth: vec![0.0; width * height],
         };
         let bg = opts.background;
-        let p = &self.proj;
+        let p = &self.splats;
         let offsets = &self.tile_offsets;
         let list = &self.tile_entries;
         let counters: Vec<(u64, u64)> = frame
@@ -417,6 +425,7 @@ impl Renderer {
                 tile_counts
             })
             .collect();
+        phase("blending");
         let stats = RenderStats {
             gaussians: total,
             visible,
@@ -428,20 +437,84 @@ impl Renderer {
     }
 }
 
-/// Lets the projected arrays be cleared in one loop.
-trait ClearVec {
-    fn clear_vec(&mut self);
+/// `e^x` for `x ≤ 0` (Cephes `expf`: range reduction by ln 2, degree-6 polynomial, exponent bits), branch-free so
+/// it vectorises; within about 1 ulp of libm over the range blending uses. Below -87 it returns 0-ish (α is then far
+/// under 1/255 and the pair is skipped anyway).
+#[inline(always)]
+fn exp_neg(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const C1: f32 = 0.693_359_4;
+    const C2: f32 = -2.121_944_4e-4;
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2²³: adding and subtracting it rounds to an integer
+    let x = x.max(-87.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = x - n * C1 - n * C2;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 5.000_000_1e-1;
+    let poly = p * r * r + r + 1.0;
+    poly * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
-impl<T> ClearVec for Vec<T> {
-    fn clear_vec(&mut self) {
-        self.clear();
+
+/// Per-pixel blending state of one tile, structure of arrays.
+struct TileState {
+    trans: [f32; TILE * TILE],
+    r: [f32; TILE * TILE],
+    g: [f32; TILE * TILE],
+    b: [f32; TILE * TILE],
+    depth: [f32; TILE * TILE],
+    /// 1.0 while the pixel still blends, 0.0 once it is done (or outside the image).
+    live: [f32; TILE * TILE],
+}
+
+const LANES: usize = 8;
+
+/// Blend one Gaussian into `LANES` consecutive pixels of a row starting at `k`; `dx0` is `mean.x - centre.x` of the
+/// first pixel. Returns (blended, newly finished) pixel counts.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn blend_lanes(st: &mut TileState, k: usize, dx0: f32, dy: f32, conic: [f32; 3], o: f32, colour: [f32; 3], z: f32) -> (u32, u32) {
+    let [a, b, c] = conic;
+    let cdy2 = c * dy * dy;
+    let bdy = b * dy;
+    let mut blended = [0u32; LANES];
+    let mut finished = [0u32; LANES];
+    let trans = &mut st.trans[k..k + LANES];
+    let live = &mut st.live[k..k + LANES];
+    let cr = &mut st.r[k..k + LANES];
+    let cg = &mut st.g[k..k + LANES];
+    let cb = &mut st.b[k..k + LANES];
+    let cd = &mut st.depth[k..k + LANES];
+    for l in 0..LANES {
+        let dx = dx0 - l as f32;
+        let sigma = 0.5 * (a * dx * dx + cdy2) + bdy * dx;
+        let alpha = MAX_ALPHA.min(o * exp_neg(-sigma));
+        let t = trans[l];
+        let valid = sigma >= 0.0 && alpha >= ALPHA_THRESHOLD && live[l] > 0.0;
+        let next = t * (1.0 - alpha);
+        let stop = valid && next <= TRANSMITTANCE_THRESHOLD;
+        let blend = valid && !stop;
+        let w = if blend { alpha * t } else { 0.0 };
+        cr[l] += colour[0] * w;
+        cg[l] += colour[1] * w;
+        cb[l] += colour[2] * w;
+        cd[l] += z * w;
+        trans[l] = if blend { next } else { t };
+        live[l] = if stop { 0.0 } else { live[l] };
+        blended[l] = blend as u32;
+        finished[l] = stop as u32;
     }
+    (blended.iter().sum(), finished.iter().sum())
 }
 
 /// Blend one tile; the output slices are the tile's band of rows (`TILE` rows of the full width).
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn blend_tile(
-    p: &Projected,
+fn blend_tile_impl(
+    p: &[Splat],
     ids: &[u32],
     x0: usize,
     y0: usize,
@@ -454,20 +527,28 @@ fn blend_tile(
 ) -> (u64, u64) {
     let tw = TILE.min(width - x0);
     let th = TILE.min(height - y0);
-    let mut trans = [1.0f32; TILE * TILE];
-    let mut col = [[0.0f32; 3]; TILE * TILE];
-    let mut dep = [0.0f32; TILE * TILE];
-    let mut done = [false; TILE * TILE];
-    let mut remaining = tw * th;
+    let mut st = TileState {
+        trans: [1.0; TILE * TILE],
+        r: [0.0; TILE * TILE],
+        g: [0.0; TILE * TILE],
+        b: [0.0; TILE * TILE],
+        depth: [0.0; TILE * TILE],
+        live: [0.0; TILE * TILE],
+    };
+    for r in 0..th {
+        st.live[r * TILE..r * TILE + tw].fill(1.0);
+    }
+    let mut remaining = (tw * th) as u32;
     let (mut evaluated, mut blended) = (0u64, 0u64);
     let (fx0, fy0) = (x0 as f32 + 0.5, y0 as f32 + 0.5);
     for &g in ids {
-        let g = g as usize;
-        let [mx, my] = p.xy[g];
-        let [a, b, c] = p.conic[g];
-        let [o, bound, half_h] = p.opacity[g];
-        let colour = p.colour[g];
-        let z = p.depth[g];
+        let sp = &p[g as usize];
+        let [mx, my] = sp.xy;
+        let conic = sp.conic;
+        let [a, b, c] = conic;
+        let (o, bound, half_h) = (sp.opacity, sp.bound, sp.half_height);
+        let colour = sp.colour;
+        let z = sp.depth;
         // Rows whose centre lies within the ellipse's height (plus a pixel of slack for rounding).
         let r_lo = ((my - half_h - fy0).floor() - 1.0).clamp(0.0, th as f32) as usize;
         let r_hi = ((my + half_h - fy0).ceil() + 2.0).clamp(0.0, th as f32) as usize;
@@ -479,41 +560,16 @@ fn blend_tile(
                 continue;
             }
             let root = disc.max(0.0).sqrt();
-            let dx_lo = (-b * dy - root) / a;
-            let dx_hi = (-b * dy + root) / a;
-            // dx = mx - px, px = fx0 + i.
-            let i_lo = ((mx - dx_hi - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
-            let i_hi = ((mx - dx_lo - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
-            let row = r * TILE;
-            for i in i_lo..i_hi {
-                let k = row + i;
-                if done[k] {
-                    continue;
-                }
-                evaluated += 1;
-                let dx = mx - (fx0 + i as f32);
-                let sigma = 0.5 * (a * dx * dx + c * dy * dy) + b * dx * dy;
-                if sigma < 0.0 {
-                    continue;
-                }
-                let alpha = MAX_ALPHA.min(o * (-sigma).exp());
-                if alpha < ALPHA_THRESHOLD {
-                    continue;
-                }
-                let t = trans[k];
-                let next = t * (1.0 - alpha);
-                if next <= TRANSMITTANCE_THRESHOLD {
-                    done[k] = true;
-                    remaining -= 1;
-                    continue;
-                }
-                let w = alpha * t;
-                col[k][0] += colour[0] * w;
-                col[k][1] += colour[1] * w;
-                col[k][2] += colour[2] * w;
-                dep[k] += z * w;
-                trans[k] = next;
-                blended += 1;
+            // dx = mx - px with px = fx0 + i: the span of i, widened by a pixel each side.
+            let i_lo = ((mx - (-b * dy + root) / a - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
+            let i_hi = ((mx - (-b * dy - root) / a - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
+            let mut lane0 = (i_lo / LANES) * LANES;
+            while lane0 < i_hi {
+                let (bl, fin) = blend_lanes(&mut st, r * TILE + lane0, mx - (fx0 + lane0 as f32), dy, conic, o, colour, z);
+                evaluated += LANES as u64;
+                blended += bl as u64;
+                remaining -= fin;
+                lane0 += LANES;
             }
         }
         if remaining == 0 {
@@ -524,16 +580,57 @@ fn blend_tile(
         for i in 0..tw {
             let k = r * TILE + i;
             let px = r * width + x0 + i;
-            let t = trans[k];
-            for ch in 0..3 {
-                rgb[px * 3 + ch] = col[k][ch] + t * bg[ch];
-            }
+            let t = st.trans[k];
+            rgb[px * 3] = st.r[k] + t * bg[0];
+            rgb[px * 3 + 1] = st.g[k] + t * bg[1];
+            rgb[px * 3 + 2] = st.b[k] + t * bg[2];
             let a = 1.0 - t;
             alpha_out[px] = a;
-            depth_out[px] = if a > 0.0 { dep[k] / a } else { 0.0 };
+            depth_out[px] = if a > 0.0 { st.depth[k] / a } else { 0.0 };
         }
     }
     (evaluated, blended)
+}
+
+/// The blending kernel compiled for AVX2 + FMA (wider vectors; FMA is not used for contraction, so results are
+/// bit-identical to the portable build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn blend_tile_avx2(
+    p: &[Splat],
+    ids: &[u32],
+    x0: usize,
+    y0: usize,
+    width: usize,
+    height: usize,
+    bg: [f32; 3],
+    rgb: &mut [f32],
+    alpha_out: &mut [f32],
+    depth_out: &mut [f32],
+) -> (u64, u64) {
+    blend_tile_impl(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn blend_tile(
+    p: &[Splat],
+    ids: &[u32],
+    x0: usize,
+    y0: usize,
+    width: usize,
+    height: usize,
+    bg: [f32; 3],
+    rgb: &mut [f32],
+    alpha_out: &mut [f32],
+    depth_out: &mut [f32],
+) -> (u64, u64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the features the function was compiled for (checked just above).
+        return unsafe { blend_tile_avx2(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out) };
+    }
+    blend_tile_impl(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out)
 }
 
 /// Render a single cloud (convenience for one-off renders).
