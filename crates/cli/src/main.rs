@@ -9,6 +9,8 @@ use gs_core::{ReadOptions, Track, read_scene, write_scene};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod render_cmd;
+
 #[derive(Parser)]
 #[command(
     name = "aha",
@@ -67,6 +69,17 @@ partial file.")]
         #[arg(long, value_name = "D", value_parser = clap::value_parser!(u8).range(0..=3))]
         sh_degree: Option<u8>,
     },
+    /// Render a scene and Gaussian tracks along a camera path
+    #[command(long_about = "Render the union of a static scene (--scene) and any number of Gaussian tracks (--track, drawn at \
+each frame) with the standard 3DGS rasteriser (gsplat's classic conventions), along a camera path:\n\n\
+  orbit   circles the scene's robust centre (or --target) at --radius and --elevation, --orbit-frames frames\n\
+  follow  follows the first track's subject from behind (--follow-*), smoothed so it does not shake\n\
+  FILE    cameras from a file: the aha cameras JSON that every render writes, a nerfstudio transforms.json, or a \
+COLMAP model folder (cameras/images, text or binary), so a captured video's own viewpoints are re-rendered\n\n\
+Frames are written as DIR/frames/NNNNNN.png (frame numbers are positions on the whole path, so --frames ranges \
+rendered on different machines merge), optionally .exr with depth, and the cameras as DIR/cameras.json. --video \
+encodes the frames with ffmpeg.")]
+    Render(render_cmd::RenderArgs),
 }
 
 fn is_artifact(path: &Path) -> Result<bool> {
@@ -171,6 +184,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect { file, json, drop_invalid } => inspect(&file, json, drop_invalid),
         Command::Convert { input, output, drop_invalid, frame, sh_degree } => convert(&input, &output, drop_invalid, frame, sh_degree),
+        Command::Render(args) => render_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
