@@ -79,7 +79,7 @@ COLMAP model folder (cameras/images, text or binary), so a captured video's own 
 Frames are written as DIR/frames/NNNNNN.png (frame numbers are positions on the whole path, so --frames ranges \
 rendered on different machines merge), optionally .exr with depth, and the cameras as DIR/cameras.json. --video \
 encodes the frames with ffmpeg.")]
-    Render(render_cmd::RenderArgs),
+    Render(Box<render_cmd::RenderArgs>),
 }
 
 fn is_artifact(path: &Path) -> Result<bool> {

@@ -99,7 +99,12 @@ fn bench(name: &str, cloud: &GaussianCloud, cam: &Camera, runs: usize) {
 }
 
 fn main() {
-    println!("splat-render, {} rayon threads; times per frame\n", rayon::current_num_threads());
+    println!(
+        "splat-render, {} rayon threads, {:?} blend kernel; times per frame\n",
+        rayon::current_num_threads(),
+        splat_render::raster::kernel()
+    );
+    println!("blend kernel alone: {:.2} ns per (Gaussian, 8-pixel group)\n", splat_render::raster::kernel_ns_per_entry(4096, 2000));
     println!(
         "| {:<28} | {:>9} | {:>7} | {:>7} | {:>9} | {:>10} | {:>12} | {:>12} | {:>9} | {:>6} | {:>6} |",
         "case", "gaussians", "best ms", "med ms", "MGauss/s", "tile pairs", "evaluated", "blended", "Gblend/s", "GFLOP/s", "RSS MB"
@@ -108,10 +113,15 @@ fn main() {
         "|{:-<30}|{:-<11}|{:-<9}|{:-<9}|{:-<11}|{:-<12}|{:-<14}|{:-<14}|{:-<11}|{:-<8}|{:-<8}|",
         "", "", "", "", "", "", "", "", "", "", ""
     );
-    let room = synthetic_room(1_000_000);
+    // `cargo bench -p splat-render --bench render -- c` runs only the cases whose label contains "(c)".
+    let only: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).map(|a| format!("({a})")).collect();
+    let wanted = |label: &str| only.is_empty() || only.iter().any(|o| label.contains(o.as_str()));
+    let room = if wanted("(a)") { synthetic_room(1_000_000) } else { GaussianCloud::default() };
     let k = Intrinsics::from_fov_y(1920, 1080, 60.0);
     let cam = Camera::look_at(DVec3::new(5.0, 2.0, 1.6), DVec3::new(5.0, 10.0, 1.2), DVec3::Z, k).expect("camera");
-    bench("(a) room 1M SH3 1920x1080", &room, &cam, 5);
+    if wanted("(a)") {
+        bench("(a) room 1M SH3 1920x1080", &room, &cam, 5);
+    }
     drop(room);
     let Some(path) = aha_testkit::shared_file("data/scenes/playcanvas_engine/biker.compressed.ply") else { return };
     let biker = read_scene(&path, &ReadOptions::default()).expect("biker").cloud;

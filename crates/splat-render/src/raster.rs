@@ -219,7 +219,7 @@ fn project_one(
     let b = j00 * (j11 * c01 + j12 * c02) + j02 * (j11 * c12 + j12 * c22);
     let c = j11 * (j11 * c11 + j12 * c12) + j12 * (j11 * c12 + j12 * c22) + EPS_2D;
     let det = a * c - b * b;
-    if !(det > 0.0) {
+    if det.is_nan() || det <= 0.0 {
         return None;
     }
     let inv = 1.0 / det;
@@ -240,10 +240,16 @@ fn project_one(
     if x0 >= x1 || y0 >= y1 {
         return None;
     }
-    let dir = [p[0] as f64 - cam.centre[0], p[1] as f64 - cam.centre[1], p[2] as f64 - cam.centre[2]];
-    let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
-    let dir = if n > 0.0 { dir.map(|v| v / n) } else { [0.0, 0.0, 1.0] };
-    let colour = gs_core::sh::eval_colour(sh, degree, dir);
+    let colour = if degree == 0 {
+        // The DC term does not depend on the view direction.
+        let c0 = gs_core::sh::C0 as f32;
+        [0, 1, 2].map(|ch| (c0 * sh[ch] + 0.5).max(0.0))
+    } else {
+        let dir = [p[0] as f64 - cam.centre[0], p[1] as f64 - cam.centre[1], p[2] as f64 - cam.centre[2]];
+        let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+        let dir = if n > 0.0 { dir.map(|v| v / n) } else { [0.0, 0.0, 1.0] };
+        gs_core::sh::eval_colour(sh, degree, dir)
+    };
     // Exact half-height of the σ ≤ bound ellipse: √(2·bound·Σ₂[1][1]).
     let half_height = (2.0 * bound * c).sqrt();
     Some((Splat { xy: mean, conic, opacity: o, bound, half_height, colour, depth: z }, [x0, y0, x1, y1]))
@@ -259,7 +265,7 @@ fn radix_sort_by_high(words: &mut Vec<u64>, scratch: &mut Vec<u64>) {
         for w in words.iter() {
             counts[((w >> shift) & 0xff) as usize] += 1;
         }
-        if counts.iter().any(|&c| c == words.len()) {
+        if counts.contains(&words.len()) {
             continue;
         }
         let mut sum = 0;
@@ -312,7 +318,7 @@ impl Renderer {
         for s in sources {
             s.check()?;
         }
-        if !(opts.near > 0.0 && opts.far > opts.near) || !opts.background.iter().all(|v| v.is_finite()) {
+        if !(opts.near > 0.0 && opts.far > opts.near && opts.background.iter().all(|v| v.is_finite())) {
             return Err(RenderError::InvalidCamera(format!("near {} / far {} / background {:?}", opts.near, opts.far, opts.background)));
         }
         let cam = CameraF32::new(camera);
@@ -328,30 +334,24 @@ impl Renderer {
             }
         };
         // 1. Project every Gaussian of every source (in parallel), keeping the visible ones in input order.
-        let mut projected: Vec<_> = Vec::with_capacity(sources.len());
+        self.unsorted.clear();
         for s in sources {
             let k3 = gs_core::sh::coeff_count(s.sh_degree) * 3;
-            let part: Vec<_> = (0..s.len())
-                .into_par_iter()
-                .with_min_len(4096)
-                .filter_map(|i| {
-                    project_one(
-                        &cam,
-                        opts,
-                        tiles,
-                        s.positions[i],
-                        s.rotations[i],
-                        s.log_scales[i],
-                        s.opacity_logits[i],
-                        &s.sh[i * k3..(i + 1) * k3],
-                        s.sh_degree,
-                    )
-                })
-                .collect();
-            projected.push(part);
+            let part = (0..s.len()).into_par_iter().with_min_len(4096).filter_map(|i| {
+                project_one(
+                    &cam,
+                    opts,
+                    tiles,
+                    s.positions[i],
+                    s.rotations[i],
+                    s.log_scales[i],
+                    s.opacity_logits[i],
+                    &s.sh[i * k3..(i + 1) * k3],
+                    s.sh_degree,
+                )
+            });
+            self.unsorted.par_extend(part);
         }
-        self.unsorted.clear();
-        self.unsorted.extend(projected.into_iter().flatten());
         let visible = self.unsorted.len();
         phase("projection");
 
@@ -405,6 +405,7 @@ impl Renderer {
         };
         let bg = opts.background;
         let p = &self.splats;
+        let kern = kernel();
         let offsets = &self.tile_offsets;
         let list = &self.tile_entries;
         let counters: Vec<(u64, u64)> = frame
@@ -418,7 +419,7 @@ impl Renderer {
                 for tx in 0..tiles.0 as usize {
                     let t = ty * tiles.0 as usize + tx;
                     let ids = &list[offsets[t] as usize..offsets[t + 1] as usize];
-                    let c = blend_tile(p, ids, tx * TILE, ty * TILE, width, height, bg, rgb, alpha, depth);
+                    let c = blend_tile(kern, p, ids, tx * TILE, ty * TILE, width, height, bg, rgb, alpha, depth);
                     tile_counts.0 += c.0;
                     tile_counts.1 += c.1;
                 }
@@ -437,83 +438,110 @@ impl Renderer {
     }
 }
 
+/// `a·b + c`, fused (one rounding) in the kernels compiled for CPUs with FMA, plain elsewhere.
+#[inline(always)]
+fn madd<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FUSED { a.mul_add(b, c) } else { a * b + c }
+}
+
 /// `e^x` for `x ≤ 0` (Cephes `expf`: range reduction by ln 2, degree-6 polynomial, exponent bits), branch-free so
 /// it vectorises; within about 1 ulp of libm over the range blending uses. Below -87 it returns 0-ish (α is then far
 /// under 1/255 and the pair is skipped anyway).
 #[inline(always)]
-fn exp_neg(x: f32) -> f32 {
+fn exp_neg<const FUSED: bool>(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const C1: f32 = 0.693_359_4;
     const C2: f32 = -2.121_944_4e-4;
     const ROUND: f32 = 12_582_912.0; // 1.5 · 2²³: adding and subtracting it rounds to an integer
     let x = x.max(-87.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
-    let r = x - n * C1 - n * C2;
+    // `t = 1.5·2²³ + n` holds the integer `n = round(x·log₂e)` in its low mantissa bits, so 2ⁿ is built with integer
+    // arithmetic only (a float-to-int `as` cast would saturate lane by lane and stop vectorisation).
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
+    let r = madd::<FUSED>(-n, C2, madd::<FUSED>(-n, C1, x));
     let mut p = 1.987_569_1e-4f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
-    let poly = p * r * r + r + 1.0;
-    poly * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    p = madd::<FUSED>(p, r, 1.398_199_9e-3);
+    p = madd::<FUSED>(p, r, 8.333_452e-3);
+    p = madd::<FUSED>(p, r, 4.166_579_6e-2);
+    p = madd::<FUSED>(p, r, 1.666_666_5e-1);
+    p = madd::<FUSED>(p, r, 0.5);
+    let poly = madd::<FUSED>(p * r, r, r) + 1.0;
+    poly * f32::from_bits(t.to_bits().wrapping_sub(0x4b40_0000).wrapping_add(127) << 23)
 }
 
-/// Per-pixel blending state of one tile, structure of arrays.
-struct TileState {
-    trans: [f32; TILE * TILE],
-    r: [f32; TILE * TILE],
-    g: [f32; TILE * TILE],
-    b: [f32; TILE * TILE],
-    depth: [f32; TILE * TILE],
+/// Gaussians whose per-group work is gathered before blending (bounds the work done past full coverage).
+const BATCH: usize = 128;
+
+/// One Gaussian's contribution to one pixel group: everything the inner loop needs, packed together.
+#[derive(Clone, Copy, Default)]
+struct GroupEntry {
+    /// `mean.x - centre.x` of the group's first pixel.
+    dx0: f32,
+    dy: f32,
+    conic: [f32; 3],
+    opacity: f32,
+    colour: [f32; 3],
+    depth: f32,
+}
+
+/// Blending state of one group of `N` pixels of a row, kept in registers while a list of Gaussians streams through.
+#[derive(Clone, Copy)]
+struct GroupState<const N: usize> {
+    trans: [f32; N],
+    r: [f32; N],
+    g: [f32; N],
+    b: [f32; N],
+    depth: [f32; N],
     /// 1.0 while the pixel still blends, 0.0 once it is done (or outside the image).
-    live: [f32; TILE * TILE],
+    live: [f32; N],
 }
 
-const LANES: usize = 8;
+impl<const N: usize> GroupState<N> {
+    const BLANK: Self = GroupState { trans: [1.0; N], r: [0.0; N], g: [0.0; N], b: [0.0; N], depth: [0.0; N], live: [0.0; N] };
+}
 
-/// Blend one Gaussian into `LANES` consecutive pixels of a row starting at `k`; `dx0` is `mean.x - centre.x` of the
-/// first pixel. Returns (blended, newly finished) pixel counts.
+/// Blend `entries` (front to back) into one pixel group. Returns (blended pairs, pixels that finished).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn blend_lanes(st: &mut TileState, k: usize, dx0: f32, dy: f32, conic: [f32; 3], o: f32, colour: [f32; 3], z: f32) -> (u32, u32) {
-    let [a, b, c] = conic;
-    let cdy2 = c * dy * dy;
-    let bdy = b * dy;
-    let mut blended = [0u32; LANES];
-    let mut finished = [0u32; LANES];
-    let trans = &mut st.trans[k..k + LANES];
-    let live = &mut st.live[k..k + LANES];
-    let cr = &mut st.r[k..k + LANES];
-    let cg = &mut st.g[k..k + LANES];
-    let cb = &mut st.b[k..k + LANES];
-    let cd = &mut st.depth[k..k + LANES];
-    for l in 0..LANES {
-        let dx = dx0 - l as f32;
-        let sigma = 0.5 * (a * dx * dx + cdy2) + bdy * dx;
-        let alpha = MAX_ALPHA.min(o * exp_neg(-sigma));
-        let t = trans[l];
-        let valid = sigma >= 0.0 && alpha >= ALPHA_THRESHOLD && live[l] > 0.0;
-        let next = t * (1.0 - alpha);
-        let stop = valid && next <= TRANSMITTANCE_THRESHOLD;
-        let blend = valid && !stop;
-        let w = if blend { alpha * t } else { 0.0 };
-        cr[l] += colour[0] * w;
-        cg[l] += colour[1] * w;
-        cb[l] += colour[2] * w;
-        cd[l] += z * w;
-        trans[l] = if blend { next } else { t };
-        live[l] = if stop { 0.0 } else { live[l] };
-        blended[l] = blend as u32;
-        finished[l] = stop as u32;
+fn blend_group<const N: usize, const FUSED: bool>(st: &mut GroupState<N>, entries: &[GroupEntry]) -> (u32, u32) {
+    let mut s = *st;
+    let mut blended = [0u32; N];
+    let mut finished = [0u32; N];
+    for e in entries {
+        let [a, b, c] = e.conic;
+        let cdy2 = c * e.dy * e.dy;
+        let bdy = b * e.dy;
+        for l in 0..N {
+            let dx = e.dx0 - l as f32;
+            let sigma = madd::<FUSED>(bdy, dx, 0.5 * madd::<FUSED>(a * dx, dx, cdy2));
+            let alpha = MAX_ALPHA.min(e.opacity * exp_neg::<FUSED>(-sigma));
+            let t = s.trans[l];
+            let valid = sigma >= 0.0 && alpha >= ALPHA_THRESHOLD && s.live[l] > 0.0;
+            let next = t * (1.0 - alpha);
+            let stop = valid && next <= TRANSMITTANCE_THRESHOLD;
+            let blend = valid && !stop;
+            let w = if blend { alpha * t } else { 0.0 };
+            s.r[l] = madd::<FUSED>(e.colour[0], w, s.r[l]);
+            s.g[l] = madd::<FUSED>(e.colour[1], w, s.g[l]);
+            s.b[l] = madd::<FUSED>(e.colour[2], w, s.b[l]);
+            s.depth[l] = madd::<FUSED>(e.depth, w, s.depth[l]);
+            s.trans[l] = if blend { next } else { t };
+            s.live[l] = if stop { 0.0 } else { s.live[l] };
+            blended[l] += blend as u32;
+            finished[l] += stop as u32;
+        }
     }
+    *st = s;
     (blended.iter().sum(), finished.iter().sum())
 }
 
 /// Blend one tile; the output slices are the tile's band of rows (`TILE` rows of the full width).
+///
+/// Gaussians are taken in batches (in depth order); each is split into the `N`-pixel groups its exact ellipse
+/// touches, then every group streams its list through registers. Per pixel the order of Gaussians is unchanged, so
+/// this is exactly the sequential front-to-back blend.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn blend_tile_impl(
+fn blend_tile_impl<const N: usize, const FUSED: bool>(
     p: &[Splat],
     ids: &[u32],
     x0: usize,
@@ -525,95 +553,163 @@ fn blend_tile_impl(
     alpha_out: &mut [f32],
     depth_out: &mut [f32],
 ) -> (u64, u64) {
+    let per_row = TILE / N;
     let tw = TILE.min(width - x0);
     let th = TILE.min(height - y0);
-    let mut st = TileState {
-        trans: [1.0; TILE * TILE],
-        r: [0.0; TILE * TILE],
-        g: [0.0; TILE * TILE],
-        b: [0.0; TILE * TILE],
-        depth: [0.0; TILE * TILE],
-        live: [0.0; TILE * TILE],
-    };
-    for r in 0..th {
-        st.live[r * TILE..r * TILE + tw].fill(1.0);
+    let mut groups = [GroupState::<N>::BLANK; TILE * 2];
+    let n_groups = TILE * per_row;
+    let mut group_live = [0u32; TILE * 2];
+    for (gi, st) in groups.iter_mut().enumerate().take(n_groups) {
+        let (row, lane0) = (gi / per_row, (gi % per_row) * N);
+        if row < th {
+            for l in 0..N {
+                if lane0 + l < tw {
+                    st.live[l] = 1.0;
+                    group_live[gi] += 1;
+                }
+            }
+        }
     }
-    let mut remaining = (tw * th) as u32;
+    let mut remaining: u32 = group_live.iter().sum();
+    let mut lists: [Vec<GroupEntry>; TILE * 2] = std::array::from_fn(|i| if i < n_groups { Vec::with_capacity(BATCH) } else { Vec::new() });
     let (mut evaluated, mut blended) = (0u64, 0u64);
     let (fx0, fy0) = (x0 as f32 + 0.5, y0 as f32 + 0.5);
-    for &g in ids {
-        let sp = &p[g as usize];
-        let [mx, my] = sp.xy;
-        let conic = sp.conic;
-        let [a, b, c] = conic;
-        let (o, bound, half_h) = (sp.opacity, sp.bound, sp.half_height);
-        let colour = sp.colour;
-        let z = sp.depth;
-        // Rows whose centre lies within the ellipse's height (plus a pixel of slack for rounding).
-        let r_lo = ((my - half_h - fy0).floor() - 1.0).clamp(0.0, th as f32) as usize;
-        let r_hi = ((my + half_h - fy0).ceil() + 2.0).clamp(0.0, th as f32) as usize;
-        for r in r_lo..r_hi {
-            let dy = my - (fy0 + r as f32);
-            // Solve ½a dx² + b dy dx + (½c dy² - bound) ≤ 0 for dx.
-            let disc = b * b * dy * dy - a * (c * dy * dy - 2.0 * bound);
-            if disc < -1e-3 * (2.0 * a * bound) {
+    for batch in ids.chunks(BATCH) {
+        for &g in batch {
+            let sp = &p[g as usize];
+            let [mx, my] = sp.xy;
+            let [a, b, c] = sp.conic;
+            let (bound, half_h) = (sp.bound, sp.half_height);
+            // Rows whose centre lies within the ellipse's height (plus a pixel of slack for rounding).
+            let r_lo = ((my - half_h - fy0).floor() - 1.0).clamp(0.0, th as f32) as usize;
+            let r_hi = ((my + half_h - fy0).ceil() + 2.0).clamp(0.0, th as f32) as usize;
+            for r in r_lo..r_hi {
+                let dy = my - (fy0 + r as f32);
+                // Solve ½a dx² + b dy dx + (½c dy² - bound) ≤ 0 for dx.
+                let disc = b * b * dy * dy - a * (c * dy * dy - 2.0 * bound);
+                if disc < -1e-3 * (2.0 * a * bound) {
+                    continue;
+                }
+                let root = disc.max(0.0).sqrt();
+                // dx = mx - px with px = fx0 + i: the span of i, widened by a pixel each side.
+                let i_lo = ((mx - (-b * dy + root) / a - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
+                let i_hi = ((mx - (-b * dy - root) / a - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
+                let mut lane0 = (i_lo / N) * N;
+                while lane0 < i_hi {
+                    let gi = r * per_row + lane0 / N;
+                    if group_live[gi] > 0 {
+                        lists[gi].push(GroupEntry {
+                            dx0: mx - (fx0 + lane0 as f32),
+                            dy,
+                            conic: sp.conic,
+                            opacity: sp.opacity,
+                            colour: sp.colour,
+                            depth: sp.depth,
+                        });
+                    }
+                    lane0 += N;
+                }
+            }
+        }
+        for gi in 0..n_groups {
+            if lists[gi].is_empty() {
                 continue;
             }
-            let root = disc.max(0.0).sqrt();
-            // dx = mx - px with px = fx0 + i: the span of i, widened by a pixel each side.
-            let i_lo = ((mx - (-b * dy + root) / a - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
-            let i_hi = ((mx - (-b * dy - root) / a - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
-            let mut lane0 = (i_lo / LANES) * LANES;
-            while lane0 < i_hi {
-                let (bl, fin) = blend_lanes(&mut st, r * TILE + lane0, mx - (fx0 + lane0 as f32), dy, conic, o, colour, z);
-                evaluated += LANES as u64;
-                blended += bl as u64;
-                remaining -= fin;
-                lane0 += LANES;
-            }
+            let (bl, fin) = blend_group::<N, FUSED>(&mut groups[gi], &lists[gi]);
+            evaluated += (lists[gi].len() * N) as u64;
+            blended += bl as u64;
+            group_live[gi] -= fin;
+            remaining -= fin;
+            lists[gi].clear();
         }
         if remaining == 0 {
             break;
         }
     }
-    for r in 0..th {
-        for i in 0..tw {
-            let k = r * TILE + i;
-            let px = r * width + x0 + i;
-            let t = st.trans[k];
-            rgb[px * 3] = st.r[k] + t * bg[0];
-            rgb[px * 3 + 1] = st.g[k] + t * bg[1];
-            rgb[px * 3 + 2] = st.b[k] + t * bg[2];
+    for (gi, st) in groups.iter().enumerate().take(n_groups) {
+        let (row, lane0) = (gi / per_row, (gi % per_row) * N);
+        if row >= th {
+            continue;
+        }
+        for l in 0..N.min(tw.saturating_sub(lane0)) {
+            let px = row * width + x0 + lane0 + l;
+            let t = st.trans[l];
+            rgb[px * 3] = st.r[l] + t * bg[0];
+            rgb[px * 3 + 1] = st.g[l] + t * bg[1];
+            rgb[px * 3 + 2] = st.b[l] + t * bg[2];
             let a = 1.0 - t;
             alpha_out[px] = a;
-            depth_out[px] = if a > 0.0 { st.depth[k] / a } else { 0.0 };
+            depth_out[px] = if a > 0.0 { st.depth[l] / a } else { 0.0 };
         }
     }
     (evaluated, blended)
 }
 
-/// The blending kernel compiled for AVX2 + FMA (wider vectors; FMA is not used for contraction, so results are
-/// bit-identical to the portable build).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn blend_tile_avx2(
-    p: &[Splat],
-    ids: &[u32],
-    x0: usize,
-    y0: usize,
-    width: usize,
-    height: usize,
-    bg: [f32; 3],
-    rgb: &mut [f32],
-    alpha_out: &mut [f32],
-    depth_out: &mut [f32],
-) -> (u64, u64) {
-    blend_tile_impl(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out)
+/// The instruction sets a blending kernel is compiled for, chosen once per process.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// 16-pixel groups (a whole tile row) in 512-bit registers, with FMA.
+    Avx512,
+    /// 8-pixel groups in 256-bit registers, with FMA.
+    Avx2,
+    /// 8-pixel groups, baseline instructions, no fused multiply-add.
+    Portable,
 }
+
+/// The fastest kernel this CPU runs (`AHA_RENDER_KERNEL=portable|avx2|avx512` overrides, for comparisons).
+pub fn kernel() -> Kernel {
+    static CHOICE: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+    *CHOICE.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        let (avx512, avx2) = (
+            std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma"),
+            std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
+        );
+        #[cfg(not(target_arch = "x86_64"))]
+        let (avx512, avx2) = (false, false);
+        let best = if avx512 {
+            Kernel::Avx512
+        } else if avx2 {
+            Kernel::Avx2
+        } else {
+            Kernel::Portable
+        };
+        match std::env::var("AHA_RENDER_KERNEL").as_deref() {
+            Ok("portable") => Kernel::Portable,
+            Ok("avx2") if avx2 => Kernel::Avx2,
+            Ok("avx512") if avx512 => Kernel::Avx512,
+            _ => best,
+        }
+    })
+}
+
+macro_rules! kernel_variant {
+    ($name:ident, $features:literal, $n:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        #[allow(clippy::too_many_arguments)]
+        fn $name(
+            p: &[Splat],
+            ids: &[u32],
+            x0: usize,
+            y0: usize,
+            width: usize,
+            height: usize,
+            bg: [f32; 3],
+            rgb: &mut [f32],
+            alpha_out: &mut [f32],
+            depth_out: &mut [f32],
+        ) -> (u64, u64) {
+            blend_tile_impl::<$n, true>(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out)
+        }
+    };
+}
+kernel_variant!(blend_tile_avx2, "avx2,fma", 8);
+kernel_variant!(blend_tile_avx512, "avx512f,avx2,fma", 16);
 
 #[allow(clippy::too_many_arguments)]
 fn blend_tile(
+    kernel: Kernel,
     p: &[Splat],
     ids: &[u32],
     x0: usize,
@@ -625,15 +721,34 @@ fn blend_tile(
     alpha_out: &mut [f32],
     depth_out: &mut [f32],
 ) -> (u64, u64) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports the features the function was compiled for (checked just above).
-        return unsafe { blend_tile_avx2(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out) };
+    match kernel {
+        // SAFETY: `kernel()` only picks these when the CPU supports the features they were compiled for.
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512 => unsafe { blend_tile_avx512(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out) },
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 => unsafe { blend_tile_avx2(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out) },
+        _ => blend_tile_impl::<8, false>(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out),
     }
-    blend_tile_impl(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out)
 }
 
 /// Render a single cloud (convenience for one-off renders).
 pub fn render_cloud(camera: &Camera, cloud: &GaussianCloud, opts: &RenderOptions) -> Result<Frame, RenderError> {
     Renderer::new().render(camera, &[GaussianView::from(cloud)], opts).map(|(f, _)| f)
+}
+
+/// Time the blending inner loop alone: `entries` Gaussians streamed through one 8-pixel group, `repeats` times,
+/// with the portable instructions. Returns nanoseconds per (Gaussian, group) pair. For the benchmark only.
+#[doc(hidden)]
+pub fn kernel_ns_per_entry(entries: usize, repeats: usize) -> f64 {
+    let list: Vec<GroupEntry> = (0..entries)
+        .map(|i| GroupEntry { dx0: (i % 7) as f32 - 3.0, dy: 0.5, conic: [0.2, 0.01, 0.2], opacity: 0.02, colour: [0.5; 3], depth: 1.0 })
+        .collect();
+    let t = std::time::Instant::now();
+    let mut sink = 0u32;
+    for _ in 0..repeats {
+        let mut st = GroupState::<8> { live: [1.0; 8], ..GroupState::BLANK };
+        sink += blend_group::<8, false>(&mut st, &list).0;
+    }
+    std::hint::black_box(sink);
+    t.elapsed().as_secs_f64() * 1e9 / (entries * repeats) as f64
 }
