@@ -11,9 +11,9 @@
 //!    `α = min(0.99, o e^{-σ})`, skip `α < 1/255`; `T' = T(1-α)`; stop without blending once `T' ≤ 1e-4`;
 //!    `C += α T c`. Output `C + T·background`, alpha `1 - T`, and expected depth `Σ α T z / Σ α T`.
 //!
-//! For speed each Gaussian only visits the pixels of a tile where `α ≥ 1/255` is possible: the rows within its exact
-//! `σ ≤ ln(255 o)` ellipse and, per row, the span solving that quadratic (widened by a pixel, then tested exactly), so
-//! the result is the same as testing every pixel of every tile.
+//! For speed each Gaussian only visits the pixel groups of a tile where `α ≥ 1/255` is possible: the rows within its
+//! exact `σ ≤ ln(255 o)` ellipse and, per row, the span solving that quadratic (widened by a pixel; every pixel of a
+//! visited group is still tested exactly), so the result is the same as testing every pixel of every tile.
 
 use crate::RenderError;
 use crate::camera::Camera;
@@ -120,8 +120,9 @@ struct Splat {
     opacity: f32,
     /// `ln(255 o)`: `α ≥ 1/255` exactly where `σ ≤ bound`.
     bound: f32,
-    /// Half-height of the `σ ≤ bound` ellipse, `√(2·bound·Σ₂[1][1])`.
+    /// Half-height and half-width of the `σ ≤ bound` ellipse, `√(2·bound·Σ₂[1][1])` and `√(2·bound·Σ₂[0][0])`.
     half_height: f32,
+    half_width: f32,
     colour: [f32; 3],
     depth: f32,
 }
@@ -252,7 +253,8 @@ fn project_one(
     };
     // Exact half-height of the σ ≤ bound ellipse: √(2·bound·Σ₂[1][1]).
     let half_height = (2.0 * bound * c).sqrt();
-    Some((Splat { xy: mean, conic, opacity: o, bound, half_height, colour, depth: z }, [x0, y0, x1, y1]))
+    let half_width = (2.0 * bound * a).sqrt();
+    Some((Splat { xy: mean, conic, opacity: o, bound, half_height, half_width, colour, depth: z }, [x0, y0, x1, y1]))
 }
 
 /// Stable LSD radix sort of `(key << 32 | value)` words by their high 32 bits.
@@ -406,6 +408,11 @@ impl Renderer {
         let bg = opts.background;
         let p = &self.splats;
         let kern = kernel();
+        let mean_half_width = p.iter().map(|sp| sp.half_width as f64).sum::<f64>() / p.len().max(1) as f64;
+        let wide = mean_half_width as f32 >= WIDE_SPLATS;
+        if profile {
+            eprintln!("render: mean splat half-width {mean_half_width:.1} px, {} kernel", if wide { "wide" } else { "narrow" });
+        }
         let offsets = &self.tile_offsets;
         let list = &self.tile_entries;
         let counters: Vec<(u64, u64)> = frame
@@ -416,10 +423,11 @@ impl Renderer {
             .enumerate()
             .map(|(ty, ((rgb, alpha), depth))| {
                 let mut tile_counts = (0u64, 0u64);
+                let mut scratch = vec![GroupEntry::default(); 2 * TILE * BATCH];
                 for tx in 0..tiles.0 as usize {
                     let t = ty * tiles.0 as usize + tx;
                     let ids = &list[offsets[t] as usize..offsets[t + 1] as usize];
-                    let c = blend_tile(kern, p, ids, tx * TILE, ty * TILE, width, height, bg, rgb, alpha, depth);
+                    let c = blend_tile(kern, wide, p, ids, tx * TILE, ty * TILE, width, height, bg, rgb, alpha, depth, &mut scratch);
                     tile_counts.0 += c.0;
                     tile_counts.1 += c.1;
                 }
@@ -552,6 +560,7 @@ fn blend_tile_impl<const N: usize, const FUSED: bool>(
     rgb: &mut [f32],
     alpha_out: &mut [f32],
     depth_out: &mut [f32],
+    scratch: &mut [GroupEntry],
 ) -> (u64, u64) {
     let per_row = TILE / N;
     let tw = TILE.min(width - x0);
@@ -571,7 +580,8 @@ fn blend_tile_impl<const N: usize, const FUSED: bool>(
         }
     }
     let mut remaining: u32 = group_live.iter().sum();
-    let mut lists: [Vec<GroupEntry>; TILE * 2] = std::array::from_fn(|i| if i < n_groups { Vec::with_capacity(BATCH) } else { Vec::new() });
+    // Each Gaussian of a batch adds at most one entry per group, so `BATCH` slots per group suffice.
+    let mut counts = [0usize; TILE * 2];
     let (mut evaluated, mut blended) = (0u64, 0u64);
     let (fx0, fy0) = (x0 as f32 + 0.5, y0 as f32 + 0.5);
     for batch in ids.chunks(BATCH) {
@@ -579,48 +589,57 @@ fn blend_tile_impl<const N: usize, const FUSED: bool>(
             let sp = &p[g as usize];
             let [mx, my] = sp.xy;
             let [a, b, c] = sp.conic;
-            let (bound, half_h) = (sp.bound, sp.half_height);
+            let bound = sp.bound;
             // Rows whose centre lies within the ellipse's height (plus a pixel of slack for rounding).
-            let r_lo = ((my - half_h - fy0).floor() - 1.0).clamp(0.0, th as f32) as usize;
-            let r_hi = ((my + half_h - fy0).ceil() + 2.0).clamp(0.0, th as f32) as usize;
+            let r_lo = ((my - sp.half_height - fy0).floor() - 1.0).clamp(0.0, th as f32) as usize;
+            let r_hi = ((my + sp.half_height - fy0).ceil() + 2.0).clamp(0.0, th as f32) as usize;
+            let x_lo = mx - sp.half_width - fx0;
+            let x_hi = mx + sp.half_width - fx0;
+            if x_hi < -2.0 || x_lo > tw as f32 + 1.0 {
+                continue;
+            }
             for r in r_lo..r_hi {
                 let dy = my - (fy0 + r as f32);
-                // Solve ½a dx² + b dy dx + (½c dy² - bound) ≤ 0 for dx.
+                // Solve ½a dx² + b dy dx + (½c dy² - bound) ≤ 0 for dx: the row's span (dx = mx - px, px = fx0 + i),
+                // widened by a pixel each side.
                 let disc = b * b * dy * dy - a * (c * dy * dy - 2.0 * bound);
                 if disc < -1e-3 * (2.0 * a * bound) {
                     continue;
                 }
                 let root = disc.max(0.0).sqrt();
-                // dx = mx - px with px = fx0 + i: the span of i, widened by a pixel each side.
-                let i_lo = ((mx - (-b * dy + root) / a - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
-                let i_hi = ((mx - (-b * dy - root) / a - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
-                let mut lane0 = (i_lo / N) * N;
-                while lane0 < i_hi {
-                    let gi = r * per_row + lane0 / N;
+                let inv_a = 1.0 / a;
+                let i_lo = ((mx - (root - b * dy) * inv_a - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
+                let i_hi = ((mx + (root + b * dy) * inv_a - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
+                if i_lo >= i_hi {
+                    continue;
+                }
+                for gc in i_lo / N..=(i_hi - 1) / N {
+                    let gi = r * per_row + gc;
                     if group_live[gi] > 0 {
-                        lists[gi].push(GroupEntry {
-                            dx0: mx - (fx0 + lane0 as f32),
+                        scratch[gi * BATCH + counts[gi]] = GroupEntry {
+                            dx0: mx - (fx0 + (gc * N) as f32),
                             dy,
                             conic: sp.conic,
                             opacity: sp.opacity,
                             colour: sp.colour,
                             depth: sp.depth,
-                        });
+                        };
+                        counts[gi] += 1;
                     }
-                    lane0 += N;
                 }
             }
         }
         for gi in 0..n_groups {
-            if lists[gi].is_empty() {
+            if counts[gi] == 0 {
                 continue;
             }
-            let (bl, fin) = blend_group::<N, FUSED>(&mut groups[gi], &lists[gi]);
-            evaluated += (lists[gi].len() * N) as u64;
+            let list = &scratch[gi * BATCH..gi * BATCH + counts[gi]];
+            let (bl, fin) = blend_group::<N, FUSED>(&mut groups[gi], list);
+            evaluated += (list.len() * N) as u64;
             blended += bl as u64;
             group_live[gi] -= fin;
             remaining -= fin;
-            lists[gi].clear();
+            counts[gi] = 0;
         }
         if remaining == 0 {
             break;
@@ -699,17 +718,24 @@ macro_rules! kernel_variant {
             rgb: &mut [f32],
             alpha_out: &mut [f32],
             depth_out: &mut [f32],
+            scratch: &mut [GroupEntry],
         ) -> (u64, u64) {
-            blend_tile_impl::<$n, true>(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out)
+            blend_tile_impl::<$n, true>(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch)
         }
     };
 }
 kernel_variant!(blend_tile_avx2, "avx2,fma", 8);
 kernel_variant!(blend_tile_avx512, "avx512f,avx2,fma", 16);
+kernel_variant!(blend_tile_avx512_narrow, "avx512f,avx512vl,avx2,fma", 8);
+
+/// Mean splat half-width (pixels) above which whole 16-pixel rows are blended at once on AVX-512; below it most
+/// spans are short and 8-pixel groups waste fewer lanes (measured on the render benchmark's scenes).
+const WIDE_SPLATS: f32 = 6.0;
 
 #[allow(clippy::too_many_arguments)]
 fn blend_tile(
     kernel: Kernel,
+    wide: bool,
     p: &[Splat],
     ids: &[u32],
     x0: usize,
@@ -720,14 +746,17 @@ fn blend_tile(
     rgb: &mut [f32],
     alpha_out: &mut [f32],
     depth_out: &mut [f32],
+    scratch: &mut [GroupEntry],
 ) -> (u64, u64) {
     match kernel {
         // SAFETY: `kernel()` only picks these when the CPU supports the features they were compiled for.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx512 => unsafe { blend_tile_avx512(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out) },
+        Kernel::Avx512 if wide => unsafe { blend_tile_avx512(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch) },
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2 => unsafe { blend_tile_avx2(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out) },
-        _ => blend_tile_impl::<8, false>(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out),
+        Kernel::Avx512 => unsafe { blend_tile_avx512_narrow(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch) },
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 => unsafe { blend_tile_avx2(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch) },
+        _ => blend_tile_impl::<8, false>(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch),
     }
 }
 
