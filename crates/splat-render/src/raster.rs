@@ -285,6 +285,68 @@ fn radix_sort_by_high(words: &mut Vec<u64>, scratch: &mut Vec<u64>) {
     }
 }
 
+/// A raw pointer that may be shared across rayon tasks which write provably disjoint elements.
+#[derive(Clone, Copy)]
+struct DisjointWrites(*mut u32);
+// SAFETY: only used by `bin_by_tile`, whose tasks write disjoint index ranges.
+unsafe impl Send for DisjointWrites {}
+unsafe impl Sync for DisjointWrites {}
+
+/// Per-tile lists (CSR: `offsets[t]..offsets[t+1]` of `entries`) of the splats whose rectangles cover each tile, in
+/// splat order. Counting and filling run in parallel over contiguous chunks of splats; chunk `c`'s entries of tile
+/// `t` go after those of chunks `< c`, so every list keeps the splats' (depth) order.
+fn bin_by_tile(rects: &[[u16; 4]], tiles: (u32, u32), offsets: &mut Vec<u32>, entries: &mut Vec<u32>) -> usize {
+    let n_tiles = tiles.0 as usize * tiles.1 as usize;
+    let chunk_len = rects.len().div_ceil(4 * rayon::current_num_threads()).max(4096);
+    let chunks: Vec<&[[u16; 4]]> = rects.chunks(chunk_len).collect();
+    let each_tile = |r: &[u16; 4], f: &mut dyn FnMut(usize)| {
+        for ty in r[1]..r[3] {
+            let row = ty as usize * tiles.0 as usize;
+            for tx in r[0]..r[2] {
+                f(row + tx as usize);
+            }
+        }
+    };
+    let mut counts: Vec<Vec<u32>> = chunks
+        .par_iter()
+        .map(|chunk| {
+            let mut c = vec![0u32; n_tiles];
+            for r in chunk.iter() {
+                each_tile(r, &mut |t| c[t] += 1);
+            }
+            c
+        })
+        .collect();
+    offsets.clear();
+    offsets.resize(n_tiles + 1, 0);
+    let mut total = 0u32;
+    for t in 0..n_tiles {
+        offsets[t] = total;
+        for c in counts.iter_mut() {
+            let n = c[t];
+            c[t] = total; // becomes this chunk's write cursor for tile t
+            total += n;
+        }
+    }
+    offsets[n_tiles] = total;
+    entries.clear();
+    entries.resize(total as usize, 0);
+    let out = DisjointWrites(entries.as_mut_ptr());
+    chunks.par_iter().zip(counts.par_iter_mut()).enumerate().for_each(|(ci, (chunk, cursor))| {
+        let out = out;
+        for (j, r) in chunk.iter().enumerate() {
+            let g = (ci * chunk_len + j) as u32;
+            each_tile(r, &mut |t| {
+                // SAFETY: cursor[t] walks this chunk's own range of tile t's list, which no other chunk writes, and
+                // stays below `total` (the length of `entries`).
+                unsafe { *out.0.add(cursor[t] as usize) = g };
+                cursor[t] += 1;
+            });
+        }
+    });
+    total as usize
+}
+
 /// Reusable buffers, so rendering a sequence allocates once.
 #[derive(Default)]
 pub struct Renderer {
@@ -326,7 +388,6 @@ impl Renderer {
         let cam = CameraF32::new(camera);
         let (width, height) = (cam.width as usize, cam.height as usize);
         let tiles = (width.div_ceil(TILE) as u32, height.div_ceil(TILE) as u32);
-        let n_tiles = tiles.0 as usize * tiles.1 as usize;
 
         let clock = std::time::Instant::now();
         let profile = std::env::var_os("AHA_RENDER_PROFILE").is_some();
@@ -368,33 +429,7 @@ impl Renderer {
             self.splats.push(sp);
             self.rects.push(rect);
         }
-        self.tile_offsets.clear();
-        self.tile_offsets.resize(n_tiles + 1, 0);
-        for r in &self.rects {
-            for ty in r[1]..r[3] {
-                let row = ty as usize * tiles.0 as usize;
-                for tx in r[0]..r[2] {
-                    self.tile_offsets[row + tx as usize + 1] += 1;
-                }
-            }
-        }
-        for t in 0..n_tiles {
-            self.tile_offsets[t + 1] += self.tile_offsets[t];
-        }
-        let entries = self.tile_offsets[n_tiles] as usize;
-        self.tile_entries.clear();
-        self.tile_entries.resize(entries, 0);
-        let mut cursor: Vec<u32> = self.tile_offsets[..n_tiles].to_vec();
-        for (g, r) in self.rects.iter().enumerate() {
-            for ty in r[1]..r[3] {
-                let row = ty as usize * tiles.0 as usize;
-                for tx in r[0]..r[2] {
-                    let c = &mut cursor[row + tx as usize];
-                    self.tile_entries[*c as usize] = g as u32;
-                    *c += 1;
-                }
-            }
-        }
+        let entries = bin_by_tile(&self.rects, tiles, &mut self.tile_offsets, &mut self.tile_entries);
 
         phase("sort and binning");
         // 3. Blend, one band of tile rows per task.
@@ -606,14 +641,20 @@ fn blend_tile_impl<const N: usize, const FUSED: bool>(
                 if disc < -1e-3 * (2.0 * a * bound) {
                     continue;
                 }
-                let root = disc.max(0.0).sqrt();
-                let inv_a = 1.0 / a;
-                let i_lo = ((mx - (root - b * dy) * inv_a - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
-                let i_hi = ((mx + (root + b * dy) * inv_a - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
-                if i_lo >= i_hi {
-                    continue;
-                }
-                for gc in i_lo / N..=(i_hi - 1) / N {
+                // With one group per row the span only decides whether the row is visited at all.
+                let (g_lo, g_hi) = if N == TILE {
+                    (0, 0)
+                } else {
+                    let root = disc.max(0.0).sqrt();
+                    let inv_a = 1.0 / a;
+                    let i_lo = ((mx - (root - b * dy) * inv_a - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
+                    let i_hi = ((mx + (root + b * dy) * inv_a - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
+                    if i_lo >= i_hi {
+                        continue;
+                    }
+                    (i_lo / N, (i_hi - 1) / N)
+                };
+                for gc in g_lo..=g_hi {
                     let gi = r * per_row + gc;
                     if group_live[gi] > 0 {
                         scratch[gi * BATCH + counts[gi]] = GroupEntry {
