@@ -292,6 +292,15 @@ struct DisjointWrites(*mut u32);
 unsafe impl Send for DisjointWrites {}
 unsafe impl Sync for DisjointWrites {}
 
+impl DisjointWrites {
+    /// # Safety
+    /// `i` must be in bounds of the buffer and written by one task only.
+    unsafe fn at(self, i: usize) -> *mut u32 {
+        // SAFETY: guaranteed by the caller.
+        unsafe { self.0.add(i) }
+    }
+}
+
 /// Per-tile lists (CSR: `offsets[t]..offsets[t+1]` of `entries`) of the splats whose rectangles cover each tile, in
 /// splat order. Counting and filling run in parallel over contiguous chunks of splats; chunk `c`'s entries of tile
 /// `t` go after those of chunks `< c`, so every list keeps the splats' (depth) order.
@@ -333,13 +342,12 @@ fn bin_by_tile(rects: &[[u16; 4]], tiles: (u32, u32), offsets: &mut Vec<u32>, en
     entries.resize(total as usize, 0);
     let out = DisjointWrites(entries.as_mut_ptr());
     chunks.par_iter().zip(counts.par_iter_mut()).enumerate().for_each(|(ci, (chunk, cursor))| {
-        let out = out;
         for (j, r) in chunk.iter().enumerate() {
             let g = (ci * chunk_len + j) as u32;
             each_tile(r, &mut |t| {
                 // SAFETY: cursor[t] walks this chunk's own range of tile t's list, which no other chunk writes, and
                 // stays below `total` (the length of `entries`).
-                unsafe { *out.0.add(cursor[t] as usize) = g };
+                unsafe { *out.at(cursor[t] as usize) = g };
                 cursor[t] += 1;
             });
         }
