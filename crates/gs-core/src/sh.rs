@@ -54,29 +54,49 @@ pub fn colour_to_dc(colour: f32) -> f32 {
     ((colour as f64 - 0.5) / C0) as f32
 }
 
+/// Floating-point types the SH basis is evaluated in (f64 for transforms, f32 in the renderer's hot loop).
+pub trait ShScalar:
+    Copy + std::ops::Add<Output = Self> + std::ops::Sub<Output = Self> + std::ops::Mul<Output = Self> + std::ops::Neg<Output = Self>
+{
+    fn of(v: f64) -> Self;
+}
+
+impl ShScalar for f32 {
+    fn of(v: f64) -> Self {
+        v as f32
+    }
+}
+
+impl ShScalar for f64 {
+    fn of(v: f64) -> Self {
+        v
+    }
+}
+
 /// The 16 basis values at the unit direction `d` (only the first `coeff_count(degree)` are meaningful to a caller
 /// using a lower degree; all are filled).
-pub fn basis(d: [f64; 3]) -> [f64; 16] {
+pub fn basis<F: ShScalar>(d: [F; 3]) -> [F; 16] {
     let [x, y, z] = d;
+    let c = F::of;
     let (xx, yy, zz) = (x * x, y * y, z * z);
     let (xy, yz, xz) = (x * y, y * z, x * z);
     [
-        C0,
-        -C1 * y,
-        C1 * z,
-        -C1 * x,
-        C2[0] * xy,
-        C2[1] * yz,
-        C2[2] * (2.0 * zz - xx - yy),
-        C2[3] * xz,
-        C2[4] * (xx - yy),
-        C3[0] * y * (3.0 * xx - yy),
-        C3[1] * xy * z,
-        C3[2] * y * (4.0 * zz - xx - yy),
-        C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy),
-        C3[4] * x * (4.0 * zz - xx - yy),
-        C3[5] * z * (xx - yy),
-        C3[6] * x * (xx - 3.0 * yy),
+        c(C0),
+        -(c(C1) * y),
+        c(C1) * z,
+        -(c(C1) * x),
+        c(C2[0]) * xy,
+        c(C2[1]) * yz,
+        c(C2[2]) * (c(2.0) * zz - xx - yy),
+        c(C2[3]) * xz,
+        c(C2[4]) * (xx - yy),
+        c(C3[0]) * y * (c(3.0) * xx - yy),
+        c(C3[1]) * xy * z,
+        c(C3[2]) * y * (c(4.0) * zz - xx - yy),
+        c(C3[3]) * z * (c(2.0) * zz - c(3.0) * xx - c(3.0) * yy),
+        c(C3[4]) * x * (c(4.0) * zz - xx - yy),
+        c(C3[5]) * z * (xx - yy),
+        c(C3[6]) * x * (xx - c(3.0) * yy),
     ]
 }
 
@@ -92,6 +112,19 @@ pub fn eval_colour(coeffs: &[f32], degree: u8, d: [f64; 3]) -> [f32; 3] {
         }
     }
     c.map(|v| (v + 0.5).max(0.0) as f32)
+}
+
+/// [`eval_colour`] in single precision (what gsplat computes), for hot loops.
+pub fn eval_colour_f32(coeffs: &[f32], degree: u8, d: [f32; 3]) -> [f32; 3] {
+    let k = coeff_count(degree).min(coeffs.len() / 3);
+    let b = basis(d);
+    let mut c = [0.0f32; 3];
+    for (i, bi) in b.iter().enumerate().take(k) {
+        for ch in 0..3 {
+            c[ch] += bi * coeffs[i * 3 + ch];
+        }
+    }
+    c.map(|v| (v + 0.5).max(0.0))
 }
 
 /// Fixed, well-spread directions used for collocation (normalised when used).

@@ -127,6 +127,9 @@ fn main() {
     let biker = read_scene(&path, &ReadOptions::default()).expect("biker").cloud;
     // The biker golden's first camera, at the benchmark resolutions.
     for (label, w, h) in [("(b) biker 1280x720", 1280, 720), ("(c) biker 640x360", 640, 360)] {
+        if !wanted(label) {
+            continue;
+        }
         let k = Intrinsics::from_fov_y(w, h, 60.0);
         let cam =
             Camera::look_at(DVec3::new(0.0, -1.9, -4.7), DVec3::new(-0.06, -1.6, 0.05), DVec3::new(0.0, -1.0, 0.0), k).expect("camera");

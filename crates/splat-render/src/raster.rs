@@ -246,10 +246,10 @@ fn project_one(
         let c0 = gs_core::sh::C0 as f32;
         [0, 1, 2].map(|ch| (c0 * sh[ch] + 0.5).max(0.0))
     } else {
-        let dir = [p[0] as f64 - cam.centre[0], p[1] as f64 - cam.centre[1], p[2] as f64 - cam.centre[2]];
+        let dir = [0, 1, 2].map(|i| (p[i] as f64 - cam.centre[i]) as f32);
         let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
         let dir = if n > 0.0 { dir.map(|v| v / n) } else { [0.0, 0.0, 1.0] };
-        gs_core::sh::eval_colour(sh, degree, dir)
+        gs_core::sh::eval_colour_f32(sh, degree, dir)
     };
     // Exact half-height of the σ ≤ bound ellipse: √(2·bound·Σ₂[1][1]).
     let half_height = (2.0 * bound * c).sqrt();
@@ -520,6 +520,9 @@ fn exp_neg<const FUSED: bool>(x: f32) -> f32 {
     poly * f32::from_bits(t.to_bits().wrapping_sub(0x4b40_0000).wrapping_add(127) << 23)
 }
 
+/// How far (pixels) row and span bounds are widened against rounding; pixels inside are still tested exactly.
+const SLACK: f32 = 0.05;
+
 /// Gaussians whose per-group work is gathered before blending (bounds the work done past full coverage).
 const BATCH: usize = 128;
 
@@ -633,9 +636,9 @@ fn blend_tile_impl<const N: usize, const FUSED: bool>(
             let [mx, my] = sp.xy;
             let [a, b, c] = sp.conic;
             let bound = sp.bound;
-            // Rows whose centre lies within the ellipse's height (plus a pixel of slack for rounding).
-            let r_lo = ((my - sp.half_height - fy0).floor() - 1.0).clamp(0.0, th as f32) as usize;
-            let r_hi = ((my + sp.half_height - fy0).ceil() + 2.0).clamp(0.0, th as f32) as usize;
+            // Rows whose centre lies within the ellipse's height (plus `SLACK` pixels for rounding).
+            let r_lo = (my - sp.half_height - SLACK - fy0).ceil().clamp(0.0, th as f32) as usize;
+            let r_hi = ((my + sp.half_height + SLACK - fy0).floor() + 1.0).clamp(0.0, th as f32) as usize;
             let x_lo = mx - sp.half_width - fx0;
             let x_hi = mx + sp.half_width - fx0;
             if x_hi < -2.0 || x_lo > tw as f32 + 1.0 {
@@ -644,7 +647,7 @@ fn blend_tile_impl<const N: usize, const FUSED: bool>(
             for r in r_lo..r_hi {
                 let dy = my - (fy0 + r as f32);
                 // Solve ½a dx² + b dy dx + (½c dy² - bound) ≤ 0 for dx: the row's span (dx = mx - px, px = fx0 + i),
-                // widened by a pixel each side.
+                // widened by `SLACK` each side.
                 let disc = b * b * dy * dy - a * (c * dy * dy - 2.0 * bound);
                 if disc < -1e-3 * (2.0 * a * bound) {
                     continue;
@@ -655,8 +658,8 @@ fn blend_tile_impl<const N: usize, const FUSED: bool>(
                 } else {
                     let root = disc.max(0.0).sqrt();
                     let inv_a = 1.0 / a;
-                    let i_lo = ((mx - (root - b * dy) * inv_a - fx0).floor() - 1.0).clamp(0.0, tw as f32) as usize;
-                    let i_hi = ((mx + (root + b * dy) * inv_a - fx0).ceil() + 2.0).clamp(0.0, tw as f32) as usize;
+                    let i_lo = (mx - (root - b * dy) * inv_a - SLACK - fx0).ceil().clamp(0.0, tw as f32) as usize;
+                    let i_hi = ((mx + (root + b * dy) * inv_a + SLACK - fx0).floor() + 1.0).clamp(0.0, tw as f32) as usize;
                     if i_lo >= i_hi {
                         continue;
                     }
