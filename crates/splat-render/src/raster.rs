@@ -833,3 +833,107 @@ pub fn kernel_ns_per_entry(entries: usize, repeats: usize) -> f64 {
     std::hint::black_box(sink);
     t.elapsed().as_secs_f64() * 1e9 / (entries * repeats) as f64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DVec3;
+
+    /// Every pixel against every visible Gaussian in depth order, scalar, with libm's `exp`: the definition the tiled,
+    /// pruned, vectorised path must reproduce.
+    fn reference(cam: &Camera, cloud: &GaussianCloud, opts: &RenderOptions) -> Frame {
+        let c = CameraF32::new(cam);
+        let tiles = ((c.width as usize).div_ceil(TILE) as u32, (c.height as usize).div_ceil(TILE) as u32);
+        let k3 = cloud.sh_coeffs() * 3;
+        let mut splats: Vec<Splat> = (0..cloud.len())
+            .filter_map(|i| {
+                let sh = &cloud.sh[i * k3..(i + 1) * k3];
+                project_one(
+                    &c,
+                    opts,
+                    tiles,
+                    cloud.positions[i],
+                    cloud.rotations[i],
+                    cloud.log_scales[i],
+                    cloud.opacity_logits[i],
+                    sh,
+                    cloud.sh_degree,
+                )
+            })
+            .map(|(s, _)| s)
+            .collect();
+        splats.sort_by(|a, b| a.depth.total_cmp(&b.depth));
+        let (w, h) = (c.width as usize, c.height as usize);
+        let mut f = Frame { width: c.width, height: c.height, rgb: vec![0.0; w * h * 3], alpha: vec![0.0; w * h], depth: vec![0.0; w * h] };
+        for y in 0..h {
+            for x in 0..w {
+                let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
+                let (mut t, mut col, mut d) = (1.0f32, [0.0f32; 3], 0.0f32);
+                for s in &splats {
+                    let (dx, dy) = (s.xy[0] - px, s.xy[1] - py);
+                    let [a, b, cc] = s.conic;
+                    let sigma = 0.5 * (a * dx * dx + cc * dy * dy) + b * dx * dy;
+                    if sigma < 0.0 {
+                        continue;
+                    }
+                    let alpha = MAX_ALPHA.min(s.opacity * (-sigma).exp());
+                    if alpha < ALPHA_THRESHOLD {
+                        continue;
+                    }
+                    let next = t * (1.0 - alpha);
+                    if next <= TRANSMITTANCE_THRESHOLD {
+                        break;
+                    }
+                    for ch in 0..3 {
+                        col[ch] += s.colour[ch] * alpha * t;
+                    }
+                    d += s.depth * alpha * t;
+                    t = next;
+                }
+                let i = y * w + x;
+                for ch in 0..3 {
+                    f.rgb[i * 3 + ch] = col[ch] + t * opts.background[ch];
+                }
+                f.alpha[i] = 1.0 - t;
+                f.depth[i] = if t < 1.0 { d / (1.0 - t) } else { 0.0 };
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn tiled_pruned_vectorised_blending_equals_the_per_pixel_definition() {
+        let mut seed = 0x1234_5678_9abc_def0u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut cloud = GaussianCloud::with_capacity(3000, 1);
+        for _ in 0..3000 {
+            let p = [rnd() * 4.0 - 2.0, rnd() * 3.0 - 1.5, rnd() * 4.0 + 1.0];
+            let q = [rnd() - 0.5, rnd() - 0.5, rnd() - 0.5, rnd() - 0.5];
+            // From sub-pixel dots to splats spanning several tiles, elongated in any direction.
+            let base = -5.0 + rnd() * 4.0;
+            let s = [base + rnd() * 2.0, base + rnd() * 2.0, base];
+            let sh: Vec<f32> = (0..12).map(|_| rnd() - 0.5).collect();
+            cloud.push(p, q, s, rnd() * 8.0 - 5.0, &sh);
+        }
+        cloud.normalise_rotations();
+        let k = crate::Intrinsics::from_fov_y(77, 45, 60.0);
+        let cam = Camera::look_at(DVec3::new(0.1, -0.2, -1.0), DVec3::new(0.0, 0.0, 3.0), DVec3::new(0.0, -1.0, 0.0), k).unwrap();
+        let opts = RenderOptions { background: [0.3, 0.5, 0.7], ..Default::default() };
+        let want = reference(&cam, &cloud, &opts);
+        let got = render_cloud(&cam, &cloud, &opts).unwrap();
+        let err = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        let (e_rgb, e_a) = (err(&got.rgb, &want.rgb), err(&got.alpha, &want.alpha));
+        assert!(e_rgb < 2e-5 && e_a < 2e-5, "rgb {e_rgb}, alpha {e_a}");
+        let covered: Vec<usize> = (0..want.alpha.len()).filter(|&i| want.alpha[i] > 0.5).collect();
+        assert!(covered.len() > 1000, "the scene covers most of the image");
+        let e_d = covered.iter().map(|&i| (got.depth[i] - want.depth[i]).abs()).fold(0.0f32, f32::max);
+        assert!(e_d < 1e-3, "depth {e_d}");
+        // Rendering is deterministic.
+        assert_eq!(render_cloud(&cam, &cloud, &opts).unwrap(), got);
+    }
+}
