@@ -884,15 +884,15 @@ mod tests {
                     if next <= TRANSMITTANCE_THRESHOLD {
                         break;
                     }
-                    for ch in 0..3 {
-                        col[ch] += s.colour[ch] * alpha * t;
+                    for (c, sc) in col.iter_mut().zip(s.colour) {
+                        *c += sc * alpha * t;
                     }
                     d += s.depth * alpha * t;
                     t = next;
                 }
                 let i = y * w + x;
-                for ch in 0..3 {
-                    f.rgb[i * 3 + ch] = col[ch] + t * opts.background[ch];
+                for (ch, c) in col.iter().enumerate() {
+                    f.rgb[i * 3 + ch] = c + t * opts.background[ch];
                 }
                 f.alpha[i] = 1.0 - t;
                 f.depth[i] = if t < 1.0 { d / (1.0 - t) } else { 0.0 };
