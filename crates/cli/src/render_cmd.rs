@@ -239,6 +239,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 
     let opts = RenderOptions { background: args.background.as_vec3().to_array(), ..Default::default() };
     let mut renderer = Renderer::new();
+    let mut frame = splat_render::Frame { width: 0, height: 0, rgb: Vec::new(), alpha: Vec::new(), depth: Vec::new() };
     let tty = std::io::stderr().is_terminal();
     let start = Instant::now();
     for (i, t) in (first..last).enumerate() {
@@ -249,7 +250,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             views.push(GaussianView::from(s));
         }
         views.extend(frames.iter().map(GaussianView::from));
-        let (frame, _) = renderer.render(&cameras[t], &views, &opts)?;
+        renderer.render_into(&cameras[t], &views, &opts, &mut frame)?;
         write_png(&frame, &frames_dir.join(format!("{t:06}.png")), args.png_alpha)?;
         if args.exr {
             write_exr(&frame, &frames_dir.join(format!("{t:06}.exr")))?;

@@ -73,9 +73,10 @@ fn bench(name: &str, cloud: &GaussianCloud, cam: &Camera, runs: usize) {
     let src = [GaussianView::from(cloud)];
     let mut times = Vec::new();
     let mut stats = RenderStats::default();
+    let (mut frame, _) = r.render(cam, &src, &opts).expect("render");
     for _ in 0..runs {
         let t = Instant::now();
-        let (_, s) = r.render(cam, &src, &opts).expect("render");
+        let s = r.render_into(cam, &src, &opts, &mut frame).expect("render");
         times.push(t.elapsed().as_secs_f64());
         stats = s;
     }

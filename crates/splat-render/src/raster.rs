@@ -358,7 +358,8 @@ fn bin_by_tile(rects: &[[u16; 4]], tiles: (u32, u32), offsets: &mut Vec<u32>, en
 /// Reusable buffers, so rendering a sequence allocates once.
 #[derive(Default)]
 pub struct Renderer {
-    unsorted: Vec<(Splat, [u16; 4])>,
+    /// One slot per input Gaussian; culled ones keep an empty rectangle.
+    projected: Vec<(Splat, [u16; 4])>,
     splats: Vec<Splat>,
     rects: Vec<[u16; 4]>,
     order: Vec<u64>,
@@ -379,6 +380,20 @@ impl Renderer {
         sources: &[GaussianView<'_>],
         opts: &RenderOptions,
     ) -> Result<(Frame, RenderStats), RenderError> {
+        let mut frame = Frame { width: 0, height: 0, rgb: Vec::new(), alpha: Vec::new(), depth: Vec::new() };
+        let stats = self.render_into(camera, sources, opts, &mut frame)?;
+        Ok((frame, stats))
+    }
+
+    /// [`Renderer::render`] into an existing frame, whose buffers are reused (no allocation when the size is
+    /// unchanged, which matters for long sequences).
+    pub fn render_into(
+        &mut self,
+        camera: &Camera,
+        sources: &[GaussianView<'_>],
+        opts: &RenderOptions,
+        frame: &mut Frame,
+    ) -> Result<RenderStats, RenderError> {
         camera.intrinsics.validate()?;
         let total: usize = sources.iter().map(GaussianView::len).sum();
         if total == 0 {
@@ -404,36 +419,37 @@ impl Renderer {
                 eprintln!("render: {name} done at {:.1} ms", clock.elapsed().as_secs_f64() * 1e3);
             }
         };
-        // 1. Project every Gaussian of every source (in parallel), keeping the visible ones in input order.
-        self.unsorted.clear();
+        // 1. Project every Gaussian of every source in parallel, into one slot each (culled: empty rectangle).
+        self.projected.resize(total, (Splat::default(), [0; 4]));
+        let mut start = 0;
         for s in sources {
             let k3 = gs_core::sh::coeff_count(s.sh_degree) * 3;
-            let part = (0..s.len()).into_par_iter().with_min_len(4096).filter_map(|i| {
-                project_one(
-                    &cam,
-                    opts,
-                    tiles,
-                    s.positions[i],
-                    s.rotations[i],
-                    s.log_scales[i],
-                    s.opacity_logits[i],
-                    &s.sh[i * k3..(i + 1) * k3],
-                    s.sh_degree,
-                )
+            self.projected[start..start + s.len()].par_iter_mut().with_min_len(4096).enumerate().for_each(|(i, slot)| {
+                let sh = &s.sh[i * k3..(i + 1) * k3];
+                *slot =
+                    project_one(&cam, opts, tiles, s.positions[i], s.rotations[i], s.log_scales[i], s.opacity_logits[i], sh, s.sh_degree)
+                        .unwrap_or((Splat::default(), [0; 4]));
             });
-            self.unsorted.par_extend(part);
+            start += s.len();
         }
-        let visible = self.unsorted.len();
         phase("projection");
 
-        // 2. Depth order (positive floats sort as their bits; the sort is stable), then per-tile lists in that order.
+        // 2. Depth order of the visible ones (positive floats sort as their bits; the sort is stable, so ties keep
+        //    input order), then per-tile lists in that order.
         self.order.clear();
-        self.order.extend(self.unsorted.iter().enumerate().map(|(i, (sp, _))| ((sp.depth.to_bits() as u64) << 32) | i as u64));
+        self.order.extend(
+            self.projected
+                .iter()
+                .enumerate()
+                .filter(|(_, (_, r))| r[0] < r[2])
+                .map(|(i, (sp, _))| ((sp.depth.to_bits() as u64) << 32) | i as u64),
+        );
+        let visible = self.order.len();
         radix_sort_by_high(&mut self.order, &mut self.scratch);
         self.splats.clear();
         self.rects.clear();
         for w in &self.order {
-            let (sp, rect) = self.unsorted[(*w & 0xffff_ffff) as usize];
+            let (sp, rect) = self.projected[(*w & 0xffff_ffff) as usize];
             self.splats.push(sp);
             self.rects.push(rect);
         }
@@ -441,13 +457,12 @@ impl Renderer {
 
         phase("sort and binning");
         // 3. Blend, one band of tile rows per task.
-        let mut frame = Frame {
-            width: cam.width,
-            height: cam.height,
-            rgb: vec![0.0; width * height * 3],
-            alpha: vec![0.0; width * height],
-            depth: vec![0.0; width * height],
-        };
+        frame.width = cam.width;
+        frame.height = cam.height;
+        // Every pixel is written by the blend, so stale values need no clearing.
+        frame.rgb.resize(width * height * 3, 0.0);
+        frame.alpha.resize(width * height, 0.0);
+        frame.depth.resize(width * height, 0.0);
         let bg = opts.background;
         let p = &self.splats;
         let kern = kernel();
@@ -465,16 +480,21 @@ impl Renderer {
             .zip(frame.depth.par_chunks_mut(TILE * width))
             .enumerate()
             .map(|(ty, ((rgb, alpha), depth))| {
-                let mut tile_counts = (0u64, 0u64);
-                let mut scratch = vec![GroupEntry::default(); 2 * TILE * BATCH];
-                for tx in 0..tiles.0 as usize {
-                    let t = ty * tiles.0 as usize + tx;
-                    let ids = &list[offsets[t] as usize..offsets[t + 1] as usize];
-                    let c = blend_tile(kern, wide, p, ids, tx * TILE, ty * TILE, width, height, bg, rgb, alpha, depth, &mut scratch);
-                    tile_counts.0 += c.0;
-                    tile_counts.1 += c.1;
+                thread_local! {
+                    static SCRATCH: std::cell::RefCell<Vec<GroupEntry>> = const { std::cell::RefCell::new(Vec::new()) };
                 }
-                tile_counts
+                SCRATCH.with_borrow_mut(|scratch| {
+                    scratch.resize(2 * TILE * BATCH, GroupEntry::default());
+                    let mut tile_counts = (0u64, 0u64);
+                    for tx in 0..tiles.0 as usize {
+                        let t = ty * tiles.0 as usize + tx;
+                        let ids = &list[offsets[t] as usize..offsets[t + 1] as usize];
+                        let c = blend_tile(kern, wide, p, ids, tx * TILE, ty * TILE, width, height, bg, rgb, alpha, depth, scratch);
+                        tile_counts.0 += c.0;
+                        tile_counts.1 += c.1;
+                    }
+                    tile_counts
+                })
             })
             .collect();
         phase("blending");
@@ -485,7 +505,7 @@ impl Renderer {
             evaluated: counters.iter().map(|c| c.0).sum(),
             blended: counters.iter().map(|c| c.1).sum(),
         };
-        Ok((frame, stats))
+        Ok(stats)
     }
 }
 
