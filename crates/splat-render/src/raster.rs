@@ -169,6 +169,7 @@ fn quat_to_mat(q: [f32; 4]) -> [[f32; 3]; 3] {
 }
 
 /// Project one Gaussian; `None` when culled.
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn project_one(
     cam: &CameraF32,
@@ -255,6 +256,61 @@ fn project_one(
     let half_height = (2.0 * bound * c).sqrt();
     let half_width = (2.0 * bound * a).sqrt();
     Some((Splat { xy: mean, conic, opacity: o, bound, half_height, half_width, colour, depth: z }, [x0, y0, x1, y1]))
+}
+
+/// Project `slots.len()` Gaussians of `s` from `first` on (culled ones get an empty rectangle).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn project_chunk_impl(
+    cam: &CameraF32,
+    opts: &RenderOptions,
+    tiles: (u32, u32),
+    s: &GaussianView<'_>,
+    first: usize,
+    slots: &mut [(Splat, [u16; 4])],
+    k3: usize,
+) {
+    for (j, slot) in slots.iter_mut().enumerate() {
+        let i = first + j;
+        let sh = &s.sh[i * k3..(i + 1) * k3];
+        *slot = project_one(cam, opts, tiles, s.positions[i], s.rotations[i], s.log_scales[i], s.opacity_logits[i], sh, s.sh_degree)
+            .unwrap_or((Splat::default(), [0; 4]));
+    }
+}
+
+/// The projection compiled for AVX2 + FMA (inline rounding instructions; no contraction, so identical results).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn project_chunk_avx2(
+    cam: &CameraF32,
+    opts: &RenderOptions,
+    tiles: (u32, u32),
+    s: &GaussianView<'_>,
+    first: usize,
+    slots: &mut [(Splat, [u16; 4])],
+    k3: usize,
+) {
+    project_chunk_impl(cam, opts, tiles, s, first, slots, k3)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn project_chunk(
+    kern: Kernel,
+    cam: &CameraF32,
+    opts: &RenderOptions,
+    tiles: (u32, u32),
+    s: &GaussianView<'_>,
+    first: usize,
+    slots: &mut [(Splat, [u16; 4])],
+    k3: usize,
+) {
+    match kern {
+        // SAFETY: `kernel()` picks these only on CPUs with AVX2 and FMA.
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 | Kernel::Avx512 => unsafe { project_chunk_avx2(cam, opts, tiles, s, first, slots, k3) },
+        _ => project_chunk_impl(cam, opts, tiles, s, first, slots, k3),
+    }
 }
 
 /// Stable LSD radix sort of `(key << 32 | value)` words by their high 32 bits.
@@ -424,11 +480,9 @@ impl Renderer {
         let mut start = 0;
         for s in sources {
             let k3 = gs_core::sh::coeff_count(s.sh_degree) * 3;
-            self.projected[start..start + s.len()].par_iter_mut().with_min_len(4096).enumerate().for_each(|(i, slot)| {
-                let sh = &s.sh[i * k3..(i + 1) * k3];
-                *slot =
-                    project_one(&cam, opts, tiles, s.positions[i], s.rotations[i], s.log_scales[i], s.opacity_logits[i], sh, s.sh_degree)
-                        .unwrap_or((Splat::default(), [0; 4]));
+            let kern = kernel();
+            self.projected[start..start + s.len()].par_chunks_mut(4096).enumerate().for_each(|(c, slots)| {
+                project_chunk(kern, &cam, opts, tiles, s, c * 4096, slots, k3);
             });
             start += s.len();
         }
