@@ -267,14 +267,16 @@ fn project_chunk_impl(
     tiles: (u32, u32),
     s: &GaussianView<'_>,
     first: usize,
-    slots: &mut [(Splat, [u16; 4])],
+    slots: &mut [Splat],
+    rects: &mut [[u16; 4]],
     k3: usize,
 ) {
-    for (j, slot) in slots.iter_mut().enumerate() {
+    for (j, (slot, rect)) in slots.iter_mut().zip(rects.iter_mut()).enumerate() {
         let i = first + j;
         let sh = &s.sh[i * k3..(i + 1) * k3];
-        *slot = project_one(cam, opts, tiles, s.positions[i], s.rotations[i], s.log_scales[i], s.opacity_logits[i], sh, s.sh_degree)
-            .unwrap_or((Splat::default(), [0; 4]));
+        (*slot, *rect) =
+            project_one(cam, opts, tiles, s.positions[i], s.rotations[i], s.log_scales[i], s.opacity_logits[i], sh, s.sh_degree)
+                .unwrap_or((Splat::default(), [0; 4]));
     }
 }
 
@@ -288,10 +290,11 @@ fn project_chunk_avx2(
     tiles: (u32, u32),
     s: &GaussianView<'_>,
     first: usize,
-    slots: &mut [(Splat, [u16; 4])],
+    slots: &mut [Splat],
+    rects: &mut [[u16; 4]],
     k3: usize,
 ) {
-    project_chunk_impl(cam, opts, tiles, s, first, slots, k3)
+    project_chunk_impl(cam, opts, tiles, s, first, slots, rects, k3)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -302,14 +305,15 @@ fn project_chunk(
     tiles: (u32, u32),
     s: &GaussianView<'_>,
     first: usize,
-    slots: &mut [(Splat, [u16; 4])],
+    slots: &mut [Splat],
+    rects: &mut [[u16; 4]],
     k3: usize,
 ) {
     match kern {
         // SAFETY: `kernel()` picks these only on CPUs with AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2 | Kernel::Avx512 => unsafe { project_chunk_avx2(cam, opts, tiles, s, first, slots, k3) },
-        _ => project_chunk_impl(cam, opts, tiles, s, first, slots, k3),
+        Kernel::Avx2 | Kernel::Avx512 => unsafe { project_chunk_avx2(cam, opts, tiles, s, first, slots, rects, k3) },
+        _ => project_chunk_impl(cam, opts, tiles, s, first, slots, rects, k3),
     }
 }
 
@@ -415,7 +419,8 @@ fn bin_by_tile(rects: &[[u16; 4]], tiles: (u32, u32), offsets: &mut Vec<u32>, en
 #[derive(Default)]
 pub struct Renderer {
     /// One slot per input Gaussian; culled ones keep an empty rectangle.
-    projected: Vec<(Splat, [u16; 4])>,
+    projected: Vec<Splat>,
+    projected_rects: Vec<[u16; 4]>,
     splats: Vec<Splat>,
     rects: Vec<[u16; 4]>,
     order: Vec<u64>,
@@ -476,15 +481,19 @@ impl Renderer {
             }
         };
         // 1. Project every Gaussian of every source in parallel, into one slot each (culled: empty rectangle).
-        self.projected.resize(total, (Splat::default(), [0; 4]));
+        self.projected.resize(total, Splat::default());
+        self.projected_rects.resize(total, [0; 4]);
         let mut start = 0;
         for s in sources {
             let k3 = gs_core::sh::coeff_count(s.sh_degree) * 3;
             let kern = kernel();
-            self.projected[start..start + s.len()].par_chunks_mut(4096).enumerate().for_each(|(c, slots)| {
-                project_chunk(kern, &cam, opts, tiles, s, c * 4096, slots, k3);
-            });
-            start += s.len();
+            let end = start + s.len();
+            self.projected[start..end]
+                .par_chunks_mut(4096)
+                .zip(self.projected_rects[start..end].par_chunks_mut(4096))
+                .enumerate()
+                .for_each(|(c, (slots, rects))| project_chunk(kern, &cam, opts, tiles, s, c * 4096, slots, rects, k3));
+            start = end;
         }
         phase("projection");
 
@@ -492,21 +501,18 @@ impl Renderer {
         //    input order), then per-tile lists in that order.
         self.order.clear();
         self.order.extend(
-            self.projected
+            self.projected_rects
                 .iter()
+                .zip(&self.projected)
                 .enumerate()
-                .filter(|(_, (_, r))| r[0] < r[2])
-                .map(|(i, (sp, _))| ((sp.depth.to_bits() as u64) << 32) | i as u64),
+                .filter(|(_, (r, _))| r[0] < r[2])
+                .map(|(i, (_, sp))| ((sp.depth.to_bits() as u64) << 32) | i as u64),
         );
         let visible = self.order.len();
         radix_sort_by_high(&mut self.order, &mut self.scratch);
-        self.splats.clear();
-        self.rects.clear();
-        for w in &self.order {
-            let (sp, rect) = self.projected[(*w & 0xffff_ffff) as usize];
-            self.splats.push(sp);
-            self.rects.push(rect);
-        }
+        let (projected, projected_rects) = (&self.projected, &self.projected_rects);
+        self.order.par_iter().map(|w| projected[(*w & 0xffff_ffff) as usize]).collect_into_vec(&mut self.splats);
+        self.order.par_iter().map(|w| projected_rects[(*w & 0xffff_ffff) as usize]).collect_into_vec(&mut self.rects);
         let entries = bin_by_tile(&self.rects, tiles, &mut self.tile_offsets, &mut self.tile_entries);
 
         phase("sort and binning");
