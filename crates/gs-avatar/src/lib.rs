@@ -1,5 +1,12 @@
-//! `gs-avatar`: body models (SMPL / SMPL-H / SMPL-X `.npz` and the shipped CC0 MakeHuman body), Gaussian avatars
-//! bound to a skeleton, and linear blend skinning of means and covariances (Σ' = AΣAᵀ with A = Σ w_j R_j), with
-//! an optional linear pose-dependent correction.
+//! `gs-avatar`: body models (SMPL / SMPL-H / SMPL-X `.npz`, exactly as `smplx` poses them) and linear blend skinning
+//! of Gaussians: `x' = Σ_j w_j (R_j x + t_j)`, covariance `Σ' = A Σ Aᵀ` with `A = Σ_j w_j R_j` (exact for the blended
+//! affine map), re-factored into a rotation and scales by a symmetric eigendecomposition (Animatable Gaussians,
+//! 3DGS-Avatar, GART all pose means and frames this way; see `shared/reference/avatars_and_navigation.md`).
 //!
-//! Status: not implemented yet (issue 4). This crate exposes nothing yet.
+//! Status: body models and Gaussian LBS are implemented; the shipped CC0 default body, avatar files, importers and
+//! the pose-dependent correction are not yet (issue 4 is open).
+
+pub mod body;
+pub mod lbs;
+
+pub use body::{BodyKind, BodyModel, BodyPose, PosedBody, axis_angle_to_matrix};
