@@ -80,6 +80,64 @@ Frames are written as DIR/frames/NNNNNN.png (frame numbers are positions on the 
 rendered on different machines merge), optionally .exr with depth, and the cameras as DIR/cameras.json. --video \
 encodes the frames with ffmpeg.")]
     Render(Box<render_cmd::RenderArgs>),
+    /// Body models: build the default body from MakeHuman files, or summarise a body file
+    #[command(subcommand)]
+    Body(BodyCommand),
+}
+
+#[derive(Subcommand)]
+enum BodyCommand {
+    /// Convert a MakeHuman base mesh with its CMU-MotionBuilder rig into an SMPL-topology body (.npz)
+    #[command(long_about = "Convert the MakeHuman base mesh (base.obj, Y-up decimetres) with its CMU-MotionBuilder rig \
+(rig.cmu_mb.json) and skin weights (weights.cmu_mb.json) into a body with SMPL's 24 joints, in metres, z up, feet on \
+z = 0, written as an .npz (v_template, f, weights, kintree_table, J, joint_names). This is how the default body in \
+data/body/ is made; the joint mapping is documented in gs-avatar's makehuman module.")]
+    ImportMakehuman {
+        #[arg(long, value_name = "FILE")]
+        obj: PathBuf,
+        #[arg(long, value_name = "FILE")]
+        rig: PathBuf,
+        #[arg(long, value_name = "FILE")]
+        weights: PathBuf,
+        /// Output .npz
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+    },
+    /// Summarise a body model file (SMPL/SMPL-H/SMPL-X .npz or an aha body .npz)
+    Inspect {
+        /// The body file
+        file: PathBuf,
+    },
+}
+
+fn body(cmd: BodyCommand) -> Result<()> {
+    match cmd {
+        BodyCommand::ImportMakehuman { obj, rig, weights, out } => {
+            let b = gs_avatar::makehuman::body_from_makehuman(&obj, &rig, &weights)?;
+            gs_core::write_atomically(&out, |w| b.write_npz(w)).with_context(|| format!("cannot write {}", out.display()))?;
+            eprintln!("aha: wrote {} ({} vertices, {} faces, {} joints)", out.display(), b.vertex_count(), b.faces.len(), b.joint_count());
+            Ok(())
+        }
+        BodyCommand::Inspect { file } => {
+            let b = gs_avatar::BodyModel::load_npz(&file)?;
+            let (lo, hi) = b
+                .v_template
+                .iter()
+                .fold((glam::DVec3::splat(f64::INFINITY), glam::DVec3::splat(f64::NEG_INFINITY)), |(l, h), p| (l.min(*p), h.max(*p)));
+            println!("file:          {}", file.display());
+            println!("kind:          {:?}", b.kind);
+            println!("vertices:      {}   faces: {}", b.vertex_count(), b.faces.len());
+            println!("bounds:        {lo:.4} .. {hi:.4}");
+            println!("shape dirs:    {}", b.shapedirs.as_ref().map_or(0, |s| s.1));
+            println!("pose dirs:     {}", if b.posedirs.is_some() { "yes" } else { "no" });
+            println!("joints:        {}", b.joint_count());
+            for (i, n) in b.joint_names.iter().enumerate() {
+                let p = b.rest_joints[i];
+                println!("  {i:>2} {n:<20} parent {:>3}  rest ({:.4}, {:.4}, {:.4})", b.parents[i], p.x, p.y, p.z);
+            }
+            Ok(())
+        }
+    }
 }
 
 fn is_artifact(path: &Path) -> Result<bool> {
@@ -185,6 +243,7 @@ fn main() -> ExitCode {
         Command::Inspect { file, json, drop_invalid } => inspect(&file, json, drop_invalid),
         Command::Convert { input, output, drop_invalid, frame, sh_degree } => convert(&input, &output, drop_invalid, frame, sh_degree),
         Command::Render(args) => render_cmd::run(&args),
+        Command::Body(cmd) => body(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

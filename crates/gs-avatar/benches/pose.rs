@@ -37,7 +37,11 @@ fn main() {
         .collect();
     let frames = 300;
     let poses: Vec<Vec<(DMat3, DVec3)>> = (0..frames)
-        .map(|_| (0..joints).map(|_| (axis_angle_to_matrix(DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5)), DVec3::new(rnd(), rnd(), rnd()))).collect())
+        .map(|_| {
+            (0..joints)
+                .map(|_| (axis_angle_to_matrix(DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5)), DVec3::new(rnd(), rnd(), rnd())))
+                .collect()
+        })
         .collect();
     let (mut m, mut r, mut s) = (vec![[0.0f32; 3]; n], vec![[0.0f32; 4]; n], vec![[0.0f32; 3]; n]);
     let start = Instant::now();
@@ -45,6 +49,11 @@ fn main() {
         pose_gaussians(&means, &rotations, &log_scales, &skin, p, &mut m, &mut r, &mut s);
     }
     let per = start.elapsed().as_secs_f64() / frames as f64;
-    println!("pose {n} Gaussians x {frames} frames ({} rayon threads): {:.2} ms per frame, {:.1} M Gaussians/s", rayon::current_num_threads(), per * 1e3, n as f64 / per / 1e6);
+    println!(
+        "pose {n} Gaussians x {frames} frames ({} rayon threads): {:.2} ms per frame, {:.1} M Gaussians/s",
+        rayon::current_num_threads(),
+        per * 1e3,
+        n as f64 / per / 1e6
+    );
     std::hint::black_box((&m, &r, &s));
 }

@@ -147,26 +147,34 @@ impl BodyModel {
     }
 
     /// Load an official SMPL, SMPL-H or SMPL-X `.npz` (keys `v_template`, `shapedirs`, `posedirs`,
-    /// `J_regressor`, `weights`, `kintree_table`, `f`; extra keys are ignored).
-    pub fn load_smpl_npz(path: &Path) -> Result<BodyModel, BodyError> {
-        let mut z = Npz::open(path)?;
+    /// `J_regressor`, `weights`, `kintree_table`, `f`; extra keys are ignored), or a body written by
+    /// [`BodyModel::write_npz`] (no blend shapes or regressor, fixed rest joints `J`, optional `joint_names`).
+    pub fn load_npz(path: &Path) -> Result<BodyModel, BodyError> {
+        Self::from_npz(Npz::open(path)?)
+    }
+
+    /// The same as [`BodyModel::load_npz`] for an archive in memory.
+    pub fn from_npz_bytes(name: &Path, bytes: Vec<u8>) -> Result<BodyModel, BodyError> {
+        Self::from_npz(Npz::from_bytes(name, bytes)?)
+    }
+
+    fn from_npz(mut z: Npz) -> Result<BodyModel, BodyError> {
+        let path = z.path().to_path_buf();
+        let path = path.as_path();
         let (_, vt) = z.f64_array("v_template", &[None, Some(3)])?;
         let v = vt.len() / 3;
         let (wshape, weights) = z.f64_array("weights", &[Some(v), None])?;
         let j = wshape[1];
-        let kind = match j {
-            24 => BodyKind::Smpl,
-            52 => BodyKind::SmplH,
-            55 => BodyKind::SmplX,
-            _ => BodyKind::Custom,
-        };
+        if j == 0 {
+            return Err(invalid(path, "weights has no joints"));
+        }
         let kt = z.array("kintree_table")?;
         if kt.shape != [2, j] {
             return Err(invalid(path, format!("kintree_table has shape {:?}, expected [2, {j}]", kt.shape)));
         }
         let kt = kt
             .to_i64()
-            .or_else(|| z.array("kintree_table").ok()?.to_f64().map(|f| f.iter().map(|&x| x as i64).collect()))
+            .or_else(|| kt.to_f64().map(|f| f.iter().map(|&x| x as i64).collect()))
             .ok_or_else(|| invalid(path, "kintree_table is not numeric"))?;
         let parents: Vec<i32> = (0..j)
             .map(|i| {
@@ -179,9 +187,6 @@ impl BodyModel {
                 return Err(invalid(path, format!("joint {i} has parent {p}: parents must precede their children")));
             }
         }
-        let (_, jr) = z.f64_array("J_regressor", &[Some(j), Some(v)])?;
-        let (sshape, sd) = z.f64_array("shapedirs", &[Some(v), Some(3), None])?;
-        let (_, pd) = z.f64_array("posedirs", &[Some(v), Some(3), Some(9 * (j - 1))])?;
         let f = z.array("f")?;
         let fi = f.to_i64().ok_or_else(|| invalid(path, "f is not an integer array"))?;
         if f.shape.len() != 2 || f.shape[1] != 3 || fi.iter().any(|&x| x < 0 || x as usize >= v) {
@@ -189,25 +194,98 @@ impl BodyModel {
         }
         for (vi, row) in weights.chunks_exact(j).enumerate() {
             let s: f64 = row.iter().sum();
-            if (s - 1.0).abs() > 1e-3 {
-                return Err(invalid(path, format!("skin weights of vertex {vi} sum to {s}")));
+            if (s - 1.0).abs() > 1e-3 || row.iter().any(|&w| w < -1e-6) {
+                return Err(invalid(path, format!("skin weights of vertex {vi} sum to {s} (or are negative)")));
             }
         }
+        let j_regressor = if z.has("J_regressor") { Some(z.f64_array("J_regressor", &[Some(j), Some(v)])?.1) } else { None };
+        let shapedirs = if z.has("shapedirs") {
+            let (sshape, sd) = z.f64_array("shapedirs", &[Some(v), Some(3), None])?;
+            Some((sd, sshape[2]))
+        } else {
+            None
+        };
+        let posedirs = if z.has("posedirs") { Some(z.f64_array("posedirs", &[Some(v), Some(3), Some(9 * (j - 1))])?.1) } else { None };
+        let kind = match (j, j_regressor.is_some()) {
+            (24, true) => BodyKind::Smpl,
+            (52, true) => BodyKind::SmplH,
+            (55, true) => BodyKind::SmplX,
+            _ => BodyKind::Custom,
+        };
+        let mut kind = kind;
+        let joint_names = if z.has("joint_names") {
+            match z.array("joint_names")?.data {
+                gs_core::npz::NpyData::Str(names) if names.len() == j => names,
+                _ => return Err(invalid(path, format!("joint_names must hold {j} strings"))),
+            }
+        } else if kind == BodyKind::Custom && j == 24 {
+            joint_names(BodyKind::Smpl, j)
+        } else {
+            joint_names(kind, j)
+        };
+        if kind == BodyKind::Custom && joint_names.iter().map(String::as_str).eq(SMPL_JOINTS) {
+            // SMPL topology without SMPL's blend shapes (e.g. the shipped default body).
+            kind = BodyKind::Smpl;
+        }
         let v_template: Vec<DVec3> = vt.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect();
+        let rest_joints = match &j_regressor {
+            Some(_) => Vec::new(),
+            None => {
+                let (_, jt) = z
+                    .f64_array("J", &[Some(j), Some(3)])
+                    .map_err(|_| invalid(path, "a body without J_regressor needs rest joints `J` [J, 3]"))?;
+                jt.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()
+            }
+        };
         let mut model = BodyModel {
             kind,
-            joint_names: joint_names(kind, j),
+            joint_names,
             parents,
             v_template,
             faces: fi.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect(),
             weights,
-            shapedirs: Some((sd, sshape[2])),
-            posedirs: Some(pd),
-            j_regressor: Some(jr),
-            rest_joints: Vec::new(),
+            shapedirs,
+            posedirs,
+            j_regressor,
+            rest_joints,
         };
-        model.rest_joints = model.regress_joints(&model.v_template);
+        if model.j_regressor.is_some() {
+            model.rest_joints = model.regress_joints(&model.v_template);
+        }
         Ok(model)
+    }
+
+    /// Write the body (template, faces, weights, parents as `kintree_table`, rest joints `J`, joint names) as a
+    /// compressed `.npz` that [`BodyModel::load_npz`] and numpy read. Blend shapes are written when present.
+    pub fn write_npz(&self, out: impl std::io::Write + std::io::Seek) -> std::io::Result<()> {
+        use gs_core::npz::{NpyArray, NpyData, write_npz};
+        let j = self.joint_count();
+        let v = self.vertex_count();
+        let f32s = |x: &[f64]| NpyData::F32(x.iter().map(|&a| a as f32).collect());
+        let flat = |p: &[DVec3]| p.iter().flat_map(|q| q.to_array()).collect::<Vec<f64>>();
+        let mut kt: Vec<i64> = self.parents.iter().map(|&p| p as i64).collect();
+        kt.extend(0..j as i64);
+        let mut arrays = vec![
+            ("v_template", NpyArray { shape: vec![v, 3], data: f32s(&flat(&self.v_template)) }),
+            (
+                "f",
+                NpyArray { shape: vec![self.faces.len(), 3], data: NpyData::I64(self.faces.iter().flatten().map(|&i| i as i64).collect()) },
+            ),
+            ("weights", NpyArray { shape: vec![v, j], data: f32s(&self.weights) }),
+            ("kintree_table", NpyArray { shape: vec![2, j], data: NpyData::I64(kt) }),
+            ("J", NpyArray { shape: vec![j, 3], data: f32s(&flat(&self.rest_joints)) }),
+            ("joint_names", NpyArray { shape: vec![j], data: NpyData::Str(self.joint_names.clone()) }),
+        ];
+        if let Some((sd, b)) = &self.shapedirs {
+            arrays.push(("shapedirs", NpyArray { shape: vec![v, 3, *b], data: f32s(sd) }));
+        }
+        if let Some(pd) = &self.posedirs {
+            arrays.push(("posedirs", NpyArray { shape: vec![v, 3, 9 * (j - 1)], data: f32s(pd) }));
+        }
+        if let Some(jr) = &self.j_regressor {
+            arrays.push(("J_regressor", NpyArray { shape: vec![j, v], data: f32s(jr) }));
+        }
+        write_npz(out, &arrays, true)
     }
 
     fn regress_joints(&self, verts: &[DVec3]) -> Vec<DVec3> {
@@ -312,6 +390,14 @@ impl BodyModel {
             .collect();
         let joints = skinning.iter().zip(&rest).map(|((r, t), jr)| *r * *jr + *t).collect();
         Ok(PosedBody { joints, vertices, skinning })
+    }
+
+    /// The default body shipped with aha: the CC0 MakeHuman base mesh in SMPL topology (see [`crate::makehuman`]),
+    /// 13,380 vertices, 24 joints, metres, z up, feet on z = 0, facing -y.
+    pub fn default_body() -> BodyModel {
+        static BYTES: &[u8] = include_bytes!("../../../data/body/default_body.npz");
+        // The file is part of the program and tested; failing to read it is a build defect, not a user error.
+        BodyModel::from_npz_bytes(Path::new("<embedded default body>"), BYTES.to_vec()).expect("the embedded default body is valid")
     }
 
     /// Rest pose rotations (identity for every joint).

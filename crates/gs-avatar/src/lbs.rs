@@ -69,15 +69,15 @@ fn jacobi(mut d: [[f64; 3]; 3]) -> ([f64; 3], DMat3) {
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             // d ← Gᵀ d G with the rotation G in the (p, q) plane.
-            for k in 0..3 {
-                let (dkp, dkq) = (d[k][p], d[k][q]);
-                d[k][p] = c * dkp - s * dkq;
-                d[k][q] = s * dkp + c * dkq;
+            for row in &mut d {
+                let (dkp, dkq) = (row[p], row[q]);
+                row[p] = c * dkp - s * dkq;
+                row[q] = s * dkp + c * dkq;
             }
+            let (rp, rq) = (d[p], d[q]);
             for k in 0..3 {
-                let (dpk, dqk) = (d[p][k], d[q][k]);
-                d[p][k] = c * dpk - s * dqk;
-                d[q][k] = s * dpk + c * dqk;
+                d[p][k] = c * rp[k] - s * rq[k];
+                d[q][k] = s * rp[k] + c * rq[k];
             }
             for row in &mut j {
                 let (jp, jq) = (row[p], row[q]);

@@ -8,5 +8,6 @@
 
 pub mod body;
 pub mod lbs;
+pub mod makehuman;
 
 pub use body::{BodyKind, BodyModel, BodyPose, PosedBody, axis_angle_to_matrix};

@@ -16,7 +16,7 @@ struct Fixture {
 
 fn fixture() -> Option<Fixture> {
     let path = aha_testkit::shared_file("golden/smpl/synthetic_smpl_model.npz")?;
-    let model = BodyModel::load_smpl_npz(&path).unwrap();
+    let model = BodyModel::load_npz(&path).unwrap();
     let j = model.joint_count();
     let means: Vec<[f32; 3]> = model.v_template.iter().map(|v| v.as_vec3().to_array()).collect();
     let n = means.len();
@@ -31,7 +31,9 @@ fn fixture() -> Option<Fixture> {
     Some(Fixture { model, means, rotations, log_scales, skin })
 }
 
-fn pose(f: &Fixture, transforms: &[(DMat3, DVec3)]) -> (Vec<[f32; 3]>, Vec<[f32; 4]>, Vec<[f32; 3]>) {
+type Posed = (Vec<[f32; 3]>, Vec<[f32; 4]>, Vec<[f32; 3]>);
+
+fn pose(f: &Fixture, transforms: &[(DMat3, DVec3)]) -> Posed {
     let n = f.means.len();
     let (mut m, mut r, mut s) = (vec![[0.0; 3]; n], vec![[0.0; 4]; n], vec![[0.0; 3]; n]);
     pose_gaussians(&f.means, &f.rotations, &f.log_scales, &f.skin, transforms, &mut m, &mut r, &mut s);

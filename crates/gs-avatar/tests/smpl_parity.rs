@@ -7,7 +7,7 @@ use gs_avatar::{BodyKind, BodyModel, BodyPose, axis_angle_to_matrix};
 fn synthetic_smpl_bodies_match_smplx() {
     let model_path = aha_testkit::shared_or_skip!("golden/smpl/synthetic_smpl_model.npz");
     let golden_path = aha_testkit::shared_or_skip!("golden/smpl/synthetic_smpl_golden.npz");
-    let model = BodyModel::load_smpl_npz(&model_path).unwrap();
+    let model = BodyModel::load_npz(&model_path).unwrap();
     assert_eq!((model.kind, model.joint_count(), model.vertex_count()), (BodyKind::Smpl, 24, 6890));
     assert_eq!(model.parents, [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21]);
     let g = aha_testkit::read_npz(&golden_path);

@@ -201,14 +201,20 @@ fn fortran_to_c(data: NpyData, shape: &[usize]) -> NpyData {
 /// An opened `.npz`: array names, read on demand.
 pub struct Npz {
     path: PathBuf,
-    zip: zip::ZipArchive<std::fs::File>,
+    zip: zip::ZipArchive<std::io::Cursor<Vec<u8>>>,
 }
 
 impl Npz {
     pub fn open(path: &Path) -> Result<Npz, NpzError> {
-        let file = std::fs::File::open(path).map_err(|e| NpzError::Io { path: path.into(), source: e })?;
-        let zip = zip::ZipArchive::new(file).map_err(|e| NpzError::NotNpz { path: path.into(), why: e.to_string() })?;
-        Ok(Npz { path: path.into(), zip })
+        let bytes = std::fs::read(path).map_err(|e| NpzError::Io { path: path.into(), source: e })?;
+        Npz::from_bytes(path, bytes)
+    }
+
+    /// An archive held in memory (e.g. embedded in the program); `name` is used in messages.
+    pub fn from_bytes(name: &Path, bytes: Vec<u8>) -> Result<Npz, NpzError> {
+        let zip =
+            zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| NpzError::NotNpz { path: name.into(), why: e.to_string() })?;
+        Ok(Npz { path: name.into(), zip })
     }
 
     /// Array names (without the `.npy` suffix).
