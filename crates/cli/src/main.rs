@@ -55,7 +55,7 @@ The output format follows OUT's extension: .ply writes an INRIA binary little-en
 a warning). The output is written to a temporary file and renamed into place, so a failed conversion leaves no \
 partial file.")]
     Convert {
-        /// Input scene file, or a Gaussian track (posed_gaussians.bin / refined_gaussians.bin) with --frame
+        /// Input scene file, an avatar.bin (its canonical Gaussians), or a Gaussian track with --frame
         input: PathBuf,
         /// Output file (.ply or .splat)
         output: PathBuf,
@@ -80,6 +80,40 @@ Frames are written as DIR/frames/NNNNNN.png (frame numbers are positions on the 
 rendered on different machines merge), optionally .exr with depth, and the cameras as DIR/cameras.json. --video \
 encodes the frames with ffmpeg.")]
     Render(Box<render_cmd::RenderArgs>),
+    /// Build a Gaussian avatar (canonical Gaussians bound to a body's skeleton) as avatar.bin
+    #[command(long_about = "Write an avatar.bin: canonical Gaussians bound to a body's skeleton (up to 4 joints per \
+Gaussian, renormalised weights).\n\n\
+--default builds the shipped default avatar: --count flat Gaussian discs sampled over the default CC0 body's surface \
+(SMPL joint topology, metres, z up, feet on z = 0), coloured by body region (skin, hair, shirt, trousers, shoes).\n\n\
+--gaussians binds your own canonical-pose 3DGS scene file (any format aha reads, already in the body's rest frame) \
+to --body (an SMPL/SMPL-H/SMPL-X .npz or an aha body .npz; `default` for the shipped body) by --binding: `face` \
+interpolates the weights at the nearest point of the nearest triangle, `vertex` copies the nearest vertex's.")]
+    Avatar {
+        /// Output avatar.bin
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Build the shipped default avatar
+        #[arg(long, conflicts_with = "gaussians")]
+        default: bool,
+        /// Number of Gaussians of the default avatar
+        #[arg(long, default_value_t = 45_000)]
+        count: usize,
+        /// Seed of the default avatar's surface sampling
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Canonical Gaussians to bind (a 3DGS scene file in the body's rest pose and frame)
+        #[arg(long, value_name = "FILE", requires = "body")]
+        gaussians: Option<PathBuf>,
+        /// Body to bind to: a body .npz, or `default`
+        #[arg(long, value_name = "FILE|default")]
+        body: Option<String>,
+        /// How weights are transferred: `face` (barycentric on the nearest triangle) or `vertex` (nearest vertex)
+        #[arg(long, default_value = "face", value_parser = ["face", "vertex"])]
+        binding: String,
+        /// Skip Gaussians with non-finite values instead of failing
+        #[arg(long)]
+        drop_invalid: bool,
+    },
     /// Body models: build the default body from MakeHuman files, or summarise a body file
     #[command(subcommand)]
     Body(BodyCommand),
@@ -108,6 +142,51 @@ data/body/ is made; the joint mapping is documented in gs-avatar's makehuman mod
         /// The body file
         file: PathBuf,
     },
+}
+
+#[allow(clippy::too_many_arguments)]
+fn avatar(
+    out: &Path,
+    default: bool,
+    count: usize,
+    seed: u64,
+    gaussians: Option<&Path>,
+    body: Option<&str>,
+    binding: &str,
+    drop_invalid: bool,
+) -> Result<()> {
+    let load_body = |b: &str| -> Result<gs_avatar::BodyModel> {
+        Ok(if b == "default" { gs_avatar::BodyModel::default_body() } else { gs_avatar::BodyModel::load_npz(Path::new(b))? })
+    };
+    let mut inputs: Vec<&Path> = Vec::new();
+    let avatar = if default {
+        if count == 0 || count > 10_000_000 {
+            bail!("--count {count} must be between 1 and 10,000,000");
+        }
+        gs_avatar::avatar::default_avatar(&gs_avatar::BodyModel::default_body(), count, seed)?
+    } else if let Some(g) = gaussians {
+        let b = body.context("--gaussians needs --body")?;
+        let body_model = load_body(b)?;
+        let scene = read_scene(g, &ReadOptions { drop_invalid })?;
+        if scene.dropped > 0 {
+            eprintln!("aha: dropped {} Gaussians with invalid values from {}", scene.dropped, g.display());
+        }
+        if scene.cloud.is_empty() {
+            bail!("{} holds no Gaussians", g.display());
+        }
+        inputs.push(g);
+        if b != "default" {
+            inputs.push(Path::new(b));
+        }
+        let rule =
+            if binding == "vertex" { gs_avatar::avatar::BindingRule::NearestVertex } else { gs_avatar::avatar::BindingRule::NearestFace };
+        gs_avatar::avatar::Avatar::bind(scene.cloud, &body_model, rule)?
+    } else {
+        bail!("give --default, or --gaussians FILE --body BODY");
+    };
+    avatar.write(out, &inputs)?;
+    eprintln!("aha: wrote {} ({} Gaussians, {} joints)", out.display(), avatar.len(), avatar.parents.len());
+    Ok(())
 }
 
 fn body(cmd: BodyCommand) -> Result<()> {
@@ -211,10 +290,18 @@ fn inspect(file: &Path, json: bool, drop_invalid: bool) -> Result<()> {
 
 fn convert(input: &Path, output: &Path, drop_invalid: bool, frame: Option<usize>, sh_degree: Option<u8>) -> Result<()> {
     let mut cloud = if is_artifact(input)? {
-        let Some(t) = frame else {
-            bail!("{} is an artifact; give --frame T to export one frame of a Gaussian track", input.display());
-        };
-        Track::open(input)?.frame_cloud(t)?
+        let format = Artifact::open(input)?.format().map(str::to_string);
+        if format.as_deref() == Some(gs_avatar::avatar::AVATAR_FORMAT) {
+            if frame.is_some() {
+                bail!("{} is an avatar (canonical Gaussians); --frame applies to Gaussian tracks", input.display());
+            }
+            gs_avatar::avatar::Avatar::read(input)?.gaussians
+        } else {
+            let Some(t) = frame else {
+                bail!("{} is an artifact; give --frame T to export one frame of a Gaussian track", input.display());
+            };
+            Track::open(input)?.frame_cloud(t)?
+        }
     } else {
         if frame.is_some() {
             bail!("--frame applies to Gaussian tracks, and {} is a scene file", input.display());
@@ -244,6 +331,9 @@ fn main() -> ExitCode {
         Command::Convert { input, output, drop_invalid, frame, sh_degree } => convert(&input, &output, drop_invalid, frame, sh_degree),
         Command::Render(args) => render_cmd::run(&args),
         Command::Body(cmd) => body(cmd),
+        Command::Avatar { out, default, count, seed, gaussians, body, binding, drop_invalid } => {
+            avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

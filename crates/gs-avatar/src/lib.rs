@@ -6,6 +6,7 @@
 //! Status: body models and Gaussian LBS are implemented; the shipped CC0 default body, avatar files, importers and
 //! the pose-dependent correction are not yet (issue 4 is open).
 
+pub mod avatar;
 pub mod body;
 pub mod lbs;
 pub mod makehuman;

@@ -232,7 +232,12 @@ pub struct ArtifactWriter {
 
 impl ArtifactWriter {
     pub fn new(format: &str, format_version: u32) -> Self {
-        Self { meta: ArtifactMeta::new(format, format_version), tensors: Vec::new() }
+        Self::with_meta(ArtifactMeta::new(format, format_version))
+    }
+
+    /// A writer with metadata prepared by the caller (e.g. with input hashes already recorded).
+    pub fn with_meta(meta: ArtifactMeta) -> Self {
+        Self { meta, tensors: Vec::new() }
     }
 
     fn push(&mut self, name: &str, dtype: DType, shape: &[usize], bytes: Vec<u8>) {
