@@ -315,9 +315,10 @@ pub fn default_avatar(body: &BodyModel, count: usize, seed: u64) -> Result<Avata
         state ^= state << 17;
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
-    // Mean spacing of the samples; discs of σ = 0.6·spacing overlap enough to leave no holes.
+    // Mean spacing of the samples; random samples clump, so discs of σ = 0.9·spacing are needed to leave no holes
+    // (tested: none at 1080p from 2 m).
     let spacing = (total / count as f64).sqrt();
-    let sigma = 0.6 * spacing;
+    let sigma = 0.9 * spacing;
     let j = body.joint_count();
     let mut cloud = GaussianCloud::with_capacity(count, 0);
     let mut skin = Vec::with_capacity(count);

@@ -22,7 +22,12 @@ fn the_default_avatar_covers_the_body_with_coloured_discs() {
         assert!((0.002..0.01).contains(&ls[0].exp()), "tangent σ {}", ls[0].exp());
     }
     // Every region is present.
-    let colours: Vec<[f32; 3]> = a.gaussians.sh.chunks_exact(3).map(|c| c.iter().map(|&d| gs_core::sh::dc_to_colour(d)).collect::<Vec<_>>().try_into().unwrap()).collect();
+    let colours: Vec<[f32; 3]> = a
+        .gaussians
+        .sh
+        .chunks_exact(3)
+        .map(|c| c.iter().map(|&d| gs_core::sh::dc_to_colour(d)).collect::<Vec<_>>().try_into().unwrap())
+        .collect();
     for r in [Region::Skin, Region::Hair, Region::Shirt, Region::Trousers, Region::Shoes] {
         let want = r.colour();
         let n = colours.iter().filter(|c| (0..3).all(|k| (c[k] - want[k]).abs() < 0.05)).count();
@@ -30,7 +35,14 @@ fn the_default_avatar_covers_the_body_with_coloured_discs() {
     }
     // Shoes are at the bottom, hair at the top.
     let z_of = |r: Region| {
-        let zs: Vec<f32> = a.gaussians.positions.iter().zip(&colours).filter(|(_, c)| (0..3).all(|k| (c[k] - r.colour()[k]).abs() < 0.05)).map(|(p, _)| p[2]).collect();
+        let zs: Vec<f32> = a
+            .gaussians
+            .positions
+            .iter()
+            .zip(&colours)
+            .filter(|(_, c)| (0..3).all(|k| (c[k] - r.colour()[k]).abs() < 0.05))
+            .map(|(p, _)| p[2])
+            .collect();
         zs.iter().sum::<f32>() / zs.len() as f32
     };
     assert!(z_of(Region::Shoes) < 0.15 && z_of(Region::Hair) > 1.5);
@@ -61,7 +73,14 @@ fn face_binding_at_vertices_equals_vertex_binding() {
         let want = 0.5 * (body.weights[f0[0] as usize * j + k] + body.weights[f0[1] as usize * j + k]);
         assert!((mid[k] - want).abs() < 1e-6);
     }
-    assert_eq!(region_of(&body, body.rest_joints[15] + DVec3::new(0.0, 0.0, 0.1), &body.weights[..j].iter().enumerate().map(|(i, _)| if i == 15 { 1.0 } else { 0.0 }).collect::<Vec<_>>()), Region::Hair);
+    assert_eq!(
+        region_of(
+            &body,
+            body.rest_joints[15] + DVec3::new(0.0, 0.0, 0.1),
+            &body.weights[..j].iter().enumerate().map(|(i, _)| if i == 15 { 1.0 } else { 0.0 }).collect::<Vec<_>>()
+        ),
+        Region::Hair
+    );
 }
 
 #[test]
