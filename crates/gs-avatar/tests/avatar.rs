@@ -69,9 +69,9 @@ fn face_binding_at_vertices_equals_vertex_binding() {
     let f0 = body.faces[1234];
     let (a, b) = (body.v_template[f0[0] as usize], body.v_template[f0[1] as usize]);
     let mid = weights_at(&body, &[(a + b) * 0.5], BindingRule::NearestFace).unwrap().remove(0);
-    for k in 0..j {
+    for (k, m) in mid.iter().enumerate() {
         let want = 0.5 * (body.weights[f0[0] as usize * j + k] + body.weights[f0[1] as usize * j + k]);
-        assert!((mid[k] - want).abs() < 1e-6);
+        assert!((m - want).abs() < 1e-6);
     }
     assert_eq!(
         region_of(
