@@ -9,6 +9,7 @@ use gs_core::{ReadOptions, Track, read_scene, write_scene};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod pose_cmd;
 mod render_cmd;
 
 #[derive(Parser)]
@@ -114,6 +115,13 @@ interpolates the weights at the nearest point of the nearest triangle, `vertex` 
         #[arg(long)]
         drop_invalid: bool,
     },
+    /// Pose an avatar with a motion and write the Gaussian track (posed_gaussians.bin)
+    #[command(long_about = "Drive an avatar with a motion: for every frame, forward kinematics of the avatar's skeleton \
+with the motion's joint rotations (axis-angle) and root translation, then linear blend skinning of the Gaussians \
+(means, and covariances re-factored into rotations and scales). Joints are matched by name; an avatar joint the \
+motion lacks, or a different parent, is an error naming the joints. With --navmap the track is placed in that \
+navmap's scene (inverse of scene_to_nav), so `aha render` draws it with the scene.")]
+    Pose(pose_cmd::PoseArgs),
     /// Body models: build the default body from MakeHuman files, or summarise a body file
     #[command(subcommand)]
     Body(BodyCommand),
@@ -331,6 +339,7 @@ fn main() -> ExitCode {
         Command::Convert { input, output, drop_invalid, frame, sh_degree } => convert(&input, &output, drop_invalid, frame, sh_degree),
         Command::Render(args) => render_cmd::run(&args),
         Command::Body(cmd) => body(cmd),
+        Command::Pose(args) => pose_cmd::run(&args),
         Command::Avatar { out, default, count, seed, gaussians, body, binding, drop_invalid } => {
             avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid)
         }

@@ -133,6 +133,25 @@ pub fn axis_angle_to_matrix(v: DVec3) -> DMat3 {
     DMat3::IDENTITY + k * angle.sin() + k * k * (1.0 - angle.cos())
 }
 
+/// Forward kinematics of any skeleton (parents before children): for each joint, the transform `x ↦ R x + t` that
+/// carries a rest-pose point rigidly attached to it into the posed world (`G_i = G_parent · [R_i | J_i − J_parent]`,
+/// then `t = G_i.t − G_i.R · J_i + translation`, as `smplx.lbs.batch_rigid_transform`).
+pub fn skinning_transforms(parents: &[i32], rest: &[DVec3], rotations: &[DMat3], translation: DVec3) -> Vec<(DMat3, DVec3)> {
+    let n = parents.len();
+    let mut global: Vec<(DMat3, DVec3)> = Vec::with_capacity(n);
+    for i in 0..n {
+        let p = parents[i];
+        let g = if p < 0 {
+            (rotations[i], rest[i])
+        } else {
+            let (pr, pt) = global[p as usize];
+            (pr * rotations[i], pt + pr * (rest[i] - rest[p as usize]))
+        };
+        global.push(g);
+    }
+    global.iter().zip(rest).map(|((r, t), j)| (*r, *t - *r * *j + translation)).collect()
+}
+
 fn invalid(path: &Path, why: impl Into<String>) -> BodyError {
     BodyError::Invalid { path: path.display().to_string(), why: why.into() }
 }
@@ -328,19 +347,7 @@ impl BodyModel {
 
     /// Forward kinematics: world transforms of every joint relative to the rest pose, for rest joints `rest`.
     pub fn skinning_transforms(&self, rest: &[DVec3], rotations: &[DMat3], translation: DVec3) -> Vec<(DMat3, DVec3)> {
-        let n = self.joint_count();
-        let mut global: Vec<(DMat3, DVec3)> = Vec::with_capacity(n);
-        for i in 0..n {
-            let p = self.parents[i];
-            let g = if p < 0 {
-                (rotations[i], rest[i])
-            } else {
-                let (pr, pt) = global[p as usize];
-                (pr * rotations[i], pt + pr * (rest[i] - rest[p as usize]))
-            };
-            global.push(g);
-        }
-        global.iter().zip(rest).map(|((r, t), j)| (*r, *t - *r * *j + translation)).collect()
+        skinning_transforms(&self.parents, rest, rotations, translation)
     }
 
     /// Pose the body: joints, skinned vertices and skinning transforms.

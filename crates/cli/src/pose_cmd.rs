@@ -1,0 +1,147 @@
+//! `aha pose`: an avatar driven by a motion, written as a Gaussian track in the scene's frame.
+
+use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use gs_avatar::avatar::Avatar;
+use gs_avatar::body::{joint_names, skinning_transforms};
+use gs_avatar::{BodyKind, axis_angle_to_matrix};
+use gs_core::artifact::{Artifact, ArtifactMeta};
+use gs_core::motion::Motion;
+use gs_core::track::{TRACK_FORMAT, TRACK_VERSION, TrackWriter};
+use gs_core::{GaussianCloud, Similarity};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct PoseArgs {
+    /// The avatar (avatar.bin from `aha avatar`)
+    #[arg(long, value_name = "FILE")]
+    pub avatar: PathBuf,
+    /// The motion (motion.npz: AMASS-style poses/trans plus joint_names), in the nav frame (z up, metres)
+    #[arg(long, value_name = "FILE")]
+    pub motion: PathBuf,
+    /// Place the result in a scene: the inverse of this navmap's scene_to_nav transform is applied after posing
+    /// [default: none, the track stays in the motion's frame]
+    #[arg(long, value_name = "FILE")]
+    pub navmap: Option<PathBuf>,
+    /// Output Gaussian track (posed_gaussians.bin)
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+fn names_by_count(j: usize) -> Option<Vec<String>> {
+    match j {
+        24 => Some(joint_names(BodyKind::Smpl, j)),
+        52 => Some(joint_names(BodyKind::SmplH, j)),
+        55 => Some(joint_names(BodyKind::SmplX, j)),
+        _ => None,
+    }
+}
+
+/// The nav-to-scene similarity of a navmap (the inverse of its `scene_to_nav`).
+fn nav_to_scene(path: &Path) -> Result<Similarity> {
+    let a = Artifact::open_as(path, "aha.navmap", 1)?;
+    let m = a.read_f64("scene_to_nav")?;
+    let m: [f64; 16] = m.try_into().map_err(|_| anyhow::anyhow!("{}: scene_to_nav must be a 4x4 matrix", path.display()))?;
+    let s = Similarity::from_row_major(&m).with_context(|| format!("{}: scene_to_nav", path.display()))?;
+    Ok(s.inverse())
+}
+
+pub fn run(args: &PoseArgs) -> Result<()> {
+    let avatar = Avatar::read(&args.avatar)?;
+    let motion = Motion::read(&args.motion, names_by_count)?;
+    if motion.frame_count() == 0 {
+        bail!("{} has no frames", args.motion.display());
+    }
+    // Every avatar joint must be driven by the motion, with the same parent.
+    let index: Vec<Option<usize>> = avatar.joint_names.iter().map(|n| motion.joint_names.iter().position(|m| m == n)).collect();
+    let missing: Vec<&str> = avatar.joint_names.iter().zip(&index).filter(|(_, i)| i.is_none()).map(|(n, _)| n.as_str()).collect();
+    if !missing.is_empty() {
+        bail!(
+            "the skeletons differ: {} has no joint{} {} of {} (its joints: {})",
+            args.motion.display(),
+            if missing.len() > 1 { "s" } else { "" },
+            missing.join(", "),
+            args.avatar.display(),
+            motion.joint_names.join(", ")
+        );
+    }
+    let index: Vec<usize> = index.into_iter().flatten().collect();
+    if let Some(mp) = &motion.parents {
+        let wrong: Vec<String> = avatar
+            .parents
+            .iter()
+            .enumerate()
+            .filter(|(i, p)| {
+                let mine = if **p < 0 { None } else { Some(avatar.joint_names[**p as usize].as_str()) };
+                let theirs = usize::try_from(mp[index[*i]]).ok().and_then(|q| motion.joint_names.get(q)).map(String::as_str);
+                mine != theirs
+            })
+            .map(|(i, _)| avatar.joint_names[i].clone())
+            .collect();
+        if !wrong.is_empty() {
+            bail!(
+                "the skeletons differ: joints {} have different parents in {} and {}",
+                wrong.join(", "),
+                args.motion.display(),
+                args.avatar.display()
+            );
+        }
+    }
+    let extra = motion.joint_count() - index.len();
+    if extra > 0 {
+        eprintln!("aha: {} of the motion's joints are not in the avatar and are ignored", extra);
+    }
+    if motion.betas.iter().any(|&b| b != 0.0) {
+        eprintln!("aha: the motion's betas are ignored (the avatar's body shape is fixed)");
+    }
+    if avatar.gaussians.sh_degree > 0 {
+        eprintln!(
+            "aha: view-dependent colour (SH degree {}) is kept in the canonical frame; it does not turn with the bones",
+            avatar.gaussians.sh_degree
+        );
+    }
+    let placement = args.navmap.as_deref().map(nav_to_scene).transpose()?;
+    // The constant attributes; a placement rotation turns the SH bands once for all frames.
+    let mut constant = GaussianCloud { positions: Vec::new(), rotations: Vec::new(), log_scales: Vec::new(), ..avatar.gaussians.clone() };
+    if let Some(s) = &placement
+        && constant.sh_degree > 0
+    {
+        let shr = gs_core::sh::ShRotation::new(s.rotation_matrix());
+        let k3 = constant.sh_coeffs() * 3;
+        let degree = constant.sh_degree;
+        for block in constant.sh.chunks_exact_mut(k3) {
+            shr.apply(block, degree);
+        }
+    }
+    let mut meta = ArtifactMeta::new(TRACK_FORMAT, TRACK_VERSION);
+    meta.input(&args.avatar)?.input(&args.motion)?;
+    if let Some(n) = &args.navmap {
+        meta.input(n)?;
+    }
+    let frames = motion.frame_count();
+    let mut writer = TrackWriter::create(&args.out, meta, &constant.sh, constant.sh_degree, &constant.opacity_logits, frames, motion.fps)?;
+    for t in 0..frames {
+        let poses = motion.frame_poses(t);
+        let rotations: Vec<_> = index.iter().map(|&i| axis_angle_to_matrix(DVec3::from(poses[i]))).collect();
+        let transforms = skinning_transforms(&avatar.parents, &avatar.rest_joints, &rotations, DVec3::from(motion.trans[t]));
+        let mut frame = avatar.pose(&transforms);
+        if let Some(s) = &placement {
+            let mut c = GaussianCloud {
+                positions: frame.means,
+                rotations: frame.rotations,
+                log_scales: frame.log_scales,
+                ..GaussianCloud::default()
+            };
+            c.opacity_logits = vec![0.0; c.positions.len()];
+            c.sh = vec![0.0; c.positions.len() * 3];
+            s.apply_to_cloud(&mut c);
+            frame.means = c.positions;
+            frame.rotations = c.rotations;
+            frame.log_scales = c.log_scales;
+        }
+        writer.write_frame(&frame).with_context(|| format!("frame {t}"))?;
+    }
+    writer.finish()?;
+    eprintln!("aha: wrote {} ({} frames of {} Gaussians at {} fps)", args.out.display(), frames, avatar.len(), motion.fps);
+    Ok(())
+}

@@ -1,0 +1,135 @@
+//! `aha avatar` + `aha pose` from the shell: the default avatar driven by a motion, placement by a navmap, and
+//! skeleton mismatches.
+
+use glam::DVec3;
+use gs_avatar::body::{BodyKind, joint_names};
+use gs_core::Track;
+use gs_core::artifact::ArtifactWriter;
+use gs_core::motion::Motion;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn aha(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_aha")).args(args).output().expect("run aha")
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().expect("utf-8 path")
+}
+
+/// A walk-like motion: forward along -y at 1 m/s with swinging legs and arms.
+fn walk(frames: usize, names: Vec<String>) -> Motion {
+    let j = names.len();
+    let idx = |n: &str| names.iter().position(|x| x == n);
+    let mut poses = vec![[0.0; 3]; frames * j];
+    let mut trans = Vec::new();
+    for t in 0..frames {
+        let phase = t as f64 / 30.0 * std::f64::consts::TAU;
+        for (name, amp) in [("left_hip", 0.4), ("right_hip", -0.4), ("left_shoulder", -0.3), ("right_shoulder", 0.3)] {
+            if let Some(k) = idx(name) {
+                poses[t * j + k] = [amp * phase.sin(), 0.0, 0.0];
+            }
+        }
+        trans.push([0.0, -(t as f64) / 30.0, 0.0]);
+    }
+    Motion {
+        fps: 30.0,
+        joint_names: names,
+        parents: None,
+        poses,
+        trans,
+        betas: vec![0.0; 10],
+        gender: "neutral".into(),
+        joints: None,
+        contacts: None,
+    }
+}
+
+fn write_motion(m: &Motion, path: &Path) {
+    m.write(std::fs::File::create(path).unwrap()).unwrap();
+}
+
+#[test]
+fn the_default_avatar_walks_and_renders() {
+    let dir = aha_testkit::scratch_dir("cli-pose");
+    let avatar = dir.join("avatar.bin");
+    let o = aha(&["avatar", "--default", "--count", "8000", "--out", p(&avatar)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let motion = dir.join("motion.npz");
+    write_motion(&walk(20, joint_names(BodyKind::Smpl, 24)), &motion);
+    let track = dir.join("posed_gaussians.bin");
+    let o = aha(&["pose", "--avatar", p(&avatar), "--motion", p(&motion), "--out", p(&track)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let tr = Track::open(&track).unwrap();
+    assert_eq!((tr.frame_count, tr.gaussian_count, tr.fps), (20, 8000, 30.0));
+    let centroid = |t: usize| {
+        let f = tr.frame(t).unwrap();
+        f.means.iter().fold(DVec3::ZERO, |a, m| a + DVec3::from(m.map(f64::from))) / f.means.len() as f64
+    };
+    let moved = centroid(19) - centroid(0);
+    assert!((moved.y + 19.0 / 30.0).abs() < 0.05 && moved.x.abs() < 0.02, "the avatar walked {moved}");
+    // Frame 0 is the rest pose (all rotations zero at t = 0): Gaussians are where the avatar has them.
+    let a = gs_avatar::avatar::Avatar::read(&avatar).unwrap();
+    let f0 = tr.frame(0).unwrap();
+    assert!(f0.means.iter().zip(&a.gaussians.positions).all(|(x, y)| (0..3).all(|c| (x[c] - y[c]).abs() < 1e-5)));
+    let out = dir.join("render");
+    let o =
+        aha(&["render", "--track", p(&track), "--camera", "follow", "--up", "z", "--size", "64x48", "--frames", "0..2", "--out", p(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+#[test]
+fn a_navmap_places_the_track_in_the_scene_frame() {
+    let dir = aha_testkit::scratch_dir("cli-pose-navmap");
+    let avatar = dir.join("avatar.bin");
+    assert!(aha(&["avatar", "--default", "--count", "500", "--out", p(&avatar)]).status.success());
+    let motion = dir.join("motion.npz");
+    write_motion(&walk(3, joint_names(BodyKind::Smpl, 24)), &motion);
+    // A scene that is -y up and in units of 1/2 m: p_nav = 0.5 · Rx(-90°) p_scene + (1, 2, 0).
+    let s = gs_core::Similarity::new(glam::DQuat::from_rotation_x(-std::f64::consts::FRAC_PI_2), 0.5, DVec3::new(1.0, 2.0, 0.0));
+    let navmap = dir.join("navmap.bin");
+    let mut w = ArtifactWriter::new("aha.navmap", 1);
+    w.f64("scene_to_nav", &[4, 4], &s.to_row_major());
+    w.write(&navmap).unwrap();
+    let (plain, placed) = (dir.join("plain.bin"), dir.join("placed.bin"));
+    assert!(aha(&["pose", "--avatar", p(&avatar), "--motion", p(&motion), "--out", p(&plain)]).status.success());
+    let o = aha(&["pose", "--avatar", p(&avatar), "--motion", p(&motion), "--navmap", p(&navmap), "--out", p(&placed)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (a, b) = (Track::open(&plain).unwrap().frame(2).unwrap(), Track::open(&placed).unwrap().frame(2).unwrap());
+    for (x, y) in a.means.iter().zip(&b.means) {
+        let back = s.apply_point(DVec3::from(y.map(f64::from)));
+        assert!((back - DVec3::from(x.map(f64::from))).length() < 1e-5);
+    }
+    // Scales grow by 2 (scene units are half metres).
+    assert!((b.log_scales[0][0] - a.log_scales[0][0] - 2f32.ln()).abs() < 1e-5);
+}
+
+#[test]
+fn skeleton_mismatches_name_the_joints() {
+    let dir = aha_testkit::scratch_dir("cli-pose-mismatch");
+    let avatar = dir.join("avatar.bin");
+    assert!(aha(&["avatar", "--default", "--count", "100", "--out", p(&avatar)]).status.success());
+    let mut names = joint_names(BodyKind::Smpl, 24);
+    names[22] = "left_palm".into();
+    names[23] = "right_palm".into();
+    let motion = dir.join("motion.npz");
+    write_motion(&walk(2, names), &motion);
+    let out = dir.join("posed.bin");
+    let o = aha(&["pose", "--avatar", p(&avatar), "--motion", p(&motion), "--out", p(&out)]);
+    assert!(!o.status.success());
+    let t = text(&o);
+    assert!(t.contains("left_hand") && t.contains("right_hand") && t.contains("skeletons differ"), "{t}");
+    assert!(!out.exists());
+    // An SMPL-X (55-joint) AMASS-style motion without joint names lacks SMPL's hand joints.
+    let mut amass = walk(2, joint_names(BodyKind::SmplX, 55));
+    amass.joint_names = joint_names(BodyKind::SmplX, 55);
+    write_motion(&amass, &motion);
+    let o = aha(&["pose", "--avatar", p(&avatar), "--motion", p(&motion), "--out", p(&out)]);
+    assert!(!o.status.success() && text(&o).contains("left_hand"), "{}", text(&o));
+    let o = aha(&["pose", "--avatar", p(&avatar), "--motion", p(&dir.join("none.npz")), "--out", p(&out)]);
+    assert!(!o.status.success() && text(&o).contains("none.npz"), "{}", text(&o));
+}
