@@ -14,11 +14,18 @@ use std::path::{Path, PathBuf};
 #[derive(clap::Args, Debug)]
 pub struct PoseArgs {
     /// The avatar (avatar.bin from `aha avatar`)
-    #[arg(long, value_name = "FILE")]
-    pub avatar: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "ply_sequence", requires = "motion")]
+    pub avatar: Option<PathBuf>,
     /// The motion (motion.npz: AMASS-style poses/trans plus joint_names), in the nav frame (z up, metres)
     #[arg(long, value_name = "FILE")]
-    pub motion: PathBuf,
+    pub motion: Option<PathBuf>,
+    /// Instead of an avatar and a motion: import a folder of per-frame posed PLYs (e.g. Animatable Gaussians'
+    /// `posed_gaussians/%08d.ply`), taken in file-name order, as the track
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["avatar", "motion"])]
+    pub ply_sequence: Option<PathBuf>,
+    /// Frame rate of an imported PLY sequence
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
     /// Place the result in a scene: the inverse of this navmap's scene_to_nav transform is applied after posing
     /// [default: none, the track stays in the motion's frame]
     #[arg(long, value_name = "FILE")]
@@ -46,11 +53,70 @@ fn nav_to_scene(path: &Path) -> Result<Similarity> {
     Ok(s.inverse())
 }
 
+/// Import per-frame posed PLYs as a track: per-frame means, rotations and scales; colour and opacity from the first
+/// frame (the track format keeps them constant; a sequence whose colours change is reported).
+fn import_ply_sequence(dir: &Path, fps: f64, placement: Option<&Similarity>, out: &Path) -> Result<()> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read the folder {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("ply")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("{} holds no .ply files", dir.display());
+    }
+    let first = gs_core::read_scene(&files[0], &Default::default())?.cloud;
+    let mut meta = ArtifactMeta::new(TRACK_FORMAT, TRACK_VERSION);
+    meta.set("source", format!("PLY sequence of {} frames", files.len()));
+    let mut writer = TrackWriter::create(out, meta, &first.sh, first.sh_degree, &first.opacity_logits, files.len(), fps)?;
+    let mut colour_changes = 0usize;
+    for (t, f) in files.iter().enumerate() {
+        let mut c = if t == 0 { first.clone() } else { gs_core::read_scene(f, &Default::default())?.cloud };
+        if c.len() != first.len() || c.sh_degree != first.sh_degree {
+            bail!(
+                "{}: {} Gaussians of SH degree {}, but the first frame has {} of degree {}",
+                f.display(),
+                c.len(),
+                c.sh_degree,
+                first.len(),
+                first.sh_degree
+            );
+        }
+        if c.sh != first.sh || c.opacity_logits != first.opacity_logits {
+            colour_changes += 1;
+        }
+        if let Some(s) = placement {
+            s.apply_to_cloud(&mut c);
+        }
+        writer
+            .write_frame(&gs_core::TrackFrame { means: c.positions, rotations: c.rotations, log_scales: c.log_scales })
+            .with_context(|| format!("{}", f.display()))?;
+    }
+    writer.finish()?;
+    if colour_changes > 0 {
+        eprintln!(
+            "aha: {colour_changes} frames have colours or opacities that differ from the first frame's; the track keeps the first frame's"
+        );
+    }
+    eprintln!("aha: wrote {} ({} frames of {} Gaussians)", out.display(), files.len(), first.len());
+    Ok(())
+}
+
 pub fn run(args: &PoseArgs) -> Result<()> {
-    let avatar = Avatar::read(&args.avatar)?;
-    let motion = Motion::read(&args.motion, names_by_count)?;
+    let placement = args.navmap.as_deref().map(nav_to_scene).transpose()?;
+    if let Some(dir) = &args.ply_sequence {
+        if !(args.fps.is_finite() && args.fps > 0.0) {
+            bail!("--fps {} must be positive", args.fps);
+        }
+        return import_ply_sequence(dir, args.fps, placement.as_ref(), &args.out);
+    }
+    let (Some(avatar_path), Some(motion_path)) = (&args.avatar, &args.motion) else {
+        bail!("give --avatar and --motion, or --ply-sequence");
+    };
+    let avatar = Avatar::read(avatar_path)?;
+    let motion = Motion::read(motion_path, names_by_count)?;
     if motion.frame_count() == 0 {
-        bail!("{} has no frames", args.motion.display());
+        bail!("{} has no frames", motion_path.display());
     }
     // Every avatar joint must be driven by the motion, with the same parent.
     let index: Vec<Option<usize>> = avatar.joint_names.iter().map(|n| motion.joint_names.iter().position(|m| m == n)).collect();
@@ -58,10 +124,10 @@ pub fn run(args: &PoseArgs) -> Result<()> {
     if !missing.is_empty() {
         bail!(
             "the skeletons differ: {} has no joint{} {} of {} (its joints: {})",
-            args.motion.display(),
+            motion_path.display(),
             if missing.len() > 1 { "s" } else { "" },
             missing.join(", "),
-            args.avatar.display(),
+            avatar_path.display(),
             motion.joint_names.join(", ")
         );
     }
@@ -82,8 +148,8 @@ pub fn run(args: &PoseArgs) -> Result<()> {
             bail!(
                 "the skeletons differ: joints {} have different parents in {} and {}",
                 wrong.join(", "),
-                args.motion.display(),
-                args.avatar.display()
+                motion_path.display(),
+                avatar_path.display()
             );
         }
     }
@@ -100,7 +166,6 @@ pub fn run(args: &PoseArgs) -> Result<()> {
             avatar.gaussians.sh_degree
         );
     }
-    let placement = args.navmap.as_deref().map(nav_to_scene).transpose()?;
     // The constant attributes; a placement rotation turns the SH bands once for all frames.
     let mut constant = GaussianCloud { positions: Vec::new(), rotations: Vec::new(), log_scales: Vec::new(), ..avatar.gaussians.clone() };
     if let Some(s) = &placement
@@ -114,7 +179,7 @@ pub fn run(args: &PoseArgs) -> Result<()> {
         }
     }
     let mut meta = ArtifactMeta::new(TRACK_FORMAT, TRACK_VERSION);
-    meta.input(&args.avatar)?.input(&args.motion)?;
+    meta.input(avatar_path)?.input(motion_path)?;
     if let Some(n) = &args.navmap {
         meta.input(n)?;
     }

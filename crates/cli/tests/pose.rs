@@ -133,3 +133,30 @@ fn skeleton_mismatches_name_the_joints() {
     let o = aha(&["pose", "--avatar", p(&avatar), "--motion", p(&dir.join("none.npz")), "--out", p(&out)]);
     assert!(!o.status.success() && text(&o).contains("none.npz"), "{}", text(&o));
 }
+
+#[test]
+fn a_posed_ply_sequence_imports_as_a_track() {
+    let dir = aha_testkit::scratch_dir("cli-ply-sequence");
+    let seq = dir.join("posed_gaussians");
+    std::fs::create_dir_all(&seq).unwrap();
+    for t in 0..3 {
+        let mut c = gs_core::GaussianCloud::with_capacity(10, 0);
+        for i in 0..10 {
+            c.push([i as f32, t as f32, 0.0], [1.0, 0.0, 0.0, 0.0], [-3.0; 3], 1.0, &[0.1, 0.2, 0.3]);
+        }
+        gs_core::write_scene(&seq.join(format!("{t:08}.ply")), &c).unwrap();
+    }
+    let out = dir.join("track.bin");
+    let o = aha(&["pose", "--ply-sequence", p(&seq), "--fps", "25", "--out", p(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let tr = Track::open(&out).unwrap();
+    assert_eq!((tr.frame_count, tr.gaussian_count, tr.fps), (3, 10, 25.0));
+    assert_eq!(tr.frame(2).unwrap().means[4], [4.0, 2.0, 0.0]);
+    // A frame with another Gaussian count is refused, naming the file.
+    let mut c = gs_core::GaussianCloud::with_capacity(1, 0);
+    c.push([0.0; 3], [1.0, 0.0, 0.0, 0.0], [-3.0; 3], 1.0, &[0.1, 0.2, 0.3]);
+    gs_core::write_scene(&seq.join("00000003.ply"), &c).unwrap();
+    let o = aha(&["pose", "--ply-sequence", p(&seq), "--out", p(&dir.join("bad.bin"))]);
+    assert!(!o.status.success() && text(&o).contains("00000003.ply"), "{}", text(&o));
+    assert!(!dir.join("bad.bin").exists());
+}
