@@ -89,10 +89,13 @@ Gaussian, renormalised weights).\n\n\
 --gaussians binds your own canonical-pose 3DGS scene file (any format aha reads, already in the body's rest frame) \
 to --body (an SMPL/SMPL-H/SMPL-X .npz or an aha body .npz; `default` for the shipped body) by --binding: `face` \
 interpolates the weights at the nearest point of the nearest triangle, `vertex` copies the nearest vertex's.")]
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
     Avatar {
+        #[command(subcommand)]
+        action: Option<AvatarAction>,
         /// Output avatar.bin
-        #[arg(long, value_name = "FILE")]
-        out: PathBuf,
+        #[arg(long, value_name = "FILE", required = true)]
+        out: Option<PathBuf>,
         /// Build the shipped default avatar
         #[arg(long, conflicts_with = "gaussians")]
         default: bool,
@@ -125,6 +128,18 @@ navmap's scene (inverse of scene_to_nav), so `aha render` draws it with the scen
     /// Body models: build the default body from MakeHuman files, or summarise a body file
     #[command(subcommand)]
     Body(BodyCommand),
+}
+
+#[derive(Subcommand)]
+enum AvatarAction {
+    /// Fit a linear pose-dependent correction from training frames and store it in the avatar
+    #[command(long_about = "Fit the pose-dependent correction: PCA of the training poses' features vec(R_j - I) to \
+--components components (10-20), coefficients clipped to ±2σ at test time, and a ridge-regularised linear map from \
+the coefficients to canonical per-Gaussian centre offsets, fitted to the offsets that bring each training frame's \
+posed Gaussians back through the inverse of their blended LBS map. --frames holds the posed Gaussians of each frame \
+of --motion, in the avatar's Gaussian order: a Gaussian track, or a folder of per-frame PLYs. `aha pose` applies the \
+correction before skinning.")]
+    FitPoseCorrection(pose_cmd::FitArgs),
 }
 
 #[derive(Subcommand)]
@@ -340,9 +355,11 @@ fn main() -> ExitCode {
         Command::Render(args) => render_cmd::run(&args),
         Command::Body(cmd) => body(cmd),
         Command::Pose(args) => pose_cmd::run(&args),
-        Command::Avatar { out, default, count, seed, gaussians, body, binding, drop_invalid } => {
-            avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid)
-        }
+        Command::Avatar { action: Some(AvatarAction::FitPoseCorrection(args)), .. } => pose_cmd::fit(&args),
+        Command::Avatar { action: None, out, default, count, seed, gaussians, body, binding, drop_invalid } => match out {
+            Some(out) => avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid),
+            None => Err(anyhow::anyhow!("--out is required")),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

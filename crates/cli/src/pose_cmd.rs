@@ -3,7 +3,7 @@
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use gs_avatar::avatar::Avatar;
-use gs_avatar::body::{joint_names, skinning_transforms};
+use gs_avatar::body::joint_names;
 use gs_avatar::{BodyKind, axis_angle_to_matrix};
 use gs_core::artifact::{Artifact, ArtifactMeta};
 use gs_core::motion::Motion;
@@ -102,23 +102,9 @@ fn import_ply_sequence(dir: &Path, fps: f64, placement: Option<&Similarity>, out
     Ok(())
 }
 
-pub fn run(args: &PoseArgs) -> Result<()> {
-    let placement = args.navmap.as_deref().map(nav_to_scene).transpose()?;
-    if let Some(dir) = &args.ply_sequence {
-        if !(args.fps.is_finite() && args.fps > 0.0) {
-            bail!("--fps {} must be positive", args.fps);
-        }
-        return import_ply_sequence(dir, args.fps, placement.as_ref(), &args.out);
-    }
-    let (Some(avatar_path), Some(motion_path)) = (&args.avatar, &args.motion) else {
-        bail!("give --avatar and --motion, or --ply-sequence");
-    };
-    let avatar = Avatar::read(avatar_path)?;
-    let motion = Motion::read(motion_path, names_by_count)?;
-    if motion.frame_count() == 0 {
-        bail!("{} has no frames", motion_path.display());
-    }
-    // Every avatar joint must be driven by the motion, with the same parent.
+/// For each avatar joint, the motion joint of the same name; an avatar joint the motion lacks, or a different
+/// parent, is an error naming them.
+fn match_joints(avatar: &Avatar, motion: &Motion, avatar_path: &Path, motion_path: &Path) -> Result<Vec<usize>> {
     let index: Vec<Option<usize>> = avatar.joint_names.iter().map(|n| motion.joint_names.iter().position(|m| m == n)).collect();
     let missing: Vec<&str> = avatar.joint_names.iter().zip(&index).filter(|(_, i)| i.is_none()).map(|(n, _)| n.as_str()).collect();
     if !missing.is_empty() {
@@ -153,6 +139,94 @@ pub fn run(args: &PoseArgs) -> Result<()> {
             );
         }
     }
+    Ok(index)
+}
+
+#[derive(clap::Args, Debug)]
+pub struct FitArgs {
+    /// The avatar to correct
+    #[arg(long, value_name = "FILE")]
+    pub avatar: PathBuf,
+    /// Posed Gaussians of the training frames: a Gaussian track, or a folder of per-frame PLYs
+    #[arg(long, value_name = "DIR_OR_TRACK")]
+    pub frames: PathBuf,
+    /// The training poses (motion.npz), one per frame
+    #[arg(long, value_name = "FILE")]
+    pub motion: PathBuf,
+    /// Output avatar with the correction
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Number of PCA components (10-20)
+    #[arg(long, default_value_t = 15, value_parser = clap::value_parser!(u32).range(10..=20))]
+    pub components: u32,
+    /// Ridge weight on the offset map
+    #[arg(long, default_value_t = 1e-3)]
+    pub ridge: f64,
+}
+
+pub fn fit(args: &FitArgs) -> Result<()> {
+    let mut avatar = Avatar::read(&args.avatar)?;
+    let motion = Motion::read(&args.motion, names_by_count)?;
+    let index = match_joints(&avatar, &motion, &args.avatar, &args.motion)?;
+    let posed: Vec<Vec<[f32; 3]>> = if args.frames.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&args.frames)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("ply")))
+            .collect();
+        files.sort();
+        files.iter().map(|f| gs_core::read_scene(f, &Default::default()).map(|s| s.cloud.positions)).collect::<Result<_, _>>()?
+    } else {
+        let t = gs_core::Track::open(&args.frames)?;
+        (0..t.frame_count).map(|i| t.frame(i).map(|f| f.means)).collect::<Result<_, _>>()?
+    };
+    if posed.len() != motion.frame_count() {
+        bail!("{} has {} frames but {} has {}", args.frames.display(), posed.len(), args.motion.display(), motion.frame_count());
+    }
+    let canonical: Vec<DVec3> = avatar.gaussians.positions.iter().map(|p| DVec3::from(p.map(f64::from))).collect();
+    let mut frames = Vec::with_capacity(posed.len());
+    for (t, means) in posed.into_iter().enumerate() {
+        if means.len() != avatar.len() {
+            bail!("training frame {t} has {} Gaussians, the avatar {}", means.len(), avatar.len());
+        }
+        let poses = motion.frame_poses(t);
+        let rotations: Vec<_> = index.iter().map(|&i| axis_angle_to_matrix(DVec3::from(poses[i]))).collect();
+        let transforms =
+            gs_avatar::body::skinning_transforms(&avatar.parents, &avatar.rest_joints, &rotations, DVec3::from(motion.trans[t]));
+        let blended = avatar.blended_maps(&transforms);
+        frames.push(gs_avatar::correction::TrainingFrame {
+            rotations,
+            posed_means: means.iter().map(|m| DVec3::from(m.map(f64::from))).collect(),
+            blended,
+        });
+    }
+    let c = gs_avatar::correction::PoseCorrection::fit(&canonical, &frames, args.components as usize, args.ridge)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    eprintln!("aha: fitted {} components on {} frames", c.components(), frames.len());
+    avatar.correction = Some(c);
+    let inputs: Vec<&Path> =
+        [args.avatar.as_path(), args.frames.as_path(), args.motion.as_path()].into_iter().filter(|p| p.is_file()).collect();
+    avatar.write(&args.out, &inputs)?;
+    eprintln!("aha: wrote {}", args.out.display());
+    Ok(())
+}
+
+pub fn run(args: &PoseArgs) -> Result<()> {
+    let placement = args.navmap.as_deref().map(nav_to_scene).transpose()?;
+    if let Some(dir) = &args.ply_sequence {
+        if !(args.fps.is_finite() && args.fps > 0.0) {
+            bail!("--fps {} must be positive", args.fps);
+        }
+        return import_ply_sequence(dir, args.fps, placement.as_ref(), &args.out);
+    }
+    let (Some(avatar_path), Some(motion_path)) = (&args.avatar, &args.motion) else {
+        bail!("give --avatar and --motion, or --ply-sequence");
+    };
+    let avatar = Avatar::read(avatar_path)?;
+    let motion = Motion::read(motion_path, names_by_count)?;
+    if motion.frame_count() == 0 {
+        bail!("{} has no frames", motion_path.display());
+    }
+    let index = match_joints(&avatar, &motion, avatar_path, motion_path)?;
     let extra = motion.joint_count() - index.len();
     if extra > 0 {
         eprintln!("aha: {} of the motion's joints are not in the avatar and are ignored", extra);
@@ -188,8 +262,7 @@ pub fn run(args: &PoseArgs) -> Result<()> {
     for t in 0..frames {
         let poses = motion.frame_poses(t);
         let rotations: Vec<_> = index.iter().map(|&i| axis_angle_to_matrix(DVec3::from(poses[i]))).collect();
-        let transforms = skinning_transforms(&avatar.parents, &avatar.rest_joints, &rotations, DVec3::from(motion.trans[t]));
-        let mut frame = avatar.pose(&transforms);
+        let mut frame = avatar.pose_with(&rotations, DVec3::from(motion.trans[t]));
         if let Some(s) = &placement {
             let mut c = GaussianCloud {
                 positions: frame.means,

@@ -160,3 +160,55 @@ fn a_posed_ply_sequence_imports_as_a_track() {
     assert!(!o.status.success() && text(&o).contains("00000003.ply"), "{}", text(&o));
     assert!(!dir.join("bad.bin").exists());
 }
+
+#[test]
+fn fit_pose_correction_from_the_shell() {
+    let dir = aha_testkit::scratch_dir("cli-fit-correction");
+    let avatar = dir.join("avatar.bin");
+    assert!(aha(&["avatar", "--default", "--count", "600", "--out", p(&avatar)]).status.success());
+    let motion = dir.join("motion.npz");
+    write_motion(&walk(40, joint_names(BodyKind::Smpl, 24)), &motion);
+    let track = dir.join("train.bin");
+    assert!(aha(&["pose", "--avatar", p(&avatar), "--motion", p(&motion), "--out", p(&track)]).status.success());
+    let fitted = dir.join("avatar_pc.bin");
+    let o = aha(&[
+        "avatar",
+        "fit-pose-correction",
+        "--avatar",
+        p(&avatar),
+        "--frames",
+        p(&track),
+        "--motion",
+        p(&motion),
+        "--out",
+        p(&fitted),
+        "--components",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let a = gs_avatar::avatar::Avatar::read(&fitted).unwrap();
+    let c = a.correction.as_ref().expect("a correction");
+    assert_eq!(c.components(), 10);
+    // The training frames are plain LBS, so the fitted offsets are (numerically) zero.
+    assert!(c.bias.iter().chain(&c.offsets).all(|v| v.abs() < 1e-5), "offsets should vanish");
+    let o = aha(&[
+        "avatar",
+        "fit-pose-correction",
+        "--avatar",
+        p(&avatar),
+        "--frames",
+        p(&track),
+        "--motion",
+        p(&motion),
+        "--out",
+        p(&fitted),
+        "--components",
+        "30",
+    ]);
+    assert!(!o.status.success() && text(&o).contains("30"), "{}", text(&o));
+    let short = dir.join("short.npz");
+    write_motion(&walk(5, joint_names(BodyKind::Smpl, 24)), &short);
+    let o =
+        aha(&["avatar", "fit-pose-correction", "--avatar", p(&avatar), "--frames", p(&track), "--motion", p(&short), "--out", p(&fitted)]);
+    assert!(!o.status.success() && text(&o).contains("frames"), "{}", text(&o));
+}

@@ -5,7 +5,9 @@
 //! triangle (as Animatable Gaussians binds to the SMPL surface); `NearestVertex` copies the weights of the nearest
 //! vertex (3DGS-Avatar, ExAvatar). Either way the four largest weights are kept and renormalised.
 
+use crate::body::skinning_transforms;
 use crate::body::{BodyError, BodyModel};
+use crate::correction::PoseCorrection;
 use crate::lbs::{SkinBinding, pose_gaussians};
 use glam::{DMat3, DQuat, DVec3};
 use gs_core::artifact::{Artifact, ArtifactError, ArtifactMeta, ArtifactProblem, ArtifactWriter, DType};
@@ -32,6 +34,8 @@ pub struct Avatar {
     pub joint_names: Vec<String>,
     pub parents: Vec<i32>,
     pub rest_joints: Vec<DVec3>,
+    /// Optional pose-dependent correction of the canonical centres.
+    pub correction: Option<PoseCorrection>,
 }
 
 /// Closest point on triangle `abc` to `p` (Ericson, Real-Time Collision Detection §5.1.5): barycentric weights.
@@ -131,6 +135,7 @@ impl Avatar {
             joint_names: body.joint_names.clone(),
             parents: body.parents.clone(),
             rest_joints: body.rest_joints.clone(),
+            correction: None,
         })
     }
 
@@ -142,7 +147,43 @@ impl Avatar {
         self.gaussians.is_empty()
     }
 
-    /// Pose with per-joint rest-to-posed transforms (from [`BodyModel::skinning_transforms`]).
+    /// Pose from local joint rotations and a root translation: the pose-dependent correction (if any) moves the
+    /// canonical centres, then LBS.
+    pub fn pose_with(&self, rotations: &[DMat3], translation: DVec3) -> TrackFrame {
+        let transforms = skinning_transforms(&self.parents, &self.rest_joints, rotations, translation);
+        match &self.correction {
+            Some(c) => {
+                let mut corrected = self.clone();
+                corrected.correction = None;
+                for (p, o) in corrected.gaussians.positions.iter_mut().zip(c.offsets_for(rotations)) {
+                    *p = [p[0] + o.x as f32, p[1] + o.y as f32, p[2] + o.z as f32];
+                }
+                corrected.pose(&transforms)
+            }
+            None => self.pose(&transforms),
+        }
+    }
+
+    /// Each Gaussian's blended affine LBS map `(A, t)` for the given joint transforms.
+    pub fn blended_maps(&self, transforms: &[(DMat3, DVec3)]) -> Vec<(DMat3, DVec3)> {
+        self.skin
+            .iter()
+            .map(|b| {
+                let (mut a, mut t) = (DMat3::ZERO, DVec3::ZERO);
+                for k in 0..4 {
+                    let w = b.weights[k] as f64;
+                    if w != 0.0 {
+                        let (r, tj) = transforms[b.joints[k] as usize];
+                        a += r * w;
+                        t += tj * w;
+                    }
+                }
+                (a, t)
+            })
+            .collect()
+    }
+
+    /// Pose with per-joint rest-to-posed transforms (from [`BodyModel::skinning_transforms`]); no correction.
     pub fn pose(&self, transforms: &[(DMat3, DVec3)]) -> TrackFrame {
         let n = self.len();
         let mut f = TrackFrame { means: vec![[0.0; 3]; n], rotations: vec![[0.0; 4]; n], log_scales: vec![[0.0; 3]; n] };
@@ -182,6 +223,15 @@ impl Avatar {
             .f32("skin_weights", &[n, 4], &self.skin.iter().flat_map(|s| s.weights).collect::<Vec<_>>())
             .i32("parents", &[j], &self.parents)
             .f64("rest_joints", &[j, 3], &self.rest_joints.iter().flat_map(|p| p.to_array()).collect::<Vec<_>>());
+        if let Some(c) = &self.correction {
+            let (k, d) = (c.components(), c.mean.len());
+            w.meta.set("pose_correction_components", k);
+            w.f64("pc_mean", &[d], &c.mean)
+                .f64("pc_components", &[k, d], &c.components)
+                .f64("pc_sigma", &[k], &c.sigma)
+                .f64("pc_bias", &[n, 3], &c.bias)
+                .f64("pc_offsets", &[k, n, 3], &c.offsets);
+        }
         w.write(path)
     }
 
@@ -241,7 +291,30 @@ impl Avatar {
             return Err(bad("parents must have the root first and precede their children".into()));
         }
         let rest_joints = a.read_f64("rest_joints")?.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect();
-        Ok(Avatar { gaussians, skin, joint_names: names, parents, rest_joints })
+        let correction = if a.tensors.contains_key("pc_mean") {
+            let k: usize = a.meta_parse("pose_correction_components")?;
+            let d = 9 * (j - 1);
+            a.expect("pc_mean", DType::F64, &[Some(d)])?;
+            a.expect("pc_components", DType::F64, &[Some(k), Some(d)])?;
+            a.expect("pc_sigma", DType::F64, &[Some(k)])?;
+            a.expect("pc_bias", DType::F64, &[Some(n), Some(3)])?;
+            a.expect("pc_offsets", DType::F64, &[Some(k), Some(n), Some(3)])?;
+            let c = PoseCorrection {
+                mean: a.read_f64("pc_mean")?,
+                components: a.read_f64("pc_components")?,
+                sigma: a.read_f64("pc_sigma")?,
+                bias: a.read_f64("pc_bias")?,
+                offsets: a.read_f64("pc_offsets")?,
+            };
+            let finite = [&c.mean, &c.components, &c.sigma, &c.bias, &c.offsets].iter().all(|v| v.iter().all(|x| x.is_finite()));
+            if !finite || c.sigma.iter().any(|s| *s <= 0.0) {
+                return Err(bad("the pose correction holds non-finite values or non-positive sigmas".into()));
+            }
+            Some(c)
+        } else {
+            None
+        };
+        Ok(Avatar { gaussians, skin, joint_names: names, parents, rest_joints, correction })
     }
 }
 
@@ -357,5 +430,6 @@ pub fn default_avatar(body: &BodyModel, count: usize, seed: u64) -> Result<Avata
         joint_names: body.joint_names.clone(),
         parents: body.parents.clone(),
         rest_joints: body.rest_joints.clone(),
+        correction: None,
     })
 }

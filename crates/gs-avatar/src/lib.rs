@@ -8,6 +8,7 @@
 
 pub mod avatar;
 pub mod body;
+pub mod correction;
 pub mod lbs;
 pub mod makehuman;
 
