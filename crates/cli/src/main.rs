@@ -106,8 +106,12 @@ interpolates the weights at the nearest point of the nearest triangle, `vertex` 
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Canonical Gaussians to bind (a 3DGS scene file in the body's rest pose and frame)
-        #[arg(long, value_name = "FILE", requires = "body")]
+        #[arg(long, value_name = "FILE", requires = "body", conflicts_with = "habitat")]
         gaussians: Option<PathBuf>,
+        /// Import a Habitat-GS canonical avatar (canonical_gs.npz, with its own weights and inverse bind matrices);
+        /// --body gives the skeleton (joint names, parents, rest joints)
+        #[arg(long, value_name = "FILE", requires = "body", conflicts_with = "default")]
+        habitat: Option<PathBuf>,
         /// Body to bind to: a body .npz, or `default`
         #[arg(long, value_name = "FILE|default")]
         body: Option<String>,
@@ -165,6 +169,19 @@ data/body/ is made; the joint mapping is documented in gs-avatar's makehuman mod
         /// The body file
         file: PathBuf,
     },
+}
+
+fn import_habitat(out: &Path, file: &Path, body: &str) -> Result<()> {
+    let body_model =
+        if body == "default" { gs_avatar::BodyModel::default_body() } else { gs_avatar::BodyModel::load_npz(Path::new(body))? };
+    let a = gs_avatar::avatar::import_habitat_npz(file, &body_model)?;
+    let mut inputs = vec![file];
+    if body != "default" {
+        inputs.push(Path::new(body));
+    }
+    a.write(out, &inputs)?;
+    eprintln!("aha: wrote {} ({} Gaussians from {}, {} joints)", out.display(), a.len(), file.display(), a.parents.len());
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -356,8 +373,11 @@ fn main() -> ExitCode {
         Command::Body(cmd) => body(cmd),
         Command::Pose(args) => pose_cmd::run(&args),
         Command::Avatar { action: Some(AvatarAction::FitPoseCorrection(args)), .. } => pose_cmd::fit(&args),
-        Command::Avatar { action: None, out, default, count, seed, gaussians, body, binding, drop_invalid } => match out {
-            Some(out) => avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid),
+        Command::Avatar { action: None, out, default, count, seed, gaussians, habitat, body, binding, drop_invalid } => match out {
+            Some(out) => match habitat {
+                Some(h) => import_habitat(&out, &h, body.as_deref().unwrap_or("default")),
+                None => avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid),
+            },
             None => Err(anyhow::anyhow!("--out is required")),
         },
     };

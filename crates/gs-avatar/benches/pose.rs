@@ -60,11 +60,17 @@ fn main() {
     // The default avatar at 100k Gaussians (real MakeHuman skin weights), random joint rotations up to 0.6 rad.
     let body = gs_avatar::BodyModel::default_body();
     let avatar = gs_avatar::avatar::default_avatar(&body, n, 1).expect("default avatar");
-    let poses: Vec<Vec<glam::DMat3>> = (0..frames).map(|_| (0..24).map(|_| axis_angle_to_matrix(DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5) * 1.2)).collect()).collect();
+    let poses: Vec<Vec<glam::DMat3>> = (0..frames)
+        .map(|_| (0..24).map(|_| axis_angle_to_matrix(DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5) * 1.2)).collect())
+        .collect();
     let start = Instant::now();
     for p in &poses {
         std::hint::black_box(avatar.pose_with(p, DVec3::ZERO));
     }
     let per = start.elapsed().as_secs_f64() / frames as f64;
-    println!("pose the default avatar ({n} Gaussians, real skin weights) x {frames} frames: {:.2} ms per frame, {:.1} M Gaussians/s", per * 1e3, n as f64 / per / 1e6);
+    println!(
+        "pose the default avatar ({n} Gaussians, real skin weights) x {frames} frames: {:.2} ms per frame, {:.1} M Gaussians/s",
+        per * 1e3,
+        n as f64 / per / 1e6
+    );
 }

@@ -36,6 +36,9 @@ pub struct Avatar {
     pub rest_joints: Vec<DVec3>,
     /// Optional pose-dependent correction of the canonical centres.
     pub correction: Option<PoseCorrection>,
+    /// When the canonical Gaussians are not in the rest pose (e.g. an imported "da-pose" avatar): per joint, the
+    /// transform from the canonical pose back to the rest pose, applied before the joint's rest-to-posed transform.
+    pub inverse_bind: Option<Vec<(DMat3, DVec3)>>,
 }
 
 /// Closest point on triangle `abc` to `p` (Ericson, Real-Time Collision Detection §5.1.5): barycentric weights.
@@ -136,6 +139,7 @@ impl Avatar {
             parents: body.parents.clone(),
             rest_joints: body.rest_joints.clone(),
             correction: None,
+            inverse_bind: None,
         })
     }
 
@@ -164,8 +168,18 @@ impl Avatar {
         }
     }
 
+    /// Joint transforms that act on the canonical Gaussians: rest-to-posed, after canonical-to-rest when the avatar
+    /// has inverse bind transforms.
+    fn canonical_transforms(&self, transforms: &[(DMat3, DVec3)]) -> Vec<(DMat3, DVec3)> {
+        match &self.inverse_bind {
+            Some(ib) => transforms.iter().zip(ib).map(|((r, t), (ri, ti))| (*r * *ri, *r * *ti + *t)).collect(),
+            None => transforms.to_vec(),
+        }
+    }
+
     /// Each Gaussian's blended affine LBS map `(A, t)` for the given joint transforms.
     pub fn blended_maps(&self, transforms: &[(DMat3, DVec3)]) -> Vec<(DMat3, DVec3)> {
+        let transforms = self.canonical_transforms(transforms);
         self.skin
             .iter()
             .map(|b| {
@@ -185,6 +199,7 @@ impl Avatar {
 
     /// Pose with per-joint rest-to-posed transforms (from [`BodyModel::skinning_transforms`]); no correction.
     pub fn pose(&self, transforms: &[(DMat3, DVec3)]) -> TrackFrame {
+        let transforms = &self.canonical_transforms(transforms);
         let n = self.len();
         let mut f = TrackFrame { means: vec![[0.0; 3]; n], rotations: vec![[0.0; 4]; n], log_scales: vec![[0.0; 3]; n] };
         let g = &self.gaussians;
@@ -223,6 +238,18 @@ impl Avatar {
             .f32("skin_weights", &[n, 4], &self.skin.iter().flat_map(|s| s.weights).collect::<Vec<_>>())
             .i32("parents", &[j], &self.parents)
             .f64("rest_joints", &[j, 3], &self.rest_joints.iter().flat_map(|p| p.to_array()).collect::<Vec<_>>());
+        if let Some(ib) = &self.inverse_bind {
+            let flat: Vec<f64> = ib
+                .iter()
+                .flat_map(|(r, t)| {
+                    [
+                        r.x_axis.x, r.y_axis.x, r.z_axis.x, t.x, r.x_axis.y, r.y_axis.y, r.z_axis.y, t.y, r.x_axis.z, r.y_axis.z,
+                        r.z_axis.z, t.z, 0.0, 0.0, 0.0, 1.0,
+                    ]
+                })
+                .collect();
+            w.f64("inverse_bind", &[j, 4, 4], &flat);
+        }
         if let Some(c) = &self.correction {
             let (k, d) = (c.components(), c.mean.len());
             w.meta.set("pose_correction_components", k);
@@ -314,7 +341,17 @@ impl Avatar {
         } else {
             None
         };
-        Ok(Avatar { gaussians, skin, joint_names: names, parents, rest_joints, correction })
+        let inverse_bind = if a.tensors.contains_key("inverse_bind") {
+            a.expect("inverse_bind", DType::F64, &[Some(j), Some(4), Some(4)])?;
+            let m = a.read_f64("inverse_bind")?;
+            if m.iter().any(|v| !v.is_finite()) {
+                return Err(bad("inverse_bind holds non-finite values".into()));
+            }
+            Some(matrices_to_transforms(&m, j))
+        } else {
+            None
+        };
+        Ok(Avatar { gaussians, skin, joint_names: names, parents, rest_joints, correction, inverse_bind })
     }
 }
 
@@ -431,5 +468,79 @@ pub fn default_avatar(body: &BodyModel, count: usize, seed: u64) -> Result<Avata
         parents: body.parents.clone(),
         rest_joints: body.rest_joints.clone(),
         correction: None,
+        inverse_bind: None,
+    })
+}
+
+/// Row-major 4x4 matrices `[J, 4, 4]` as affine transforms.
+fn matrices_to_transforms(m: &[f64], j: usize) -> Vec<(DMat3, DVec3)> {
+    (0..j)
+        .map(|b| {
+            let m = &m[b * 16..(b + 1) * 16];
+            let r = DMat3::from_cols(DVec3::new(m[0], m[4], m[8]), DVec3::new(m[1], m[5], m[9]), DVec3::new(m[2], m[6], m[10]));
+            (r, DVec3::new(m[3], m[7], m[11]))
+        })
+        .collect()
+}
+
+/// Import a Habitat-GS canonical avatar (`canonical_gs.npz`: `means` [N,3], `shs` [N,3] or [N,K,3], linear `scales`
+/// [N,3], w-first `quats` [N,4], linear `opacities` [N] or [N,1], `lbs_weights` [N,J], `joints_inv_bind_matrix`
+/// [J,4,4] = inv(A_cano)). The canonical pose may differ from the rest pose (e.g. SMPL's "da-pose"); the Gaussians
+/// are kept as they are and the inverse bind matrices are stored, so posing computes Habitat-GS's own
+/// `x' = Σ_j w_j (M_j · invBind_j) x` exactly. The skeleton (names, parents, rest joints) comes from `body`, whose
+/// joint count must match the weights.
+pub fn import_habitat_npz(path: &Path, body: &BodyModel) -> Result<Avatar, BodyError> {
+    use gs_core::npz::Npz;
+    let mut z = Npz::open(path)?;
+    let bad = |why: String| BodyError::Invalid { path: path.display().to_string(), why };
+    let (_, means) = z.f64_array("means", &[None, Some(3)])?;
+    let n = means.len() / 3;
+    if n == 0 {
+        return Err(bad("holds no Gaussians".into()));
+    }
+    let (_, scales) = z.f64_array("scales", &[Some(n), Some(3)])?;
+    let (_, quats) = z.f64_array("quats", &[Some(n), Some(4)])?;
+    let op = z.array("opacities")?;
+    if op.len() != n {
+        return Err(bad(format!("opacities has {} values for {n} Gaussians", op.len())));
+    }
+    let opac = op.to_f64().ok_or_else(|| bad("opacities are not numeric".into()))?;
+    let shs = z.array("shs")?;
+    let k = match shs.shape.as_slice() {
+        [m, 3] if *m == n => 1,
+        [m, kk, 3] if *m == n => *kk,
+        s => return Err(bad(format!("shs has shape {s:?}, expected [{n}, 3] or [{n}, K, 3]"))),
+    };
+    let degree = sh::degree_for_count(k).ok_or_else(|| bad(format!("{k} SH coefficients per channel is not a 3DGS degree")))?;
+    let sh_vals: Vec<f32> = shs.to_f64().ok_or_else(|| bad("shs are not numeric".into()))?.iter().map(|&v| v as f32).collect();
+    let j = body.joint_count();
+    let (_, weights) = z.f64_array("lbs_weights", &[Some(n), Some(j)]).map_err(|e| bad(format!("{e} (the body has {j} joints)")))?;
+    let (_, inv_bind) = z.f64_array("joints_inv_bind_matrix", &[Some(j), Some(4), Some(4)])?;
+    let mut cloud = GaussianCloud::with_capacity(n, degree);
+    let mut skin = Vec::with_capacity(n);
+    for i in 0..n {
+        let q = [quats[i * 4] as f32, quats[i * 4 + 1] as f32, quats[i * 4 + 2] as f32, quats[i * 4 + 3] as f32];
+        let s = [0, 1, 2].map(|c| (scales[i * 3 + c].max(1e-30)).ln() as f32);
+        let m = [means[i * 3] as f32, means[i * 3 + 1] as f32, means[i * 3 + 2] as f32];
+        cloud.push(
+            m,
+            gs_core::cloud::normalised_quat(q),
+            s,
+            gs_core::cloud::logit(opac[i] as f32, 1e-6),
+            &sh_vals[i * k * 3..(i + 1) * k * 3],
+        );
+        skin.push(SkinBinding::from_dense(&weights[i * j..(i + 1) * j]));
+    }
+    if !cloud.invalid_entries().is_empty() {
+        return Err(bad(format!("{} Gaussians have non-finite or degenerate values", cloud.invalid_entries().len())));
+    }
+    Ok(Avatar {
+        gaussians: cloud,
+        skin,
+        joint_names: body.joint_names.clone(),
+        parents: body.parents.clone(),
+        rest_joints: body.rest_joints.clone(),
+        correction: None,
+        inverse_bind: Some(matrices_to_transforms(&inv_bind, j)),
     })
 }
