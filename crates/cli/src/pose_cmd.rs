@@ -258,7 +258,32 @@ pub fn run(args: &PoseArgs) -> Result<()> {
         meta.input(n)?;
     }
     let frames = motion.frame_count();
-    let mut writer = TrackWriter::create(&args.out, meta, &constant.sh, constant.sh_degree, &constant.opacity_logits, frames, motion.fps)?;
+    // View-dependent colour turns with each Gaussian: record the (placed) canonical rotations its SH refer to.
+    let sh_frame: Option<Vec<[f32; 4]>> = (constant.sh_degree > 0).then(|| {
+        let mut c = GaussianCloud {
+            positions: avatar.gaussians.positions.clone(),
+            rotations: avatar.gaussians.rotations.clone(),
+            log_scales: avatar.gaussians.log_scales.clone(),
+            opacity_logits: avatar.gaussians.opacity_logits.clone(),
+            sh: Vec::new(),
+            sh_degree: 0,
+        };
+        c.sh = vec![0.0; c.len() * 3];
+        if let Some(s) = &placement {
+            s.apply_to_cloud(&mut c);
+        }
+        c.rotations
+    });
+    let mut writer = TrackWriter::create_with_sh_frame(
+        &args.out,
+        meta,
+        &constant.sh,
+        constant.sh_degree,
+        &constant.opacity_logits,
+        sh_frame.as_deref(),
+        frames,
+        motion.fps,
+    )?;
     for t in 0..frames {
         let poses = motion.frame_poses(t);
         let rotations: Vec<_> = index.iter().map(|&i| axis_angle_to_matrix(DVec3::from(poses[i]))).collect();

@@ -212,3 +212,38 @@ fn fit_pose_correction_from_the_shell() {
         aha(&["avatar", "fit-pose-correction", "--avatar", p(&avatar), "--frames", p(&track), "--motion", p(&short), "--out", p(&fitted)]);
     assert!(!o.status.success() && text(&o).contains("frames"), "{}", text(&o));
 }
+
+#[test]
+fn view_dependent_colour_turns_with_the_body() {
+    let dir = aha_testkit::scratch_dir("cli-pose-sh");
+    let body = gs_avatar::BodyModel::default_body();
+    let mut avatar = gs_avatar::avatar::default_avatar(&body, 300, 4).unwrap();
+    avatar.gaussians.set_sh_degree(1);
+    for (i, v) in avatar.gaussians.sh.iter_mut().enumerate() {
+        if i % 12 >= 3 {
+            *v = ((i as f32) * 0.37).sin() * 0.3;
+        }
+    }
+    let path = dir.join("avatar_sh1.bin");
+    avatar.write(&path, &[]).unwrap();
+    // One frame: the whole body turned 90° about z.
+    let names = joint_names(BodyKind::Smpl, 24);
+    let mut m = walk(1, names);
+    m.poses[0] = [0.0, 0.0, std::f64::consts::FRAC_PI_2];
+    m.trans[0] = [0.0; 3];
+    let motion = dir.join("turn.npz");
+    write_motion(&m, &motion);
+    let track = dir.join("posed.bin");
+    let o = aha(&["pose", "--avatar", p(&path), "--motion", p(&motion), "--out", p(&track)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let cloud = Track::open(&track).unwrap().frame_cloud(0).unwrap();
+    let r = glam::DMat3::from_rotation_z(std::f64::consts::FRAC_PI_2);
+    for i in 0..avatar.len() {
+        let d = DVec3::new(0.3, -0.8, 0.5).normalize();
+        let before = gs_core::sh::eval_colour(avatar.gaussians.sh_of(i), 1, d.to_array());
+        let after = gs_core::sh::eval_colour(cloud.sh_of(i), 1, (r * d).to_array());
+        for c in 0..3 {
+            assert!((before[c] - after[c]).abs() < 1e-4, "Gaussian {i}: {before:?} vs {after:?}");
+        }
+    }
+}

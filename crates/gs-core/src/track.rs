@@ -5,6 +5,11 @@
 //! `rotations` F32 `[F, G, 4]` (unit w,x,y,z) and `log_scales` F32 `[F, G, 3]`, and metadata `frame_count`,
 //! `gaussian_count`, `fps`, `sh_degree`. Each frame is a contiguous slice of each per-frame tensor, so one frame is
 //! read without touching the others and tracks of any length are written and rendered with bounded memory.
+//!
+//! Optional constant tensor `sh_frame` F32 `[G, 4]` (unit w,x,y,z): the rotation of each Gaussian when its SH
+//! coefficients were expressed. At frame `t` the coefficients are turned by `R(q_t)·R(sh_frame)ᵀ`, so view-dependent
+//! colour follows the Gaussian as bones rotate it ([`Track::frame_cloud`] applies this, exactly, with
+//! [`crate::sh::ShRotation`]). Tracks without it have view-dependent colour fixed in the scene frame.
 
 use crate::artifact::{Artifact, ArtifactError, ArtifactMeta, ArtifactProblem, DType, StreamingWriter};
 use crate::cloud::GaussianCloud;
@@ -28,6 +33,8 @@ pub struct TrackWriter {
     gaussians: usize,
     frames: usize,
     written: usize,
+    /// Index of the `means` tensor (the per-frame tensors follow the constant ones).
+    first_frame_tensor: usize,
 }
 
 impl TrackWriter {
@@ -35,10 +42,25 @@ impl TrackWriter {
     /// `sh` is `[G, K, 3]` for `sh_degree`.
     pub fn create(
         path: &Path,
+        meta: ArtifactMeta,
+        sh: &[f32],
+        sh_degree: u8,
+        opacity_logits: &[f32],
+        frame_count: usize,
+        fps: f64,
+    ) -> Result<TrackWriter, ArtifactError> {
+        Self::create_with_sh_frame(path, meta, sh, sh_degree, opacity_logits, None, frame_count, fps)
+    }
+
+    /// [`TrackWriter::create`] with an `sh_frame` (see the module notes), for SH that turns with the Gaussians.
+    #[allow(clippy::too_many_arguments)]
+    pub fn create_with_sh_frame(
+        path: &Path,
         mut meta: ArtifactMeta,
         sh: &[f32],
         sh_degree: u8,
         opacity_logits: &[f32],
+        sh_frame: Option<&[[f32; 4]]>,
         frame_count: usize,
         fps: f64,
     ) -> Result<TrackWriter, ArtifactError> {
@@ -51,18 +73,26 @@ impl TrackWriter {
         if !(fps.is_finite() && fps > 0.0) {
             return Err(invalid(format!("frame rate {fps} must be positive")));
         }
+        if sh_frame.is_some_and(|f| f.len() != g) {
+            return Err(invalid(format!("sh_frame must have one rotation for each of the {g} Gaussians")));
+        }
         meta.set("frame_count", frame_count).set("gaussian_count", g).set("fps", fps).set("sh_degree", sh_degree);
-        let specs: [(&str, DType, &[usize]); 5] = [
-            ("sh", DType::F32, &[g, k, 3]),
-            ("opacity_logits", DType::F32, &[g]),
-            ("means", DType::F32, &[frame_count, g, 3]),
-            ("rotations", DType::F32, &[frame_count, g, 4]),
-            ("log_scales", DType::F32, &[frame_count, g, 3]),
-        ];
-        let mut out = StreamingWriter::create(path, &meta, &specs)?;
+        let mut specs: Vec<(&str, DType, Vec<usize>)> = vec![("sh", DType::F32, vec![g, k, 3]), ("opacity_logits", DType::F32, vec![g])];
+        if sh_frame.is_some() {
+            specs.push(("sh_frame", DType::F32, vec![g, 4]));
+        }
+        let first_frame_tensor = specs.len();
+        specs.push(("means", DType::F32, vec![frame_count, g, 3]));
+        specs.push(("rotations", DType::F32, vec![frame_count, g, 4]));
+        specs.push(("log_scales", DType::F32, vec![frame_count, g, 3]));
+        let spec_refs: Vec<(&str, DType, &[usize])> = specs.iter().map(|(n, d, s)| (*n, *d, s.as_slice())).collect();
+        let mut out = StreamingWriter::create(path, &meta, &spec_refs)?;
         out.write_at(0, 0, bytemuck::cast_slice(&le(sh)))?;
         out.write_at(1, 0, bytemuck::cast_slice(&le(opacity_logits)))?;
-        Ok(TrackWriter { out, gaussians: g, frames: frame_count, written: 0 })
+        if let Some(f) = sh_frame {
+            out.write_at(2, 0, bytemuck::cast_slice(&le(f.as_flattened())))?;
+        }
+        Ok(TrackWriter { out, gaussians: g, frames: frame_count, written: 0, first_frame_tensor })
     }
 
     /// Append the next frame.
@@ -87,9 +117,10 @@ impl TrackWriter {
         }
         let t = self.written as u64;
         let g = g as u64;
-        self.out.write_at(2, t * g * 12, bytemuck::cast_slice(&le(frame.means.as_flattened())))?;
-        self.out.write_at(3, t * g * 16, bytemuck::cast_slice(&le(frame.rotations.as_flattened())))?;
-        self.out.write_at(4, t * g * 12, bytemuck::cast_slice(&le(frame.log_scales.as_flattened())))?;
+        let f0 = self.first_frame_tensor;
+        self.out.write_at(f0, t * g * 12, bytemuck::cast_slice(&le(frame.means.as_flattened())))?;
+        self.out.write_at(f0 + 1, t * g * 16, bytemuck::cast_slice(&le(frame.rotations.as_flattened())))?;
+        self.out.write_at(f0 + 2, t * g * 12, bytemuck::cast_slice(&le(frame.log_scales.as_flattened())))?;
         self.written += 1;
         Ok(())
     }
@@ -121,6 +152,8 @@ pub struct Track {
     pub sh_degree: u8,
     pub sh: Vec<f32>,
     pub opacity_logits: Vec<f32>,
+    /// The rotations in which the SH coefficients are expressed, when the colour turns with the Gaussians.
+    pub sh_frame: Option<Vec<[f32; 4]>>,
 }
 
 impl Track {
@@ -141,7 +174,13 @@ impl Track {
         artifact.expect("log_scales", DType::F32, &[Some(frames), Some(g), Some(3)])?;
         let sh = artifact.read_f32("sh")?;
         let opacity_logits = artifact.read_f32("opacity_logits")?;
-        Ok(Track { artifact, frame_count: frames, gaussian_count: g, fps, sh_degree: degree, sh, opacity_logits })
+        let sh_frame = if artifact.tensors.contains_key("sh_frame") {
+            artifact.expect("sh_frame", DType::F32, &[Some(g), Some(4)])?;
+            Some(artifact.read_f32("sh_frame")?.chunks_exact(4).map(|c| crate::cloud::normalised_quat([c[0], c[1], c[2], c[3]])).collect())
+        } else {
+            None
+        };
+        Ok(Track { artifact, frame_count: frames, gaussian_count: g, fps, sh_degree: degree, sh, opacity_logits, sh_frame })
     }
 
     /// Read frame `t` only.
@@ -158,15 +197,25 @@ impl Track {
         Ok(TrackFrame { means, rotations, log_scales })
     }
 
-    /// Frame `t` as a standalone cloud (e.g. to export as a PLY any 3DGS viewer opens).
+    /// Frame `t` as a standalone cloud (e.g. to export as a PLY any 3DGS viewer opens, or to render). With an
+    /// `sh_frame`, each Gaussian's SH bands are turned by its rotation since `sh_frame`.
     pub fn frame_cloud(&self, t: usize) -> Result<GaussianCloud, ArtifactError> {
         let f = self.frame(t)?;
+        let mut sh = self.sh.clone();
+        if let (Some(frames), true) = (&self.sh_frame, self.sh_degree > 0) {
+            let k3 = sh::coeff_count(self.sh_degree) * 3;
+            let quat = |q: [f32; 4]| glam::DQuat::from_xyzw(q[1] as f64, q[2] as f64, q[3] as f64, q[0] as f64).normalize();
+            for (i, block) in sh.chunks_exact_mut(k3).enumerate() {
+                let turn = glam::DMat3::from_quat(quat(f.rotations[i]) * quat(frames[i]).conjugate());
+                sh::ShRotation::new(turn).apply(block, self.sh_degree);
+            }
+        }
         Ok(GaussianCloud {
             positions: f.means,
             rotations: f.rotations,
             log_scales: f.log_scales,
             opacity_logits: self.opacity_logits.clone(),
-            sh: self.sh.clone(),
+            sh,
             sh_degree: self.sh_degree,
         })
     }
