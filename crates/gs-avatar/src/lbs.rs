@@ -129,7 +129,73 @@ pub fn pose_gaussian(a: DMat3, t: DVec3, mean: [f32; 3], rotation: [f32; 4], log
     )
 }
 
+/// The blended affine map of one binding.
+#[inline(always)]
+fn blend(b: &SkinBinding, transforms: &[(DMat3, DVec3)]) -> (DMat3, DVec3) {
+    let (mut a, mut t) = (DMat3::ZERO, DVec3::ZERO);
+    for k in 0..4 {
+        let w = b.weights[k] as f64;
+        if w != 0.0 {
+            let (rj, tj) = transforms[b.joints[k] as usize];
+            a += rj * w;
+            t += tj * w;
+        }
+    }
+    (a, t)
+}
+
+/// Pose a run of Gaussians, `LANES` at a time through the SIMD-friendly f32 kernel.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pose_run(
+    means: &[[f32; 3]],
+    rotations: &[[f32; 4]],
+    log_scales: &[[f32; 3]],
+    skin: &[SkinBinding],
+    transforms: &[(DMat3, DVec3)],
+    out_means: &mut [[f32; 3]],
+    out_rotations: &mut [[f32; 4]],
+    out_log_scales: &mut [[f32; 3]],
+) {
+    use crate::lbs_lanes::{LANES, gather, pose_lanes};
+    let mut blended = [(DMat3::IDENTITY, DVec3::ZERO); LANES];
+    let n = means.len();
+    let mut start = 0;
+    while start < n {
+        let m = LANES.min(n - start);
+        for l in 0..m {
+            blended[l] = blend(&skin[start + l], transforms);
+        }
+        let g = gather(&blended[..m], &means[start..start + m], &rotations[start..start + m], &log_scales[start..start + m]);
+        let p = pose_lanes(&g);
+        for l in 0..m {
+            out_means[start + l] = [p.mean[0][l], p.mean[1][l], p.mean[2][l]];
+            out_rotations[start + l] = [p.q[0][l], p.q[1][l], p.q[2][l], p.q[3][l]];
+            out_log_scales[start + l] = [p.log_s[0][l], p.log_s[1][l], p.log_s[2][l]];
+        }
+        start += m;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn pose_run_avx2(
+    means: &[[f32; 3]],
+    rotations: &[[f32; 4]],
+    log_scales: &[[f32; 3]],
+    skin: &[SkinBinding],
+    transforms: &[(DMat3, DVec3)],
+    out_means: &mut [[f32; 3]],
+    out_rotations: &mut [[f32; 4]],
+    out_log_scales: &mut [[f32; 3]],
+) {
+    pose_run(means, rotations, log_scales, skin, transforms, out_means, out_rotations, out_log_scales)
+}
+
 /// Pose every Gaussian (in parallel) with per-joint transforms `(R_j, t_j)`; writes into the output slices.
+/// Runs the f32 lane kernel of [`crate::lbs_lanes`] (compiled for AVX2 + FMA where the CPU has them); its results
+/// agree with [`pose_gaussian`] to f32 precision.
 #[allow(clippy::too_many_arguments)]
 pub fn pose_gaussians(
     means: &[[f32; 3]],
@@ -141,21 +207,25 @@ pub fn pose_gaussians(
     out_rotations: &mut [[f32; 4]],
     out_log_scales: &mut [[f32; 3]],
 ) {
-    out_means.par_iter_mut().zip(out_rotations.par_iter_mut()).zip(out_log_scales.par_iter_mut()).enumerate().with_min_len(2048).for_each(
-        |(i, ((m, r), s))| {
-            let b = &skin[i];
-            let (mut a, mut t) = (DMat3::ZERO, DVec3::ZERO);
-            for k in 0..4 {
-                let w = b.weights[k] as f64;
-                if w != 0.0 {
-                    let (rj, tj) = transforms[b.joints[k] as usize];
-                    a += rj * w;
-                    t += tj * w;
-                }
+    const CHUNK: usize = 1024;
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+    out_means
+        .par_chunks_mut(CHUNK)
+        .zip(out_rotations.par_chunks_mut(CHUNK))
+        .zip(out_log_scales.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(c, ((m, r), s))| {
+            let range = c * CHUNK..c * CHUNK + m.len();
+            let (mi, ri, si, sk) = (&means[range.clone()], &rotations[range.clone()], &log_scales[range.clone()], &skin[range]);
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU supports AVX2 and FMA (checked above).
+                unsafe { pose_run_avx2(mi, ri, si, sk, transforms, m, r, s) };
+                return;
             }
-            (*m, *r, *s) = pose_gaussian(a, t, means[i], rotations[i], log_scales[i]);
-        },
-    );
+            pose_run(mi, ri, si, sk, transforms, m, r, s);
+        });
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@ pub mod avatar;
 pub mod body;
 pub mod correction;
 pub mod lbs;
+pub mod lbs_lanes;
 pub mod makehuman;
 
 pub use body::{BodyKind, BodyModel, BodyPose, PosedBody, axis_angle_to_matrix};
