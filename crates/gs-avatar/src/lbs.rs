@@ -266,6 +266,47 @@ mod tests {
     }
 
     #[test]
+    fn the_lane_kernel_agrees_with_the_f64_reference() {
+        let mut seed = 42u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let n = 203; // not a multiple of the lane count
+        let transforms: Vec<(DMat3, DVec3)> = (0..6)
+            .map(|_| (DMat3::from_axis_angle(DVec3::new(rnd(), rnd(), rnd()).normalize(), rnd() * 3.0), DVec3::new(rnd(), rnd(), rnd())))
+            .collect();
+        let means: Vec<[f32; 3]> = (0..n).map(|_| [rnd() as f32, rnd() as f32, rnd() as f32]).collect();
+        let rotations: Vec<[f32; 4]> = (0..n)
+            .map(|_| {
+                let q = DQuat::from_axis_angle(DVec3::new(rnd(), rnd(), rnd()).normalize(), rnd() * 6.0);
+                [q.w as f32, q.x as f32, q.y as f32, q.z as f32]
+            })
+            .collect();
+        // Distinct scales, and flat discs with two equal ones.
+        let log_scales: Vec<[f32; 3]> = (0..n).map(|i| if i % 2 == 0 { [-3.0, -3.5, -5.0] } else { [-3.0, -3.0, -6.0] }).collect();
+        let skin: Vec<SkinBinding> =
+            (0..n).map(|i| SkinBinding::from_dense(&[(i % 3) as f64 + 0.2, 1.0, 0.0, 0.5 * (i % 2) as f64, 0.0, 0.1])).collect();
+        let (mut m, mut r, mut s) = (vec![[0.0; 3]; n], vec![[0.0; 4]; n], vec![[0.0; 3]; n]);
+        pose_gaussians(&means, &rotations, &log_scales, &skin, &transforms, &mut m, &mut r, &mut s);
+        for i in 0..n {
+            let (a, t) = blend(&skin[i], &transforms);
+            let (m64, q64, s64) = pose_gaussian(a, t, means[i], rotations[i], log_scales[i]);
+            let want = cov(q64, s64);
+            let got = cov(r[i], s[i]);
+            let scale = max_abs(want);
+            assert!(max_abs(want - got) < 2e-5 * scale, "Gaussian {i}: covariance differs by {}", max_abs(want - got) / scale);
+            for c in 0..3 {
+                assert!((m[i][c] - m64[c]).abs() < 1e-5);
+            }
+            let n2: f32 = r[i].iter().map(|v| v * v).sum();
+            assert!((n2 - 1.0).abs() < 1e-5 && r[i][0] >= 0.0);
+        }
+    }
+
+    #[test]
     fn jacobi_diagonalises() {
         let m = DMat3::from_cols(DVec3::new(4.0, 1.0, 0.5), DVec3::new(1.0, 3.0, 0.2), DVec3::new(0.5, 0.2, 1.0));
         let d = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 1.0]];
