@@ -136,7 +136,7 @@ pub fn pose_lanes(g: &Lanes) -> Posed {
     }
     let mut d: M3 = arr3(|i| arr3(|j| map(|l| mp[i][0][l] * mp[j][0][l] + mp[i][1][l] * mp[j][1][l] + mp[i][2][l] * mp[j][2][l])));
     let mut jm: M3 = arr3(|i| arr3(|j| [if i == j { 1.0 } else { 0.0 }; LANES]));
-    for _ in 0..4 {
+    for _ in 0..2 {
         for (pp, qq) in [(0usize, 1usize), (0, 2), (1, 2)] {
             let apq = d[pp][qq];
             let theta = map(|l| (d[qq][qq][l] - d[pp][pp][l]) / (2.0 * apq[l]));
@@ -182,26 +182,67 @@ pub fn pose_lanes(g: &Lanes) -> Posed {
         row[2] = map(|l| if det[l] < 0.0 { -row[2][l] } else { row[2][l] });
     }
     let log_s = arr3(|k| map(|l| 0.5 * ln(d[k][k][l].max(1e-37))));
-    // Quaternion of V (Shepperd), branch-free: all four candidates, the best-conditioned one selected.
+    // Quaternion of V (Shepperd): the largest of 4w², 4x², 4y², 4z² (from the diagonal) sets the formula; written
+    // with selects so it stays vectorised.
     let q = {
-        let (m00, m11, m22) = (v[0][0], v[1][1], v[2][2]);
-        let tr = map(|l| m00[l] + m11[l] + m22[l]);
+        let m = &v;
         let mut out: [L; 4] = [[0.0; LANES]; 4];
         for l in 0..LANES {
-            let (w, x, y, z);
-            if tr[l] > 0.0 {
-                let s = (tr[l] + 1.0).sqrt() * 2.0;
-                (w, x, y, z) = (0.25 * s, (v[2][1][l] - v[1][2][l]) / s, (v[0][2][l] - v[2][0][l]) / s, (v[1][0][l] - v[0][1][l]) / s);
-            } else if m00[l] > m11[l] && m00[l] > m22[l] {
-                let s = (1.0 + m00[l] - m11[l] - m22[l]).sqrt() * 2.0;
-                (w, x, y, z) = ((v[2][1][l] - v[1][2][l]) / s, 0.25 * s, (v[0][1][l] + v[1][0][l]) / s, (v[0][2][l] + v[2][0][l]) / s);
-            } else if m11[l] > m22[l] {
-                let s = (1.0 + m11[l] - m00[l] - m22[l]).sqrt() * 2.0;
-                (w, x, y, z) = ((v[0][2][l] - v[2][0][l]) / s, (v[0][1][l] + v[1][0][l]) / s, 0.25 * s, (v[1][2][l] + v[2][1][l]) / s);
+            let (m00, m11, m22) = (m[0][0][l], m[1][1][l], m[2][2][l]);
+            let tw = 1.0 + m00 + m11 + m22;
+            let tx = 1.0 + m00 - m11 - m22;
+            let ty = 1.0 - m00 + m11 - m22;
+            let tz = 1.0 - m00 - m11 + m22;
+            let (kx, ky, kz) = (tx > tw && tx >= ty && tx >= tz, ty > tw && ty > tx && ty >= tz, tz > tw && tz > tx && tz > ty);
+            let t = if kx {
+                tx
+            } else if ky {
+                ty
+            } else if kz {
+                tz
             } else {
-                let s = (1.0 + m22[l] - m00[l] - m11[l]).sqrt() * 2.0;
-                (w, x, y, z) = ((v[1][0][l] - v[0][1][l]) / s, (v[0][2][l] + v[2][0][l]) / s, (v[1][2][l] + v[2][1][l]) / s, 0.25 * s);
-            }
+                tw
+            };
+            let r = t.max(1e-30).sqrt();
+            let inv = 0.5 / r;
+            let (a21, a02, a10) = (m[2][1][l] - m[1][2][l], m[0][2][l] - m[2][0][l], m[1][0][l] - m[0][1][l]);
+            let (s01, s02, s12) = (m[0][1][l] + m[1][0][l], m[0][2][l] + m[2][0][l], m[1][2][l] + m[2][1][l]);
+            let w = if kx {
+                a21 * inv
+            } else if ky {
+                a02 * inv
+            } else if kz {
+                a10 * inv
+            } else {
+                0.5 * r
+            };
+            let x = if kx {
+                0.5 * r
+            } else if ky {
+                s01 * inv
+            } else if kz {
+                s02 * inv
+            } else {
+                a21 * inv
+            };
+            let y = if kx {
+                s01 * inv
+            } else if ky {
+                0.5 * r
+            } else if kz {
+                s12 * inv
+            } else {
+                a02 * inv
+            };
+            let z = if kx {
+                s02 * inv
+            } else if ky {
+                s12 * inv
+            } else if kz {
+                0.5 * r
+            } else {
+                a10 * inv
+            };
             let n = 1.0 / (w * w + x * x + y * y + z * z).sqrt();
             let sign = if w < 0.0 { -n } else { n };
             out[0][l] = w * sign;
