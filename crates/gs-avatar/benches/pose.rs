@@ -63,9 +63,12 @@ fn main() {
     let poses: Vec<Vec<glam::DMat3>> = (0..frames)
         .map(|_| (0..24).map(|_| axis_angle_to_matrix(DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5) * 1.2)).collect())
         .collect();
+    let mut frame = gs_core::TrackFrame::default();
     let start = Instant::now();
     for p in &poses {
-        std::hint::black_box(avatar.pose_with(p, DVec3::ZERO));
+        let transforms = gs_avatar::body::skinning_transforms(&avatar.parents, &avatar.rest_joints, p, DVec3::ZERO);
+        avatar.pose_into(&transforms, &mut frame);
+        std::hint::black_box(&frame);
     }
     let per = start.elapsed().as_secs_f64() / frames as f64;
     println!(

@@ -199,9 +199,18 @@ impl Avatar {
 
     /// Pose with per-joint rest-to-posed transforms (from [`BodyModel::skinning_transforms`]); no correction.
     pub fn pose(&self, transforms: &[(DMat3, DVec3)]) -> TrackFrame {
+        let mut f = TrackFrame::default();
+        self.pose_into(transforms, &mut f);
+        f
+    }
+
+    /// [`Avatar::pose`] into an existing frame, reusing its buffers (for long sequences).
+    pub fn pose_into(&self, transforms: &[(DMat3, DVec3)], f: &mut TrackFrame) {
         let transforms = &self.canonical_transforms(transforms);
         let n = self.len();
-        let mut f = TrackFrame { means: vec![[0.0; 3]; n], rotations: vec![[0.0; 4]; n], log_scales: vec![[0.0; 3]; n] };
+        f.means.resize(n, [0.0; 3]);
+        f.rotations.resize(n, [0.0; 4]);
+        f.log_scales.resize(n, [0.0; 3]);
         let g = &self.gaussians;
         pose_gaussians(
             &g.positions,
@@ -213,7 +222,6 @@ impl Avatar {
             &mut f.rotations,
             &mut f.log_scales,
         );
-        f
     }
 
     /// Write `avatar.bin`, recording the content hashes of `inputs`.
