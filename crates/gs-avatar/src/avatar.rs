@@ -157,23 +157,30 @@ impl Avatar {
         let transforms = skinning_transforms(&self.parents, &self.rest_joints, rotations, translation);
         match &self.correction {
             Some(c) => {
-                let mut corrected = self.clone();
-                corrected.correction = None;
-                for (p, o) in corrected.gaussians.positions.iter_mut().zip(c.offsets_for(rotations)) {
-                    *p = [p[0] + o.x as f32, p[1] + o.y as f32, p[2] + o.z as f32];
-                }
-                corrected.pose(&transforms)
+                let corrected: Vec<[f32; 3]> = self
+                    .gaussians
+                    .positions
+                    .iter()
+                    .zip(c.offsets_for(rotations))
+                    .map(|(p, o)| [p[0] + o.x as f32, p[1] + o.y as f32, p[2] + o.z as f32])
+                    .collect();
+                let transforms = self.canonical_transforms(&transforms);
+                let n = self.len();
+                let mut f = TrackFrame { means: vec![[0.0; 3]; n], rotations: vec![[0.0; 4]; n], log_scales: vec![[0.0; 3]; n] };
+                let g = &self.gaussians;
+                pose_gaussians(
+                    &corrected,
+                    &g.rotations,
+                    &g.log_scales,
+                    &self.skin,
+                    &transforms,
+                    &mut f.means,
+                    &mut f.rotations,
+                    &mut f.log_scales,
+                );
+                f
             }
             None => self.pose(&transforms),
-        }
-    }
-
-    /// Joint transforms that act on the canonical Gaussians: rest-to-posed, after canonical-to-rest when the avatar
-    /// has inverse bind transforms.
-    fn canonical_transforms(&self, transforms: &[(DMat3, DVec3)]) -> Vec<(DMat3, DVec3)> {
-        match &self.inverse_bind {
-            Some(ib) => transforms.iter().zip(ib).map(|((r, t), (ri, ti))| (*r * *ri, *r * *ti + *t)).collect(),
-            None => transforms.to_vec(),
         }
     }
 
