@@ -184,6 +184,15 @@ impl Avatar {
         }
     }
 
+    /// Joint transforms that act on the canonical Gaussians: rest-to-posed, after canonical-to-rest when the avatar
+    /// has inverse bind transforms.
+    fn canonical_transforms(&self, transforms: &[(DMat3, DVec3)]) -> Vec<(DMat3, DVec3)> {
+        match &self.inverse_bind {
+            Some(ib) => transforms.iter().zip(ib).map(|((r, t), (ri, ti))| (*r * *ri, *r * *ti + *t)).collect(),
+            None => transforms.to_vec(),
+        }
+    }
+
     /// Each Gaussian's blended affine LBS map `(A, t)` for the given joint transforms.
     pub fn blended_maps(&self, transforms: &[(DMat3, DVec3)]) -> Vec<(DMat3, DVec3)> {
         let transforms = self.canonical_transforms(transforms);
