@@ -7,19 +7,9 @@ use gs_core::Track;
 use gs_core::artifact::ArtifactWriter;
 use gs_core::motion::Motion;
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn aha(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aha")).args(args).output().expect("run aha")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().expect("utf-8 path")
-}
+mod common;
+use common::{aha, p, text};
 
 /// A walk-like motion: forward along -y at 1 m/s with swinging legs and arms.
 fn walk(frames: usize, names: Vec<String>) -> Motion {

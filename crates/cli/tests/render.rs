@@ -4,19 +4,9 @@
 use gs_core::artifact::ArtifactMeta;
 use gs_core::track::{TRACK_FORMAT, TRACK_VERSION, TrackFrame, TrackWriter};
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn aha(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aha")).args(args).output().expect("run aha")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().expect("utf-8 path")
-}
+mod common;
+use common::{aha, p, text};
 
 #[test]
 fn the_cli_renders_a_real_scene_with_the_golden_camera() {

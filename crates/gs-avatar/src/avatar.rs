@@ -196,21 +196,7 @@ impl Avatar {
     /// Each Gaussian's blended affine LBS map `(A, t)` for the given joint transforms.
     pub fn blended_maps(&self, transforms: &[(DMat3, DVec3)]) -> Vec<(DMat3, DVec3)> {
         let transforms = self.canonical_transforms(transforms);
-        self.skin
-            .iter()
-            .map(|b| {
-                let (mut a, mut t) = (DMat3::ZERO, DVec3::ZERO);
-                for k in 0..4 {
-                    let w = b.weights[k] as f64;
-                    if w != 0.0 {
-                        let (r, tj) = transforms[b.joints[k] as usize];
-                        a += r * w;
-                        t += tj * w;
-                    }
-                }
-                (a, t)
-            })
-            .collect()
+        self.skin.iter().map(|b| crate::lbs::blend(b, &transforms)).collect()
     }
 
     /// Pose with per-joint rest-to-posed transforms (from [`BodyModel::skinning_transforms`]); no correction.

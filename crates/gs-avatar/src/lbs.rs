@@ -129,9 +129,9 @@ pub fn pose_gaussian(a: DMat3, t: DVec3, mean: [f32; 3], rotation: [f32; 4], log
     )
 }
 
-/// The blended affine map of one binding.
+/// The blended affine map `(Σ w_j R_j, Σ w_j t_j)` of one binding.
 #[inline(always)]
-fn blend(b: &SkinBinding, transforms: &[(DMat3, DVec3)]) -> (DMat3, DVec3) {
+pub fn blend(b: &SkinBinding, transforms: &[(DMat3, DVec3)]) -> (DMat3, DVec3) {
     let (mut a, mut t) = (DMat3::ZERO, DVec3::ZERO);
     for k in 0..4 {
         let w = b.weights[k] as f64;
