@@ -7,19 +7,36 @@ use glam::{DMat3, DVec3};
 pub const LANES: usize = 8;
 type L = [f32; LANES];
 
-#[inline(always)]
-fn map<F: Fn(usize) -> f32>(f: F) -> L {
-    let mut out = [0.0; LANES];
-    for (l, o) in out.iter_mut().enumerate() {
-        *o = f(l);
-    }
-    out
+/// `[e(0), e(1), .., e(LANES - 1)]` as a plain loop: macros rather than closures, so every step is inlined into the
+/// SIMD-compiled caller (closures were left out of line and lost the target features).
+macro_rules! map {
+    (|$l:ident| $e:expr) => {{
+        let mut out = [0.0f32; LANES];
+        for $l in 0..LANES {
+            out[$l] = $e;
+        }
+        out
+    }};
 }
 
-/// `[f(0), f(1), f(2)]`, written out so it always inlines (`std::array::from_fn` may not).
-#[inline(always)]
-fn arr3<T, F: Fn(usize) -> T>(f: F) -> [T; 3] {
-    [f(0), f(1), f(2)]
+/// `[e(0), e(1), e(2)]`, written out.
+macro_rules! arr3 {
+    (|$i:ident| $e:expr) => {
+        [
+            {
+                let $i = 0usize;
+                $e
+            },
+            {
+                let $i = 1usize;
+                $e
+            },
+            {
+                let $i = 2usize;
+                $e
+            },
+        ]
+    };
 }
 
 /// Cephes `expf` for any finite `x` (clamped to ±87), branch-free.
@@ -82,65 +99,73 @@ type M3 = [[L; 3]; 3];
 
 #[inline(always)]
 fn mul(a: &M3, b: &M3) -> M3 {
-    arr3(|i| arr3(|j| map(|l| a[i][0][l] * b[0][j][l] + a[i][1][l] * b[1][j][l] + a[i][2][l] * b[2][j][l])))
+    let mut o = [[[0.0f32; LANES]; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            for l in 0..LANES {
+                o[i][j][l] = a[i][0][l] * b[0][j][l] + a[i][1][l] * b[1][j][l] + a[i][2][l] * b[2][j][l];
+            }
+        }
+    }
+    o
 }
 
 #[inline(always)]
 pub fn pose_lanes(g: &Lanes) -> Posed {
     let a = &g.a;
-    let mean = arr3(|i| map(|l| a[i][0][l] * g.mean[0][l] + a[i][1][l] * g.mean[1][l] + a[i][2][l] * g.mean[2][l] + g.t[i][l]));
+    let mean = arr3!(|i| map!(|l| a[i][0][l] * g.mean[0][l] + a[i][1][l] * g.mean[1][l] + a[i][2][l] * g.mean[2][l] + g.t[i][l]));
     // R(q), normalised.
-    let n = map(|l| 1.0 / (g.q[0][l] * g.q[0][l] + g.q[1][l] * g.q[1][l] + g.q[2][l] * g.q[2][l] + g.q[3][l] * g.q[3][l]).sqrt());
-    let (w, x, y, z) = (map(|l| g.q[0][l] * n[l]), map(|l| g.q[1][l] * n[l]), map(|l| g.q[2][l] * n[l]), map(|l| g.q[3][l] * n[l]));
+    let n = map!(|l| 1.0 / (g.q[0][l] * g.q[0][l] + g.q[1][l] * g.q[1][l] + g.q[2][l] * g.q[2][l] + g.q[3][l] * g.q[3][l]).sqrt());
+    let (w, x, y, z) = (map!(|l| g.q[0][l] * n[l]), map!(|l| g.q[1][l] * n[l]), map!(|l| g.q[2][l] * n[l]), map!(|l| g.q[3][l] * n[l]));
     let rq: M3 = [
         [
-            map(|l| 1.0 - 2.0 * (y[l] * y[l] + z[l] * z[l])),
-            map(|l| 2.0 * (x[l] * y[l] - w[l] * z[l])),
-            map(|l| 2.0 * (x[l] * z[l] + w[l] * y[l])),
+            map!(|l| 1.0 - 2.0 * (y[l] * y[l] + z[l] * z[l])),
+            map!(|l| 2.0 * (x[l] * y[l] - w[l] * z[l])),
+            map!(|l| 2.0 * (x[l] * z[l] + w[l] * y[l])),
         ],
         [
-            map(|l| 2.0 * (x[l] * y[l] + w[l] * z[l])),
-            map(|l| 1.0 - 2.0 * (x[l] * x[l] + z[l] * z[l])),
-            map(|l| 2.0 * (y[l] * z[l] - w[l] * x[l])),
+            map!(|l| 2.0 * (x[l] * y[l] + w[l] * z[l])),
+            map!(|l| 1.0 - 2.0 * (x[l] * x[l] + z[l] * z[l])),
+            map!(|l| 2.0 * (y[l] * z[l] - w[l] * x[l])),
         ],
         [
-            map(|l| 2.0 * (x[l] * z[l] - w[l] * y[l])),
-            map(|l| 2.0 * (y[l] * z[l] + w[l] * x[l])),
-            map(|l| 1.0 - 2.0 * (x[l] * x[l] + y[l] * y[l])),
+            map!(|l| 2.0 * (x[l] * z[l] - w[l] * y[l])),
+            map!(|l| 2.0 * (y[l] * z[l] + w[l] * x[l])),
+            map!(|l| 1.0 - 2.0 * (x[l] * x[l] + y[l] * y[l])),
         ],
     ];
-    let s: [L; 3] = arr3(|k| map(|l| exp(g.log_s[k][l])));
+    let s: [L; 3] = arr3!(|k| map!(|l| exp(g.log_s[k][l])));
     let ar = mul(a, &rq);
     // Predicted frame P: Gram-Schmidt of A·R(q)'s columns.
     let c0 = [ar[0][0], ar[1][0], ar[2][0]];
     let c1 = [ar[0][1], ar[1][1], ar[2][1]];
-    let inv0 = map(|l| 1.0 / (c0[0][l] * c0[0][l] + c0[1][l] * c0[1][l] + c0[2][l] * c0[2][l]).sqrt().max(1e-30));
-    let px: [L; 3] = arr3(|i| map(|l| c0[i][l] * inv0[l]));
-    let dot = map(|l| px[0][l] * c1[0][l] + px[1][l] * c1[1][l] + px[2][l] * c1[2][l]);
-    let yv: [L; 3] = arr3(|i| map(|l| c1[i][l] - px[i][l] * dot[l]));
-    let inv1 = map(|l| 1.0 / (yv[0][l] * yv[0][l] + yv[1][l] * yv[1][l] + yv[2][l] * yv[2][l]).sqrt().max(1e-30));
-    let py: [L; 3] = arr3(|i| map(|l| yv[i][l] * inv1[l]));
+    let inv0 = map!(|l| 1.0 / (c0[0][l] * c0[0][l] + c0[1][l] * c0[1][l] + c0[2][l] * c0[2][l]).sqrt().max(1e-30));
+    let px: [L; 3] = arr3!(|i| map!(|l| c0[i][l] * inv0[l]));
+    let dot = map!(|l| px[0][l] * c1[0][l] + px[1][l] * c1[1][l] + px[2][l] * c1[2][l]);
+    let yv: [L; 3] = arr3!(|i| map!(|l| c1[i][l] - px[i][l] * dot[l]));
+    let inv1 = map!(|l| 1.0 / (yv[0][l] * yv[0][l] + yv[1][l] * yv[1][l] + yv[2][l] * yv[2][l]).sqrt().max(1e-30));
+    let py: [L; 3] = arr3!(|i| map!(|l| yv[i][l] * inv1[l]));
     let pz: [L; 3] = [
-        map(|l| px[1][l] * py[2][l] - px[2][l] * py[1][l]),
-        map(|l| px[2][l] * py[0][l] - px[0][l] * py[2][l]),
-        map(|l| px[0][l] * py[1][l] - px[1][l] * py[0][l]),
+        map!(|l| px[1][l] * py[2][l] - px[2][l] * py[1][l]),
+        map!(|l| px[2][l] * py[0][l] - px[0][l] * py[2][l]),
+        map!(|l| px[0][l] * py[1][l] - px[1][l] * py[0][l]),
     ];
-    let p: M3 = arr3(|i| [px[i], py[i], pz[i]]);
+    let p: M3 = arr3!(|i| [px[i], py[i], pz[i]]);
     // M' = Pᵀ (A R) S, D = M' M'ᵀ.
-    let pt: M3 = arr3(|i| arr3(|j| p[j][i]));
+    let pt: M3 = arr3!(|i| arr3!(|j| p[j][i]));
     let mut mp = mul(&pt, &ar);
     for row in mp.iter_mut() {
         for (k, col) in row.iter_mut().enumerate() {
-            *col = map(|l| col[l] * s[k][l]);
+            *col = map!(|l| col[l] * s[k][l]);
         }
     }
-    let mut d: M3 = arr3(|i| arr3(|j| map(|l| mp[i][0][l] * mp[j][0][l] + mp[i][1][l] * mp[j][1][l] + mp[i][2][l] * mp[j][2][l])));
-    let mut jm: M3 = arr3(|i| arr3(|j| [if i == j { 1.0 } else { 0.0 }; LANES]));
+    let mut d: M3 = arr3!(|i| arr3!(|j| map!(|l| mp[i][0][l] * mp[j][0][l] + mp[i][1][l] * mp[j][1][l] + mp[i][2][l] * mp[j][2][l])));
+    let mut jm: M3 = arr3!(|i| arr3!(|j| [if i == j { 1.0 } else { 0.0 }; LANES]));
     for _ in 0..2 {
         for (pp, qq) in [(0usize, 1usize), (0, 2), (1, 2)] {
             let apq = d[pp][qq];
-            let theta = map(|l| (d[qq][qq][l] - d[pp][pp][l]) / (2.0 * apq[l]));
-            let tt = map(|l| {
+            let theta = map!(|l| (d[qq][qq][l] - d[pp][pp][l]) / (2.0 * apq[l]));
+            let tt = map!(|l| {
                 let th = theta[l];
                 let v = th.signum() / (th.abs() + (th * th + 1.0).sqrt());
                 // No rotation where the pair is already diagonal to f32 precision: otherwise rounding noise between
@@ -154,34 +179,34 @@ pub fn pose_lanes(g: &Lanes) -> Posed {
                     v
                 }
             });
-            let c = map(|l| 1.0 / (tt[l] * tt[l] + 1.0).sqrt());
-            let sn = map(|l| tt[l] * c[l]);
+            let c = map!(|l| 1.0 / (tt[l] * tt[l] + 1.0).sqrt());
+            let sn = map!(|l| tt[l] * c[l]);
             for row in d.iter_mut() {
                 let (dp, dq) = (row[pp], row[qq]);
-                row[pp] = map(|l| c[l] * dp[l] - sn[l] * dq[l]);
-                row[qq] = map(|l| sn[l] * dp[l] + c[l] * dq[l]);
+                row[pp] = map!(|l| c[l] * dp[l] - sn[l] * dq[l]);
+                row[qq] = map!(|l| sn[l] * dp[l] + c[l] * dq[l]);
             }
             let (rp, rq) = (d[pp], d[qq]);
             for k in 0..3 {
-                d[pp][k] = map(|l| c[l] * rp[k][l] - sn[l] * rq[k][l]);
-                d[qq][k] = map(|l| sn[l] * rp[k][l] + c[l] * rq[k][l]);
+                d[pp][k] = map!(|l| c[l] * rp[k][l] - sn[l] * rq[k][l]);
+                d[qq][k] = map!(|l| sn[l] * rp[k][l] + c[l] * rq[k][l]);
             }
             for row in jm.iter_mut() {
                 let (jp, jq) = (row[pp], row[qq]);
-                row[pp] = map(|l| c[l] * jp[l] - sn[l] * jq[l]);
-                row[qq] = map(|l| sn[l] * jp[l] + c[l] * jq[l]);
+                row[pp] = map!(|l| c[l] * jp[l] - sn[l] * jq[l]);
+                row[qq] = map!(|l| sn[l] * jp[l] + c[l] * jq[l]);
             }
         }
     }
     let mut v = mul(&p, &jm);
-    let det = map(|l| {
+    let det = map!(|l| {
         v[0][0][l] * (v[1][1][l] * v[2][2][l] - v[1][2][l] * v[2][1][l]) - v[0][1][l] * (v[1][0][l] * v[2][2][l] - v[1][2][l] * v[2][0][l])
             + v[0][2][l] * (v[1][0][l] * v[2][1][l] - v[1][1][l] * v[2][0][l])
     });
     for row in v.iter_mut() {
-        row[2] = map(|l| if det[l] < 0.0 { -row[2][l] } else { row[2][l] });
+        row[2] = map!(|l| if det[l] < 0.0 { -row[2][l] } else { row[2][l] });
     }
-    let log_s = arr3(|k| map(|l| 0.5 * ln(d[k][k][l].max(1e-37))));
+    let log_s = arr3!(|k| map!(|l| 0.5 * ln(d[k][k][l].max(1e-37))));
     // Quaternion of V (Shepperd): the largest of 4w², 4x², 4y², 4z² (from the diagonal) sets the formula; written
     // with selects so it stays vectorised.
     let q = {
@@ -256,6 +281,7 @@ pub fn pose_lanes(g: &Lanes) -> Posed {
 }
 
 /// Gather a group of up to `LANES` Gaussians (missing lanes are filled with an identity dummy).
+#[inline(always)]
 pub fn gather(blend: &[(DMat3, DVec3)], means: &[[f32; 3]], rotations: &[[f32; 4]], log_scales: &[[f32; 3]]) -> Lanes {
     let n = blend.len();
     let mut g = Lanes {
