@@ -112,6 +112,10 @@ interpolates the weights at the nearest point of the nearest triangle, `vertex` 
         /// --body gives the skeleton (joint names, parents, rest joints)
         #[arg(long, value_name = "FILE", requires = "body", conflicts_with = "default")]
         habitat: Option<PathBuf>,
+        /// Shape coefficients of the body (comma-separated; SMPL-family bodies): the canonical Gaussians are bound
+        /// to the shaped body, and posing uses its shaped joints
+        #[arg(long, value_name = "B1,B2,...", value_delimiter = ',', allow_hyphen_values = true)]
+        betas: Vec<f64>,
         /// Body to bind to: a body .npz, or `default`
         #[arg(long, value_name = "FILE|default")]
         body: Option<String>,
@@ -194,6 +198,7 @@ fn avatar(
     body: Option<&str>,
     binding: &str,
     drop_invalid: bool,
+    betas: &[f64],
 ) -> Result<()> {
     let load_body = |b: &str| -> Result<gs_avatar::BodyModel> {
         Ok(if b == "default" { gs_avatar::BodyModel::default_body() } else { gs_avatar::BodyModel::load_npz(Path::new(b))? })
@@ -206,7 +211,13 @@ fn avatar(
         gs_avatar::avatar::default_avatar(&gs_avatar::BodyModel::default_body(), count, seed)?
     } else if let Some(g) = gaussians {
         let b = body.context("--gaussians needs --body")?;
-        let body_model = load_body(b)?;
+        let mut body_model = load_body(b)?;
+        if !betas.is_empty() {
+            // Bind to the shaped body: its vertices for the weights, its joints for posing.
+            let shaped = body_model.shaped_vertices(betas)?;
+            body_model.rest_joints = body_model.shaped_joints(betas)?;
+            body_model.v_template = shaped;
+        }
         let scene = read_scene(g, &ReadOptions { drop_invalid })?;
         if scene.dropped > 0 {
             eprintln!("aha: dropped {} Gaussians with invalid values from {}", scene.dropped, g.display());
@@ -373,10 +384,10 @@ fn main() -> ExitCode {
         Command::Body(cmd) => body(cmd),
         Command::Pose(args) => pose_cmd::run(&args),
         Command::Avatar { action: Some(AvatarAction::FitPoseCorrection(args)), .. } => pose_cmd::fit(&args),
-        Command::Avatar { action: None, out, default, count, seed, gaussians, habitat, body, binding, drop_invalid } => match out {
+        Command::Avatar { action: None, out, default, count, seed, gaussians, habitat, body, binding, drop_invalid, betas } => match out {
             Some(out) => match habitat {
                 Some(h) => import_habitat(&out, &h, body.as_deref().unwrap_or("default")),
-                None => avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid),
+                None => avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid, &betas),
             },
             None => Err(anyhow::anyhow!("--out is required")),
         },

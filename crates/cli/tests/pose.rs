@@ -237,3 +237,30 @@ fn view_dependent_colour_turns_with_the_body() {
         }
     }
 }
+
+#[test]
+fn binding_to_a_shaped_smpl_body() {
+    let model_path = aha_testkit::shared_or_skip!("golden/smpl/synthetic_smpl_model.npz");
+    let dir = aha_testkit::scratch_dir("cli-avatar-betas");
+    let body = gs_avatar::BodyModel::load_npz(&model_path).unwrap();
+    let betas = [1.5, -0.8, 0.3];
+    let shaped = body.shaped_vertices(&betas).unwrap();
+    let mut c = gs_core::GaussianCloud::with_capacity(shaped.len() / 10, 0);
+    for v in shaped.iter().step_by(10) {
+        c.push(v.as_vec3().to_array(), [1.0, 0.0, 0.0, 0.0], [-4.0; 3], 2.0, &[0.1, 0.2, 0.3]);
+    }
+    let ply = dir.join("canonical.ply");
+    gs_core::write_scene(&ply, &c).unwrap();
+    let out = dir.join("avatar.bin");
+    let o = aha(&["avatar", "--gaussians", p(&ply), "--body", p(&model_path), "--betas", "1.5,-0.8,0.3", "--out", p(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let a = gs_avatar::avatar::Avatar::read(&out).unwrap();
+    let want = body.shaped_joints(&betas).unwrap();
+    for (got, want) in a.rest_joints.iter().zip(&want) {
+        assert!((*got - *want).length() < 1e-9);
+    }
+    assert!((a.rest_joints[0] - body.rest_joints[0]).length() > 1e-4, "the betas moved the joints");
+    // The default body has no shape space.
+    let o = aha(&["avatar", "--gaussians", p(&ply), "--body", "default", "--betas", "0.5", "--out", p(&out)]);
+    assert!(!o.status.success() && text(&o).contains("betas"), "{}", text(&o));
+}
