@@ -3,8 +3,9 @@
 //! affine map), re-factored into a rotation and scales by a symmetric eigendecomposition (Animatable Gaussians,
 //! 3DGS-Avatar, GART all pose means and frames this way; see `shared/reference/avatars_and_navigation.md`).
 //!
-//! Status: body models and Gaussian LBS are implemented; the shipped CC0 default body, avatar files, importers and
-//! the pose-dependent correction are not yet (issue 4 is open).
+//! Also: the shipped CC0 default body ([`makehuman`]: MakeHuman base mesh in SMPL topology), avatars stored as
+//! `avatar.bin` with nearest-face / nearest-vertex binding and importers ([`avatar`]), the default avatar, and a
+//! linear pose-dependent correction (PCA of `vec(R − I)`, ridge regression to canonical offsets; [`correction`]).
 
 pub mod avatar;
 pub mod body;
