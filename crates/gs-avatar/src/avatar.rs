@@ -493,9 +493,9 @@ fn matrices_to_transforms(m: &[f64], j: usize) -> Vec<(DMat3, DVec3)> {
         .collect()
 }
 
-/// Import a Habitat-GS canonical avatar (`canonical_gs.npz`: `means` [N,3], `shs` [N,3] or [N,K,3], linear `scales`
-/// [N,3], w-first `quats` [N,4], linear `opacities` [N] or [N,1], `lbs_weights` [N,J], `joints_inv_bind_matrix`
-/// [J,4,4] = inv(A_cano)). The canonical pose may differ from the rest pose (e.g. SMPL's "da-pose"); the Gaussians
+/// Import a Habitat-GS canonical avatar (`canonical_gs.npz`: `means` `[N,3]`, `shs` `[N,3]` or `[N,K,3]`, linear
+/// `scales` `[N,3]`, w-first `quats` `[N,4]`, linear `opacities` `[N]` or `[N,1]`, `lbs_weights` `[N,J]`,
+/// `joints_inv_bind_matrix` `[J,4,4]` = `inv(A_cano)`). The canonical pose may differ from the rest pose (e.g. SMPL's "da-pose"); the Gaussians
 /// are kept as they are and the inverse bind matrices are stored, so posing computes Habitat-GS's own
 /// `x' = Σ_j w_j (M_j · invBind_j) x` exactly. The skeleton (names, parents, rest joints) comes from `body`, whose
 /// joint count must match the weights.
