@@ -183,7 +183,9 @@ fn project_one(
     degree: u8,
 ) -> Option<(Splat, [u16; 4])> {
     let r = &cam.r;
-    let tc = [0, 1, 2].map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + cam.t[i]);
+    // Written out element by element: array `map` closures are not always inlined into the AVX2-compiled caller.
+    let row = |i: usize| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + cam.t[i];
+    let tc = [row(0), row(1), row(2)];
     let [x, y, z] = tc;
     if !(z >= opts.near && z <= opts.far) {
         return None;
@@ -194,10 +196,19 @@ fn project_one(
     }
     // Σ = M Mᵀ with M = R(q) diag(s), then Σc = W Σ Wᵀ.
     let rq = quat_to_mat(q);
-    let s = log_scale.map(f32::exp);
-    let m = [0, 1, 2].map(|i| [rq[i][0] * s[0], rq[i][1] * s[1], rq[i][2] * s[2]]);
+    let s = [log_scale[0].exp(), log_scale[1].exp(), log_scale[2].exp()];
+    let m = [
+        [rq[0][0] * s[0], rq[0][1] * s[1], rq[0][2] * s[2]],
+        [rq[1][0] * s[0], rq[1][1] * s[1], rq[1][2] * s[2]],
+        [rq[2][0] * s[0], rq[2][1] * s[1], rq[2][2] * s[2]],
+    ];
     // W M, then Σc = (W M)(W M)ᵀ.
-    let wm = [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[i][0] * m[0][j] + r[i][1] * m[1][j] + r[i][2] * m[2][j]));
+    let mut wm = [[0.0f32; 3]; 3];
+    for (i, out) in wm.iter_mut().enumerate() {
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = r[i][0] * m[0][j] + r[i][1] * m[1][j] + r[i][2] * m[2][j];
+        }
+    }
     let sc = |i: usize, j: usize| wm[i][0] * wm[j][0] + wm[i][1] * wm[j][1] + wm[i][2] * wm[j][2];
     let (c00, c01, c02, c11, c12, c22) = (sc(0, 0), sc(0, 1), sc(0, 2), sc(1, 1), sc(1, 2), sc(2, 2));
     let (w, h) = (cam.width as f32, cam.height as f32);
