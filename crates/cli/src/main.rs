@@ -175,6 +175,11 @@ data/body/ is made; the joint mapping is documented in gs-avatar's makehuman mod
     },
 }
 
+/// A `--body` argument: `default` for the shipped body, else a body `.npz`.
+fn load_body(arg: &str) -> Result<gs_avatar::BodyModel> {
+    Ok(if arg == "default" { gs_avatar::BodyModel::default_body() } else { gs_avatar::BodyModel::load_npz(Path::new(arg))? })
+}
+
 fn import_habitat(out: &Path, file: &Path, body: &str) -> Result<()> {
     let body_model =
         if body == "default" { gs_avatar::BodyModel::default_body() } else { gs_avatar::BodyModel::load_npz(Path::new(body))? };
@@ -200,9 +205,6 @@ fn avatar(
     drop_invalid: bool,
     betas: &[f64],
 ) -> Result<()> {
-    let load_body = |b: &str| -> Result<gs_avatar::BodyModel> {
-        Ok(if b == "default" { gs_avatar::BodyModel::default_body() } else { gs_avatar::BodyModel::load_npz(Path::new(b))? })
-    };
     let mut inputs: Vec<&Path> = Vec::new();
     let avatar = if default {
         if count == 0 || count > 10_000_000 {

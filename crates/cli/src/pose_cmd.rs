@@ -53,15 +53,21 @@ fn nav_to_scene(path: &Path) -> Result<Similarity> {
     Ok(s.inverse())
 }
 
-/// Import per-frame posed PLYs as a track: per-frame means, rotations and scales; colour and opacity from the first
-/// frame (the track format keeps them constant; a sequence whose colours change is reported).
-fn import_ply_sequence(dir: &Path, fps: f64, placement: Option<&Similarity>, out: &Path) -> Result<()> {
+/// The `.ply` files of a folder, in file-name order (a frame sequence).
+fn ply_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("cannot read the folder {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("ply")))
         .collect();
     files.sort();
+    Ok(files)
+}
+
+/// Import per-frame posed PLYs as a track: per-frame means, rotations and scales; colour and opacity from the first
+/// frame (the track format keeps them constant; a sequence whose colours change is reported).
+fn import_ply_sequence(dir: &Path, fps: f64, placement: Option<&Similarity>, out: &Path) -> Result<()> {
+    let files = ply_files(dir)?;
     if files.is_empty() {
         bail!("{} holds no .ply files", dir.display());
     }
@@ -169,12 +175,10 @@ pub fn fit(args: &FitArgs) -> Result<()> {
     let motion = Motion::read(&args.motion, names_by_count)?;
     let index = match_joints(&avatar, &motion, &args.avatar, &args.motion)?;
     let posed: Vec<Vec<[f32; 3]>> = if args.frames.is_dir() {
-        let mut files: Vec<PathBuf> = std::fs::read_dir(&args.frames)?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("ply")))
-            .collect();
-        files.sort();
-        files.iter().map(|f| gs_core::read_scene(f, &Default::default()).map(|s| s.cloud.positions)).collect::<Result<_, _>>()?
+        ply_files(&args.frames)?
+            .iter()
+            .map(|f| gs_core::read_scene(f, &Default::default()).map(|s| s.cloud.positions))
+            .collect::<Result<_, _>>()?
     } else {
         let t = gs_core::Track::open(&args.frames)?;
         (0..t.frame_count).map(|i| t.frame(i).map(|f| f.means)).collect::<Result<_, _>>()?
@@ -234,23 +238,10 @@ pub fn run(args: &PoseArgs) -> Result<()> {
     if motion.betas.iter().any(|&b| b != 0.0) {
         eprintln!("aha: the motion's betas are ignored (the avatar's body shape is fixed)");
     }
-    if avatar.gaussians.sh_degree > 0 {
-        eprintln!(
-            "aha: view-dependent colour (SH degree {}) is kept in the canonical frame; it does not turn with the bones",
-            avatar.gaussians.sh_degree
-        );
-    }
     // The constant attributes; a placement rotation turns the SH bands once for all frames.
     let mut constant = GaussianCloud { positions: Vec::new(), rotations: Vec::new(), log_scales: Vec::new(), ..avatar.gaussians.clone() };
-    if let Some(s) = &placement
-        && constant.sh_degree > 0
-    {
-        let shr = gs_core::sh::ShRotation::new(s.rotation_matrix());
-        let k3 = constant.sh_coeffs() * 3;
-        let degree = constant.sh_degree;
-        for block in constant.sh.chunks_exact_mut(k3) {
-            shr.apply(block, degree);
-        }
+    if let Some(s) = &placement {
+        s.rotate_sh(&mut constant.sh, constant.sh_degree);
     }
     let mut meta = ArtifactMeta::new(TRACK_FORMAT, TRACK_VERSION);
     meta.input(avatar_path)?.input(motion_path)?;
@@ -260,19 +251,11 @@ pub fn run(args: &PoseArgs) -> Result<()> {
     let frames = motion.frame_count();
     // View-dependent colour turns with each Gaussian: record the (placed) canonical rotations its SH refer to.
     let sh_frame: Option<Vec<[f32; 4]>> = (constant.sh_degree > 0).then(|| {
-        let mut c = GaussianCloud {
-            positions: avatar.gaussians.positions.clone(),
-            rotations: avatar.gaussians.rotations.clone(),
-            log_scales: avatar.gaussians.log_scales.clone(),
-            opacity_logits: avatar.gaussians.opacity_logits.clone(),
-            sh: Vec::new(),
-            sh_degree: 0,
-        };
-        c.sh = vec![0.0; c.len() * 3];
+        let mut rotations = avatar.gaussians.rotations.clone();
         if let Some(s) = &placement {
-            s.apply_to_cloud(&mut c);
+            s.apply_to_geometry(&mut [], &mut rotations, &mut []);
         }
-        c.rotations
+        rotations
     });
     let mut writer = TrackWriter::create_with_sh_frame(
         &args.out,
@@ -289,18 +272,7 @@ pub fn run(args: &PoseArgs) -> Result<()> {
         let rotations: Vec<_> = index.iter().map(|&i| axis_angle_to_matrix(DVec3::from(poses[i]))).collect();
         let mut frame = avatar.pose_with(&rotations, DVec3::from(motion.trans[t]));
         if let Some(s) = &placement {
-            let mut c = GaussianCloud {
-                positions: frame.means,
-                rotations: frame.rotations,
-                log_scales: frame.log_scales,
-                ..GaussianCloud::default()
-            };
-            c.opacity_logits = vec![0.0; c.positions.len()];
-            c.sh = vec![0.0; c.positions.len() * 3];
-            s.apply_to_cloud(&mut c);
-            frame.means = c.positions;
-            frame.rotations = c.rotations;
-            frame.log_scales = c.log_scales;
+            s.apply_to_geometry(&mut frame.means, &mut frame.rotations, &mut frame.log_scales);
         }
         writer.write_frame(&frame).with_context(|| format!("frame {t}"))?;
     }

@@ -96,13 +96,20 @@ impl Similarity {
 
     /// Apply to every Gaussian of `cloud`: centres, rotations, log-scales and SH bands 1..3.
     pub fn apply_to_cloud(&self, cloud: &mut GaussianCloud) {
+        self.apply_to_geometry(&mut cloud.positions, &mut cloud.rotations, &mut cloud.log_scales);
+        let degree = cloud.sh_degree;
+        self.rotate_sh(&mut cloud.sh, degree);
+    }
+
+    /// Apply to centres, rotations (unit w,x,y,z; the result keeps w ≥ 0) and log-scales of Gaussians held in
+    /// separate arrays (e.g. one frame of a track).
+    pub fn apply_to_geometry(&self, positions: &mut [[f32; 3]], rotations: &mut [[f32; 4]], log_scales: &mut [[f32; 3]]) {
         let rot = self.rotation;
-        let rot_f = DMat3::from_quat(rot);
         let log_s = self.scale.ln() as f32;
-        for p in &mut cloud.positions {
+        for p in positions {
             *p = self.apply_point(DVec3::from(p.map(f64::from))).as_vec3().to_array();
         }
-        for q in &mut cloud.rotations {
+        for q in rotations {
             let local = DQuat::from_xyzw(q[1] as f64, q[2] as f64, q[3] as f64, q[0] as f64);
             let r = (rot * local).normalize();
             let mut out = [r.w as f32, r.x as f32, r.y as f32, r.z as f32];
@@ -113,17 +120,21 @@ impl Similarity {
             *q = out;
         }
         if log_s != 0.0 {
-            for s in &mut cloud.log_scales {
+            for s in log_scales {
                 *s = s.map(|v| v + log_s);
             }
         }
-        if cloud.sh_degree > 0 {
-            let shr = ShRotation::new(rot_f);
-            let k3 = cloud.sh_coeffs() * 3;
-            let degree = cloud.sh_degree;
-            for block in cloud.sh.chunks_exact_mut(k3) {
-                shr.apply(block, degree);
-            }
+    }
+
+    /// Turn SH coefficients `[N, K, 3]` of `degree` by this transform's rotation (bands 1..3; band 0 is unchanged).
+    pub fn rotate_sh(&self, sh: &mut [f32], degree: u8) {
+        if degree == 0 {
+            return;
+        }
+        let shr = ShRotation::new(self.rotation_matrix());
+        let k3 = crate::sh::coeff_count(degree) * 3;
+        for block in sh.chunks_exact_mut(k3) {
+            shr.apply(block, degree);
         }
     }
 }
