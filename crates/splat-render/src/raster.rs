@@ -560,7 +560,19 @@ impl Renderer {
                     for tx in 0..tiles.0 as usize {
                         let t = ty * tiles.0 as usize + tx;
                         let ids = &list[offsets[t] as usize..offsets[t + 1] as usize];
-                        let c = blend_tile(kern, wide, p, ids, tx * TILE, ty * TILE, width, height, bg, rgb, alpha, depth, scratch);
+                        let job = TileJob {
+                            splats: p,
+                            ids,
+                            x0: tx * TILE,
+                            y0: ty * TILE,
+                            width,
+                            height,
+                            bg,
+                            rgb: &mut *rgb,
+                            alpha: &mut *alpha,
+                            depth: &mut *depth,
+                        };
+                        let c = blend_tile(kern, wide, job, scratch);
                         tile_counts.0 += c.0;
                         tile_counts.1 += c.1;
                     }
@@ -679,26 +691,29 @@ fn blend_group<const N: usize, const FUSED: bool>(st: &mut GroupState<N>, entrie
     (blended.iter().sum(), finished.iter().sum())
 }
 
+/// One tile's work: its depth-ordered splat ids, where it lies in the image, and the band of `TILE` output rows
+/// (full image width) it writes into.
+struct TileJob<'a> {
+    splats: &'a [Splat],
+    ids: &'a [u32],
+    x0: usize,
+    y0: usize,
+    width: usize,
+    height: usize,
+    bg: [f32; 3],
+    rgb: &'a mut [f32],
+    alpha: &'a mut [f32],
+    depth: &'a mut [f32],
+}
+
 /// Blend one tile; the output slices are the tile's band of rows (`TILE` rows of the full width).
 ///
 /// Gaussians are taken in batches (in depth order); each is split into the `N`-pixel groups its exact ellipse
 /// touches, then every group streams its list through registers. Per pixel the order of Gaussians is unchanged, so
 /// this is exactly the sequential front-to-back blend.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn blend_tile_impl<const N: usize, const FUSED: bool>(
-    p: &[Splat],
-    ids: &[u32],
-    x0: usize,
-    y0: usize,
-    width: usize,
-    height: usize,
-    bg: [f32; 3],
-    rgb: &mut [f32],
-    alpha_out: &mut [f32],
-    depth_out: &mut [f32],
-    scratch: &mut [GroupEntry],
-) -> (u64, u64) {
+fn blend_tile_impl<const N: usize, const FUSED: bool>(job: TileJob<'_>, scratch: &mut [GroupEntry]) -> (u64, u64) {
+    let TileJob { splats: p, ids, x0, y0, width, height, bg, rgb, alpha: alpha_out, depth: depth_out } = job;
     let per_row = TILE / N;
     let tw = TILE.min(width - x0);
     let th = TILE.min(height - y0);
@@ -849,21 +864,8 @@ macro_rules! kernel_variant {
     ($name:ident, $features:literal, $n:literal) => {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = $features)]
-        #[allow(clippy::too_many_arguments)]
-        fn $name(
-            p: &[Splat],
-            ids: &[u32],
-            x0: usize,
-            y0: usize,
-            width: usize,
-            height: usize,
-            bg: [f32; 3],
-            rgb: &mut [f32],
-            alpha_out: &mut [f32],
-            depth_out: &mut [f32],
-            scratch: &mut [GroupEntry],
-        ) -> (u64, u64) {
-            blend_tile_impl::<$n, true>(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch)
+        fn $name(job: TileJob<'_>, scratch: &mut [GroupEntry]) -> (u64, u64) {
+            blend_tile_impl::<$n, true>(job, scratch)
         }
     };
 }
@@ -875,31 +877,16 @@ kernel_variant!(blend_tile_avx512_narrow, "avx512f,avx512vl,avx2,fma", 8);
 /// spans are short and 8-pixel groups waste fewer lanes (measured on the render benchmark's scenes).
 const WIDE_SPLATS: f32 = 6.0;
 
-#[allow(clippy::too_many_arguments)]
-fn blend_tile(
-    kernel: Kernel,
-    wide: bool,
-    p: &[Splat],
-    ids: &[u32],
-    x0: usize,
-    y0: usize,
-    width: usize,
-    height: usize,
-    bg: [f32; 3],
-    rgb: &mut [f32],
-    alpha_out: &mut [f32],
-    depth_out: &mut [f32],
-    scratch: &mut [GroupEntry],
-) -> (u64, u64) {
+fn blend_tile(kernel: Kernel, wide: bool, job: TileJob<'_>, scratch: &mut [GroupEntry]) -> (u64, u64) {
     match kernel {
         // SAFETY: `kernel()` only picks these when the CPU supports the features they were compiled for.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx512 if wide => unsafe { blend_tile_avx512(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch) },
+        Kernel::Avx512 if wide => unsafe { blend_tile_avx512(job, scratch) },
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx512 => unsafe { blend_tile_avx512_narrow(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch) },
+        Kernel::Avx512 => unsafe { blend_tile_avx512_narrow(job, scratch) },
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2 => unsafe { blend_tile_avx2(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch) },
-        _ => blend_tile_impl::<8, false>(p, ids, x0, y0, width, height, bg, rgb, alpha_out, depth_out, scratch),
+        Kernel::Avx2 => unsafe { blend_tile_avx2(job, scratch) },
+        _ => blend_tile_impl::<8, false>(job, scratch),
     }
 }
 
