@@ -9,6 +9,7 @@
 //! blended LBS map (`δ = A⁻¹(x_posed − t) − x_canonical`).
 
 use glam::{DMat3, DVec3};
+pub use gs_core::linalg::symmetric_eigen;
 
 /// A fitted correction for `G` Gaussians.
 #[derive(Clone, Debug, PartialEq)]
@@ -39,57 +40,6 @@ pub fn pose_feature(rotations: &[DMat3]) -> Vec<f64> {
     f
 }
 
-/// Eigen-decomposition of a symmetric `n x n` matrix (row-major) by cyclic Jacobi; eigenvalues descending, with
-/// eigenvectors as rows.
-pub fn symmetric_eigen(mut a: Vec<f64>, n: usize) -> (Vec<f64>, Vec<f64>) {
-    let mut v = vec![0.0; n * n];
-    for i in 0..n {
-        v[i * n + i] = 1.0;
-    }
-    let norm: f64 = a.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-300);
-    for _sweep in 0..60 {
-        let off: f64 = (0..n)
-            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i * n + j] * a[i * n + j])
-            .sum::<f64>()
-            .sqrt();
-        if off <= 1e-13 * norm {
-            break;
-        }
-        for p in 0..n {
-            for q in p + 1..n {
-                let apq = a[p * n + q];
-                if apq.abs() <= 1e-300 {
-                    continue;
-                }
-                let theta = (a[q * n + q] - a[p * n + p]) / (2.0 * apq);
-                let t = if theta == 0.0 { 1.0 } else { theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt()) };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..n {
-                    let (akp, akq) = (a[k * n + p], a[k * n + q]);
-                    a[k * n + p] = c * akp - s * akq;
-                    a[k * n + q] = s * akp + c * akq;
-                }
-                for k in 0..n {
-                    let (apk, aqk) = (a[p * n + k], a[q * n + k]);
-                    a[p * n + k] = c * apk - s * aqk;
-                    a[q * n + k] = s * apk + c * aqk;
-                }
-                for k in 0..n {
-                    let (vkp, vkq) = (v[k * n + p], v[k * n + q]);
-                    v[k * n + p] = c * vkp - s * vkq;
-                    v[k * n + q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
-    let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&i, &j| a[j * n + j].total_cmp(&a[i * n + i]));
-    let values = order.iter().map(|&i| a[i * n + i]).collect();
-    let vectors = order.iter().flat_map(|&i| (0..n).map(move |k| (i, k))).map(|(i, k)| v[k * n + i]).collect();
-    (values, vectors)
-}
 
 /// Solve the small dense system `m x = b` (row-major `n x n`, several right-hand sides as columns of `b [n, r]`).
 fn solve(mut m: Vec<f64>, n: usize, mut b: Vec<f64>, r: usize) -> Vec<f64> {

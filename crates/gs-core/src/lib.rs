@@ -15,6 +15,7 @@ pub mod artifact;
 pub mod cloud;
 mod fsutil;
 pub mod io;
+pub mod linalg;
 pub mod motion;
 pub mod npz;
 pub mod sh;
