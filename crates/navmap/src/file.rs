@@ -1,0 +1,99 @@
+//! `navmap.bin`: the `aha.navmap` artifact (version 1).
+//!
+//! Tensors: `scene_to_nav` F64 [4, 4] (row-major, `p_nav = M · [p_scene, 1]`), `origin` F64 [2] (nav xy of the
+//! grid's corner), `floor`, `blocked`, `walkable` U8 [H, W], `clearance` and `body_distance` F32 [H, W] (metres),
+//! `floaters_xy` F32 [M, 2]. Metadata: `cell_size_m`, `params` and `report` (JSON), `up_axis`,
+//! `metres_per_unit`, `floor_offset_scene`.
+
+use std::path::Path;
+
+use gs_core::artifact::DType;
+use gs_core::{Artifact, ArtifactMeta, ArtifactWriter, Similarity};
+
+use crate::{GridSpec, NavError, NavMap, NavParams, NavReport, label_components};
+
+pub const NAVMAP_FORMAT: &str = "aha.navmap";
+pub const NAVMAP_VERSION: u32 = 1;
+
+impl NavMap {
+    /// Write the map to `path` atomically; `inputs` (e.g. the scene) are recorded by content hash.
+    pub fn write(&self, path: &Path, inputs: &[&Path]) -> Result<(), NavError> {
+        let mut meta = ArtifactMeta::new(NAVMAP_FORMAT, NAVMAP_VERSION);
+        for p in inputs {
+            meta.input(p)?;
+        }
+        let json = |v: serde_json::Result<String>| v.map_err(|e| NavError::File { path: path.into(), why: e.to_string() });
+        meta.set("cell_size_m", self.spec.cell)
+            .set("params", json(serde_json::to_string(&self.params))?)
+            .set("report", json(serde_json::to_string(&self.report))?)
+            .set("up_axis", &self.report.up_axis)
+            .set("metres_per_unit", self.scene_to_nav.scale)
+            .set("floor_offset_scene", self.report.floor_offset_scene);
+        let (h, w) = (self.spec.height, self.spec.width);
+        let floaters: Vec<f32> = self.floaters_xy.iter().flat_map(|p| *p).collect();
+        let mut writer = ArtifactWriter::with_meta(meta);
+        writer
+            .f64("scene_to_nav", &[4, 4], &self.scene_to_nav.to_row_major())
+            .f64("origin", &[2], &self.spec.origin)
+            .u8("floor", &[h, w], &self.floor)
+            .u8("blocked", &[h, w], &self.blocked)
+            .u8("walkable", &[h, w], &self.walkable)
+            .f32("clearance", &[h, w], &self.clearance)
+            .f32("body_distance", &[h, w], &self.body_distance)
+            .f32("floaters_xy", &[self.floaters_xy.len(), 2], &floaters);
+        writer.write(path)?;
+        Ok(())
+    }
+
+    /// Read a map written by [`NavMap::write`]; any inconsistency is an error naming the file.
+    pub fn read(path: &Path) -> Result<NavMap, NavError> {
+        let a = Artifact::open_as(path, NAVMAP_FORMAT, NAVMAP_VERSION)?;
+        let bad = |why: String| NavError::File { path: path.into(), why };
+        let m: [f64; 16] = a.read_f64("scene_to_nav")?.try_into().map_err(|_| bad("scene_to_nav must be 4 x 4".into()))?;
+        a.expect("scene_to_nav", DType::F64, &[Some(4), Some(4)])?;
+        let scene_to_nav = Similarity::from_row_major(&m).map_err(|e| bad(format!("scene_to_nav: {e}")))?;
+        a.expect("origin", DType::F64, &[Some(2)])?;
+        let origin = a.read_f64("origin")?;
+        let floor_info = a.expect("floor", DType::U8, &[None, None])?;
+        let (h, w) = (floor_info.shape[0], floor_info.shape[1]);
+        if h == 0 || w == 0 {
+            return Err(bad(format!("the grid is {w} x {h} cells")));
+        }
+        for name in ["blocked", "walkable"] {
+            a.expect(name, DType::U8, &[Some(h), Some(w)])?;
+        }
+        for name in ["clearance", "body_distance"] {
+            a.expect(name, DType::F32, &[Some(h), Some(w)])?;
+        }
+        a.expect("floaters_xy", DType::F32, &[None, Some(2)])?;
+        let cell: f64 = a.meta_parse("cell_size_m")?;
+        if !(cell.is_finite() && cell > 0.0) || !origin.iter().all(|o| o.is_finite()) {
+            return Err(bad(format!("cell size {cell} or origin {origin:?} is not valid")));
+        }
+        let params: NavParams = serde_json::from_str(a.metadata.get("params").map(String::as_str).unwrap_or(""))
+            .map_err(|e| bad(format!("metadata `params`: {e}")))?;
+        let report: NavReport = serde_json::from_str(a.metadata.get("report").map(String::as_str).unwrap_or(""))
+            .map_err(|e| bad(format!("metadata `report`: {e}")))?;
+        let clearance = a.read_f32("clearance")?;
+        let body_distance = a.read_f32("body_distance")?;
+        if clearance.iter().chain(&body_distance).any(|v| v.is_nan()) {
+            return Err(bad("the distance fields hold NaN".into()));
+        }
+        let walkable: Vec<u8> = a.read_u8("walkable")?.into_iter().map(|v| (v != 0) as u8).collect();
+        let components = label_components(&walkable, w, h);
+        let floaters_xy = a.read_f32("floaters_xy")?.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        Ok(NavMap {
+            scene_to_nav,
+            spec: GridSpec { origin: [origin[0], origin[1]], cell, width: w, height: h },
+            floor: a.read_u8("floor")?,
+            blocked: a.read_u8("blocked")?,
+            walkable,
+            clearance,
+            body_distance,
+            components,
+            floaters_xy,
+            params,
+            report,
+        })
+    }
+}
