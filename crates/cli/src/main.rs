@@ -9,6 +9,7 @@ use gs_core::{ReadOptions, Track, read_scene, write_scene};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod nav_cmd;
 mod pose_cmd;
 mod render_cmd;
 
@@ -126,6 +127,28 @@ interpolates the weights at the nearest point of the nearest triangle, `vertex` 
         #[arg(long)]
         drop_invalid: bool,
     },
+    /// Find the floor, up axis and walkable space of a scene (navmap.bin)
+    #[command(long_about = "Build a navigation map from the scene's Gaussians alone.\n\n\
+Alignment: the up axis and floor come from the centres of Gaussians at least --min-opacity opaque (principal axes, \
+RANSAC planes scored by size and by having the scene on one side, then a floor-plane fit on the low side; --up fixes \
+the axis). The nav frame is z up, metres (--metres-per-unit), floor at z = 0; navmap.bin stores the scene_to_nav \
+4x4 matrix.\n\n\
+Floaters: dropped by opacity, by an outlier test on the distances to their --outlier-k nearest neighbours, and by \
+size (--max-sigma). The counts are printed.\n\n\
+Grid (--cell): a cell is an obstacle where a Gaussian's 2σ ellipsoid reaches into --band above the floor, and floor \
+where one lies within --floor-band of it (gaps up to --floor-close are closed; --assume-floor for captures without \
+a floor). It is walkable when it is floor, no obstacle, and both its clearance to obstacles and its distance to \
+the nearest Gaussian centre exceed --radius.\n\n\
+--preview draws the map: dark grey no floor, dark red obstacles, tan too close to an obstacle, green to white \
+walkable (by clearance), magenta removed floaters.")]
+    Navmap(Box<nav_cmd::NavmapArgs>),
+    /// Plan a route on a navmap (route.json)
+    #[command(long_about = "Plan a walking route from --from to --to (nav metres) with A* on the navmap's walkable \
+cells (8-connected, no corner cutting, octile costs plus a penalty for passing within --comfort of the clearance \
+limit), shortened to straight segments that stay walkable. A start or goal that is not walkable is an error that \
+names the nearest walkable point; a goal in another walkable region is an error too.\n\n\
+The route is written as {\"waypoints\": [[x, y], ...], \"length_m\": L, \"min_clearance_m\": c}.")]
+    Path(nav_cmd::PathArgs),
     /// Pose an avatar with a motion and write the Gaussian track (posed_gaussians.bin)
     #[command(long_about = "Drive an avatar with a motion: for every frame, forward kinematics of the avatar's skeleton \
 with the motion's joint rotations (axis-angle) and root translation, then linear blend skinning of the Gaussians \
@@ -385,6 +408,8 @@ fn main() -> ExitCode {
         Command::Render(args) => render_cmd::run(&args),
         Command::Body(cmd) => body(cmd),
         Command::Pose(args) => pose_cmd::run(&args),
+        Command::Navmap(args) => nav_cmd::navmap(&args),
+        Command::Path(args) => nav_cmd::path(&args),
         Command::Avatar { action: Some(AvatarAction::FitPoseCorrection(args)), .. } => pose_cmd::fit(&args),
         Command::Avatar { action: None, out, default, count, seed, gaussians, habitat, body, binding, drop_invalid, betas } => match out {
             Some(out) => match habitat {
