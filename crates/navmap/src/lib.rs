@@ -24,6 +24,7 @@ pub mod filter;
 pub mod grid;
 pub mod preview;
 pub mod route;
+pub mod synthetic;
 
 use std::path::PathBuf;
 
@@ -42,7 +43,7 @@ pub use route::{Route, RouteOptions};
 pub enum NavError {
     #[error("the scene has {count} Gaussians; a navmap needs at least 3")]
     TooFewGaussians { count: usize },
-    #[error("all {input} Gaussians were removed as floaters ({low_opacity} below opacity {min_opacity}, {isolated} isolated, {huge} huge); lower --min-opacity")]
+    #[error("all {input} Gaussians were removed as floaters ({low_opacity} below opacity {min_opacity}, {isolated} isolated, {huge} huge); lower --min-opacity, raise --outlier-sigma or --max-sigma, or check --metres-per-unit")]
     OnlyFloaters { input: usize, low_opacity: usize, isolated: usize, huge: usize, min_opacity: f32 },
     #[error("degenerate scene: {0}")]
     Degenerate(String),

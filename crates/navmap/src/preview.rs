@@ -2,7 +2,7 @@
 //!
 //! Colours: dark grey, no captured floor; dark red, obstacle (body band occupied); tan, floor closer than τ to an
 //! obstacle; green to white, walkable floor shaded by clearance (white = 1.5 m or more beyond τ); magenta dots,
-//! removed floaters; blue line, the route, with a green start and a red goal disc.
+//! removed floaters (those over obstacle cells are not drawn); blue line, the route, with a green start and a red goal disc.
 
 use std::path::Path;
 
@@ -59,7 +59,12 @@ pub fn draw(map: &NavMap, route: Option<&[[f64; 2]]>) -> RgbImage {
             img.put_pixel(x as u32, y as u32, Rgb(c));
         }
     };
+    // Removed Gaussians are drawn where they would have mattered: over cells that are not obstacles anyway.
     for f in &map.floaters_xy {
+        let over_obstacle = s.cell_of(f[0] as f64, f[1] as f64).is_some_and(|(ix, iy)| map.blocked[iy * s.width + ix] != 0);
+        if over_obstacle {
+            continue;
+        }
         let (px, py) = to_px(f[0] as f64, f[1] as f64);
         put(&mut img, px as i64, py as i64, FLOATER);
     }

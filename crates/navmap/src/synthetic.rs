@@ -1,0 +1,156 @@
+//! Procedural scenes with known geometry, for tests, benchmarks and trying the tool without a capture.
+//!
+//! Surfaces are tiled with flat Gaussians (in-plane σ about 0.6 of the spacing, normal σ 5 mm) jittered by a seeded
+//! generator, in metres, z up, floor at z = 0; every Gaussian is opaque (opacity 0.9) unless it is a floater.
+
+use glam::{DQuat, DVec3};
+use gs_core::GaussianCloud;
+use gs_core::linalg::SplitMix64;
+
+/// An axis-aligned box on the floor, metres: `min`/`max` corners.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Box3 {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+impl Box3 {
+    /// Distance in the floor plane from `(x, y)` to the box's footprint (0 inside).
+    pub fn footprint_distance(&self, x: f64, y: f64) -> f64 {
+        let dx = (self.min[0] - x).max(x - self.max[0]).max(0.0);
+        let dy = (self.min[1] - y).max(y - self.max[1]).max(0.0);
+        dx.hypot(dy)
+    }
+}
+
+/// What the procedural room holds (metres, generator frame).
+#[derive(Clone, Debug)]
+pub struct RoomTruth {
+    /// Interior `[xmin, xmax, ymin, ymax]`.
+    pub interior: [f64; 4],
+    /// The door gap in the wall at `y = ymin`: `[x0, x1]`.
+    pub door: [f64; 2],
+    pub table: Box3,
+    pub chair: Box3,
+    /// Indices of the floater Gaussians in the cloud.
+    pub floaters: Vec<usize>,
+}
+
+struct Builder {
+    cloud: GaussianCloud,
+    rng: SplitMix64,
+}
+
+impl Builder {
+    fn new(seed: u64) -> Self {
+        Builder { cloud: GaussianCloud::with_capacity(0, 0), rng: SplitMix64::new(seed) }
+    }
+
+    fn push(&mut self, p: DVec3, rot: DQuat, sigma: [f64; 3], opacity: f64, rgb: [f64; 3]) {
+        let q = rot.normalize();
+        let sh: Vec<f32> = rgb.iter().map(|c| ((c - 0.5) / 0.282_094_791_773_878_1) as f32).collect();
+        self.cloud.push(
+            p.as_vec3().to_array(),
+            [q.w as f32, q.x as f32, q.y as f32, q.z as f32],
+            sigma.map(|s| s.ln() as f32),
+            gs_core::cloud::logit(opacity as f32, 1e-6),
+            &sh,
+        );
+    }
+
+    /// Tile the rectangle `origin + u·[0, lu] + v·[0, lv]` (u, v orthonormal) at `spacing`.
+    fn surface(&mut self, origin: DVec3, u: DVec3, v: DVec3, lu: f64, lv: f64, spacing: f64, rgb: [f64; 3]) {
+        let n = u.cross(v).normalize();
+        let rot = DQuat::from_mat3(&glam::DMat3::from_cols(u, v, n));
+        let (nu, nv) = ((lu / spacing).ceil().max(1.0) as usize, (lv / spacing).ceil().max(1.0) as usize);
+        for i in 0..nu {
+            for j in 0..nv {
+                let a = ((i as f64 + self.rng.unit()) / nu as f64) * lu;
+                let b = ((j as f64 + self.rng.unit()) / nv as f64) * lv;
+                let shade = 0.9 + 0.1 * self.rng.unit();
+                self.push(origin + u * a + v * b, rot, [0.6 * spacing, 0.6 * spacing, 0.005], 0.9, rgb.map(|c| c * shade));
+            }
+        }
+    }
+
+    /// The five visible faces of a box (all but the bottom).
+    fn solid(&mut self, b: Box3, spacing: f64, rgb: [f64; 3]) {
+        let [x0, y0, z0] = b.min;
+        let [x1, y1, z1] = b.max;
+        let (dx, dy, dz) = (x1 - x0, y1 - y0, z1 - z0);
+        self.surface(DVec3::new(x0, y0, z1), DVec3::X, DVec3::Y, dx, dy, spacing, rgb);
+        self.surface(DVec3::new(x0, y0, z0), DVec3::X, DVec3::Z, dx, dz, spacing, rgb);
+        self.surface(DVec3::new(x0, y1, z0), DVec3::X, DVec3::Z, dx, dz, spacing, rgb);
+        self.surface(DVec3::new(x0, y0, z0), DVec3::Y, DVec3::Z, dy, dz, spacing, rgb);
+        self.surface(DVec3::new(x1, y0, z0), DVec3::Y, DVec3::Z, dy, dz, spacing, rgb);
+    }
+
+    /// A table-like piece: a slab top at `top_z` (5 cm thick) on four square legs.
+    fn furniture(&mut self, footprint: [f64; 4], top_z: f64, spacing: f64, rgb: [f64; 3]) -> Box3 {
+        let [x0, x1, y0, y1] = footprint;
+        self.solid(Box3 { min: [x0, y0, top_z - 0.05], max: [x1, y1, top_z] }, spacing, rgb);
+        let leg = 0.05;
+        for (lx, ly) in [(x0, y0), (x1 - leg, y0), (x0, y1 - leg), (x1 - leg, y1 - leg)] {
+            self.solid(Box3 { min: [lx, ly, 0.0], max: [lx + leg, ly + leg, top_z - 0.05] }, spacing * 0.5, rgb);
+        }
+        Box3 { min: [x0, y0, 0.0], max: [x1, y1, top_z] }
+    }
+}
+
+/// A 6 x 5 m room: floor, four 2.5 m walls with a 1.2 m door gap in the south wall, a table (1.2 x 0.8 m, 0.75 m
+/// high) in the middle, a chair (0.45 m seat, back to 0.9 m) near the north-east corner, and `floater_count`
+/// low-opacity floaters (opacity 0.03) in mid-air plus 10 opaque isolated ones.
+pub fn room(floater_count: usize, seed: u64) -> (GaussianCloud, RoomTruth) {
+    let mut b = Builder::new(seed);
+    let (xmin, xmax, ymin, ymax, wall_h) = (-3.0, 3.0, -2.5, 2.5, 2.5);
+    let door = [-0.6, 0.6];
+    let floor_rgb = [0.55, 0.45, 0.35];
+    let wall_rgb = [0.85, 0.85, 0.8];
+    b.surface(DVec3::new(xmin, ymin, 0.0), DVec3::X, DVec3::Y, xmax - xmin, ymax - ymin, 0.05, floor_rgb);
+    b.surface(DVec3::new(xmin, ymax, 0.0), DVec3::X, DVec3::Z, xmax - xmin, wall_h, 0.06, wall_rgb);
+    b.surface(DVec3::new(xmin, ymin, 0.0), DVec3::Y, DVec3::Z, ymax - ymin, wall_h, 0.06, wall_rgb);
+    b.surface(DVec3::new(xmax, ymin, 0.0), DVec3::Y, DVec3::Z, ymax - ymin, wall_h, 0.06, wall_rgb);
+    b.surface(DVec3::new(xmin, ymin, 0.0), DVec3::X, DVec3::Z, door[0] - xmin, wall_h, 0.06, wall_rgb);
+    b.surface(DVec3::new(door[1], ymin, 0.0), DVec3::X, DVec3::Z, xmax - door[1], wall_h, 0.06, wall_rgb);
+    // Lintel above the door.
+    b.surface(DVec3::new(door[0], ymin, 2.1), DVec3::X, DVec3::Z, door[1] - door[0], wall_h - 2.1, 0.06, wall_rgb);
+    let table = b.furniture([-0.4, 0.8, -0.5, 0.3], 0.75, 0.04, [0.4, 0.25, 0.15]);
+    let chair_fp = [1.9, 2.35, 1.5, 1.95];
+    let mut chair = b.furniture(chair_fp, 0.45, 0.03, [0.2, 0.3, 0.6]);
+    b.solid(Box3 { min: [chair_fp[1] - 0.05, chair_fp[2], 0.45], max: [chair_fp[1], chair_fp[3], 0.9] }, 0.03, [0.2, 0.3, 0.6]);
+    chair.max[2] = 0.9;
+    let mut floaters = Vec::new();
+    for k in 0..floater_count + 10 {
+        let p = DVec3::new(
+            xmin + 0.3 + (xmax - xmin - 0.6) * b.rng.unit(),
+            ymin + 0.3 + (ymax - ymin - 0.6) * b.rng.unit(),
+            0.3 + 1.4 * b.rng.unit(),
+        );
+        let opacity = if k < floater_count { 0.03 } else { 0.9 };
+        floaters.push(b.cloud.len());
+        b.push(p, DQuat::IDENTITY, [0.04, 0.04, 0.04], opacity, [0.9, 0.9, 0.9]);
+    }
+    (b.cloud, RoomTruth { interior: [xmin, xmax, ymin, ymax], door, table, chair, floaters })
+}
+
+/// About `count` Gaussians over a `side` x `side` m floor with scattered boxes and pillars (metres, z up), for
+/// benchmarks: half of them tile the floor, the rest the obstacles.
+pub fn field(count: usize, side: f64, seed: u64) -> GaussianCloud {
+    let mut b = Builder::new(seed);
+    let floor_spacing = (side * side / (count as f64 * 0.5)).sqrt();
+    b.surface(DVec3::new(-side / 2.0, -side / 2.0, 0.0), DVec3::X, DVec3::Y, side, side, floor_spacing, [0.5, 0.5, 0.5]);
+    let mut obstacles = Vec::new();
+    let mut area = 0.0;
+    while obstacles.len() < 60 {
+        let (w, d, h) = (0.3 + 1.5 * b.rng.unit(), 0.3 + 1.5 * b.rng.unit(), 0.4 + 1.8 * b.rng.unit());
+        let (x, y) = ((b.rng.unit() - 0.5) * (side - 2.0), (b.rng.unit() - 0.5) * (side - 2.0));
+        let bx = Box3 { min: [x, y, 0.0], max: [x + w, y + d, h] };
+        area += w * d + 2.0 * (w + d) * h;
+        obstacles.push(bx);
+    }
+    let spacing = (area / (count as f64 - b.cloud.len() as f64).max(1.0)).sqrt();
+    for bx in obstacles {
+        b.solid(bx, spacing, [0.6, 0.3, 0.2]);
+    }
+    b.cloud
+}
