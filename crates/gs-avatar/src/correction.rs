@@ -40,7 +40,6 @@ pub fn pose_feature(rotations: &[DMat3]) -> Vec<f64> {
     f
 }
 
-
 /// Solve the small dense system `m x = b` (row-major `n x n`, several right-hand sides as columns of `b [n, r]`).
 fn solve(mut m: Vec<f64>, n: usize, mut b: Vec<f64>, r: usize) -> Vec<f64> {
     for col in 0..n {

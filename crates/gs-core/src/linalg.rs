@@ -73,7 +73,7 @@ impl SplitMix64 {
 
     /// Uniform in `[0, n)` (`n > 0`), by the multiply-shift method.
     pub fn below(&mut self, n: usize) -> usize {
-        ((self.next_u64() >> 32) * n as u64 >> 32) as usize
+        ((self.next_u64() as u128 * n as u128) >> 64) as usize
     }
 
     /// Uniform in `[0, 1)`.

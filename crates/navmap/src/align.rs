@@ -330,7 +330,11 @@ pub fn align(points: &[[f32; 3]], up: UpChoice, metres_per_unit: f64, seed: u64)
         }
     };
     if floor_found && up_scene.angle_between(up0).to_degrees() > 1.0 {
-        warnings.push(format!("the floor is tilted {:.1} degrees from {}; nav z follows the floor", up_scene.angle_between(up0).to_degrees(), axis_name(up0)));
+        warnings.push(format!(
+            "the floor is tilted {:.1} degrees from {}; nav z follows the floor",
+            up_scene.angle_between(up0).to_degrees(),
+            axis_name(up0)
+        ));
     }
 
     // Nav axes: z = up; x = the scene axis most perpendicular to up, projected onto the floor.
@@ -353,7 +357,16 @@ pub fn align(points: &[[f32; 3]], up: UpChoice, metres_per_unit: f64, seed: u64)
              for a walkable scene; set --metres-per-unit"
         ));
     }
-    Ok(Alignment { scene_to_nav, up_scene, floor_offset_scene: floor_offset, floor_found, floor_inlier_share: share, method, height_m, warnings })
+    Ok(Alignment {
+        scene_to_nav,
+        up_scene,
+        floor_offset_scene: floor_offset,
+        floor_found,
+        floor_inlier_share: share,
+        method,
+        height_m,
+        warnings,
+    })
 }
 
 #[cfg(test)]

@@ -67,7 +67,7 @@ impl NavMap {
         }
         a.expect("floaters_xy", DType::F32, &[None, Some(2)])?;
         let cell: f64 = a.meta_parse("cell_size_m")?;
-        if !(cell.is_finite() && cell > 0.0) || !origin.iter().all(|o| o.is_finite()) {
+        if !(cell.is_finite() && cell > 0.0 && origin.iter().all(|o| o.is_finite())) {
             return Err(bad(format!("cell size {cell} or origin {origin:?} is not valid")));
         }
         let params: NavParams = serde_json::from_str(a.metadata.get("params").map(String::as_str).unwrap_or(""))

@@ -3,9 +3,11 @@
 //! Isolation follows PCL's statistical outlier removal with robust statistics: for each centre the mean distance
 //! to its `k` nearest neighbours, `m_i`; on `ln m_i` (densities vary multiplicatively between foreground and
 //! background) a centre is an outlier when it is more than `sigma` robust standard deviations (1.4826 x MAD) above
-//! the median. The median and MAD come from an even subsample of 20,000 centres. Centres that share a voxel of
-//! side `T/sqrt(3)` (`T` the threshold distance) with at least `k` others are inliers without a query, since all
-//! their `k` nearest neighbours are within `T`; only the rest are queried, which keeps a million centres fast.
+//! the median, and always when it is more than [`MIN_RATIO`] times the median distance (so a very regular capture,
+//! with a tiny MAD, does not lose its ordinary points). The median and MAD come from an even subsample of 20,000
+//! centres. A centre whose voxel and its 26 neighbours (voxels of side `T/(2·sqrt 3)`, `T` the threshold distance)
+//! hold at least `k` other centres is an inlier without a query, since all its `k` nearest neighbours are then
+//! within `T`; only the rest are queried, which keeps a million centres fast.
 
 use std::num::NonZero;
 
@@ -25,6 +27,8 @@ pub struct FilterCounts {
 }
 
 const STATS_SAMPLE: usize = 20_000;
+/// The isolation threshold is at least this multiple of the median mean-kNN distance.
+pub const MIN_RATIO: f64 = 4.0;
 
 /// Mean distance from `p` to its `k` nearest neighbours other than itself (the first hit, at distance 0, is
 /// skipped; duplicates of `p` count as neighbours at distance 0).
@@ -55,34 +59,101 @@ pub fn isolated(points: &[[f32; 3]], k: usize, sigma: f64) -> Result<(Vec<bool>,
     let med = median(&mut logs);
     let mut dev: Vec<f64> = logs.iter().map(|l| (l - med).abs()).collect();
     let mad = median(&mut dev);
-    let threshold = (med + sigma * 1.4826 * mad.max(1e-3)).exp();
+    let threshold = (med + sigma * 1.4826 * mad).exp().max(MIN_RATIO * med.exp());
 
-    // Voxel shortcut: sort centres by voxel key and accept whole well-populated voxels.
-    let voxel = threshold / 3f64.sqrt();
-    let key = |p: &[f32; 3]| -> u64 {
-        let q = |x: f32| ((x as f64 / voxel).floor() as i64).clamp(-(1 << 20), (1 << 20) - 1) as u64 & 0x1f_ffff;
-        (q(p[0]) << 42) | (q(p[1]) << 21) | q(p[2])
-    };
-    let mut order: Vec<(u64, u32)> = points.par_iter().enumerate().map(|(i, p)| (key(p), i as u32)).collect();
-    order.par_sort_unstable();
-    let mut to_query: Vec<u32> = Vec::new();
-    let mut start = 0;
-    while start < order.len() {
-        let mut end = start + 1;
-        while end < order.len() && order[end].0 == order[start].0 {
-            end += 1;
-        }
-        if end - start < k + 1 {
-            to_query.extend(order[start..end].iter().map(|&(_, i)| i));
-        }
-        start = end;
-    }
+    // A centre's 3x3x3 block of voxels of side T/(2 sqrt 3) lies within T of it.
+    let to_query = sparse_block_members(points, threshold / (2.0 * 3f64.sqrt()), k, step);
     let mut out = vec![false; n];
     let flagged: Vec<u32> = to_query.par_iter().copied().filter(|&i| mean_knn(&tree, &points[i as usize], k) > threshold).collect();
     for i in flagged {
         out[i as usize] = true;
     }
     Ok((out, threshold))
+}
+
+/// Most columns in the dense column index of [`sparse_block_members`].
+const MAX_COLUMNS: usize = 1 << 24;
+
+/// The centres that need a query: those whose 3x3x3 block of voxels (side `voxel`) holds fewer than `k + 1`
+/// centres, plus those outside the 0.5%-99.5% horizontal box of a subsample (taken every `step`). Centres are
+/// sorted by (column, layer); a dense index of columns over the box finds the nine neighbouring columns, and a
+/// binary search within each the three layers.
+fn sparse_block_members(points: &[[f32; 3]], voxel: f64, k: usize, step: usize) -> Vec<u32> {
+    let mut lo = [0.0f64; 2];
+    let mut hi = [0.0f64; 2];
+    for axis in 0..2 {
+        let mut v: Vec<f32> = points.iter().step_by(step).map(|p| p[axis]).collect();
+        lo[axis] = gs_core::cloud::quantile(&mut v, 0.005) as f64 - voxel;
+        hi[axis] = gs_core::cloud::quantile(&mut v, 0.995) as f64 + voxel;
+    }
+    let nx = ((hi[0] - lo[0]) / voxel).ceil();
+    let ny = ((hi[1] - lo[1]) / voxel).ceil();
+    if !(nx.is_finite() && ny.is_finite() && nx >= 1.0 && ny >= 1.0 && nx * ny <= MAX_COLUMNS as f64) {
+        return (0..points.len() as u32).collect();
+    }
+    let (nx, ny) = (nx as usize, ny as usize);
+    let column = |p: &[f32; 3]| -> Option<usize> {
+        let fx = ((p[0] as f64 - lo[0]) / voxel).floor();
+        let fy = ((p[1] as f64 - lo[1]) / voxel).floor();
+        (fx >= 0.0 && fy >= 0.0 && (fx as usize) < nx && (fy as usize) < ny).then(|| fy as usize * nx + fx as usize)
+    };
+    let layer = |p: &[f32; 3]| ((p[2] as f64 / voxel).floor().clamp(-1e9, 1e9) as i64 + (1i64 << 31)) as u64;
+    let mut outside: Vec<u32> = Vec::new();
+    let mut order: Vec<(u64, u32)> = Vec::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate() {
+        match column(p) {
+            Some(c) => order.push((((c as u64) << 32) | layer(p), i as u32)),
+            None => outside.push(i as u32),
+        }
+    }
+    order.par_sort_unstable();
+    let mut col_start = vec![0u32; nx * ny + 1];
+    for &(key, _) in &order {
+        col_start[(key >> 32) as usize + 1] += 1;
+    }
+    for c in 0..nx * ny {
+        col_start[c + 1] += col_start[c];
+    }
+    let layers: Vec<u32> = order.iter().map(|&(key, _)| key as u32).collect();
+    let block_count = |c: usize, l: u32| -> usize {
+        let (cx, cy) = ((c % nx) as i64, (c / nx) as i64);
+        let mut count = 0;
+        for dy in -1..=1i64 {
+            for dx in -1..=1i64 {
+                let (x, y) = (cx + dx, cy + dy);
+                if x < 0 || y < 0 || x >= nx as i64 || y >= ny as i64 {
+                    continue;
+                }
+                let col = y as usize * nx + x as usize;
+                let slice = &layers[col_start[col] as usize..col_start[col + 1] as usize];
+                let a = slice.partition_point(|&v| v < l.saturating_sub(1));
+                let b = slice.partition_point(|&v| v <= l.saturating_add(1));
+                count += b - a;
+            }
+        }
+        count
+    };
+    let sparse: Vec<u32> = order
+        .par_chunks(4096)
+        .flat_map_iter(|chunk| {
+            let mut out = Vec::new();
+            let mut start = 0;
+            while start < chunk.len() {
+                let key = chunk[start].0;
+                let mut end = start + 1;
+                while end < chunk.len() && chunk[end].0 == key {
+                    end += 1;
+                }
+                if block_count((key >> 32) as usize, key as u32) < k + 1 {
+                    out.extend(chunk[start..end].iter().map(|&(_, i)| i));
+                }
+                start = end;
+            }
+            out
+        })
+        .collect();
+    outside.extend(sparse);
+    outside
 }
 
 #[cfg(test)]

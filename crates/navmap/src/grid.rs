@@ -71,7 +71,7 @@ fn footprint(c: [f32; 3], s: [f32; 6]) -> Option<Footprint> {
     let c01 = xz * yz - xy * zz;
     let c02 = xy * yz - xz * yy;
     let det = xx * c00 + xy * c01 + xz * c02;
-    if !(det > 0.0) || !det.is_finite() {
+    if det.is_nan() || det <= 0.0 || det.is_infinite() {
         return None;
     }
     let inv = 1.0 / det;
@@ -287,16 +287,16 @@ mod tests {
             let mask: Vec<bool> = (0..w * h).map(|_| rng.unit() < density).collect();
             let d = squared_distance_to(&mask, w, h);
             let sites: Vec<(usize, usize)> = (0..w * h).filter(|&i| mask[i]).map(|i| (i % w, i / w)).collect();
-            for i in 0..w * h {
+            for (i, &di) in d.iter().enumerate() {
                 let (x, y) = (i % w, i / w);
                 let brute = sites
                     .iter()
-                    .map(|&(sx, sy)| ((sx as f32 - x as f32).powi(2) + (sy as f32 - y as f32).powi(2)))
+                    .map(|&(sx, sy)| (sx as f32 - x as f32).powi(2) + (sy as f32 - y as f32).powi(2))
                     .fold(f32::INFINITY, f32::min);
-                assert_eq!(d[i], brute, "cell ({x},{y}) density {density}");
+                assert_eq!(di, brute, "cell ({x},{y}) density {density}");
             }
         }
-        assert!(squared_distance_to(&vec![false; 12], 4, 3).iter().all(|d| d.is_infinite()));
+        assert!(squared_distance_to(&[false; 12], 4, 3).iter().all(|d| d.is_infinite()));
     }
 
     #[test]

@@ -43,13 +43,17 @@ pub use route::{Route, RouteOptions};
 pub enum NavError {
     #[error("the scene has {count} Gaussians; a navmap needs at least 3")]
     TooFewGaussians { count: usize },
-    #[error("all {input} Gaussians were removed as floaters ({low_opacity} below opacity {min_opacity}, {isolated} isolated, {huge} huge); lower --min-opacity, raise --outlier-sigma or --max-sigma, or check --metres-per-unit")]
+    #[error(
+        "all {input} Gaussians were removed as floaters ({low_opacity} below opacity {min_opacity}, {isolated} isolated, {huge} huge); lower --min-opacity, raise --outlier-sigma or --max-sigma, or check --metres-per-unit"
+    )]
     OnlyFloaters { input: usize, low_opacity: usize, isolated: usize, huge: usize, min_opacity: f32 },
     #[error("degenerate scene: {0}")]
     Degenerate(String),
     #[error("invalid parameter: {0}")]
     Parameter(String),
-    #[error("the grid would be {width} x {height} cells ({extent_x:.1} x {extent_y:.1} m at {cell} m); the limit is {limit} cells a side: raise --cell or check --metres-per-unit")]
+    #[error(
+        "the grid would be {width} x {height} cells ({extent_x:.1} x {extent_y:.1} m at {cell} m); the limit is {limit} cells a side: raise --cell or check --metres-per-unit"
+    )]
     GridTooLarge { width: usize, height: usize, extent_x: f64, extent_y: f64, cell: f64, limit: usize },
     #[error("{which} ({x:.3}, {y:.3}) is outside the map, which covers x {xmin:.2}..{xmax:.2}, y {ymin:.2}..{ymax:.2}")]
     OutsideMap { which: &'static str, x: f64, y: f64, xmin: f64, xmax: f64, ymin: f64, ymax: f64 },
@@ -111,7 +115,12 @@ fn parse_up_text(s: &str) -> Result<UpChoice, String> {
     if let Ok(u) = s.parse::<UpChoice>() {
         return Ok(u);
     }
-    let v: Vec<f64> = s.trim_matches(|c| c == '(' || c == ')').split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("up `{s}`: {e}"))?;
+    let v: Vec<f64> = s
+        .trim_matches(|c| c == '(' || c == ')')
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("up `{s}`: {e}"))?;
     match v.as_slice() {
         [x, y, z] if (x * x + y * y + z * z) > 0.0 => Ok(UpChoice::Axis(DVec3::new(*x, *y, *z).normalize())),
         _ => Err(format!("up `{s}` is not an axis")),
@@ -144,6 +153,11 @@ impl Default for NavParams {
 pub const MAX_GRID_SIDE: usize = 8192;
 
 impl NavParams {
+    /// [`NavMap::body_distance`] is exact below this (τ + one cell) and holds this value beyond.
+    pub fn body_distance_cap(&self) -> f64 {
+        self.radius_m + self.cell_m
+    }
+
     pub fn validate(&self) -> Result<(), NavError> {
         let positive = [
             ("--metres-per-unit", self.metres_per_unit),
@@ -188,7 +202,8 @@ pub struct NavMap {
     pub walkable: Vec<u8>,
     /// Signed distance to the blocked cells (metres; negative inside).
     pub clearance: Vec<f32>,
-    /// d(u): distance from the cell's body axis to the nearest kept Gaussian centre (metres).
+    /// d(u): distance from the cell's body axis to the nearest kept Gaussian centre (metres), capped at
+    /// [`NavParams::body_distance_cap`] (τ + one cell: beyond it the value only says "farther than the cap").
     pub body_distance: Vec<f32>,
     /// Walkable component label per cell (0 = not walkable), 4-connected (the same reachability as 8-connected
     /// moves without corner cutting).
@@ -282,15 +297,20 @@ pub fn label_components(mask: &[u8], width: usize, height: usize) -> Vec<u32> {
     label
 }
 
-/// d(u) for every cell: the distance from the vertical segment `z ∈ [lo, hi]` above the cell centre to the
-/// nearest centre. Centres within the height range are searched in 2-D (horizontal distance), those below and
-/// above in 3-D from the segment's end points; the minimum of the three is exact.
-fn body_distances(spec: &GridSpec, centres: &[[f32; 3]], lo: f64, hi: f64) -> Result<Vec<f32>, NavError> {
+/// d(u) for every cell, capped at `cap`: the distance from the vertical segment `z ∈ [lo, hi]` above the cell
+/// centre to the nearest centre. Centres within the height range are searched in 2-D (horizontal distance), those
+/// below and above in 3-D from the segment's end points; the minimum of the three is exact below `cap`. Only
+/// centres within `cap` of the segment's height range can matter, so only those are indexed, and every search is
+/// bounded by `cap`, which keeps empty floor cheap.
+fn body_distances(spec: &GridSpec, centres: &[[f32; 3]], lo: f64, hi: f64, cap: f64) -> Result<Vec<f32>, NavError> {
     let mut mid: Vec<[f32; 2]> = Vec::new();
     let mut below: Vec<[f32; 3]> = Vec::new();
     let mut above: Vec<[f32; 3]> = Vec::new();
     for c in centres {
         let z = c[2] as f64;
+        if z < lo - cap || z > hi + cap {
+            continue;
+        }
         if z < lo {
             below.push(*c);
         } else if z > hi {
@@ -306,20 +326,42 @@ fn body_distances(spec: &GridSpec, centres: &[[f32; 3]], lo: f64, hi: f64) -> Re
         if below.is_empty() { None } else { Some(ImmutableKdTree::new_from_slice(&below).map_err(index_err)?) };
     let t_above: Option<ImmutableKdTree<f32, 3>> =
         if above.is_empty() { None } else { Some(ImmutableKdTree::new_from_slice(&above).map_err(index_err)?) };
-    let mut out = vec![0.0f32; spec.len()];
+    // Cells farther than `cap` (horizontally) from every indexed centre keep the cap without a search: the
+    // distance from a cell centre to a centre in cell c is at least the distance between the cell centres minus
+    // half a cell diagonal.
+    let mut occupied = vec![false; spec.len()];
+    for c in mid.iter().map(|m| [m[0], m[1]]).chain(below.iter().chain(&above).map(|c| [c[0], c[1]])) {
+        if let Some((ix, iy)) = spec.cell_of(c[0] as f64, c[1] as f64) {
+            occupied[iy * spec.width + ix] = true;
+        }
+    }
+    let near = grid::squared_distance_to(&occupied, spec.width, spec.height);
+    let reach = ((cap / spec.cell + std::f64::consts::FRAC_1_SQRT_2).powi(2)) as f32;
+    let cap2 = (cap * cap) as f32;
+    let one = std::num::NonZero::<usize>::MIN;
+    let mut out = vec![cap as f32; spec.len()];
     out.par_chunks_mut(spec.width).enumerate().for_each(|(iy, row)| {
         for (ix, o) in row.iter_mut().enumerate() {
+            if near[iy * spec.width + ix] > reach {
+                continue;
+            }
             let [x, y] = spec.centre(ix, iy);
             let (x, y) = (x as f32, y as f32);
-            let mut best = f32::INFINITY;
-            if let Some(t) = &t_mid {
-                best = best.min(t.query(&[x, y]).nearest_one::<SquaredEuclidean<f32>>().execute().distance);
+            let mut best = cap2;
+            if let Some(t) = &t_mid
+                && let Some(h) = t.query(&[x, y]).nearest_n::<SquaredEuclidean<f32>>(one).within(best).execute().first()
+            {
+                best = best.min(h.distance);
             }
-            if let Some(t) = &t_below {
-                best = best.min(t.query(&[x, y, lo as f32]).nearest_one::<SquaredEuclidean<f32>>().execute().distance);
+            if let Some(t) = &t_below
+                && let Some(h) = t.query(&[x, y, lo as f32]).nearest_n::<SquaredEuclidean<f32>>(one).within(best).execute().first()
+            {
+                best = best.min(h.distance);
             }
-            if let Some(t) = &t_above {
-                best = best.min(t.query(&[x, y, hi as f32]).nearest_one::<SquaredEuclidean<f32>>().execute().distance);
+            if let Some(t) = &t_above
+                && let Some(h) = t.query(&[x, y, hi as f32]).nearest_n::<SquaredEuclidean<f32>>(one).within(best).execute().first()
+            {
+                best = best.min(h.distance);
             }
             *o = best.sqrt();
         }
@@ -327,37 +369,66 @@ fn body_distances(spec: &GridSpec, centres: &[[f32; 3]], lo: f64, hi: f64) -> Re
     Ok(out)
 }
 
+/// Stage timings printed to stderr when `AHA_NAVMAP_PROFILE` is set.
+struct Profile {
+    on: bool,
+    last: std::time::Instant,
+    stages: Vec<(&'static str, f64)>,
+}
+
+impl Profile {
+    fn new() -> Self {
+        Profile { on: std::env::var_os("AHA_NAVMAP_PROFILE").is_some(), last: std::time::Instant::now(), stages: Vec::new() }
+    }
+
+    fn mark(&mut self, stage: &'static str) {
+        if self.on {
+            let now = std::time::Instant::now();
+            self.stages.push((stage, (now - self.last).as_secs_f64() * 1e3));
+            self.last = now;
+        }
+    }
+
+    fn print(&self) {
+        if self.on {
+            let parts: Vec<String> = self.stages.iter().map(|(n, t)| format!("{n} {t:.1}")).collect();
+            eprintln!("navmap profile (ms): {}", parts.join(", "));
+        }
+    }
+}
+
 /// Build a navmap from a scene.
 pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavError> {
     params.validate()?;
+    let mut profile = Profile::new();
     let input = cloud.len();
     if input < 3 {
         return Err(NavError::TooFewGaussians { count: input });
     }
     let min_logit = gs_core::cloud::logit(params.min_opacity, 1e-7);
-    let opaque: Vec<u32> = (0..input as u32).filter(|&i| params.min_opacity <= 0.0 || cloud.opacity_logits[i as usize] >= min_logit).collect();
+    let opaque: Vec<u32> =
+        (0..input as u32).filter(|&i| params.min_opacity <= 0.0 || cloud.opacity_logits[i as usize] >= min_logit).collect();
     let low_opacity = input - opaque.len();
     let opaque_centres: Vec<[f32; 3]> = opaque.iter().map(|&i| cloud.positions[i as usize]).collect();
+    profile.mark("opacity");
     let (isolated, isolation_threshold) = filter::isolated(&opaque_centres, params.outlier_k, params.outlier_sigma)?;
+    profile.mark("isolation");
     let mut keep: Vec<u32> = Vec::with_capacity(opaque.len());
-    let mut removed: Vec<u32> = (0..input as u32).filter(|&i| cloud.opacity_logits[i as usize] < min_logit && params.min_opacity > 0.0).collect();
+    let mut removed: Vec<u32> =
+        (0..input as u32).filter(|&i| cloud.opacity_logits[i as usize] < min_logit && params.min_opacity > 0.0).collect();
     for (k, &i) in opaque.iter().enumerate() {
         if isolated[k] { removed.push(i) } else { keep.push(i) }
     }
     let isolated_count = opaque.len() - keep.len();
-    let floaters_error = |huge| NavError::OnlyFloaters {
-        input,
-        low_opacity,
-        isolated: isolated_count,
-        huge,
-        min_opacity: params.min_opacity,
-    };
+    let floaters_error =
+        |huge| NavError::OnlyFloaters { input, low_opacity, isolated: isolated_count, huge, min_opacity: params.min_opacity };
     if keep.len() < 3 {
         return Err(floaters_error(0));
     }
     let kept_centres: Vec<[f32; 3]> = keep.iter().map(|&i| cloud.positions[i as usize]).collect();
     let alignment = align(&kept_centres, params.up, params.metres_per_unit, params.seed)?;
     let s = alignment.scene_to_nav;
+    profile.mark("align");
 
     // Huge Gaussians, measured in metres.
     let max_log = (params.max_sigma_m / params.metres_per_unit).ln() as f32;
@@ -374,6 +445,7 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         return Err(floaters_error(huge));
     }
     let g = to_nav(cloud, &keep, &s);
+    profile.mark("to_nav");
 
     // Grid over the 0.1-99.9% horizontal extent of the kept centres plus a margin.
     let q = |axis: usize, p: f64| {
@@ -386,18 +458,12 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
     let width = (((x1 + params.margin_m - origin[0]) / cell).ceil() as usize).max(1);
     let height = (((y1 + params.margin_m - origin[1]) / cell).ceil() as usize).max(1);
     if width > MAX_GRID_SIDE || height > MAX_GRID_SIDE {
-        return Err(NavError::GridTooLarge {
-            width,
-            height,
-            extent_x: x1 - x0,
-            extent_y: y1 - y0,
-            cell,
-            limit: MAX_GRID_SIDE,
-        });
+        return Err(NavError::GridTooLarge { width, height, extent_x: x1 - x0, extent_y: y1 - y0, cell, limit: MAX_GRID_SIDE });
     }
     let spec = GridSpec { origin, cell, width, height };
     let (hits, floor_hits) =
         grid::footprints(&spec, &g, (params.band_low_m, params.band_high_m), (-params.floor_band_m, params.floor_band_m));
+    profile.mark("footprints");
     let blocked_mask: Vec<bool> = hits.iter().map(|&h| h > 0).collect();
     let floor_mask: Vec<bool> = if params.assume_floor {
         vec![true; spec.len()]
@@ -406,13 +472,14 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         grid::close(&raw, width, height, params.floor_close_m / cell)
     };
     let clearance = grid::signed_clearance(&blocked_mask, width, height, cell);
+    profile.mark("floor+edt");
     let seg_lo = params.band_low_m + params.radius_m;
     let seg_hi = (params.band_high_m - params.radius_m).max(seg_lo);
-    let body_distance = body_distances(&spec, &g.centres, seg_lo, seg_hi)?;
+    let body_distance = body_distances(&spec, &g.centres, seg_lo, seg_hi, params.body_distance_cap())?;
+    profile.mark("d(u)");
     let tau = params.radius_m as f32;
-    let walkable: Vec<u8> = (0..spec.len())
-        .map(|i| (floor_mask[i] && !blocked_mask[i] && clearance[i] > tau && body_distance[i] > tau) as u8)
-        .collect();
+    let walkable: Vec<u8> =
+        (0..spec.len()).map(|i| (floor_mask[i] && !blocked_mask[i] && clearance[i] > tau && body_distance[i] > tau) as u8).collect();
     let components = label_components(&walkable, width, height);
 
     let mut floaters_xy: Vec<[f32; 2]> = Vec::new();
@@ -423,6 +490,8 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         let c = s.apply_point(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
         floaters_xy.push([c.x as f32, c.y as f32]);
     }
+    profile.mark("walkable+labels");
+    profile.print();
     let counts = FilterCounts { input, low_opacity, isolated: isolated_count, huge, kept: keep.len() };
     let report = NavReport {
         counts,

@@ -51,9 +51,8 @@ pub fn draw(map: &NavMap, route: Option<&[[f64; 2]]>) -> RgbImage {
             }
         }
     }
-    let to_px = |x: f64, y: f64| -> (f64, f64) {
-        ((x - s.origin[0]) / s.cell * k as f64, h as f64 - (y - s.origin[1]) / s.cell * k as f64)
-    };
+    let to_px =
+        |x: f64, y: f64| -> (f64, f64) { ((x - s.origin[0]) / s.cell * k as f64, h as f64 - (y - s.origin[1]) / s.cell * k as f64) };
     let mut put = |img: &mut RgbImage, x: i64, y: i64, c: [u8; 3]| {
         if x >= 0 && y >= 0 && (x as u32) < w && (y as u32) < h {
             img.put_pixel(x as u32, y as u32, Rgb(c));

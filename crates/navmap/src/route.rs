@@ -146,7 +146,8 @@ impl NavMap {
                 (1000.0 * (1.0 + weight * (1.0 - above / comfort).max(0.0))).round() as u32
             })
             .collect();
-        let walk = |x: i64, y: i64| x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && self.walkable[y as usize * w + x as usize] != 0;
+        let walk =
+            |x: i64, y: i64| x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && self.walkable[y as usize * w + x as usize] != 0;
         let (gx, gy) = ((goal % w) as i64, (goal / w) as i64);
         let result = astar(
             &(start as u32),

@@ -36,6 +36,20 @@ pub struct RoomTruth {
     pub floaters: Vec<usize>,
 }
 
+/// A rectangle `origin + u·[0, lu] + v·[0, lv]` with orthonormal `u`, `v`.
+#[derive(Clone, Copy)]
+struct Rect {
+    origin: DVec3,
+    u: DVec3,
+    v: DVec3,
+    lu: f64,
+    lv: f64,
+}
+
+fn rect(origin: DVec3, u: DVec3, v: DVec3, lu: f64, lv: f64) -> Rect {
+    Rect { origin, u, v, lu, lv }
+}
+
 struct Builder {
     cloud: GaussianCloud,
     rng: SplitMix64,
@@ -59,7 +73,8 @@ impl Builder {
     }
 
     /// Tile the rectangle `origin + u·[0, lu] + v·[0, lv]` (u, v orthonormal) at `spacing`.
-    fn surface(&mut self, origin: DVec3, u: DVec3, v: DVec3, lu: f64, lv: f64, spacing: f64, rgb: [f64; 3]) {
+    fn surface(&mut self, rect: Rect, spacing: f64, rgb: [f64; 3]) {
+        let Rect { origin, u, v, lu, lv } = rect;
         let n = u.cross(v).normalize();
         let rot = DQuat::from_mat3(&glam::DMat3::from_cols(u, v, n));
         let (nu, nv) = ((lu / spacing).ceil().max(1.0) as usize, (lv / spacing).ceil().max(1.0) as usize);
@@ -78,11 +93,11 @@ impl Builder {
         let [x0, y0, z0] = b.min;
         let [x1, y1, z1] = b.max;
         let (dx, dy, dz) = (x1 - x0, y1 - y0, z1 - z0);
-        self.surface(DVec3::new(x0, y0, z1), DVec3::X, DVec3::Y, dx, dy, spacing, rgb);
-        self.surface(DVec3::new(x0, y0, z0), DVec3::X, DVec3::Z, dx, dz, spacing, rgb);
-        self.surface(DVec3::new(x0, y1, z0), DVec3::X, DVec3::Z, dx, dz, spacing, rgb);
-        self.surface(DVec3::new(x0, y0, z0), DVec3::Y, DVec3::Z, dy, dz, spacing, rgb);
-        self.surface(DVec3::new(x1, y0, z0), DVec3::Y, DVec3::Z, dy, dz, spacing, rgb);
+        self.surface(rect(DVec3::new(x0, y0, z1), DVec3::X, DVec3::Y, dx, dy), spacing, rgb);
+        self.surface(rect(DVec3::new(x0, y0, z0), DVec3::X, DVec3::Z, dx, dz), spacing, rgb);
+        self.surface(rect(DVec3::new(x0, y1, z0), DVec3::X, DVec3::Z, dx, dz), spacing, rgb);
+        self.surface(rect(DVec3::new(x0, y0, z0), DVec3::Y, DVec3::Z, dy, dz), spacing, rgb);
+        self.surface(rect(DVec3::new(x1, y0, z0), DVec3::Y, DVec3::Z, dy, dz), spacing, rgb);
     }
 
     /// A table-like piece: a slab top at `top_z` (5 cm thick) on four square legs.
@@ -106,14 +121,14 @@ pub fn room(floater_count: usize, seed: u64) -> (GaussianCloud, RoomTruth) {
     let door = [-0.6, 0.6];
     let floor_rgb = [0.55, 0.45, 0.35];
     let wall_rgb = [0.85, 0.85, 0.8];
-    b.surface(DVec3::new(xmin, ymin, 0.0), DVec3::X, DVec3::Y, xmax - xmin, ymax - ymin, 0.05, floor_rgb);
-    b.surface(DVec3::new(xmin, ymax, 0.0), DVec3::X, DVec3::Z, xmax - xmin, wall_h, 0.06, wall_rgb);
-    b.surface(DVec3::new(xmin, ymin, 0.0), DVec3::Y, DVec3::Z, ymax - ymin, wall_h, 0.06, wall_rgb);
-    b.surface(DVec3::new(xmax, ymin, 0.0), DVec3::Y, DVec3::Z, ymax - ymin, wall_h, 0.06, wall_rgb);
-    b.surface(DVec3::new(xmin, ymin, 0.0), DVec3::X, DVec3::Z, door[0] - xmin, wall_h, 0.06, wall_rgb);
-    b.surface(DVec3::new(door[1], ymin, 0.0), DVec3::X, DVec3::Z, xmax - door[1], wall_h, 0.06, wall_rgb);
+    b.surface(rect(DVec3::new(xmin, ymin, 0.0), DVec3::X, DVec3::Y, xmax - xmin, ymax - ymin), 0.05, floor_rgb);
+    b.surface(rect(DVec3::new(xmin, ymax, 0.0), DVec3::X, DVec3::Z, xmax - xmin, wall_h), 0.06, wall_rgb);
+    b.surface(rect(DVec3::new(xmin, ymin, 0.0), DVec3::Y, DVec3::Z, ymax - ymin, wall_h), 0.06, wall_rgb);
+    b.surface(rect(DVec3::new(xmax, ymin, 0.0), DVec3::Y, DVec3::Z, ymax - ymin, wall_h), 0.06, wall_rgb);
+    b.surface(rect(DVec3::new(xmin, ymin, 0.0), DVec3::X, DVec3::Z, door[0] - xmin, wall_h), 0.06, wall_rgb);
+    b.surface(rect(DVec3::new(door[1], ymin, 0.0), DVec3::X, DVec3::Z, xmax - door[1], wall_h), 0.06, wall_rgb);
     // Lintel above the door.
-    b.surface(DVec3::new(door[0], ymin, 2.1), DVec3::X, DVec3::Z, door[1] - door[0], wall_h - 2.1, 0.06, wall_rgb);
+    b.surface(rect(DVec3::new(door[0], ymin, 2.1), DVec3::X, DVec3::Z, door[1] - door[0], wall_h - 2.1), 0.06, wall_rgb);
     let table = b.furniture([-0.4, 0.8, -0.5, 0.3], 0.75, 0.04, [0.4, 0.25, 0.15]);
     let chair_fp = [1.9, 2.35, 1.5, 1.95];
     let mut chair = b.furniture(chair_fp, 0.45, 0.03, [0.2, 0.3, 0.6]);
@@ -138,7 +153,7 @@ pub fn room(floater_count: usize, seed: u64) -> (GaussianCloud, RoomTruth) {
 pub fn field(count: usize, side: f64, seed: u64) -> GaussianCloud {
     let mut b = Builder::new(seed);
     let floor_spacing = (side * side / (count as f64 * 0.5)).sqrt();
-    b.surface(DVec3::new(-side / 2.0, -side / 2.0, 0.0), DVec3::X, DVec3::Y, side, side, floor_spacing, [0.5, 0.5, 0.5]);
+    b.surface(rect(DVec3::new(-side / 2.0, -side / 2.0, 0.0), DVec3::X, DVec3::Y, side, side), floor_spacing, [0.5, 0.5, 0.5]);
     let mut obstacles = Vec::new();
     let mut area = 0.0;
     while obstacles.len() < 60 {

@@ -129,7 +129,10 @@ fn given_up_axis_and_wrong_scale_warning() {
     let angle = DVec3::from_array(map.report.up_scene).angle_between(s.rotation * DVec3::Z).to_degrees();
     assert!(angle < 2.0 && map.report.up_method.starts_with("given"), "{angle} {}", map.report.up_method);
     // At the default 1 m per unit the room is 9 m tall: no warning; at 10 m per unit, 92 m: still none; at 100, one.
-    let tall = navmap::build(&cloud, &NavParams { metres_per_unit: 100.0, cell_m: 5.0, radius_m: 25.0, max_sigma_m: 50.0, ..NavParams::default() });
+    let tall = navmap::build(
+        &cloud,
+        &NavParams { metres_per_unit: 100.0, cell_m: 5.0, radius_m: 25.0, max_sigma_m: 50.0, ..NavParams::default() },
+    );
     let tall = tall.unwrap();
     assert!(tall.report.warnings.iter().any(|w| w.contains("implausible")), "{:?}", tall.report.warnings);
 }
@@ -236,9 +239,12 @@ fn bad_scenes_are_clear_errors() {
         assert!(e.starts_with("invalid parameter"), "{e}");
     }
     // A scale that makes the grid enormous is refused before allocating it.
-    let e = navmap::build(&cloud_from_points(&pts, 0.02, 0.9), &NavParams { up: UpChoice::Axis(DVec3::Z), metres_per_unit: 1e4, max_sigma_m: 1e9, ..p })
-        .unwrap_err()
-        .to_string();
+    let e = navmap::build(
+        &cloud_from_points(&pts, 0.02, 0.9),
+        &NavParams { up: UpChoice::Axis(DVec3::Z), metres_per_unit: 1e4, max_sigma_m: 1e9, ..p },
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("cells a side"), "{e}");
 }
 
@@ -349,7 +355,6 @@ fn garden_sfm_points() {
     eprintln!("garden ring: {ring_floor}/{ring} floor, {ring_free}/{ring} unobstructed; {r:?}");
     assert!(ring == 72 && ring_floor >= 54 && ring_free >= 36, "{ring_floor} {ring_free}");
     assert!(r.walkable_cells > 0, "{r:?}");
-
 }
 
 #[test]
