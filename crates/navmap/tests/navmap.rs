@@ -81,6 +81,9 @@ fn procedural_room_up_floor_floaters_and_route() {
     let door = nav_xy(&map, &s, 0.0, -2.15);
     let by_chair = nav_xy(&map, &s, 1.45, 1.72);
     let route = map.route(door, by_chair, &RouteOptions::default()).unwrap();
+    if let Some(dir) = std::env::var_os("AHA_TEST_IMAGES") {
+        navmap::preview::write_png(&map, Some(&route.waypoints), &std::path::Path::new(&dir).join("room_navmap.png")).unwrap();
+    }
     let tau = params.radius_m;
     let mut min_table = f64::INFINITY;
     for seg in route.waypoints.windows(2) {
