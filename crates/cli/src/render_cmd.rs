@@ -117,15 +117,7 @@ pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
 }
 
 pub fn parse_axis(s: &str) -> Result<DVec3, String> {
-    Ok(match s {
-        "x" | "+x" => DVec3::X,
-        "-x" => -DVec3::X,
-        "y" | "+y" => DVec3::Y,
-        "-y" => -DVec3::Y,
-        "z" | "+z" => DVec3::Z,
-        "-z" => -DVec3::Z,
-        _ => return Err(format!("`{s}` is not one of x, -x, y, -y, z, -z")),
-    })
+    gs_core::transform::parse_signed_axis(s).ok_or_else(|| format!("`{s}` is not one of x, -x, y, -y, z, -z"))
 }
 
 /// Centre and a radius that frames the robust box of `cloud` with the given vertical field of view.

@@ -8,6 +8,19 @@ use crate::cloud::GaussianCloud;
 use crate::sh::ShRotation;
 use glam::{DMat3, DMat4, DQuat, DVec3, DVec4};
 
+/// A signed coordinate axis written `x`, `+x`, `-x`, ... `-z` (case-insensitive) as a unit vector.
+pub fn parse_signed_axis(s: &str) -> Option<DVec3> {
+    Some(match s.trim().to_ascii_lowercase().as_str() {
+        "x" | "+x" => DVec3::X,
+        "-x" => -DVec3::X,
+        "y" | "+y" => DVec3::Y,
+        "-y" => -DVec3::Y,
+        "z" | "+z" => DVec3::Z,
+        "-z" => -DVec3::Z,
+        _ => return None,
+    })
+}
+
 /// A similarity: rotation (proper, orthonormal), uniform scale > 0, translation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Similarity {

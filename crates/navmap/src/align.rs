@@ -39,17 +39,12 @@ impl std::str::FromStr for UpChoice {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        let v = match s.trim().to_ascii_lowercase().as_str() {
-            "auto" => return Ok(UpChoice::Auto),
-            "x" | "+x" => DVec3::X,
-            "-x" => -DVec3::X,
-            "y" | "+y" => DVec3::Y,
-            "-y" => -DVec3::Y,
-            "z" | "+z" => DVec3::Z,
-            "-z" => -DVec3::Z,
-            other => return Err(format!("`{other}` is not an up axis; use auto, x, -x, y, -y, z or -z")),
-        };
-        Ok(UpChoice::Axis(v))
+        if s.trim().eq_ignore_ascii_case("auto") {
+            return Ok(UpChoice::Auto);
+        }
+        gs_core::transform::parse_signed_axis(s)
+            .map(UpChoice::Axis)
+            .ok_or_else(|| format!("`{}` is not an up axis; use auto, x, -x, y, -y, z or -z", s.trim()))
     }
 }
 
@@ -323,7 +318,8 @@ pub fn align(points: &[[f32; 3]], up: UpChoice, metres_per_unit: f64, seed: u64)
         Some(pl) => (pl.normal, pl.offset, true, pl.inliers as f64 / pts.len() as f64),
         None => {
             warnings.push(format!(
-                "no floor plane found below the scene (up {}): the floor is put at the lowest 0.5% of Gaussian centres",
+                "no floor plane found below the scene (up {}): the floor is put at the lowest 0.5% of Gaussian centres; \
+                 if the capture has no floor, --assume-floor treats the whole map as floor",
                 axis_name(up0)
             ));
             (up0, quantile(h.clone(), 0.005), false, 0.0)
