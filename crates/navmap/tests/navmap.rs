@@ -45,6 +45,7 @@ fn procedural_room_up_floor_floaters_and_route() {
     assert!(r.floor_found, "{r:?}");
     for (x, y) in [(-2.5, -2.0), (2.5, 2.0), (0.0, 1.5), (-2.0, 2.2)] {
         let z = map.scene_to_nav.apply_point(s.apply_point(DVec3::new(x, y, 0.0))).z;
+        eprintln!("room: floor at ({x}, {y}) -> nav z {:.4} m", z);
         assert!(z.abs() < 0.02, "floor at ({x}, {y}) maps to z = {z:.4} m");
     }
     // Nav heights are metres: the top of the walls is 2.5 m up.
@@ -95,6 +96,13 @@ fn procedural_room_up_floor_floaters_and_route() {
             min_table = min_table.min(truth.table.footprint_distance(rp.x, rp.y));
         }
     }
+    eprintln!(
+        "room: up {angle:.3} deg off; route {:.2} m (straight {:.2} m), {} waypoints, {min_table:.3} m from the table, sdf clearance {:.3} m",
+        route.length_m,
+        ((by_chair[0] - door[0]).powi(2) + (by_chair[1] - door[1]).powi(2)).sqrt(),
+        route.waypoints.len(),
+        route.min_clearance_m
+    );
     assert!(min_table >= tau, "the route passes {min_table:.3} m from the table");
     let straight = ((by_chair[0] - door[0]).powi(2) + (by_chair[1] - door[1]).powi(2)).sqrt();
     assert!(route.length_m > straight && route.length_m < 1.6 * straight, "{} vs {straight}", route.length_m);
@@ -109,6 +117,7 @@ fn procedural_room_up_floor_floaters_and_route() {
             assert!(map.is_walkable(nx, ny));
             let rp = nav_to_room(&map, &s, [nx, ny]);
             let d = truth.table.footprint_distance(rp.x, rp.y);
+            eprintln!("room: goal in the table refused; nearest free point {d:.3} m from the table");
             assert!(d >= tau && d < tau + 0.35, "nearest free point is {d:.3} m from the table");
         }
         other => panic!("expected a NotWalkable error, got {other:?}"),
