@@ -4,6 +4,10 @@
 //! Layouts and maths follow `shared/reference/dart_motion.md`, which cites DART's files line by line.
 //!
 //! Implemented so far: [`pt`], a reader for PyTorch checkpoints (zip `torch.save` archives and the legacy stream
-//! format) that only builds tensors and dicts.
+//! format) that only builds tensors and dicts; [`nn`] and [`model`], the VAE decoder and the denoiser in f32 with
+//! PyTorch's exact layer semantics; [`diffusion`], the cosine schedule, DDIM/DDPM samplers and guidance.
 
+pub mod diffusion;
+pub mod model;
+pub mod nn;
 pub mod pt;

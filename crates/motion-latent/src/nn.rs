@@ -1,0 +1,224 @@
+//! The layers DART's networks are made of, in f32 with PyTorch's exact semantics: `nn.Linear` (`y = x Wᵀ + b`,
+//! W stored `[out, in]`), `nn.LayerNorm` (biased variance, eps inside the square root), exact erf GELU, and the
+//! post-norm transformer encoder layer with packed q/k/v (`nn.MultiheadAttention`, queries scaled by
+//! `head_dim^-½` before the product, softmax over keys).
+//!
+//! Activations are row-major `[tokens, features]` matrices for one sequence.
+
+use std::collections::BTreeMap;
+
+use crate::pt::PtTensor;
+
+/// Weights by name, as read from a checkpoint or a safetensors file.
+pub type Weights = BTreeMap<String, PtTensor>;
+
+/// A weight lookup that names what is missing or mis-shaped.
+pub fn take(w: &Weights, name: &str, shape: &[usize]) -> Result<Vec<f32>, String> {
+    let t = w.get(name).ok_or_else(|| format!("missing weight `{name}`"))?;
+    if t.shape != shape {
+        return Err(format!("weight `{name}` is {:?}, expected {shape:?}", t.shape));
+    }
+    Ok(t.data.clone())
+}
+
+/// `nn.Linear`.
+#[derive(Clone, Debug)]
+pub struct Linear {
+    pub weight: Vec<f32>,
+    pub bias: Option<Vec<f32>>,
+    pub inputs: usize,
+    pub outputs: usize,
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+impl Linear {
+    /// `prefix.weight` `[outputs, inputs]` and, when `bias`, `prefix.bias`.
+    pub fn load(w: &Weights, prefix: &str, inputs: usize, outputs: usize, bias: bool) -> Result<Self, String> {
+        Ok(Linear {
+            weight: take(w, &format!("{prefix}.weight"), &[outputs, inputs])?,
+            bias: if bias { Some(take(w, &format!("{prefix}.bias"), &[outputs])?) } else { None },
+            inputs,
+            outputs,
+        })
+    }
+
+    /// `x` is `[rows, inputs]`.
+    pub fn forward(&self, x: &[f32]) -> Vec<f32> {
+        let rows = x.len() / self.inputs;
+        let mut y = vec![0.0f32; rows * self.outputs];
+        for r in 0..rows {
+            let xr = &x[r * self.inputs..(r + 1) * self.inputs];
+            for o in 0..self.outputs {
+                let b = self.bias.as_ref().map_or(0.0, |b| b[o]);
+                y[r * self.outputs + o] = dot(xr, &self.weight[o * self.inputs..(o + 1) * self.inputs]) + b;
+            }
+        }
+        y
+    }
+}
+
+/// `nn.LayerNorm` over the last dimension.
+#[derive(Clone, Debug)]
+pub struct LayerNorm {
+    pub gamma: Vec<f32>,
+    pub beta: Vec<f32>,
+    pub eps: f32,
+}
+
+impl LayerNorm {
+    pub fn load(w: &Weights, prefix: &str, dim: usize) -> Result<Self, String> {
+        Ok(LayerNorm { gamma: take(w, &format!("{prefix}.weight"), &[dim])?, beta: take(w, &format!("{prefix}.bias"), &[dim])?, eps: 1e-5 })
+    }
+
+    pub fn forward_in_place(&self, x: &mut [f32]) {
+        let d = self.gamma.len();
+        for row in x.chunks_mut(d) {
+            let mean = row.iter().map(|&v| v as f64).sum::<f64>() / d as f64;
+            let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / d as f64;
+            let inv = 1.0 / (var + self.eps as f64).sqrt();
+            for (k, v) in row.iter_mut().enumerate() {
+                *v = ((*v as f64 - mean) * inv) as f32 * self.gamma[k] + self.beta[k];
+            }
+        }
+    }
+}
+
+/// Exact GELU, `x·Φ(x)` (`F.gelu` without the tanh approximation).
+pub fn gelu(x: f32) -> f32 {
+    (0.5 * x as f64 * (1.0 + libm::erf(x as f64 / std::f64::consts::SQRT_2))) as f32
+}
+
+pub fn silu(x: f32) -> f32 {
+    x / (1.0 + (-x).exp())
+}
+
+/// A post-norm transformer encoder layer (`nn.TransformerEncoderLayer(norm_first=False, activation=gelu)`, or the
+/// DETR-style layer MLD uses, which computes the same without positional inputs).
+#[derive(Clone, Debug)]
+pub struct EncoderLayer {
+    pub in_proj: Linear,
+    pub out_proj: Linear,
+    pub linear1: Linear,
+    pub linear2: Linear,
+    pub norm1: LayerNorm,
+    pub norm2: LayerNorm,
+    pub heads: usize,
+}
+
+impl EncoderLayer {
+    pub fn load(w: &Weights, prefix: &str, dim: usize, ff: usize, heads: usize) -> Result<Self, String> {
+        if heads == 0 || dim % heads != 0 {
+            return Err(format!("{dim} features cannot be split into {heads} heads"));
+        }
+        let in_proj = Linear {
+            weight: take(w, &format!("{prefix}.self_attn.in_proj_weight"), &[3 * dim, dim])?,
+            bias: Some(take(w, &format!("{prefix}.self_attn.in_proj_bias"), &[3 * dim])?),
+            inputs: dim,
+            outputs: 3 * dim,
+        };
+        Ok(EncoderLayer {
+            in_proj,
+            out_proj: Linear::load(w, &format!("{prefix}.self_attn.out_proj"), dim, dim, true)?,
+            linear1: Linear::load(w, &format!("{prefix}.linear1"), dim, ff, true)?,
+            linear2: Linear::load(w, &format!("{prefix}.linear2"), ff, dim, true)?,
+            norm1: LayerNorm::load(w, &format!("{prefix}.norm1"), dim)?,
+            norm2: LayerNorm::load(w, &format!("{prefix}.norm2"), dim)?,
+            heads,
+        })
+    }
+
+    /// `x` is `[tokens, dim]` for one sequence.
+    pub fn forward(&self, x: &[f32]) -> Vec<f32> {
+        let dim = self.out_proj.inputs;
+        let t = x.len() / dim;
+        let hd = dim / self.heads;
+        let qkv = self.in_proj.forward(x);
+        let scale = 1.0 / (hd as f32).sqrt();
+        let mut attn = vec![0.0f32; t * dim];
+        let mut scores = vec![0.0f32; t];
+        for h in 0..self.heads {
+            for i in 0..t {
+                let q: Vec<f32> = qkv[i * 3 * dim + h * hd..i * 3 * dim + (h + 1) * hd].iter().map(|v| v * scale).collect();
+                for (j, s) in scores.iter_mut().enumerate() {
+                    *s = dot(&q, &qkv[j * 3 * dim + dim + h * hd..j * 3 * dim + dim + (h + 1) * hd]);
+                }
+                let m = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut sum = 0.0f32;
+                for s in scores.iter_mut() {
+                    *s = (*s - m).exp();
+                    sum += *s;
+                }
+                for (j, s) in scores.iter().enumerate() {
+                    let p = s / sum;
+                    let v = &qkv[j * 3 * dim + 2 * dim + h * hd..j * 3 * dim + 2 * dim + (h + 1) * hd];
+                    for (o, vv) in attn[i * dim + h * hd..i * dim + (h + 1) * hd].iter_mut().zip(v) {
+                        *o += p * vv;
+                    }
+                }
+            }
+        }
+        let sa = self.out_proj.forward(&attn);
+        let mut y: Vec<f32> = x.iter().zip(&sa).map(|(a, b)| a + b).collect();
+        self.norm1.forward_in_place(&mut y);
+        let mut hidden = self.linear1.forward(&y);
+        for v in hidden.iter_mut() {
+            *v = gelu(*v);
+        }
+        let ff = self.linear2.forward(&hidden);
+        for (a, b) in y.iter_mut().zip(&ff) {
+            *a += b;
+        }
+        self.norm2.forward_in_place(&mut y);
+        y
+    }
+}
+
+/// The sinusoidal table of MDM/DART's `PositionalEncoding`: `pe[p, 2i] = sin(p·e^{-2i·ln(10000)/d})`,
+/// `pe[p, 2i+1] = cos(...)`, computed as PyTorch does (f32 `div_term`, f32 products).
+pub fn sinusoid_row(position: usize, dim: usize) -> Vec<f32> {
+    let mut row = vec![0.0f32; dim];
+    for i in 0..dim / 2 {
+        let div = ((2 * i) as f32 * (-(10000f32.ln()) / dim as f32)).exp();
+        let arg = position as f32 * div;
+        row[2 * i] = arg.sin();
+        row[2 * i + 1] = arg.cos();
+    }
+    row
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gelu_is_exact() {
+        // Φ(1) = 0.841344746...
+        assert!((gelu(1.0) - 0.841_344_75).abs() < 1e-7);
+        assert!((gelu(-2.0) - -0.045_500_26).abs() < 1e-7);
+    }
+
+    #[test]
+    fn layer_norm_normalises() {
+        let ln = LayerNorm { gamma: vec![1.0; 4], beta: vec![0.0; 4], eps: 1e-5 };
+        let mut x = vec![1.0, 2.0, 3.0, 4.0];
+        ln.forward_in_place(&mut x);
+        let mean: f32 = x.iter().sum::<f32>() / 4.0;
+        let var: f32 = x.iter().map(|v| v * v).sum::<f32>() / 4.0;
+        assert!(mean.abs() < 1e-6 && (var - 1.0 / (1.0 + 1e-5 / 1.25)).abs() < 1e-5, "{mean} {var}");
+    }
+}
