@@ -8,6 +8,7 @@
 //! PyTorch's exact layer semantics; [`diffusion`], the cosine schedule, DDIM/DDPM samplers and guidance.
 
 pub mod diffusion;
+pub mod geometry;
 pub mod model;
 pub mod nn;
 pub mod pt;

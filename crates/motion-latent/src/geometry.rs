@@ -1,0 +1,183 @@
+//! DART's motion representation and frames (`utils/smpl_utils.py`; `dart_motion.md` §1.2-1.3), generic in the
+//! joint count J.
+//!
+//! Per frame, `12 + 12J` values in this order: `transl` 3 (the SMPL-X `transl` parameter, not the pelvis),
+//! `poses_6d` 6J (global orient then body joints, pytorch3d 6D = the first two rows), `transl_delta` 3,
+//! `global_orient_delta_6d` 6 (of `R[t+1]·R[t]ᵀ`), `joints` 3J, `joints_delta` 3J (forward differences).
+//!
+//! Canonical frames: from the joints of a window's first frame, `x` = right hip − left hip flattened to the floor,
+//! `z` = up, `y = z × x`; origin at the pelvis. With `δ` the rest-pose pelvis offset (rotations act about the
+//! pelvis, so `transl + δ` is the pelvis): world from canonical is `G_w = R·G`, `transl_w = R(transl + δ) − δ + t`,
+//! `joints_w = R·joints + t`, deltas rotated by `R` (orientation deltas conjugated).
+
+use glam::{DMat3, DVec3};
+
+/// Where each part of a frame's features lies, for `joints` joints.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Layout {
+    pub joints: usize,
+}
+
+impl Layout {
+    pub const DART: Layout = Layout { joints: 22 };
+
+    pub fn width(&self) -> usize {
+        12 + 12 * self.joints
+    }
+    pub fn transl(&self) -> std::ops::Range<usize> {
+        0..3
+    }
+    pub fn poses_6d(&self) -> std::ops::Range<usize> {
+        3..3 + 6 * self.joints
+    }
+    pub fn transl_delta(&self) -> std::ops::Range<usize> {
+        let s = 3 + 6 * self.joints;
+        s..s + 3
+    }
+    pub fn orient_delta(&self) -> std::ops::Range<usize> {
+        let s = 6 + 6 * self.joints;
+        s..s + 6
+    }
+    pub fn joints_pos(&self) -> std::ops::Range<usize> {
+        let s = 12 + 6 * self.joints;
+        s..s + 3 * self.joints
+    }
+    pub fn joints_delta(&self) -> std::ops::Range<usize> {
+        let s = 12 + 9 * self.joints;
+        s..s + 3 * self.joints
+    }
+}
+
+/// pytorch3d `rotation_6d_to_matrix`: Gram-Schmidt on the two rows, third row their cross product.
+pub fn rot6d_to_matrix(d: &[f64]) -> DMat3 {
+    let normalize = |v: DVec3| v / v.length().max(1e-12);
+    let a1 = DVec3::new(d[0], d[1], d[2]);
+    let a2 = DVec3::new(d[3], d[4], d[5]);
+    let b1 = normalize(a1);
+    let b2 = normalize(a2 - b1.dot(a2) * b1);
+    let b3 = b1.cross(b2);
+    DMat3::from_cols(b1, b2, b3).transpose()
+}
+
+/// pytorch3d `matrix_to_rotation_6d`: the first two rows.
+pub fn matrix_to_rot6d(m: &DMat3) -> [f64; 6] {
+    let (r0, r1) = (m.row(0), m.row(1));
+    [r0.x, r0.y, r0.z, r1.x, r1.y, r1.z]
+}
+
+/// A row-major 3x3 from 9 values.
+pub fn mat_from_rows(v: &[f64]) -> DMat3 {
+    DMat3::from_cols_array(&[v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8]]).transpose()
+}
+
+/// Row-major values of a matrix.
+pub fn mat_to_rows(m: &DMat3) -> [f64; 9] {
+    m.transpose().to_cols_array()
+}
+
+fn vec3(v: &[f64]) -> DVec3 {
+    DVec3::new(v[0], v[1], v[2])
+}
+
+/// DART's `get_new_coordinate` from one frame's joints: (rotation with columns x, y, z; origin).
+pub fn canonical_frame(joints: &[DVec3]) -> (DMat3, DVec3) {
+    let mut x = joints[2] - joints[1];
+    x.z = 0.0;
+    let x = x / x.length();
+    let z = DVec3::Z;
+    let y = z.cross(x);
+    let y = y / y.length();
+    (DMat3::from_cols(x, y, z), joints[0])
+}
+
+/// One frame as SMPL parameters and joints.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BodyFrame {
+    pub transl: DVec3,
+    pub global_orient: DMat3,
+    /// Local rotations of joints 1..J.
+    pub body_pose: Vec<DMat3>,
+    pub joints: Vec<DVec3>,
+}
+
+/// Features of one frame as SMPL parameters in the features' own (canonical) frame.
+pub fn frame_from_features(f: &[f64], layout: Layout) -> BodyFrame {
+    let p = &f[layout.poses_6d()];
+    let rots: Vec<DMat3> = p.chunks_exact(6).map(rot6d_to_matrix).collect();
+    BodyFrame {
+        transl: vec3(&f[layout.transl()]),
+        global_orient: rots[0],
+        body_pose: rots[1..].to_vec(),
+        joints: f[layout.joints_pos()].chunks_exact(3).map(vec3).collect(),
+    }
+}
+
+/// A canonical frame placed in the world: `R`, `t` and the pelvis offset `δ`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placement {
+    pub rotation: DMat3,
+    pub translation: DVec3,
+    pub pelvis_delta: DVec3,
+}
+
+impl Placement {
+    /// `transform_primitive_to_world` for one frame.
+    pub fn to_world(&self, b: &BodyFrame) -> BodyFrame {
+        let (r, t, d) = (self.rotation, self.translation, self.pelvis_delta);
+        BodyFrame {
+            transl: r * (b.transl + d) - d + t,
+            global_orient: r * b.global_orient,
+            body_pose: b.body_pose.clone(),
+            joints: b.joints.iter().map(|j| r * *j + t).collect(),
+        }
+    }
+}
+
+/// Re-canonicalise history features (`get_blended_feature`, `use_predicted_joints = True`): the new frame comes
+/// from the predicted joints of the first history frame; returns the new features, the local frame (R, t) and the
+/// updated placement.
+pub fn recanonicalise(history: &[f64], layout: Layout, placement: &Placement) -> (Vec<f64>, DMat3, DVec3, Placement) {
+    let w = layout.width();
+    let first = frame_from_features(&history[..w], layout);
+    let (r, t) = canonical_frame(&first.joints);
+    let rt = r.transpose();
+    let d = placement.pelvis_delta;
+    let mut out = history.to_vec();
+    for f in out.chunks_exact_mut(w) {
+        let g = rot6d_to_matrix(&f[layout.poses_6d()][..6]);
+        let g6 = matrix_to_rot6d(&(rt * g));
+        f[layout.poses_6d()][..6].copy_from_slice(&g6);
+        let od = rot6d_to_matrix(&f[layout.orient_delta()]);
+        f[layout.orient_delta()].copy_from_slice(&matrix_to_rot6d(&(rt * od * r)));
+        let td = rt * vec3(&f[layout.transl_delta()]);
+        f[layout.transl_delta()].copy_from_slice(&td.to_array());
+        let tr = rt * (vec3(&f[layout.transl()]) + d - t) - d;
+        f[layout.transl()].copy_from_slice(&tr.to_array());
+        for j in f[layout.joints_pos()].chunks_exact_mut(3) {
+            j.copy_from_slice(&(rt * (vec3(j) - t)).to_array());
+        }
+        for j in f[layout.joints_delta()].chunks_exact_mut(3) {
+            j.copy_from_slice(&(rt * vec3(j)).to_array());
+        }
+    }
+    let new = Placement {
+        rotation: placement.rotation * r,
+        translation: placement.rotation * t + placement.translation,
+        pelvis_delta: d,
+    };
+    (out, r, t, new)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn six_d_round_trip() {
+        let m = DMat3::from_euler(glam::EulerRot::XYZ, 0.3, -1.1, 2.0);
+        let back = rot6d_to_matrix(&matrix_to_rot6d(&m));
+        assert!((back - m).abs().to_cols_array().iter().all(|&e| e < 1e-12));
+        assert_eq!(Layout::DART.width(), 276);
+        assert_eq!(Layout::DART.joints_delta().end, 276);
+    }
+}
