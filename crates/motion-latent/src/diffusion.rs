@@ -22,7 +22,8 @@ pub struct Schedule {
 impl Schedule {
     pub fn cosine(steps: usize) -> Schedule {
         let abar = |s: f64| ((s + 0.008) / 1.008 * std::f64::consts::FRAC_PI_2).cos().powi(2);
-        let betas: Vec<f64> = (0..steps).map(|i| (1.0 - abar((i + 1) as f64 / steps as f64) / abar(i as f64 / steps as f64)).min(0.999)).collect();
+        let betas: Vec<f64> =
+            (0..steps).map(|i| (1.0 - abar((i + 1) as f64 / steps as f64) / abar(i as f64 / steps as f64)).min(0.999)).collect();
         let mut alphas_cumprod = Vec::with_capacity(steps);
         let mut acc = 1.0;
         for b in &betas {
@@ -37,7 +38,15 @@ impl Schedule {
         let posterior_mean_coef1 = (0..steps).map(|t| betas[t] * alphas_cumprod_prev[t].sqrt() / (1.0 - alphas_cumprod[t])).collect();
         let posterior_mean_coef2 =
             (0..steps).map(|t| (1.0 - alphas_cumprod_prev[t]) * (1.0 - betas[t]).sqrt() / (1.0 - alphas_cumprod[t])).collect();
-        Schedule { betas, alphas_cumprod, alphas_cumprod_prev, posterior_variance, posterior_log_variance, posterior_mean_coef1, posterior_mean_coef2 }
+        Schedule {
+            betas,
+            alphas_cumprod,
+            alphas_cumprod_prev,
+            posterior_variance,
+            posterior_log_variance,
+            posterior_mean_coef1,
+            posterior_mean_coef2,
+        }
     }
 
     pub fn steps(&self) -> usize {
@@ -60,9 +69,11 @@ pub fn guided_x0(model: &Denoiser, x_t: &[f32], t: usize, c: &Condition) -> Vec<
     uncond.iter().zip(&cond).map(|(u, k)| u + c.guidance * (k - u)).collect()
 }
 
-/// The DDIM (η = 0) chain from `noise` (x_T); returns the final latent and, per step from t = T−1 down to 0, the
-/// input x_t and the predicted x0.
-pub fn ddim(model: &Denoiser, sched: &Schedule, noise: &[f32], c: &Condition) -> (Vec<f32>, Vec<(Vec<f32>, Vec<f32>)>) {
+/// Per DDIM step, from t = T−1 down to 0: the input x_t and the predicted x0.
+pub type DdimTrace = Vec<(Vec<f32>, Vec<f32>)>;
+
+/// The DDIM (η = 0) chain from `noise` (x_T); returns the final latent and the trace.
+pub fn ddim(model: &Denoiser, sched: &Schedule, noise: &[f32], c: &Condition) -> (Vec<f32>, DdimTrace) {
     let mut x = noise.to_vec();
     let mut trace = Vec::with_capacity(sched.steps());
     for t in (0..sched.steps()).rev() {

@@ -160,11 +160,7 @@ pub fn recanonicalise(history: &[f64], layout: Layout, placement: &Placement) ->
             j.copy_from_slice(&(rt * vec3(j)).to_array());
         }
     }
-    let new = Placement {
-        rotation: placement.rotation * r,
-        translation: placement.rotation * t + placement.translation,
-        pelvis_delta: d,
-    };
+    let new = Placement { rotation: placement.rotation * r, translation: placement.rotation * t + placement.translation, pelvis_delta: d };
     (out, r, t, new)
 }
 

@@ -7,6 +7,7 @@
 //! format) that only builds tensors and dicts; [`nn`] and [`model`], the VAE decoder and the denoiser in f32 with
 //! PyTorch's exact layer semantics; [`diffusion`], the cosine schedule, DDIM/DDPM samplers and guidance.
 
+pub mod config;
 pub mod diffusion;
 pub mod geometry;
 pub mod model;

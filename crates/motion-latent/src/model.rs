@@ -61,7 +61,9 @@ impl SkipEncoder {
             input_blocks: (0..blocks).map(|i| layer(format!("{prefix}.input_blocks.{i}"))).collect::<Result<_, _>>()?,
             middle: layer(format!("{prefix}.middle_block"))?,
             output_blocks: (0..blocks).map(|i| layer(format!("{prefix}.output_blocks.{i}"))).collect::<Result<_, _>>()?,
-            linear_blocks: (0..blocks).map(|i| Linear::load(w, &format!("{prefix}.linear_blocks.{i}"), 2 * d, d, true)).collect::<Result<_, _>>()?,
+            linear_blocks: (0..blocks)
+                .map(|i| Linear::load(w, &format!("{prefix}.linear_blocks.{i}"), 2 * d, d, true))
+                .collect::<Result<_, _>>()?,
             norm: LayerNorm::load(w, &format!("{prefix}.norm"), d)?,
         })
     }

@@ -122,7 +122,7 @@ pub struct EncoderLayer {
 
 impl EncoderLayer {
     pub fn load(w: &Weights, prefix: &str, dim: usize, ff: usize, heads: usize) -> Result<Self, String> {
-        if heads == 0 || dim % heads != 0 {
+        if heads == 0 || !dim.is_multiple_of(heads) {
             return Err(format!("{dim} features cannot be split into {heads} heads"));
         }
         let in_proj = Linear {
@@ -208,7 +208,7 @@ mod tests {
     #[test]
     fn gelu_is_exact() {
         // Φ(1) = 0.841344746...
-        assert!((gelu(1.0) - 0.841_344_75).abs() < 1e-7);
+        assert!((gelu(1.0) - 0.841_344_7).abs() < 1e-7);
         assert!((gelu(-2.0) - -0.045_500_26).abs() < 1e-7);
     }
 

@@ -188,8 +188,14 @@ impl<'a> Machine<'a> {
         let Value::Tuple(t) = pid else { return Err("a persistent id is not a tuple".into()) };
         match t.as_slice() {
             [Value::Str(tag), Value::Global(module, class), Value::Str(key), _location, Value::Int(numel), ..] if tag == "storage" => {
-                let (dtype, size) = (module == "torch").then(|| storage_dtype(class)).flatten().ok_or_else(|| format!("unsupported storage type {module}.{class}"))?;
-                let numel = usize::try_from(*numel).ok().filter(|&n| n <= MAX_ELEMENTS).ok_or_else(|| format!("storage {key} declares {numel} elements"))?;
+                let (dtype, size) = (module == "torch")
+                    .then(|| storage_dtype(class))
+                    .flatten()
+                    .ok_or_else(|| format!("unsupported storage type {module}.{class}"))?;
+                let numel = usize::try_from(*numel)
+                    .ok()
+                    .filter(|&n| n <= MAX_ELEMENTS)
+                    .ok_or_else(|| format!("storage {key} declares {numel} elements"))?;
                 let index = self.storages.len();
                 match &mut self.source {
                     StorageSource::Zip { archive, prefix } => {
@@ -474,7 +480,8 @@ impl<'a> Machine<'a> {
 fn resolve(v: Value, storages: &[Storage]) -> Result<Value, String> {
     Ok(match v {
         Value::Tuple(t) if matches!(t.first(), Some(Value::Str(s)) if s == "__tensor_view__") => {
-            let (Some(Value::Storage(s)), Some(Value::Int(offset)), Some(Value::List(shape)), Some(Value::List(stride))) = (t.get(1), t.get(2), t.get(3), t.get(4))
+            let (Some(Value::Storage(s)), Some(Value::Int(offset)), Some(Value::List(shape)), Some(Value::List(stride))) =
+                (t.get(1), t.get(2), t.get(3), t.get(4))
             else {
                 return Err("malformed tensor view".into());
             };
@@ -533,7 +540,10 @@ fn load_legacy(bytes: &[u8]) -> Result<(Vec<Storage>, Value), String> {
         let numel = usize::try_from(u64::from_le_bytes(head.try_into().map_err(|_| "size")?)).map_err(|_| "size")?;
         pos += 8;
         let size = storage_dtype(&format!("{}Storage", storages[index].dtype)).map(|d| d.1).unwrap_or(4);
-        let len = numel.checked_mul(size).filter(|&l| l <= bytes.len() - pos).ok_or_else(|| format!("storage {key} declares {numel} elements beyond the end"))?;
+        let len = numel
+            .checked_mul(size)
+            .filter(|&l| l <= bytes.len() - pos)
+            .ok_or_else(|| format!("storage {key} declares {numel} elements beyond the end"))?;
         storages[index].data = decode_elements(storages[index].dtype, &bytes[pos..pos + len]);
         pos += len;
     }

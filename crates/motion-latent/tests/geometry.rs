@@ -59,6 +59,9 @@ fn world_transform_and_recanonicalisation_match_dart() {
         worst[7] = worst[7].max(err(&mat_to_rows(&new_place.rotation), &out_r[b * 9..b * 9 + 9]));
         worst[8] = worst[8].max(err(&new_place.translation.to_array(), &out_tt[b * 3..b * 3 + 3]));
     }
-    eprintln!("geometry parity (transl, orient, body pose, joints, new history, local R, local t, new R, new t): {:?}", worst.map(|e| format!("{e:.1e}")));
+    eprintln!(
+        "geometry parity (transl, orient, body pose, joints, new history, local R, local t, new R, new t): {:?}",
+        worst.map(|e| format!("{e:.1e}"))
+    );
     assert!(worst.iter().all(|&e| e <= 1e-5), "{worst:?}");
 }

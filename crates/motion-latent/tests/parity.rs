@@ -18,15 +18,36 @@ fn ddim_trace_and_decode_match_dart() {
     let den_pt = aha_testkit::shared_or_skip!("golden/dart/tiny_checkpoints/mld_denoiser/tiny_den/checkpoint_000001.pt");
     let vae_w = pt::state_dict(&pt::read_pt(&vae_pt).unwrap()).unwrap();
     let den_w = pt::state_dict(&pt::read_pt(&den_pt).unwrap()).unwrap();
-    let vae_cfg = VaeConfig { nfeats: 276, latent_tokens: 1, latent_width: 16, h_dim: 32, ff_size: 64, num_layers: 3, num_heads: 4, history: 2, future: 8 };
-    let den_cfg = DenoiserConfig { h_dim: 32, ff_size: 64, num_layers: 2, num_heads: 4, clip_dim: 512, history: 2, nfeats: 276, latent_tokens: 1, latent_width: 16 };
+    let vae_cfg = VaeConfig {
+        nfeats: 276,
+        latent_tokens: 1,
+        latent_width: 16,
+        h_dim: 32,
+        ff_size: 64,
+        num_layers: 3,
+        num_heads: 4,
+        history: 2,
+        future: 8,
+    };
+    let den_cfg = DenoiserConfig {
+        h_dim: 32,
+        ff_size: 64,
+        num_layers: 2,
+        num_heads: 4,
+        clip_dim: 512,
+        history: 2,
+        nfeats: 276,
+        latent_tokens: 1,
+        latent_width: 16,
+    };
     let vae = VaeDecoder::load(&vae_w, vae_cfg).unwrap();
     let den = Denoiser::load(&den_w, den_cfg).unwrap();
 
     let sched = Schedule::cosine(10);
     let betas: Vec<f32> = sched.betas.iter().map(|&b| b as f32).collect();
     let abar: Vec<f32> = sched.alphas_cumprod.iter().map(|&b| b as f32).collect();
-    let e_sched = max_abs(&betas, &golden.read_f32("sched.betas").unwrap()).max(max_abs(&abar, &golden.read_f32("sched.alphas_cumprod").unwrap()));
+    let e_sched =
+        max_abs(&betas, &golden.read_f32("sched.betas").unwrap()).max(max_abs(&abar, &golden.read_f32("sched.alphas_cumprod").unwrap()));
     assert!(e_sched <= 1e-7, "schedule off by {e_sched}");
 
     let noise = golden.read_f32("in.noise_xT").unwrap();
@@ -50,7 +71,9 @@ fn ddim_trace_and_decode_match_dart() {
         let out = vae.decode(&x0, c.history);
         e_decode = e_decode.max(max_abs(&out, &decoded[b * feats..(b + 1) * feats]));
     }
-    eprintln!("tiny DART parity: schedule {e_sched:.2e}, DDIM trace {e_trace:.2e}, final latent {e_final:.2e}, decoded features {e_decode:.2e}");
+    eprintln!(
+        "tiny DART parity: schedule {e_sched:.2e}, DDIM trace {e_trace:.2e}, final latent {e_final:.2e}, decoded features {e_decode:.2e}"
+    );
     assert!(e_trace <= 1e-5 && e_final <= 1e-5, "trace {e_trace}, final {e_final}");
     assert!(e_decode <= 1e-4, "decode {e_decode}");
 }
