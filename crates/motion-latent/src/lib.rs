@@ -13,3 +13,4 @@ pub mod geometry;
 pub mod model;
 pub mod nn;
 pub mod pt;
+pub mod rollout;

@@ -77,3 +77,70 @@ fn ddim_trace_and_decode_match_dart() {
     assert!(e_trace <= 1e-5 && e_final <= 1e-5, "trace {e_trace}, final {e_final}");
     assert!(e_decode <= 1e-4, "decode {e_decode}");
 }
+
+fn tiny_model() -> Option<motion_latent::rollout::MotionModel> {
+    use motion_latent::config::{denoiser_config, vae_config};
+    let vae_dir = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mvae/tiny_vae")?;
+    let den_dir = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mld_denoiser/tiny_den")?;
+    let ms = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mean_std_h2_f8.pkl")?;
+    let vae = VaeDecoder::load(
+        &pt::state_dict(&pt::read_pt(&vae_dir.join("checkpoint_000001.pt")).unwrap()).unwrap(),
+        vae_config(&vae_dir.join("args_read.yaml")).unwrap(),
+    )
+    .unwrap();
+    let denoiser = Denoiser::load(
+        &pt::state_dict(&pt::read_pt(&den_dir.join("checkpoint_000001.pt")).unwrap()).unwrap(),
+        denoiser_config(&den_dir.join("args_read.yaml")).unwrap(),
+    )
+    .unwrap();
+    let pt::Value::Tuple(ms) = pt::read_pickle(&ms).unwrap() else { panic!("mean/std") };
+    let (pt::Value::Tensor(mean), pt::Value::Tensor(std)) = (&ms[0], &ms[1]) else { panic!("mean/std tensors") };
+    Some(motion_latent::rollout::MotionModel {
+        vae,
+        denoiser,
+        schedule: Schedule::cosine(10),
+        normalizer: motion_latent::rollout::Normalizer::new(mean.data.clone(), std.data.clone()).unwrap(),
+        layout: motion_latent::geometry::Layout::DART,
+        pelvis_delta: glam::DVec3::new(0.0031, -0.3514, 0.012),
+        fps: 30.0,
+    })
+}
+
+#[test]
+fn rollout_chains_primitives_deterministically() {
+    use motion_latent::geometry::Placement;
+    use motion_latent::rollout::{RolloutRequest, Sampler};
+    let Some(model) = tiny_model() else { return };
+    let golden = Artifact::open(&aha_testkit::shared_or_skip!("golden/dart/dart_tiny_golden.safetensors")).unwrap();
+    let hist_norm = golden.read_f32("in.history_normalized").unwrap();
+    let seed = model.normalizer.denormalize(&hist_norm[..2 * 276]);
+    let text = golden.read_f32("in.text_embedding").unwrap()[..512].to_vec();
+    let noise = golden.read_f32("in.noise_xT").unwrap()[..16].to_vec();
+    let start = Placement { rotation: glam::DMat3::IDENTITY, translation: glam::DVec3::ZERO, pelvis_delta: model.pelvis_delta };
+    let texts = vec![text.clone(); 3];
+    let noises = vec![noise.clone(); 3];
+    let guidance = golden.read_f32("in.guidance").unwrap()[0];
+    let req = RolloutRequest { texts: &texts, guidance, sampler: Sampler::Ddim, seed: 1, noises: Some(&noises) };
+    let a = model.rollout(&seed, start, &req).unwrap();
+    assert_eq!(a.frames.len(), 2 + 8 * 3);
+    // The first primitive's future frames are DART's decoded features, denormalised and placed (identity here).
+    let decoded = model.normalizer.denormalize(&golden.read_f32("out.vae_decode_features_normalized").unwrap()[..8 * 276]);
+    let first = motion_latent::geometry::frame_from_features(&decoded[..276], model.layout);
+    let placed = start.to_world(&first);
+    let e = placed.joints.iter().zip(&a.frames[2].joints).map(|(p, q)| (*p - *q).length()).fold(0.0, f64::max);
+    assert!(e < 1e-4, "{e}");
+    // Seeded sampling is reproducible; a different seed differs.
+    let r1 = RolloutRequest { texts: &texts, guidance, sampler: Sampler::Ddpm, seed: 7, noises: None };
+    let b1 = model.rollout(&seed, start, &r1).unwrap();
+    let b2 = model.rollout(&seed, start, &r1).unwrap();
+    assert_eq!(b1.frames, b2.frames);
+    let r3 = RolloutRequest { seed: 8, ..r1 };
+    assert_ne!(model.rollout(&seed, start, &r3).unwrap().frames, b1.frames);
+    // As motion.npz.
+    let names: Vec<String> = (0..22).map(|i| format!("j{i}")).collect();
+    let parents = vec![-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19];
+    let m = motion_latent::rollout::frames_to_motion(&a.frames, names, parents, 30.0, "male");
+    assert_eq!(m.frame_count(), 26);
+    assert_eq!(m.poses.len(), 26 * 22);
+    assert!(m.poses.iter().flatten().all(|v| v.is_finite()));
+}
