@@ -86,10 +86,10 @@ impl MotionModel {
             return Err(format!("the seed history has {} values, {h} frames of {w} are needed", seed_history.len()));
         }
         let latent = self.vae.cfg.latent_tokens * self.vae.cfg.latent_width;
-        if let Some(n) = req.noises {
-            if n.len() != req.texts.len() || n.iter().any(|v| v.len() != latent) {
-                return Err(format!("need {} start noises of {latent} values", req.texts.len()));
-            }
+        if let Some(n) = req.noises
+            && (n.len() != req.texts.len() || n.iter().any(|v| v.len() != latent))
+        {
+            return Err(format!("need {} start noises of {latent} values", req.texts.len()));
         }
         let mut rng = SplitMix64::new(req.seed);
         let mut placement = start;
