@@ -164,6 +164,48 @@ pub fn recanonicalise(history: &[f64], layout: Layout, placement: &Placement) ->
     (out, r, t, new)
 }
 
+/// Features of world `frames` (`calc_features` after `canonicalize`): the frames are expressed in the canonical
+/// frame of the first frame's joints, and deltas are forward differences, so T frames give T − 1 feature rows.
+/// Returns the rows and the placement of that canonical frame.
+pub fn features_from_frames(frames: &[BodyFrame], layout: Layout, pelvis_delta: DVec3) -> Result<(Vec<f64>, Placement), String> {
+    if frames.len() < 2 {
+        return Err(format!("{} frames give no features; at least 2 are needed", frames.len()));
+    }
+    if let Some(bad) = frames.iter().position(|f| f.joints.len() != layout.joints || f.body_pose.len() + 1 != layout.joints) {
+        return Err(format!("frame {bad} does not have {} joints", layout.joints));
+    }
+    let (r, t) = canonical_frame(&frames[0].joints);
+    let rt = r.transpose();
+    let d = pelvis_delta;
+    let canon: Vec<BodyFrame> = frames
+        .iter()
+        .map(|f| BodyFrame {
+            transl: rt * (f.transl + d - t) - d,
+            global_orient: rt * f.global_orient,
+            body_pose: f.body_pose.clone(),
+            joints: f.joints.iter().map(|j| rt * (*j - t)).collect(),
+        })
+        .collect();
+    let w = layout.width();
+    let mut out = vec![0.0; (frames.len() - 1) * w];
+    for (k, row) in out.chunks_exact_mut(w).enumerate() {
+        let (a, b) = (&canon[k], &canon[k + 1]);
+        row[layout.transl()].copy_from_slice(&a.transl.to_array());
+        let p = &mut row[layout.poses_6d()];
+        p[..6].copy_from_slice(&matrix_to_rot6d(&a.global_orient));
+        for (j, m) in a.body_pose.iter().enumerate() {
+            p[6 * (j + 1)..6 * (j + 2)].copy_from_slice(&matrix_to_rot6d(m));
+        }
+        row[layout.transl_delta()].copy_from_slice(&(b.transl - a.transl).to_array());
+        row[layout.orient_delta()].copy_from_slice(&matrix_to_rot6d(&(b.global_orient * a.global_orient.transpose())));
+        for (j, (pa, pb)) in a.joints.iter().zip(&b.joints).enumerate() {
+            row[layout.joints_pos()][3 * j..3 * j + 3].copy_from_slice(&pa.to_array());
+            row[layout.joints_delta()][3 * j..3 * j + 3].copy_from_slice(&(*pb - *pa).to_array());
+        }
+    }
+    Ok((out, Placement { rotation: r, translation: t, pelvis_delta: d }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -175,5 +217,42 @@ mod tests {
         assert!((back - m).abs().to_cols_array().iter().all(|&e| e < 1e-12));
         assert_eq!(Layout::DART.width(), 276);
         assert_eq!(Layout::DART.joints_delta().end, 276);
+    }
+
+    #[test]
+    fn features_round_trip_through_the_world() {
+        // Three world frames of a 4-joint toy skeleton walking and turning: features then back to the world.
+        let layout = Layout { joints: 4 };
+        let d = DVec3::new(0.0, -0.3, 0.01);
+        let frames: Vec<BodyFrame> = (0..3)
+            .map(|k| {
+                let yaw = DMat3::from_rotation_z(0.4 + 0.1 * k as f64);
+                let base = DVec3::new(0.1 * k as f64, 0.05, 0.9);
+                BodyFrame {
+                    transl: base - d,
+                    global_orient: yaw * DMat3::from_rotation_x(0.05 * k as f64),
+                    body_pose: vec![DMat3::from_rotation_y(0.2 * k as f64); 3],
+                    joints: vec![
+                        base,
+                        base + yaw * DVec3::new(0.1, 0.0, -0.1),
+                        base + yaw * DVec3::new(-0.1, 0.0, -0.1),
+                        base + DVec3::Z * 0.3,
+                    ],
+                }
+            })
+            .collect();
+        let (feats, place) = features_from_frames(&frames, layout, d).unwrap();
+        assert_eq!(feats.len(), 2 * layout.width());
+        for k in 0..2 {
+            let back = place.to_world(&frame_from_features(&feats[k * layout.width()..(k + 1) * layout.width()], layout));
+            assert!((back.transl - frames[k].transl).length() < 1e-12);
+            assert!((back.global_orient - frames[k].global_orient).abs().to_cols_array().iter().all(|&e| e < 1e-12));
+            for (a, b) in back.joints.iter().zip(&frames[k].joints) {
+                assert!((*a - *b).length() < 1e-12);
+            }
+        }
+        // The canonical frame: pelvis at the origin, hips along x.
+        let j = frame_from_features(&feats[..layout.width()], layout).joints;
+        assert!(j[0].length() < 1e-12 && (j[2] - j[1]).y.abs() < 1e-12);
     }
 }
