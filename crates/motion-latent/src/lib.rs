@@ -12,5 +12,6 @@ pub mod diffusion;
 pub mod geometry;
 pub mod model;
 pub mod nn;
+pub mod prompts;
 pub mod pt;
 pub mod rollout;
