@@ -8,6 +8,7 @@
 //! PyTorch's exact layer semantics; [`diffusion`], the cosine schedule, DDIM/DDPM samplers and guidance.
 
 pub mod config;
+pub mod diff;
 pub mod diffusion;
 pub mod geometry;
 pub mod model;
