@@ -8,7 +8,7 @@
 //! one batch of 2B. The element type follows the device's default float unless [`Precision::F64`] is chosen
 //! (used by the finite-difference check).
 
-use burn::tensor::{Device, Tensor, TensorData, activation};
+use burn::tensor::{DType, Device, Tensor, TensorData, activation};
 use glam::DVec3;
 
 use crate::diffusion::Schedule;
@@ -37,12 +37,19 @@ impl Maker {
         Maker { device: Device::flex().autodiff(), precision }
     }
 
+    pub fn dtype(&self) -> DType {
+        match self.precision {
+            Precision::F32 => DType::F32,
+            Precision::F64 => DType::F64,
+        }
+    }
+
     pub fn tensor<const D: usize>(&self, values: &[f32], shape: [usize; D]) -> Tensor<D> {
         let data = match self.precision {
             Precision::F32 => TensorData::new(values.to_vec(), shape),
             Precision::F64 => TensorData::new(values.iter().map(|&v| v as f64).collect::<Vec<f64>>(), shape),
         };
-        Tensor::from_data(data, &self.device)
+        Tensor::from_data(data, (&self.device, self.dtype()))
     }
 
     pub fn tensor_f64<const D: usize>(&self, values: &[f64], shape: [usize; D]) -> Tensor<D> {
@@ -50,7 +57,7 @@ impl Maker {
             Precision::F32 => TensorData::new(values.iter().map(|&v| v as f32).collect::<Vec<f32>>(), shape),
             Precision::F64 => TensorData::new(values.to_vec(), shape),
         };
-        Tensor::from_data(data, &self.device)
+        Tensor::from_data(data, (&self.device, self.dtype()))
     }
 }
 
@@ -313,7 +320,15 @@ impl DiffPrimitive {
 
     /// World joints `[B, F, J, 3]` of the sampled primitive's future frames, placed by `rotation` (row-major) and
     /// `translation`.
-    pub fn world_joints(&self, noise: Tensor<3>, history: Tensor<3>, text: Tensor<3>, guidance: f64, rotation: &[f64; 9], translation: DVec3) -> Tensor<4> {
+    pub fn world_joints(
+        &self,
+        noise: Tensor<3>,
+        history: Tensor<3>,
+        text: Tensor<3>,
+        guidance: f64,
+        rotation: &[f64; 9],
+        translation: DVec3,
+    ) -> Tensor<4> {
         let z = self.sample(noise, history.clone(), text, guidance);
         let feats = self.decoder.decode(z, history).mul(self.std.clone()).add(self.mean.clone());
         let [b, f, _] = feats.dims();
