@@ -322,6 +322,27 @@ pub fn check_keys(w: &Weights, spec: &Spec, what: &str) -> Result<(), String> {
     }
 }
 
+/// Random weights for a spec (benchmarks and tests of the full-size architecture without DART's files): normal
+/// with standard deviation `1/sqrt(fan_in)` for matrices, 0.02 for embeddings and vectors, LayerNorm scales 1,
+/// `latent_std` 1.
+pub fn random_weights(spec: &Spec, seed: u64) -> Weights {
+    let mut rng = gs_core::linalg::SplitMix64::new(seed);
+    let mut out = Weights::new();
+    for (k, shape) in spec {
+        let n: usize = shape.iter().product();
+        let scale = if shape.len() == 2 && !k.contains("token") { 1.0 / (shape[1] as f64).sqrt() } else { 0.02 };
+        let data: Vec<f32> = if (k.contains("norm") && k.ends_with(".weight")) || k == "latent_std" {
+            vec![1.0; n.max(1)]
+        } else if k == "latent_mean" {
+            vec![0.0]
+        } else {
+            crate::diffusion::normal(&mut rng, n).into_iter().map(|v| (v as f64 * scale) as f32).collect()
+        };
+        out.insert(k.clone(), crate::pt::PtTensor { shape: shape.clone(), data, dtype: "Float" });
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -37,6 +37,11 @@ impl Maker {
         Maker { device: Device::flex().autodiff(), precision }
     }
 
+    /// The CPU device without autodiff (inference only).
+    pub fn cpu_inference(precision: Precision) -> Self {
+        Maker { device: Device::flex(), precision }
+    }
+
     pub fn dtype(&self) -> DType {
         match self.precision {
             Precision::F32 => DType::F32,

@@ -61,11 +61,12 @@ pub struct Condition<'a> {
     pub guidance: f32,
 }
 
-/// One guided x0 prediction: the conditional and unconditional passes (zero text), combined.
+/// One guided x0 prediction: the conditional and unconditional passes (zero text) as one batch, combined.
 pub fn guided_x0(model: &Denoiser, x_t: &[f32], t: usize, c: &Condition) -> Vec<f32> {
-    let cond = model.forward(x_t, t, c.history, c.text);
     let zeros = vec![0.0f32; c.text.len()];
-    let uncond = model.forward(x_t, t, c.history, &zeros);
+    let mut both = model.forward_many(&[(x_t, c.history, c.text), (x_t, c.history, &zeros)], t);
+    let uncond = both.pop().unwrap_or_default();
+    let cond = both.pop().unwrap_or_default();
     uncond.iter().zip(&cond).map(|(u, k)| u + c.guidance * (k - u)).collect()
 }
 

@@ -179,25 +179,43 @@ impl Denoiser {
     /// Predicted scaled x0 `[latent_tokens, latent_width]` for one sample at step `t`; `text` is the 512-D
     /// embedding (zeros for the unconditional branch).
     pub fn forward(&self, x_t: &[f32], t: usize, history: &[f32], text: &[f32]) -> Vec<f32> {
+        self.forward_many(&[(x_t, history, text)], t).pop().unwrap_or_default()
+    }
+
+    /// Several samples `(x_t, history, text)` at step `t` in one pass (the weights are read once for all).
+    pub fn forward_many(&self, inputs: &[(&[f32], &[f32], &[f32])], t: usize) -> Vec<Vec<f32>> {
         let d = self.dim;
         let mut time = self.time1.forward(&sinusoid_row(t, d));
         for v in time.iter_mut() {
             *v = silu(*v);
         }
-        let mut seq = self.time2.forward(&time);
-        seq.extend(self.embed_text.forward(text));
-        seq.extend(self.embed_history.forward(history));
-        seq.extend(self.embed_noise.forward(x_t));
-        let tokens = seq.len() / d;
-        for p in 0..tokens {
-            for (s, v) in seq[p * d..(p + 1) * d].iter_mut().zip(sinusoid_row(p, d)) {
-                *s += v;
+        let time = self.time2.forward(&time);
+        let texts = self.embed_text.forward(&inputs.iter().flat_map(|i| i.2.iter().copied()).collect::<Vec<f32>>());
+        let hists = self.embed_history.forward(&inputs.iter().flat_map(|i| i.1.iter().copied()).collect::<Vec<f32>>());
+        let noises = self.embed_noise.forward(&inputs.iter().flat_map(|i| i.0.iter().copied()).collect::<Vec<f32>>());
+        let (h, l) = (self.cfg.history, self.cfg.latent_tokens);
+        let tokens = 2 + h + l;
+        let pos: Vec<Vec<f32>> = (0..tokens).map(|p| sinusoid_row(p, d)).collect();
+        let mut seq = Vec::with_capacity(inputs.len() * tokens * d);
+        for s in 0..inputs.len() {
+            let start = seq.len();
+            seq.extend_from_slice(&time);
+            seq.extend_from_slice(&texts[s * d..(s + 1) * d]);
+            seq.extend_from_slice(&hists[s * h * d..(s + 1) * h * d]);
+            seq.extend_from_slice(&noises[s * l * d..(s + 1) * l * d]);
+            for (p, row) in pos.iter().enumerate() {
+                for (v, e) in seq[start + p * d..start + (p + 1) * d].iter_mut().zip(row) {
+                    *v += e;
+                }
             }
         }
-        for l in &self.layers {
-            seq = l.forward(&seq);
+        for layer in &self.layers {
+            seq = layer.forward_seqs(&seq, tokens);
         }
-        let last = (tokens - self.cfg.latent_tokens) * d;
-        self.output.forward(&seq[last..])
+        let lasts: Vec<f32> =
+            (0..inputs.len()).flat_map(|s| seq[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].iter().copied()).collect();
+        let out = self.output.forward(&lasts);
+        let w = l * self.cfg.latent_width;
+        out.chunks_exact(w).map(|c| c.to_vec()).collect()
     }
 }

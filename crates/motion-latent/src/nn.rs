@@ -30,12 +30,14 @@ pub struct Linear {
     pub outputs: usize,
 }
 
+#[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    // 32 independent partial sums: four 8-wide vectors, so the loop is not bound by one add chain.
+    let mut acc = [0.0f32; 32];
+    let (ca, cb) = (a.chunks_exact(32), b.chunks_exact(32));
     let (ra, rb) = (ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
-        for k in 0..8 {
+        for k in 0..32 {
             acc[k] += x[k] * y[k];
         }
     }
@@ -44,6 +46,34 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
         s += x * y;
     }
     s
+}
+
+/// `out[o - first][r] = w[o] · x[r]` for a block of output rows `first..` (weights `[outputs, n]`, inputs
+/// `[rows, n]`): each weight row is read from memory once and reused from cache for every input row.
+#[inline(always)]
+fn block_dots(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &mut [f32]) {
+    for (k, col) in out.chunks_mut(rows).enumerate() {
+        let wr = &w[(first + k) * n..(first + k + 1) * n];
+        for (r, o) in col.iter_mut().enumerate() {
+            *o = dot(wr, &x[r * n..(r + 1) * n]);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn block_dots_avx2(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &mut [f32]) {
+    block_dots(w, x, n, rows, first, out)
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *AVX2.get_or_init(|| std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
 }
 
 impl Linear {
@@ -57,15 +87,34 @@ impl Linear {
         })
     }
 
-    /// `x` is `[rows, inputs]`.
+    /// `x` is `[rows, inputs]`. Large layers are split over output blocks on the rayon pool.
     pub fn forward(&self, x: &[f32]) -> Vec<f32> {
-        let rows = x.len() / self.inputs;
-        let mut y = vec![0.0f32; rows * self.outputs];
-        for r in 0..rows {
-            let xr = &x[r * self.inputs..(r + 1) * self.inputs];
-            for o in 0..self.outputs {
-                let b = self.bias.as_ref().map_or(0.0, |b| b[o]);
-                y[r * self.outputs + o] = dot(xr, &self.weight[o * self.inputs..(o + 1) * self.inputs]) + b;
+        use rayon::prelude::*;
+        let (n, m) = (self.inputs, self.outputs);
+        let rows = x.len() / n;
+        let mut yt = vec![0.0f32; rows * m];
+        let block = 32usize;
+        let avx2 = has_avx2();
+        let run = |first: usize, out: &mut [f32]| {
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU supports AVX2 and FMA (checked by `has_avx2`).
+                unsafe { block_dots_avx2(&self.weight, x, n, rows, first, out) };
+                return;
+            }
+            let _ = avx2;
+            block_dots(&self.weight, x, n, rows, first, out)
+        };
+        if n * m >= 1 << 16 {
+            yt.par_chunks_mut(block * rows).enumerate().for_each(|(b, out)| run(b * block, out));
+        } else {
+            run(0, &mut yt);
+        }
+        let mut y = vec![0.0f32; rows * m];
+        for o in 0..m {
+            let b = self.bias.as_ref().map_or(0.0, |b| b[o]);
+            for r in 0..rows {
+                y[r * m + o] = yt[o * rows + r] + b;
             }
         }
         y
@@ -144,13 +193,29 @@ impl EncoderLayer {
 
     /// `x` is `[tokens, dim]` for one sequence.
     pub fn forward(&self, x: &[f32]) -> Vec<f32> {
+        self.forward_seqs(x, x.len() / self.out_proj.inputs)
+    }
+
+    /// `x` holds several sequences of `tokens` tokens each, `[sequences · tokens, dim]`; attention stays within
+    /// each sequence, and the linear layers run over all rows at once (each weight read once).
+    pub fn forward_seqs(&self, x: &[f32], tokens: usize) -> Vec<f32> {
         let dim = self.out_proj.inputs;
-        let t = x.len() / dim;
+        let t = tokens;
         let hd = dim / self.heads;
         let qkv = self.in_proj.forward(x);
         let scale = 1.0 / (hd as f32).sqrt();
-        let mut attn = vec![0.0f32; t * dim];
+        let mut attn = vec![0.0f32; x.len()];
         let mut scores = vec![0.0f32; t];
+        for seq in 0..x.len() / (t * dim) {
+            let qkv = &qkv[seq * t * 3 * dim..(seq + 1) * t * 3 * dim];
+            let attn = &mut attn[seq * t * dim..(seq + 1) * t * dim];
+            self.attend(qkv, attn, &mut scores, t, dim, hd, scale);
+        }
+        self.finish(x, &attn)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn attend(&self, qkv: &[f32], attn: &mut [f32], scores: &mut [f32], t: usize, dim: usize, hd: usize, scale: f32) {
         for h in 0..self.heads {
             for i in 0..t {
                 let q: Vec<f32> = qkv[i * 3 * dim + h * hd..i * 3 * dim + (h + 1) * hd].iter().map(|v| v * scale).collect();
@@ -172,7 +237,10 @@ impl EncoderLayer {
                 }
             }
         }
-        let sa = self.out_proj.forward(&attn);
+    }
+
+    fn finish(&self, x: &[f32], attn: &[f32]) -> Vec<f32> {
+        let sa = self.out_proj.forward(attn);
         let mut y: Vec<f32> = x.iter().zip(&sa).map(|(a, b)| a + b).collect();
         self.norm1.forward_in_place(&mut y);
         let mut hidden = self.linear1.forward(&y);

@@ -1,0 +1,121 @@
+//! DART primitive benchmark: `cargo bench -p motion-latent --bench primitive`.
+//!
+//! The full-size DART architecture (VAE: h 256, 7 layers; denoiser: h 512, 8 layers; latent 1 x 256; 276
+//! features) with seeded random weights. Cases: one primitive (10 guided DDIM steps + decode) at batch 1 and 16 on
+//! the plain f32 path and on burn (inference device), and one latent-optimisation iteration (forward and backward
+//! through the whole chain to the world joints, burn with autodiff) at batch 1. Prints best and median ms.
+
+use std::time::Instant;
+
+use motion_latent::config::{denoiser_keys, random_weights, vae_keys};
+use motion_latent::diff::{DiffDecoder, DiffDenoiser, DiffPrimitive, Maker, Precision};
+use motion_latent::diffusion::{Condition, Schedule, ddim, normal};
+use motion_latent::geometry::Layout;
+use motion_latent::model::{Denoiser, DenoiserConfig, VaeConfig, VaeDecoder};
+use motion_latent::rollout::Normalizer;
+
+fn stats(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[0], v[v.len() / 2])
+}
+
+fn time(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
+    f();
+    stats(
+        (0..runs)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    )
+}
+
+fn main() {
+    let vae_cfg = VaeConfig {
+        nfeats: 276,
+        latent_tokens: 1,
+        latent_width: 256,
+        h_dim: 256,
+        ff_size: 1024,
+        num_layers: 7,
+        num_heads: 4,
+        history: 2,
+        future: 8,
+    };
+    let den_cfg = DenoiserConfig {
+        h_dim: 512,
+        ff_size: 1024,
+        num_layers: 8,
+        num_heads: 4,
+        clip_dim: 512,
+        history: 2,
+        nfeats: 276,
+        latent_tokens: 1,
+        latent_width: 256,
+    };
+    let vw = random_weights(&vae_keys(&vae_cfg), 1);
+    let dw = random_weights(&denoiser_keys(&den_cfg), 2);
+    let vae = VaeDecoder::load(&vw, vae_cfg).unwrap();
+    let den = Denoiser::load(&dw, den_cfg).unwrap();
+    let sched = Schedule::cosine(10);
+    let mut rng = gs_core::linalg::SplitMix64::new(3);
+    let history = normal(&mut rng, 2 * 276);
+    let text = normal(&mut rng, 512);
+    let noises: Vec<Vec<f32>> = (0..16).map(|_| normal(&mut rng, 256)).collect();
+    let norm = Normalizer::new(vec![0.0; 276], vec![1.0; 276]).unwrap();
+    println!("DART primitive benchmark (full-size architecture, random weights), {} rayon threads", rayon::current_num_threads());
+    println!("{:<58} {:>9} {:>10}", "case", "best ms", "median ms");
+    let c = Condition { history: &history, text: &text, guidance: 5.0 };
+    let (b, m) = time(5, || {
+        let (z, _) = ddim(&den, &sched, &noises[0], &c);
+        std::hint::black_box(vae.decode(&z, &history));
+    });
+    println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 1 (20 denoiser passes + decode)");
+
+    for (label, maker) in [("burn flex, inference", Maker::cpu_inference(Precision::F32))] {
+        let p = DiffPrimitive::new(
+            &maker,
+            DiffDenoiser::load(&maker, &dw, den_cfg).unwrap(),
+            DiffDecoder::load(&maker, &vw, vae_cfg).unwrap(),
+            sched.clone(),
+            &norm,
+            Layout::DART,
+        );
+        for batch in [1usize, 16] {
+            let flat: Vec<f32> = noises[..batch].iter().flatten().copied().collect();
+            let hist: Vec<f32> = (0..batch).flat_map(|_| history.clone()).collect();
+            let txt: Vec<f32> = (0..batch).flat_map(|_| text.clone()).collect();
+            let (b, m) = time(5, || {
+                let z = p.sample(
+                    maker.tensor(&flat, [batch, 1, 256]),
+                    maker.tensor(&hist, [batch, 2, 276]),
+                    maker.tensor(&txt, [batch, 1, 512]),
+                    5.0,
+                );
+                let out = p.decoder.decode(z, maker.tensor(&hist, [batch, 2, 276]));
+                std::hint::black_box(out.into_data());
+            });
+            println!("{:<58} {b:>9.1} {m:>10.1}", format!("{label}, batch {batch} (guidance batched, + decode)"));
+        }
+    }
+    let maker = Maker::cpu(Precision::F32);
+    let p = DiffPrimitive::new(
+        &maker,
+        DiffDenoiser::load(&maker, &dw, den_cfg).unwrap(),
+        DiffDecoder::load(&maker, &vw, vae_cfg).unwrap(),
+        sched,
+        &norm,
+        Layout::DART,
+    );
+    let rot = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let (b, m) = time(5, || {
+        let x = maker.tensor(&noises[0], [1, 1, 256]).require_grad();
+        let j =
+            p.world_joints(x.clone(), maker.tensor(&history, [1, 2, 276]), maker.tensor(&text, [1, 1, 512]), 5.0, &rot, glam::DVec3::ZERO);
+        let g = j.powi_scalar(2).sum().backward();
+        std::hint::black_box(x.grad(&g).map(|t| t.into_data()));
+    });
+    println!("{:<58} {b:>9.1} {m:>10.1}", "optimisation iteration, batch 1 (burn autodiff fwd + bwd)");
+}
