@@ -9,6 +9,7 @@ use gs_core::{ReadOptions, Track, read_scene, write_scene};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod motion_cmd;
 mod nav_cmd;
 mod pose_cmd;
 mod render_cmd;
@@ -149,6 +150,15 @@ limit), shortened to straight segments that stay walkable. A start or goal that 
 names the nearest walkable point; a goal in another walkable region is an error too.\n\n\
 The route is written as {\"waypoints\": [[x, y], ...], \"length_m\": L, \"min_clearance_m\": c}.")]
     Path(nav_cmd::PathArgs),
+    /// Roll out a DART-format latent motion model into motion.npz
+    #[command(long_about = "Generate motion with a DART model (Zhao et al., ICLR 2025) from its released files: the VAE \
+and denoiser folders (args_read.yaml + checkpoint_*.pt, read without Python), the feature normalisation pickle, and \
+a prompt table of CLIP text embeddings (tools/make_prompt_table.py). --text gives one prompt per primitive in DART's \
+syntax (\"walk*3,turn left*2\"; 8 frames each at --fps); each primitive is sampled with classifier-free guidance \
+(10 DDIM steps, or DDPM), decoded, placed in the world and used as the next history. The history is seeded from the \
+first 3 frames of --seed-motion (22 SMPL-X body joints with world `joints`). Output: motion.npz with AMASS-style \
+keys (SMPL-X `trans`, axis-angle `poses` of the 22 body joints) plus world `joints`.")]
+    Motion(Box<motion_cmd::MotionArgs>),
     /// Pose an avatar with a motion and write the Gaussian track (posed_gaussians.bin)
     #[command(long_about = "Drive an avatar with a motion: for every frame, forward kinematics of the avatar's skeleton \
 with the motion's joint rotations (axis-angle) and root translation, then linear blend skinning of the Gaussians \
@@ -409,6 +419,7 @@ fn main() -> ExitCode {
         Command::Body(cmd) => body(cmd),
         Command::Pose(args) => pose_cmd::run(&args),
         Command::Navmap(args) => nav_cmd::navmap(&args),
+        Command::Motion(args) => motion_cmd::run(&args),
         Command::Path(args) => nav_cmd::path(&args),
         Command::Avatar { action: Some(AvatarAction::FitPoseCorrection(args)), .. } => pose_cmd::fit(&args),
         Command::Avatar { action: None, out, default, count, seed, gaussians, habitat, body, binding, drop_invalid, betas } => match out {

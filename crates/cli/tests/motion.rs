@@ -1,0 +1,94 @@
+//! `aha motion` with DART's tiny checkpoints: a real rollout from the shell, read back by our reader and by numpy.
+
+use gs_core::Artifact;
+use motion_latent::geometry::{Layout, Placement, frame_from_features};
+use motion_latent::rollout::{Normalizer, frames_to_motion};
+
+mod common;
+use common::{aha, p, text};
+
+#[test]
+fn motion_from_tiny_dart_checkpoints() {
+    let golden = Artifact::open(&aha_testkit::shared_or_skip!("golden/dart/dart_tiny_golden.safetensors")).unwrap();
+    let root = aha_testkit::shared_or_skip!("golden/dart/tiny_checkpoints");
+    let dir = aha_testkit::scratch_dir("cli-motion");
+    // A seed motion: the golden history frames and the first decoded future frame, as world frames.
+    let pt::Value::Tuple(ms) = motion_latent::pt::read_pickle(&root.join("mean_std_h2_f8.pkl")).unwrap() else { panic!() };
+    let (pt::Value::Tensor(mean), pt::Value::Tensor(std)) = (&ms[0], &ms[1]) else { panic!() };
+    let norm = Normalizer::new(mean.data.clone(), std.data.clone()).unwrap();
+    let hist = norm.denormalize(&golden.read_f32("in.history_normalized").unwrap()[..552]);
+    let fut = norm.denormalize(&golden.read_f32("out.vae_decode_features_normalized").unwrap()[..276]);
+    let place = Placement {
+        rotation: glam::DMat3::from_rotation_z(0.7),
+        translation: glam::DVec3::new(1.0, 2.0, 0.9),
+        pelvis_delta: glam::DVec3::new(0.0031, -0.3514, 0.012),
+    };
+    let frames: Vec<_> =
+        [&hist[..276], &hist[276..], &fut[..]].iter().map(|f| place.to_world(&frame_from_features(f, Layout::DART))).collect();
+    let names: Vec<String> = gs_avatar::body::SMPL_JOINTS[..22].iter().map(|s| s.to_string()).collect();
+    let seed = frames_to_motion(&frames, names, gs_avatar::makehuman::SMPL_PARENTS[..22].to_vec(), 30.0, "male");
+    let seed_path = dir.join("seed.npz");
+    seed.write(std::fs::File::create(&seed_path).unwrap()).unwrap();
+    let emb: Vec<String> = golden.read_f32("in.text_embedding").unwrap()[..512].iter().map(|v| v.to_string()).collect();
+    let prompts = dir.join("prompts.json");
+    std::fs::write(
+        &prompts,
+        format!(r#"{{"format":"aha.prompts","format_version":1,"dim":512,"prompts":{{"walk":[{}]}}}}"#, emb.join(",")),
+    )
+    .unwrap();
+    let out = dir.join("motion.npz");
+    let args = |text_arg: &str, out: &std::path::Path| {
+        aha(&[
+            "motion",
+            "--dart-vae",
+            p(&root.join("mvae/tiny_vae")),
+            "--dart-denoiser",
+            p(&root.join("mld_denoiser/tiny_den")),
+            "--mean-std",
+            p(&root.join("mean_std_h2_f8.pkl")),
+            "--prompts",
+            p(&prompts),
+            "--text",
+            text_arg,
+            "--seed-motion",
+            p(&seed_path),
+            "--out",
+            p(out),
+            "--seed",
+            "3",
+        ])
+    };
+    let o = args("walk*2", &out);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("18 frames"), "{}", text(&o));
+    let m = gs_core::motion::Motion::read(&out, |_| None).unwrap();
+    assert_eq!((m.frame_count(), m.joint_count()), (18, 22));
+    // The first two frames are the seed's first two frames (the history, placed back in the world).
+    let j = m.joints.as_ref().unwrap();
+    let sj = seed.joints.as_ref().unwrap();
+    let e = j[..44].iter().zip(&sj[..44]).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+    assert!(e < 1e-5, "{e}");
+    // Same seed, same bytes.
+    let out2 = dir.join("motion2.npz");
+    assert!(args("walk*2", &out2).status.success());
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&out2).unwrap());
+    // An unknown prompt lists the known ones; nothing is written.
+    let bad = dir.join("bad.npz");
+    let o = args("walk,jump", &bad);
+    assert!(!o.status.success() && text(&o).contains("unknown prompt `jump`") && text(&o).contains("`walk`"), "{}", text(&o));
+    assert!(!bad.exists());
+    // numpy reads it (skipped without numpy).
+    let script = format!(
+        "import numpy as np\nd = np.load('{}')\nassert d['poses'].shape == (18, 66), d['poses'].shape\nassert d['trans'].shape == (18, 3)\nassert d['joints'].shape == (18, 22, 3)\nassert float(d['mocap_framerate']) == 30.0\nassert str(d['format']) == 'aha.motion'\nprint('numpy ok')\n",
+        p(&out)
+    );
+    match std::process::Command::new("python3").args(["-c", &script]).output() {
+        Ok(o) if String::from_utf8_lossy(&o.stderr).contains("No module named 'numpy'") => {
+            eprintln!("skipping the numpy check: numpy is absent")
+        }
+        Ok(o) => assert!(String::from_utf8_lossy(&o.stdout).contains("numpy ok"), "{}", String::from_utf8_lossy(&o.stderr)),
+        Err(_) => eprintln!("skipping the numpy check: no python3"),
+    }
+}
+
+use motion_latent::pt;
