@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use motion_latent::config::{denoiser_keys, random_weights, vae_keys};
 use motion_latent::diff::{DiffDecoder, DiffDenoiser, DiffPrimitive, Maker, Precision};
-use motion_latent::diffusion::{Condition, Schedule, ddim, normal};
+use motion_latent::diffusion::{Condition, Schedule, ddim, ddim_many, normal};
 use motion_latent::geometry::Layout;
 use motion_latent::model::{Denoiser, DenoiserConfig, VaeConfig, VaeDecoder};
 use motion_latent::rollout::Normalizer;
@@ -72,7 +72,14 @@ fn main() {
         let (z, _) = ddim(&den, &sched, &noises[0], &c);
         std::hint::black_box(vae.decode(&z, &history));
     });
-    println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 1 (20 denoiser passes + decode)");
+    println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 1 (guidance batched, + decode)");
+    let conds: Vec<Condition> = (0..16).map(|_| Condition { history: &history, text: &text, guidance: 5.0 }).collect();
+    let (b, m) = time(3, || {
+        let zs = ddim_many(&den, &sched, &noises, &conds);
+        let inputs: Vec<(&[f32], &[f32])> = zs.iter().map(|z| (&z[..], &history[..])).collect();
+        std::hint::black_box(vae.decode_many(&inputs));
+    });
+    println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 16 (32 sequences per pass, + decode)");
 
     for (label, maker) in [("burn flex, inference", Maker::cpu_inference(Precision::F32))] {
         let p = DiffPrimitive::new(

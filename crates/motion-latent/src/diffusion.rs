@@ -96,6 +96,39 @@ pub fn ddim(model: &Denoiser, sched: &Schedule, noise: &[f32], c: &Condition) ->
     (x, trace)
 }
 
+/// DDIM for several samples at once: every step runs all conditional and unconditional passes as one batch.
+pub fn ddim_many(model: &Denoiser, sched: &Schedule, noises: &[Vec<f32>], conds: &[Condition]) -> Vec<Vec<f32>> {
+    let mut xs: Vec<Vec<f32>> = noises.to_vec();
+    let zeros: Vec<Vec<f32>> = conds.iter().map(|c| vec![0.0f32; c.text.len()]).collect();
+    for t in (0..sched.steps()).rev() {
+        let mut inputs: Vec<(&[f32], &[f32], &[f32])> = Vec::with_capacity(2 * xs.len());
+        for (x, c) in xs.iter().zip(conds) {
+            inputs.push((x, c.history, c.text));
+        }
+        for ((x, c), z) in xs.iter().zip(conds).zip(&zeros) {
+            inputs.push((x, c.history, z));
+        }
+        let out = model.forward_many(&inputs, t);
+        let b = xs.len();
+        let ab = sched.alphas_cumprod[t];
+        let ab_prev = sched.alphas_cumprod_prev[t];
+        let (r, rm1) = ((1.0 / ab).sqrt(), (1.0 / ab - 1.0).sqrt());
+        for (i, x) in xs.iter_mut().enumerate() {
+            let g = conds[i].guidance;
+            *x = x
+                .iter()
+                .zip(out[i].iter().zip(&out[b + i]))
+                .map(|(&xt, (&k, &u))| {
+                    let p = (u + g * (k - u)) as f64;
+                    let eps = (r * xt as f64 - p) / rm1;
+                    (p * ab_prev.sqrt() + (1.0 - ab_prev).sqrt() * eps) as f32
+                })
+                .collect();
+        }
+    }
+    xs
+}
+
 /// Standard normal draws (Box-Muller on the seeded generator).
 pub fn normal(rng: &mut SplitMix64, n: usize) -> Vec<f32> {
     (0..n)

@@ -68,15 +68,16 @@ impl SkipEncoder {
         })
     }
 
-    fn forward(&self, x: &[f32]) -> Vec<f32> {
+    /// `x` holds sequences of `tokens` tokens.
+    fn forward(&self, x: &[f32], tokens: usize) -> Vec<f32> {
         let d = self.norm.gamma.len();
         let mut x = x.to_vec();
         let mut skips = Vec::with_capacity(self.input_blocks.len());
         for b in &self.input_blocks {
-            x = b.forward(&x);
+            x = b.forward_seqs(&x, tokens);
             skips.push(x.clone());
         }
-        x = self.middle.forward(&x);
+        x = self.middle.forward_seqs(&x, tokens);
         for (b, lin) in self.output_blocks.iter().zip(&self.linear_blocks) {
             let skip = skips.pop().unwrap_or_default();
             let t = x.len() / d;
@@ -85,7 +86,7 @@ impl SkipEncoder {
                 cat.extend_from_slice(&x[r * d..(r + 1) * d]);
                 cat.extend_from_slice(&skip[r * d..(r + 1) * d]);
             }
-            x = b.forward(&lin.forward(&cat));
+            x = b.forward_seqs(&lin.forward(&cat), tokens);
         }
         self.norm.forward_in_place(&mut x);
         x
@@ -128,18 +129,31 @@ impl VaeDecoder {
     /// Decode one sample: `z` the scaled latent `[latent_tokens, latent_width]`, `history` normalised features
     /// `[history, nfeats]`; returns normalised future features `[future, nfeats]`.
     pub fn decode(&self, z: &[f32], history: &[f32]) -> Vec<f32> {
+        self.decode_many(&[(z, history)]).pop().unwrap_or_default()
+    }
+
+    /// Decode several samples in one pass.
+    pub fn decode_many(&self, inputs: &[(&[f32], &[f32])]) -> Vec<Vec<f32>> {
         let c = &self.cfg;
         let d = c.h_dim;
-        let unscaled: Vec<f32> = z.iter().map(|v| v * self.latent_std).collect();
-        let mut seq = self.latent_proj.forward(&unscaled);
-        seq.extend(self.skel_embedding.forward(history));
-        seq.resize((c.latent_tokens + c.history + c.future) * d, 0.0);
-        for (s, p) in seq.iter_mut().zip(&self.pos) {
-            *s += p;
+        let tokens = c.latent_tokens + c.history + c.future;
+        let zs: Vec<f32> = inputs.iter().flat_map(|i| i.0.iter().map(|v| v * self.latent_std)).collect();
+        let hs: Vec<f32> = inputs.iter().flat_map(|i| i.1.iter().copied()).collect();
+        let (lat, hist) = (self.latent_proj.forward(&zs), self.skel_embedding.forward(&hs));
+        let mut seq = Vec::with_capacity(inputs.len() * tokens * d);
+        for s in 0..inputs.len() {
+            let start = seq.len();
+            seq.extend_from_slice(&lat[s * c.latent_tokens * d..(s + 1) * c.latent_tokens * d]);
+            seq.extend_from_slice(&hist[s * c.history * d..(s + 1) * c.history * d]);
+            seq.resize(start + tokens * d, 0.0);
+            for (v, p) in seq[start..].iter_mut().zip(&self.pos) {
+                *v += p;
+            }
         }
-        let out = self.decoder.forward(&seq);
-        let start = (c.latent_tokens + c.history) * d;
-        self.final_layer.forward(&out[start..])
+        let out = self.decoder.forward(&seq, tokens);
+        let skip = (c.latent_tokens + c.history) * d;
+        let fut: Vec<f32> = (0..inputs.len()).flat_map(|s| out[s * tokens * d + skip..(s + 1) * tokens * d].iter().copied()).collect();
+        self.final_layer.forward(&fut).chunks_exact(c.future * c.nfeats).map(|v| v.to_vec()).collect()
     }
 }
 

@@ -48,14 +48,63 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
+/// Dot products of one weight row with `R` input rows at once: one pass over the weight row, `R` 8-lane
+/// accumulators (kept in vector registers), so the loop is bound by multiply-adds rather than by loads or by one
+/// addition chain.
+#[inline(always)]
+fn multi_dot<const R: usize>(w: &[f32], xs: &[&[f32]; R]) -> [f32; R] {
+    let n = w.len();
+    let mut acc = [[0.0f32; 8]; R];
+    let full = n / 8 * 8;
+    let mut k = 0;
+    while k < full {
+        let wc: &[f32; 8] = w[k..k + 8].try_into().unwrap_or(&[0.0; 8]);
+        for r in 0..R {
+            let xc: &[f32; 8] = xs[r][k..k + 8].try_into().unwrap_or(&[0.0; 8]);
+            for l in 0..8 {
+                acc[r][l] += wc[l] * xc[l];
+            }
+        }
+        k += 8;
+    }
+    let mut out = [0.0f32; R];
+    for r in 0..R {
+        let a = &acc[r];
+        let mut s = ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
+        for j in full..n {
+            s += w[j] * xs[r][j];
+        }
+        out[r] = s;
+    }
+    out
+}
+
 /// `out[o - first][r] = w[o] · x[r]` for a block of output rows `first..` (weights `[outputs, n]`, inputs
-/// `[rows, n]`): each weight row is read from memory once and reused from cache for every input row.
+/// `[rows, n]`): each weight row is read from memory once and used for up to 8 input rows per pass.
 #[inline(always)]
 fn block_dots(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &mut [f32]) {
+    let xrow = |r: usize| &x[r * n..(r + 1) * n];
     for (k, col) in out.chunks_mut(rows).enumerate() {
         let wr = &w[(first + k) * n..(first + k + 1) * n];
-        for (r, o) in col.iter_mut().enumerate() {
-            *o = dot(wr, &x[r * n..(r + 1) * n]);
+        let mut r = 0;
+        while r < rows {
+            let left = rows - r;
+            if left >= 8 {
+                let d = multi_dot::<8>(wr, &std::array::from_fn(|i| xrow(r + i)));
+                col[r..r + 8].copy_from_slice(&d);
+                r += 8;
+            } else if left >= 4 {
+                let d = multi_dot::<4>(wr, &std::array::from_fn(|i| xrow(r + i)));
+                col[r..r + 4].copy_from_slice(&d);
+                r += 4;
+            } else if left >= 2 {
+                let d = multi_dot::<2>(wr, &std::array::from_fn(|i| xrow(r + i)));
+                col[r..r + 2].copy_from_slice(&d);
+                r += 2;
+            } else {
+                col[r] = multi_dot::<1>(wr, &[xrow(r)])[0];
+                r += 1;
+            }
         }
     }
 }
