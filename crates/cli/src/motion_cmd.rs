@@ -7,25 +7,28 @@ use glam::{DMat3, DVec3};
 use gs_avatar::body::SMPL_JOINTS;
 use gs_avatar::makehuman::SMPL_PARENTS;
 use gs_core::motion::Motion;
-use motion_latent::config::{check_keys, denoiser_config, denoiser_keys, vae_config, vae_keys};
-use motion_latent::diffusion::Schedule;
-use motion_latent::geometry::{BodyFrame, Layout, features_from_frames};
-use motion_latent::model::{Denoiser, VaeDecoder};
+use motion_latent::geometry::{BodyFrame, features_from_frames};
 use motion_latent::prompts::{PromptTable, expand_script};
-use motion_latent::pt;
-use motion_latent::rollout::{MotionModel, Normalizer, RolloutRequest, Sampler, frames_to_motion};
+use motion_latent::rollout::{RolloutRequest, Sampler, frames_to_motion};
+use motion_latent::store::ModelFiles;
 
 #[derive(clap::Args)]
 pub struct MotionArgs {
+    /// A model folder in the project's format (model.safetensors + config.json)
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["dart_vae", "dart_denoiser", "mean_std"])]
+    pub model: Option<PathBuf>,
     /// DART VAE folder (`args_read.yaml` and a `checkpoint_*.pt`), e.g. mvae/mvae_fps_clip
-    #[arg(long, value_name = "DIR")]
-    pub dart_vae: PathBuf,
+    #[arg(long, value_name = "DIR", requires_all = ["dart_denoiser", "mean_std"])]
+    pub dart_vae: Option<PathBuf>,
     /// DART denoiser folder, e.g. mld_denoiser/mld_fps_clip_repeat_euler
     #[arg(long, value_name = "DIR")]
-    pub dart_denoiser: PathBuf,
+    pub dart_denoiser: Option<PathBuf>,
     /// DART's feature normalisation, `mean_std_h2_f8.pkl`
     #[arg(long, value_name = "FILE")]
-    pub mean_std: PathBuf,
+    pub mean_std: Option<PathBuf>,
+    /// Also save the loaded model in the project's format (e.g. a converted DART model)
+    #[arg(long, value_name = "DIR")]
+    pub export_model: Option<PathBuf>,
     /// Prompt table (JSON from tools/make_prompt_table.py)
     #[arg(long, value_name = "FILE")]
     pub prompts: PathBuf,
@@ -47,22 +50,12 @@ pub struct MotionArgs {
     /// ddim (deterministic given the noise) or ddpm
     #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
     pub sampler: String,
-    /// Rest-pose pelvis of the body the model was trained on (DART: SMPL-X male, betas 0)
+    /// Rest-pose pelvis of the body a DART model was trained on (SMPL-X male, betas 0); a model folder has its own
     #[arg(long, default_value = "0.0031,-0.3514,0.012", value_name = "X,Y,Z", allow_hyphen_values = true)]
     pub pelvis_delta: String,
-    /// Frame rate of the model
+    /// Frame rate of a DART model (a model folder has its own)
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
-}
-
-fn checkpoint_in(dir: &Path) -> Result<PathBuf> {
-    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("{}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("checkpoint_") && n.ends_with(".pt")))
-        .collect();
-    found.sort();
-    found.pop().with_context(|| format!("{}: no checkpoint_*.pt", dir.display()))
 }
 
 fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
@@ -96,32 +89,22 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     if !(args.guidance.is_finite() && args.fps.is_finite() && args.fps > 0.0) {
         bail!("--guidance and --fps must be finite numbers");
     }
-    let vae_cfg = vae_config(&args.dart_vae.join("args_read.yaml")).map_err(anyhow::Error::msg)?;
-    let den_cfg = denoiser_config(&args.dart_denoiser.join("args_read.yaml")).map_err(anyhow::Error::msg)?;
-    let vae_pt = checkpoint_in(&args.dart_vae)?;
-    let den_pt = checkpoint_in(&args.dart_denoiser)?;
-    let vae_w = pt::state_dict(&pt::read_pt(&vae_pt)?).map_err(|e| anyhow::anyhow!("{}: {e}", vae_pt.display()))?;
-    let den_w = pt::state_dict(&pt::read_pt(&den_pt)?).map_err(|e| anyhow::anyhow!("{}: {e}", den_pt.display()))?;
-    check_keys(&vae_w, &vae_keys(&vae_cfg), &vae_pt.display().to_string()).map_err(anyhow::Error::msg)?;
-    check_keys(&den_w, &denoiser_keys(&den_cfg), &den_pt.display().to_string()).map_err(anyhow::Error::msg)?;
-    let pt::Value::Tuple(ms) = pt::read_pickle(&args.mean_std)? else { bail!("{}: not a (mean, std) pair", args.mean_std.display()) };
-    let (Some(pt::Value::Tensor(mean)), Some(pt::Value::Tensor(std))) = (ms.first(), ms.get(1)) else {
-        bail!("{}: not a (mean, std) pair of tensors", args.mean_std.display())
-    };
-    let layout = Layout::DART;
-    if vae_cfg.nfeats != layout.width() || mean.data.len() != layout.width() {
-        bail!("the model has {} features and the normalisation {}; DART's layout has {}", vae_cfg.nfeats, mean.data.len(), layout.width());
+    let files = match (&args.model, &args.dart_vae, &args.dart_denoiser, &args.mean_std) {
+        (Some(dir), ..) => ModelFiles::read(dir),
+        (None, Some(v), Some(d), Some(ms)) => ModelFiles::from_dart(v, d, ms, [dx, dy, dz], args.fps),
+        _ => bail!("give --model DIR, or --dart-vae, --dart-denoiser and --mean-std"),
     }
-    let model = MotionModel {
-        vae: VaeDecoder::load(&vae_w, vae_cfg).map_err(|e| anyhow::anyhow!("{}: {e}", vae_pt.display()))?,
-        denoiser: Denoiser::load(&den_w, den_cfg).map_err(|e| anyhow::anyhow!("{}: {e}", den_pt.display()))?,
-        schedule: Schedule::cosine(10),
-        normalizer: Normalizer::new(mean.data.clone(), std.data.clone())
-            .map_err(|e| anyhow::anyhow!("{}: {e}", args.mean_std.display()))?,
-        layout,
-        pelvis_delta: DVec3::new(dx, dy, dz),
-        fps: args.fps,
-    };
+    .map_err(anyhow::Error::msg)?;
+    if let Some(dir) = &args.export_model {
+        files.write(dir).map_err(anyhow::Error::msg)?;
+        eprintln!("aha: saved the model to {}", dir.display());
+    }
+    let model = files.build().map_err(anyhow::Error::msg)?;
+    let layout = model.layout;
+    if layout.joints != 22 {
+        bail!("the model has {} joints; motion.npz output is written for the 22 SMPL-X body joints", layout.joints);
+    }
+    let den_cfg = model.denoiser.cfg;
     let table = PromptTable::read(&args.prompts).map_err(anyhow::Error::msg)?;
     if table.dim != den_cfg.clip_dim {
         bail!("{}: embeddings have {} values; the denoiser expects {}", args.prompts.display(), table.dim, den_cfg.clip_dim);
@@ -138,14 +121,14 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     let req = RolloutRequest { texts: &texts, guidance: args.guidance, sampler, seed: args.seed, noises: None };
     let result = model.rollout(&seed_features, start, &req).map_err(anyhow::Error::msg)?;
     let names: Vec<String> = SMPL_JOINTS[..22].iter().map(|s| s.to_string()).collect();
-    let motion = frames_to_motion(&result.frames, names, SMPL_PARENTS[..22].to_vec(), args.fps, "male");
+    let motion = frames_to_motion(&result.frames, names, SMPL_PARENTS[..22].to_vec(), model.fps, "male");
     gs_core::write_atomically(&args.out, |w| motion.write(w)).with_context(|| format!("{}", args.out.display()))?;
     eprintln!(
         "aha: {} primitives, {} frames ({:.2} s at {} fps); wrote {}",
         texts.len(),
         motion.frame_count(),
-        motion.frame_count() as f64 / args.fps,
-        args.fps,
+        motion.frame_count() as f64 / model.fps,
+        model.fps,
         args.out.display()
     );
     Ok(())

@@ -77,6 +77,52 @@ fn motion_from_tiny_dart_checkpoints() {
     let o = args("walk,jump", &bad);
     assert!(!o.status.success() && text(&o).contains("unknown prompt `jump`") && text(&o).contains("`walk`"), "{}", text(&o));
     assert!(!bad.exists());
+    // Exported to the project's format and rolled out from there: the same motion.
+    let exported = dir.join("model");
+    let out3 = dir.join("motion3.npz");
+    let mut with_export = vec![];
+    with_export.push(aha(&[
+        "motion",
+        "--dart-vae",
+        p(&root.join("mvae/tiny_vae")),
+        "--dart-denoiser",
+        p(&root.join("mld_denoiser/tiny_den")),
+        "--mean-std",
+        p(&root.join("mean_std_h2_f8.pkl")),
+        "--prompts",
+        p(&prompts),
+        "--text",
+        "walk*2",
+        "--seed-motion",
+        p(&seed_path),
+        "--out",
+        p(&out3),
+        "--seed",
+        "3",
+        "--export-model",
+        p(&exported),
+    ]));
+    assert!(with_export[0].status.success(), "{}", text(&with_export[0]));
+    let out4 = dir.join("motion4.npz");
+    let o = aha(&[
+        "motion",
+        "--model",
+        p(&exported),
+        "--prompts",
+        p(&prompts),
+        "--text",
+        "walk*2",
+        "--seed-motion",
+        p(&seed_path),
+        "--out",
+        p(&out4),
+        "--seed",
+        "3",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(std::fs::read(&out4).unwrap(), std::fs::read(&out).unwrap());
+    let o = aha(&["motion", "--prompts", p(&prompts), "--text", "walk", "--seed-motion", p(&seed_path), "--out", p(&bad)]);
+    assert!(!o.status.success() && text(&o).contains("--model"), "{}", text(&o));
     // numpy reads it (skipped without numpy).
     let script = format!(
         "import numpy as np\nd = np.load('{}')\nassert d['poses'].shape == (18, 66), d['poses'].shape\nassert d['trans'].shape == (18, 3)\nassert d['joints'].shape == (18, 22, 3)\nassert float(d['mocap_framerate']) == 30.0\nassert str(d['format']) == 'aha.motion'\nprint('numpy ok')\n",

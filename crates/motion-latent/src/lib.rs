@@ -16,3 +16,4 @@ pub mod nn;
 pub mod prompts;
 pub mod pt;
 pub mod rollout;
+pub mod store;

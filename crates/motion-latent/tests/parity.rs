@@ -144,3 +144,44 @@ fn rollout_chains_primitives_deterministically() {
     assert_eq!(m.poses.len(), 26 * 22);
     assert!(m.poses.iter().flatten().all(|v| v.is_finite()));
 }
+
+#[test]
+fn dart_model_converts_to_the_project_format() {
+    use motion_latent::store::ModelFiles;
+    let root = aha_testkit::shared_or_skip!("golden/dart/tiny_checkpoints");
+    let files = ModelFiles::from_dart(
+        &root.join("mvae/tiny_vae"),
+        &root.join("mld_denoiser/tiny_den"),
+        &root.join("mean_std_h2_f8.pkl"),
+        [0.0031, -0.3514, 0.012],
+        30.0,
+    )
+    .unwrap();
+    let dir = aha_testkit::scratch_dir("model-store");
+    files.write(&dir).unwrap();
+    let back = ModelFiles::read(&dir).unwrap();
+    let plain = |w: &motion_latent::nn::Weights| w.iter().map(|(k, t)| (k.clone(), t.shape.clone(), t.data.clone())).collect::<Vec<_>>();
+    assert!(plain(&back.vae) == plain(&files.vae), "VAE tensors differ after the round trip");
+    assert!(plain(&back.denoiser) == plain(&files.denoiser), "denoiser tensors differ after the round trip");
+    assert_eq!((back.vae_cfg, back.den_cfg, back.joints), (files.vae_cfg, files.den_cfg, 22));
+    let (a, b) = (files.build().unwrap(), back.build().unwrap());
+    let seed = vec![0.1f64; 552];
+    let start = motion_latent::geometry::Placement {
+        rotation: glam::DMat3::IDENTITY,
+        translation: glam::DVec3::ZERO,
+        pelvis_delta: a.pelvis_delta,
+    };
+    let texts = vec![vec![0.05f32; 512]; 2];
+    let req = motion_latent::rollout::RolloutRequest {
+        texts: &texts,
+        guidance: 5.0,
+        sampler: motion_latent::rollout::Sampler::Ddim,
+        seed: 4,
+        noises: None,
+    };
+    assert_eq!(a.rollout(&seed, start, &req).unwrap().frames, b.rollout(&seed, start, &req).unwrap().frames);
+    // A damaged folder names what is wrong.
+    let text = std::fs::read_to_string(dir.join("config.json")).unwrap().replace("\"num_heads\": 4", "\"num_heads\": 3");
+    std::fs::write(dir.join("config.json"), text).unwrap();
+    assert!(ModelFiles::read(&dir).and_then(|f| f.build().map(|_| ())).is_err());
+}
