@@ -80,8 +80,7 @@ fn motion_from_tiny_dart_checkpoints() {
     // Exported to the project's format and rolled out from there: the same motion.
     let exported = dir.join("model");
     let out3 = dir.join("motion3.npz");
-    let mut with_export = vec![];
-    with_export.push(aha(&[
+    let exported_run = aha(&[
         "motion",
         "--dart-vae",
         p(&root.join("mvae/tiny_vae")),
@@ -101,8 +100,8 @@ fn motion_from_tiny_dart_checkpoints() {
         "3",
         "--export-model",
         p(&exported),
-    ]));
-    assert!(with_export[0].status.success(), "{}", text(&with_export[0]));
+    ]);
+    assert!(exported_run.status.success(), "{}", text(&exported_run));
     let out4 = dir.join("motion4.npz");
     let o = aha(&[
         "motion",
