@@ -110,7 +110,10 @@ fn tiny_model() -> Option<motion_latent::rollout::MotionModel> {
 fn rollout_chains_primitives_deterministically() {
     use motion_latent::geometry::Placement;
     use motion_latent::rollout::{RolloutRequest, Sampler};
-    let Some(model) = tiny_model() else { return };
+    let Some(model) = tiny_model() else {
+        eprintln!("skipping: ../shared is absent");
+        return;
+    };
     let golden = Artifact::open(&aha_testkit::shared_or_skip!("golden/dart/dart_tiny_golden.safetensors")).unwrap();
     let hist_norm = golden.read_f32("in.history_normalized").unwrap();
     let seed = model.normalizer.denormalize(&hist_norm[..2 * 276]);
