@@ -37,15 +37,16 @@ fn motion_from_tiny_dart_checkpoints() {
     )
     .unwrap();
     let out = dir.join("motion.npz");
-    let args = |text_arg: &str, out: &std::path::Path| {
-        aha(&[
+    let (vae_dir, den_dir, mean_std) = (root.join("mvae/tiny_vae"), root.join("mld_denoiser/tiny_den"), root.join("mean_std_h2_f8.pkl"));
+    let run = |text_arg: &str, out: &std::path::Path, extra: &[&str]| {
+        let mut all = vec![
             "motion",
             "--dart-vae",
-            p(&root.join("mvae/tiny_vae")),
+            p(&vae_dir),
             "--dart-denoiser",
-            p(&root.join("mld_denoiser/tiny_den")),
+            p(&den_dir),
             "--mean-std",
-            p(&root.join("mean_std_h2_f8.pkl")),
+            p(&mean_std),
             "--prompts",
             p(&prompts),
             "--text",
@@ -56,8 +57,11 @@ fn motion_from_tiny_dart_checkpoints() {
             p(out),
             "--seed",
             "3",
-        ])
+        ];
+        all.extend_from_slice(extra);
+        aha(&all)
     };
+    let args = |text_arg: &str, out: &std::path::Path| run(text_arg, out, &[]);
     let o = args("walk*2", &out);
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("18 frames"), "{}", text(&o));
@@ -80,27 +84,7 @@ fn motion_from_tiny_dart_checkpoints() {
     // Exported to the project's format and rolled out from there: the same motion.
     let exported = dir.join("model");
     let out3 = dir.join("motion3.npz");
-    let exported_run = aha(&[
-        "motion",
-        "--dart-vae",
-        p(&root.join("mvae/tiny_vae")),
-        "--dart-denoiser",
-        p(&root.join("mld_denoiser/tiny_den")),
-        "--mean-std",
-        p(&root.join("mean_std_h2_f8.pkl")),
-        "--prompts",
-        p(&prompts),
-        "--text",
-        "walk*2",
-        "--seed-motion",
-        p(&seed_path),
-        "--out",
-        p(&out3),
-        "--seed",
-        "3",
-        "--export-model",
-        p(&exported),
-    ]);
+    let exported_run = run("walk*2", &out3, &["--export-model", p(&exported)]);
     assert!(exported_run.status.success(), "{}", text(&exported_run));
     let out4 = dir.join("motion4.npz");
     let o = aha(&[

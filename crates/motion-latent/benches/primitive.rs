@@ -33,28 +33,8 @@ fn time(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
 }
 
 fn main() {
-    let vae_cfg = VaeConfig {
-        nfeats: 276,
-        latent_tokens: 1,
-        latent_width: 256,
-        h_dim: 256,
-        ff_size: 1024,
-        num_layers: 7,
-        num_heads: 4,
-        history: 2,
-        future: 8,
-    };
-    let den_cfg = DenoiserConfig {
-        h_dim: 512,
-        ff_size: 1024,
-        num_layers: 8,
-        num_heads: 4,
-        clip_dim: 512,
-        history: 2,
-        nfeats: 276,
-        latent_tokens: 1,
-        latent_width: 256,
-    };
+    let vae_cfg = VaeConfig::DART;
+    let den_cfg = DenoiserConfig::DART;
     let vw = random_weights(&vae_keys(&vae_cfg), 1);
     let dw = random_weights(&denoiser_keys(&den_cfg), 2);
     let vae = VaeDecoder::load(&vw, vae_cfg).unwrap();

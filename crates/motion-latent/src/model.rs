@@ -39,6 +39,36 @@ pub struct DenoiserConfig {
     pub latent_width: usize,
 }
 
+impl VaeConfig {
+    /// DART's released VAE (`mvae/mvae_fps_clip/args_read.yaml`).
+    pub const DART: VaeConfig = VaeConfig {
+        nfeats: 276,
+        latent_tokens: 1,
+        latent_width: 256,
+        h_dim: 256,
+        ff_size: 1024,
+        num_layers: 7,
+        num_heads: 4,
+        history: 2,
+        future: 8,
+    };
+}
+
+impl DenoiserConfig {
+    /// DART's released denoiser (`mld_denoiser/mld_fps_clip_repeat_euler/args.yaml`).
+    pub const DART: DenoiserConfig = DenoiserConfig {
+        h_dim: 512,
+        ff_size: 1024,
+        num_layers: 8,
+        num_heads: 4,
+        clip_dim: 512,
+        history: 2,
+        nfeats: 276,
+        latent_tokens: 1,
+        latent_width: 256,
+    };
+}
+
 /// `SkipTransformerEncoder`.
 #[derive(Clone, Debug)]
 struct SkipEncoder {

@@ -80,28 +80,8 @@ fn full_size_architecture_has_dart_keys_and_shapes() {
     let listing = std::fs::read_to_string(aha_testkit::shared_or_skip!("golden/dart/dart_state_dicts.txt")).unwrap();
     let sections = read_listing(&listing);
     assert_eq!(sections.len(), 2);
-    let vae = VaeConfig {
-        nfeats: 276,
-        latent_tokens: 1,
-        latent_width: 256,
-        h_dim: 256,
-        ff_size: 1024,
-        num_layers: 7,
-        num_heads: 4,
-        history: 2,
-        future: 8,
-    };
-    let den = DenoiserConfig {
-        h_dim: 512,
-        ff_size: 1024,
-        num_layers: 8,
-        num_heads: 4,
-        clip_dim: 512,
-        history: 2,
-        nfeats: 276,
-        latent_tokens: 1,
-        latent_width: 256,
-    };
+    let vae = VaeConfig::DART;
+    let den = DenoiserConfig::DART;
     let sorted = |mut v: Vec<(String, Vec<usize>)>| {
         v.sort();
         v
