@@ -3,9 +3,16 @@
 //! a 10-step cosine schedule and classifier-free guidance, and autoregressive rollout with re-canonicalisation.
 //! Layouts and maths follow `shared/reference/dart_motion.md`, which cites DART's files line by line.
 //!
-//! Implemented so far: [`pt`], a reader for PyTorch checkpoints (zip `torch.save` archives and the legacy stream
-//! format) that only builds tensors and dicts; [`nn`] and [`model`], the VAE decoder and the denoiser in f32 with
-//! PyTorch's exact layer semantics; [`diffusion`], the cosine schedule, DDIM/DDPM samplers and guidance.
+//! - [`pt`]: PyTorch checkpoints (zip `torch.save` archives and the legacy stream format) read without Python,
+//!   building only tensors and dicts; [`config`]: `args_read.yaml`, strict key/shape checks, random weights.
+//! - [`nn`], [`model`]: the VAE decoder and the denoiser in f32 with PyTorch's exact layer semantics (batched,
+//!   each weight read once per pass); [`diffusion`]: cosine schedule, DDIM/DDPM, classifier-free guidance.
+//! - [`geometry`]: the 12 + 12J feature layout, pytorch3d 6D, canonical frames, world transform and
+//!   re-canonicalisation; [`rollout`]: primitives chained into world frames and `motion.npz`.
+//! - [`diff`]: the same chain on burn tensors with reverse-mode autodiff, for optimising the start noises.
+//! - [`prompts`]: text-embedding tables and DART's prompt scripts; [`store`]: the project's model folder.
+//!
+//! Not yet: the VAE encoder and training (issue 7), and the `use_predicted_joints = False` branch (needs SMPL-X).
 
 pub mod config;
 pub mod diff;
