@@ -52,7 +52,7 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// accumulators (kept in vector registers), so the loop is bound by multiply-adds rather than by loads or by one
 /// addition chain.
 #[inline(always)]
-fn multi_dot<const R: usize>(w: &[f32], xs: &[&[f32]; R]) -> [f32; R] {
+fn multi_dot<const R: usize, const FUSED: bool>(w: &[f32], xs: &[&[f32]; R]) -> [f32; R] {
     let n = w.len();
     let mut acc = [[0.0f32; 8]; R];
     let full = n / 8 * 8;
@@ -62,7 +62,8 @@ fn multi_dot<const R: usize>(w: &[f32], xs: &[&[f32]; R]) -> [f32; R] {
         for r in 0..R {
             let xc: &[f32; 8] = xs[r][k..k + 8].try_into().unwrap_or(&[0.0; 8]);
             for l in 0..8 {
-                acc[r][l] += wc[l] * xc[l];
+                // Fused multiply-add only where the CPU has it (the call is a slow software routine otherwise).
+                acc[r][l] = if FUSED { wc[l].mul_add(xc[l], acc[r][l]) } else { acc[r][l] + wc[l] * xc[l] };
             }
         }
         k += 8;
@@ -82,7 +83,7 @@ fn multi_dot<const R: usize>(w: &[f32], xs: &[&[f32]; R]) -> [f32; R] {
 /// `out[o - first][r] = w[o] · x[r]` for a block of output rows `first..` (weights `[outputs, n]`, inputs
 /// `[rows, n]`): each weight row is read from memory once and used for up to 8 input rows per pass.
 #[inline(always)]
-fn block_dots(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &mut [f32]) {
+fn block_dots<const FUSED: bool>(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &mut [f32]) {
     let xrow = |r: usize| &x[r * n..(r + 1) * n];
     for (k, col) in out.chunks_mut(rows).enumerate() {
         let wr = &w[(first + k) * n..(first + k + 1) * n];
@@ -90,19 +91,19 @@ fn block_dots(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &m
         while r < rows {
             let left = rows - r;
             if left >= 8 {
-                let d = multi_dot::<8>(wr, &std::array::from_fn(|i| xrow(r + i)));
+                let d = multi_dot::<8, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
                 col[r..r + 8].copy_from_slice(&d);
                 r += 8;
             } else if left >= 4 {
-                let d = multi_dot::<4>(wr, &std::array::from_fn(|i| xrow(r + i)));
+                let d = multi_dot::<4, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
                 col[r..r + 4].copy_from_slice(&d);
                 r += 4;
             } else if left >= 2 {
-                let d = multi_dot::<2>(wr, &std::array::from_fn(|i| xrow(r + i)));
+                let d = multi_dot::<2, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
                 col[r..r + 2].copy_from_slice(&d);
                 r += 2;
             } else {
-                col[r] = multi_dot::<1>(wr, &[xrow(r)])[0];
+                col[r] = multi_dot::<1, FUSED>(wr, &[xrow(r)])[0];
                 r += 1;
             }
         }
@@ -112,7 +113,7 @@ fn block_dots(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &m
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn block_dots_avx2(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &mut [f32]) {
-    block_dots(w, x, n, rows, first, out)
+    block_dots::<true>(w, x, n, rows, first, out)
 }
 
 fn has_avx2() -> bool {
@@ -152,7 +153,7 @@ impl Linear {
                 return;
             }
             let _ = avx2;
-            block_dots(&self.weight, x, n, rows, first, out)
+            block_dots::<false>(&self.weight, x, n, rows, first, out)
         };
         if n * m >= 1 << 16 {
             yt.par_chunks_mut(block * rows).enumerate().for_each(|(b, out)| run(b * block, out));
