@@ -90,7 +90,11 @@ fn block_dots<const FUSED: bool>(w: &[f32], x: &[f32], n: usize, rows: usize, fi
         let mut r = 0;
         while r < rows {
             let left = rows - r;
-            if left >= 8 {
+            if (10..16).contains(&left) {
+                let d = multi_dot::<10, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
+                col[r..r + 10].copy_from_slice(&d);
+                r += 10;
+            } else if left >= 8 {
                 let d = multi_dot::<8, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
                 col[r..r + 8].copy_from_slice(&d);
                 r += 8;
