@@ -51,8 +51,8 @@ pub struct MotionArgs {
     #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
     pub sampler: String,
     /// Rest-pose pelvis of the body a DART model was trained on (SMPL-X male, betas 0); a model folder has its own
-    #[arg(long, default_value = "0.0031,-0.3514,0.012", value_name = "X,Y,Z", allow_hyphen_values = true)]
-    pub pelvis_delta: String,
+    #[arg(long, default_value = "0.0031,-0.3514,0.012", value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = crate::render_cmd::parse_vec3)]
+    pub pelvis_delta: DVec3,
     /// Frame rate of a DART model (a model folder has its own)
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
@@ -83,15 +83,12 @@ fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
 }
 
 pub fn run(args: &MotionArgs) -> Result<()> {
-    let delta: Vec<f64> =
-        args.pelvis_delta.split(',').map(|s| s.trim().parse::<f64>()).collect::<Result<_, _>>().context("--pelvis-delta")?;
-    let [dx, dy, dz] = delta[..] else { bail!("--pelvis-delta needs three numbers") };
     if !(args.guidance.is_finite() && args.fps.is_finite() && args.fps > 0.0) {
         bail!("--guidance and --fps must be finite numbers");
     }
     let files = match (&args.model, &args.dart_vae, &args.dart_denoiser, &args.mean_std) {
         (Some(dir), ..) => ModelFiles::read(dir),
-        (None, Some(v), Some(d), Some(ms)) => ModelFiles::from_dart(v, d, ms, [dx, dy, dz], args.fps),
+        (None, Some(v), Some(d), Some(ms)) => ModelFiles::from_dart(v, d, ms, args.pelvis_delta.to_array(), args.fps),
         _ => bail!("give --model DIR, or --dart-vae, --dart-denoiser and --mean-std"),
     }
     .map_err(anyhow::Error::msg)?;

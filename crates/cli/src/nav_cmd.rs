@@ -90,15 +90,7 @@ pub struct PathArgs {
 }
 
 fn parse_pair(s: &str, what: &str) -> Result<[f64; 2]> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("{what} `{s}`: expected two numbers X,Y"))?;
-    match v.as_slice() {
-        [a, b] if a.is_finite() && b.is_finite() => Ok([*a, *b]),
-        _ => bail!("{what} `{s}`: expected two finite numbers X,Y"),
-    }
+    crate::render_cmd::parse_numbers::<2>(s).map_err(|e| anyhow::anyhow!("{what}: {e}"))
 }
 
 pub fn navmap(args: &NavmapArgs) -> Result<()> {

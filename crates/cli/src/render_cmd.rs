@@ -104,16 +104,22 @@ fn parse_range(s: &str) -> Result<(usize, usize), String> {
     Ok((a, b))
 }
 
-pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
+/// `N` finite numbers separated by commas, e.g. `1.5,-2,0`.
+pub fn parse_numbers<const N: usize>(s: &str) -> Result<[f64; N], String> {
     let v: Vec<f64> = s
         .split(',')
         .map(|p| p.trim().parse::<f64>())
         .collect::<Result<_, _>>()
-        .map_err(|_| format!("expected three numbers a,b,c, got `{s}`"))?;
-    if v.len() != 3 || !v.iter().all(|x| x.is_finite()) {
-        return Err(format!("expected three finite numbers a,b,c, got `{s}`"));
+        .map_err(|_| format!("expected {N} numbers separated by commas, got `{s}`"))?;
+    let arr: [f64; N] = v.try_into().map_err(|_| format!("expected {N} numbers separated by commas, got `{s}`"))?;
+    if !arr.iter().all(|x| x.is_finite()) {
+        return Err(format!("expected {N} finite numbers, got `{s}`"));
     }
-    Ok(DVec3::new(v[0], v[1], v[2]))
+    Ok(arr)
+}
+
+pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
+    parse_numbers::<3>(s).map(DVec3::from_array)
 }
 
 pub fn parse_axis(s: &str) -> Result<DVec3, String> {

@@ -2,7 +2,7 @@
 
 use gs_core::Artifact;
 use motion_latent::geometry::{Layout, Placement, frame_from_features};
-use motion_latent::rollout::{Normalizer, frames_to_motion};
+use motion_latent::rollout::frames_to_motion;
 
 mod common;
 use common::{aha, p, text};
@@ -13,9 +13,8 @@ fn motion_from_tiny_dart_checkpoints() {
     let root = aha_testkit::shared_or_skip!("golden/dart/tiny_checkpoints");
     let dir = aha_testkit::scratch_dir("cli-motion");
     // A seed motion: the golden history frames and the first decoded future frame, as world frames.
-    let pt::Value::Tuple(ms) = motion_latent::pt::read_pickle(&root.join("mean_std_h2_f8.pkl")).unwrap() else { panic!() };
-    let (pt::Value::Tensor(mean), pt::Value::Tensor(std)) = (&ms[0], &ms[1]) else { panic!() };
-    let norm = Normalizer::new(mean.data.clone(), std.data.clone()).unwrap();
+    let (vae_dir, den_dir, mean_std) = (root.join("mvae/tiny_vae"), root.join("mld_denoiser/tiny_den"), root.join("mean_std_h2_f8.pkl"));
+    let norm = motion_latent::store::ModelFiles::from_dart(&vae_dir, &den_dir, &mean_std, [0.0; 3], 30.0).unwrap().normalizer;
     let hist = norm.denormalize(&golden.read_f32("in.history_normalized").unwrap()[..552]);
     let fut = norm.denormalize(&golden.read_f32("out.vae_decode_features_normalized").unwrap()[..276]);
     let place = Placement {
@@ -37,7 +36,6 @@ fn motion_from_tiny_dart_checkpoints() {
     )
     .unwrap();
     let out = dir.join("motion.npz");
-    let (vae_dir, den_dir, mean_std) = (root.join("mvae/tiny_vae"), root.join("mld_denoiser/tiny_den"), root.join("mean_std_h2_f8.pkl"));
     let run = |text_arg: &str, out: &std::path::Path, extra: &[&str]| {
         let mut all = vec![
             "motion",
@@ -119,5 +117,3 @@ fn motion_from_tiny_dart_checkpoints() {
         Err(_) => eprintln!("skipping the numpy check: no python3"),
     }
 }
-
-use motion_latent::pt;

@@ -2,43 +2,35 @@
 //! that agree with central finite differences.
 
 use gs_core::Artifact;
-use motion_latent::config::{denoiser_config, vae_config};
 use motion_latent::diff::{DiffDecoder, DiffDenoiser, DiffPrimitive, Maker, Precision, values};
 use motion_latent::diffusion::Schedule;
 use motion_latent::geometry::Layout;
-use motion_latent::pt;
-use motion_latent::rollout::Normalizer;
+use motion_latent::store::ModelFiles;
 
 struct Tiny {
     golden: Artifact,
-    vae: motion_latent::nn::Weights,
-    den: motion_latent::nn::Weights,
-    vae_cfg: motion_latent::model::VaeConfig,
-    den_cfg: motion_latent::model::DenoiserConfig,
-    norm: Normalizer,
+    files: ModelFiles,
 }
 
 fn tiny() -> Option<Tiny> {
     let golden = Artifact::open(&aha_testkit::shared_file("golden/dart/dart_tiny_golden.safetensors")?).unwrap();
-    let vae_dir = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mvae/tiny_vae")?;
-    let den_dir = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mld_denoiser/tiny_den")?;
-    let ms = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mean_std_h2_f8.pkl")?;
-    let pt::Value::Tuple(ms) = pt::read_pickle(&ms).unwrap() else { panic!() };
-    let (pt::Value::Tensor(mean), pt::Value::Tensor(std)) = (&ms[0], &ms[1]) else { panic!() };
-    Some(Tiny {
-        golden,
-        vae: pt::state_dict(&pt::read_pt(&vae_dir.join("checkpoint_000001.pt")).unwrap()).unwrap(),
-        den: pt::state_dict(&pt::read_pt(&den_dir.join("checkpoint_000001.pt")).unwrap()).unwrap(),
-        vae_cfg: vae_config(&vae_dir.join("args_read.yaml")).unwrap(),
-        den_cfg: denoiser_config(&den_dir.join("args_read.yaml")).unwrap(),
-        norm: Normalizer::new(mean.data.clone(), std.data.clone()).unwrap(),
-    })
+    let root = aha_testkit::shared_file("golden/dart/tiny_checkpoints")?;
+    let files = ModelFiles::from_dart(
+        &root.join("mvae/tiny_vae"),
+        &root.join("mld_denoiser/tiny_den"),
+        &root.join("mean_std_h2_f8.pkl"),
+        [0.0; 3],
+        30.0,
+    )
+    .unwrap();
+    Some(Tiny { golden, files })
 }
 
 fn primitive(t: &Tiny, m: &Maker) -> DiffPrimitive {
-    let den = DiffDenoiser::load(m, &t.den, t.den_cfg).unwrap();
-    let dec = DiffDecoder::load(m, &t.vae, t.vae_cfg).unwrap();
-    DiffPrimitive::new(m, den, dec, Schedule::cosine(10), &t.norm, Layout::DART)
+    let f = &t.files;
+    let den = DiffDenoiser::load(m, &f.denoiser, f.den_cfg).unwrap();
+    let dec = DiffDecoder::load(m, &f.vae, f.vae_cfg).unwrap();
+    DiffPrimitive::new(m, den, dec, Schedule::cosine(10), &f.normalizer, Layout::DART)
 }
 
 #[test]

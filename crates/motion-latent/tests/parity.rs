@@ -78,32 +78,23 @@ fn ddim_trace_and_decode_match_dart() {
     assert!(e_decode <= 1e-4, "decode {e_decode}");
 }
 
+/// DART's tiny checkpoint folders as a model (DART's SMPL-X male pelvis offset, 30 fps).
+fn tiny_files() -> Option<motion_latent::store::ModelFiles> {
+    let root = aha_testkit::shared_file("golden/dart/tiny_checkpoints")?;
+    Some(
+        motion_latent::store::ModelFiles::from_dart(
+            &root.join("mvae/tiny_vae"),
+            &root.join("mld_denoiser/tiny_den"),
+            &root.join("mean_std_h2_f8.pkl"),
+            [0.0031, -0.3514, 0.012],
+            30.0,
+        )
+        .unwrap(),
+    )
+}
+
 fn tiny_model() -> Option<motion_latent::rollout::MotionModel> {
-    use motion_latent::config::{denoiser_config, vae_config};
-    let vae_dir = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mvae/tiny_vae")?;
-    let den_dir = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mld_denoiser/tiny_den")?;
-    let ms = aha_testkit::shared_file("golden/dart/tiny_checkpoints/mean_std_h2_f8.pkl")?;
-    let vae = VaeDecoder::load(
-        &pt::state_dict(&pt::read_pt(&vae_dir.join("checkpoint_000001.pt")).unwrap()).unwrap(),
-        vae_config(&vae_dir.join("args_read.yaml")).unwrap(),
-    )
-    .unwrap();
-    let denoiser = Denoiser::load(
-        &pt::state_dict(&pt::read_pt(&den_dir.join("checkpoint_000001.pt")).unwrap()).unwrap(),
-        denoiser_config(&den_dir.join("args_read.yaml")).unwrap(),
-    )
-    .unwrap();
-    let pt::Value::Tuple(ms) = pt::read_pickle(&ms).unwrap() else { panic!("mean/std") };
-    let (pt::Value::Tensor(mean), pt::Value::Tensor(std)) = (&ms[0], &ms[1]) else { panic!("mean/std tensors") };
-    Some(motion_latent::rollout::MotionModel {
-        vae,
-        denoiser,
-        schedule: Schedule::cosine(10),
-        normalizer: motion_latent::rollout::Normalizer::new(mean.data.clone(), std.data.clone()).unwrap(),
-        layout: motion_latent::geometry::Layout::DART,
-        pelvis_delta: glam::DVec3::new(0.0031, -0.3514, 0.012),
-        fps: 30.0,
-    })
+    Some(tiny_files()?.build().unwrap())
 }
 
 #[test]
@@ -151,15 +142,10 @@ fn rollout_chains_primitives_deterministically() {
 #[test]
 fn dart_model_converts_to_the_project_format() {
     use motion_latent::store::ModelFiles;
-    let root = aha_testkit::shared_or_skip!("golden/dart/tiny_checkpoints");
-    let files = ModelFiles::from_dart(
-        &root.join("mvae/tiny_vae"),
-        &root.join("mld_denoiser/tiny_den"),
-        &root.join("mean_std_h2_f8.pkl"),
-        [0.0031, -0.3514, 0.012],
-        30.0,
-    )
-    .unwrap();
+    let Some(files) = tiny_files() else {
+        eprintln!("skipping: ../shared is absent");
+        return;
+    };
     let dir = aha_testkit::scratch_dir("model-store");
     files.write(&dir).unwrap();
     let back = ModelFiles::read(&dir).unwrap();

@@ -406,16 +406,14 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         return Err(NavError::TooFewGaussians { count: input });
     }
     let min_logit = gs_core::cloud::logit(params.min_opacity, 1e-7);
-    let opaque: Vec<u32> =
-        (0..input as u32).filter(|&i| params.min_opacity <= 0.0 || cloud.opacity_logits[i as usize] >= min_logit).collect();
-    let low_opacity = input - opaque.len();
+    let (opaque, mut removed): (Vec<u32>, Vec<u32>) =
+        (0..input as u32).partition(|&i| params.min_opacity <= 0.0 || cloud.opacity_logits[i as usize] >= min_logit);
+    let low_opacity = removed.len();
     let opaque_centres: Vec<[f32; 3]> = opaque.iter().map(|&i| cloud.positions[i as usize]).collect();
     profile.mark("opacity");
     let (isolated, isolation_threshold) = filter::isolated(&opaque_centres, params.outlier_k, params.outlier_sigma)?;
     profile.mark("isolation");
     let mut keep: Vec<u32> = Vec::with_capacity(opaque.len());
-    let mut removed: Vec<u32> =
-        (0..input as u32).filter(|&i| cloud.opacity_logits[i as usize] < min_logit && params.min_opacity > 0.0).collect();
     for (k, &i) in opaque.iter().enumerate() {
         if isolated[k] { removed.push(i) } else { keep.push(i) }
     }
