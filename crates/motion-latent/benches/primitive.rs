@@ -33,6 +33,9 @@ fn time(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
 }
 
 fn main() {
+    // `cargo bench --bench primitive -- plain` runs only the cases whose label contains `plain`.
+    let filter = std::env::args().skip(1).find(|a| !a.starts_with("--")).unwrap_or_default();
+    let wanted = |label: &str| label.contains(&filter);
     let vae_cfg = VaeConfig::DART;
     let den_cfg = DenoiserConfig::DART;
     let vw = random_weights(&vae_keys(&vae_cfg), 1);
@@ -48,20 +51,27 @@ fn main() {
     println!("DART primitive benchmark (full-size architecture, random weights), {} rayon threads", rayon::current_num_threads());
     println!("{:<58} {:>9} {:>10}", "case", "best ms", "median ms");
     let c = Condition { history: &history, text: &text, guidance: 5.0 };
-    let (b, m) = time(5, || {
-        let (z, _) = ddim(&den, &sched, &noises[0], &c);
-        std::hint::black_box(vae.decode(&z, &history));
-    });
-    println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 1 (guidance batched, + decode)");
+    if wanted("plain f32, batch 1 ") {
+        let (b, m) = time(5, || {
+            let (z, _) = ddim(&den, &sched, &noises[0], &c);
+            std::hint::black_box(vae.decode(&z, &history));
+        });
+        println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 1 (guidance batched, + decode)");
+    }
     let conds: Vec<Condition> = (0..16).map(|_| Condition { history: &history, text: &text, guidance: 5.0 }).collect();
-    let (b, m) = time(3, || {
-        let zs = ddim_many(&den, &sched, &noises, &conds);
-        let inputs: Vec<(&[f32], &[f32])> = zs.iter().map(|z| (&z[..], &history[..])).collect();
-        std::hint::black_box(vae.decode_many(&inputs));
-    });
-    println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 16 (32 sequences per pass, + decode)");
+    if wanted("plain f32, batch 16 ") {
+        let (b, m) = time(3, || {
+            let zs = ddim_many(&den, &sched, &noises, &conds);
+            let inputs: Vec<(&[f32], &[f32])> = zs.iter().map(|z| (&z[..], &history[..])).collect();
+            std::hint::black_box(vae.decode_many(&inputs));
+        });
+        println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 16 (32 sequences per pass, + decode)");
+    }
 
     for (label, maker) in [("burn flex, inference", Maker::cpu_inference(Precision::F32))] {
+        if !wanted(label) {
+            continue;
+        }
         let p = DiffPrimitive::new(
             &maker,
             DiffDenoiser::load(&maker, &dw, den_cfg).unwrap(),
@@ -86,6 +96,9 @@ fn main() {
             });
             println!("{:<58} {b:>9.1} {m:>10.1}", format!("{label}, batch {batch} (guidance batched, + decode)"));
         }
+    }
+    if !wanted("optimisation iteration") {
+        return;
     }
     let maker = Maker::cpu(Precision::F32);
     let p = DiffPrimitive::new(

@@ -21,14 +21,25 @@ pub fn take(w: &Weights, name: &str, shape: &[usize]) -> Result<Vec<f32>, String
     Ok(t.data.clone())
 }
 
-/// `nn.Linear`.
+/// `nn.Linear`, with its weight packed for streaming: panels of [`PANEL`] output rows, each stored input-major
+/// (`packed[(p·inputs + k)·PANEL + j] = W[p·PANEL + j, k]`, zero past the last output), so the micro-kernel reads
+/// one contiguous run of memory per panel and keeps a block of input rows × one panel of outputs in registers.
 #[derive(Clone, Debug)]
 pub struct Linear {
-    pub weight: Vec<f32>,
-    pub bias: Option<Vec<f32>>,
+    packed: Vec<f32>,
+    /// The bias, zero-padded to whole panels (zeros without a bias).
+    bias: Vec<[f32; PANEL]>,
     pub inputs: usize,
     pub outputs: usize,
 }
+
+/// Output columns per packed panel: two 16-lane vectors.
+pub const PANEL: usize = 32;
+
+/// Input rows per register block of the AVX-512 kernel: 12 rows × 2 vectors = 24 accumulators of the 32 registers.
+const ROWS_AVX512: usize = 12;
+/// The portable kernel's row block (4 rows × 32 lanes fit AVX2's 16 registers).
+const ROWS_PORTABLE: usize = 4;
 
 #[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
@@ -48,132 +59,272 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-/// Dot products of one weight row with `R` input rows at once: one pass over the weight row, `R` 8-lane
-/// accumulators (kept in vector registers), so the loop is bound by multiply-adds rather than by loads or by one
-/// addition chain.
-#[inline(always)]
-fn multi_dot<const R: usize, const FUSED: bool>(w: &[f32], xs: &[&[f32]; R]) -> [f32; R] {
-    let n = w.len();
-    let mut acc = [[0.0f32; 8]; R];
-    let full = n / 8 * 8;
-    let mut k = 0;
-    while k < full {
-        let wc: &[f32; 8] = w[k..k + 8].try_into().unwrap_or(&[0.0; 8]);
-        for r in 0..R {
-            let xc: &[f32; 8] = xs[r][k..k + 8].try_into().unwrap_or(&[0.0; 8]);
-            for l in 0..8 {
-                // Fused multiply-add only where the CPU has it (the call is a slow software routine otherwise).
-                acc[r][l] = if FUSED { wc[l].mul_add(xc[l], acc[r][l]) } else { acc[r][l] + wc[l] * xc[l] };
-            }
-        }
-        k += 8;
-    }
-    let mut out = [0.0f32; R];
-    for r in 0..R {
-        let a = &acc[r];
-        let mut s = ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
-        for j in full..n {
-            s += w[j] * xs[r][j];
-        }
-        out[r] = s;
-    }
-    out
+/// Where a panel's results go: row `r`, column `j` at `ptr + r·stride + j` for `j < cols`, plus `bias[j]`.
+#[derive(Clone, Copy)]
+struct PanelOut<'a> {
+    ptr: *mut f32,
+    stride: usize,
+    cols: usize,
+    bias: &'a [f32; PANEL],
+    /// Apply [`gelu_fast`] after the bias.
+    gelu: bool,
 }
 
-/// `out[o - first][r] = w[o] · x[r]` for a block of output rows `first..` (weights `[outputs, n]`, inputs
-/// `[rows, n]`): each weight row is read from memory once and used for up to 8 input rows per pass.
-#[inline(always)]
-fn block_dots<const FUSED: bool>(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &mut [f32]) {
-    let xrow = |r: usize| &x[r * n..(r + 1) * n];
-    for (k, col) in out.chunks_mut(rows).enumerate() {
-        let wr = &w[(first + k) * n..(first + k + 1) * n];
-        let mut r = 0;
-        while r < rows {
-            let left = rows - r;
-            if (10..16).contains(&left) {
-                let d = multi_dot::<10, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
-                col[r..r + 10].copy_from_slice(&d);
-                r += 10;
-            } else if left >= 8 {
-                let d = multi_dot::<8, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
-                col[r..r + 8].copy_from_slice(&d);
-                r += 8;
-            } else if left >= 4 {
-                let d = multi_dot::<4, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
-                col[r..r + 4].copy_from_slice(&d);
-                r += 4;
-            } else if left >= 2 {
-                let d = multi_dot::<2, FUSED>(wr, &std::array::from_fn(|i| xrow(r + i)));
-                col[r..r + 2].copy_from_slice(&d);
-                r += 2;
-            } else {
-                col[r] = multi_dot::<1, FUSED>(wr, &[xrow(r)])[0];
-                r += 1;
+impl PanelOut<'_> {
+    /// # Safety
+    /// `ptr + r·stride + j` must be writable for the rows and columns this panel owns.
+    #[inline(always)]
+    unsafe fn store(&self, r: usize, acc: &[f32; PANEL]) {
+        let mut v = [0.0f32; PANEL];
+        for j in 0..PANEL {
+            v[j] = acc[j] + self.bias[j];
+            if self.gelu {
+                v[j] = gelu_fast(v[j]);
             }
         }
+        for (j, v) in v.iter().enumerate().take(self.cols) {
+            // SAFETY: caller's contract.
+            unsafe { *self.ptr.add(r * self.stride + j) = *v };
+        }
+    }
+
+    fn rows_from(&self, r: usize) -> Self {
+        // SAFETY-free: wrapping arithmetic only; dereferenced under `store`'s contract.
+        PanelOut { ptr: self.ptr.wrapping_add(r * self.stride), ..*self }
+    }
+}
+
+/// `out[r][j] = Σ_k x[r, k] · panel[k][j]` for `R` rows, portable (vectorised by the compiler over the 32 lanes).
+#[inline(always)]
+fn panel_rows_portable<const R: usize, const FUSED: bool>(x: &[f32], n: usize, panel: &[f32], out: PanelOut) {
+    let mut acc = [[0.0f32; PANEL]; R];
+    for (k, w) in panel.chunks_exact(PANEL).enumerate() {
+        for r in 0..R {
+            let a = x[r * n + k];
+            for j in 0..PANEL {
+                acc[r][j] = if FUSED { a.mul_add(w[j], acc[r][j]) } else { acc[r][j] + a * w[j] };
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        // SAFETY: the panel owns these R rows (see `Linear::forward`).
+        unsafe { out.store(r, a) };
+    }
+}
+
+/// One panel for all `rows` rows of `x` (`[rows, n]`), into `out` `[rows, PANEL]`, in row blocks.
+#[inline(always)]
+fn panel_portable<const FUSED: bool>(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    let mut r = 0;
+    while r < rows {
+        let (xs, o) = (&x[r * n..], out.rows_from(r));
+        match rows - r {
+            1 => panel_rows_portable::<1, FUSED>(xs, n, panel, o),
+            2 => panel_rows_portable::<2, FUSED>(xs, n, panel, o),
+            3 => panel_rows_portable::<3, FUSED>(xs, n, panel, o),
+            _ => panel_rows_portable::<ROWS_PORTABLE, FUSED>(xs, n, panel, o),
+        }
+        r += ROWS_PORTABLE.min(rows - r);
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn block_dots_avx2(w: &[f32], x: &[f32], n: usize, rows: usize, first: usize, out: &mut [f32]) {
-    block_dots::<true>(w, x, n, rows, first, out)
+fn panel_avx2(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    panel_portable::<true>(x, n, rows, panel, out)
 }
 
-fn has_avx2() -> bool {
+/// The AVX-512 micro-kernel: `R` rows × 32 outputs in 2R registers, one broadcast and two FMAs per row and input.
+///
+/// # Safety
+/// The CPU must have AVX-512F; `x` must hold `R` rows of `n`, `panel` `n · PANEL` values, `out` must own `R` rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn panel_rows_avx512<const R: usize>(x: &[f32], n: usize, panel: &[f32], out: PanelOut) {
+    use std::arch::x86_64::*;
+    debug_assert!(x.len() >= (R - 1) * n + n && panel.len() >= n * PANEL);
+    let mut acc = [[_mm512_setzero_ps(); 2]; R];
+    let (xp, wp) = (x.as_ptr(), panel.as_ptr());
+    for k in 0..n {
+        // SAFETY: k < n, so every read is inside `panel` and inside row r of `x` (lengths checked above).
+        unsafe {
+            let w0 = _mm512_loadu_ps(wp.add(k * PANEL));
+            let w1 = _mm512_loadu_ps(wp.add(k * PANEL + 16));
+            for (r, a) in acc.iter_mut().enumerate() {
+                let v = _mm512_set1_ps(*xp.add(r * n + k));
+                a[0] = _mm512_fmadd_ps(v, w0, a[0]);
+                a[1] = _mm512_fmadd_ps(v, w1, a[1]);
+            }
+        }
+    }
+    // SAFETY: the bias holds PANEL values; `out` owns R rows of `cols` columns (caller).
+    unsafe {
+        let (b0, b1) = (_mm512_loadu_ps(out.bias.as_ptr()), _mm512_loadu_ps(out.bias.as_ptr().add(16)));
+        let m0 = if out.cols >= 16 { 0xffff } else { (1u32 << out.cols) as u16 - 1 };
+        let m1 = if out.cols >= 32 {
+            0xffff
+        } else if out.cols <= 16 {
+            0
+        } else {
+            (1u32 << (out.cols - 16)) as u16 - 1
+        };
+        for (r, a) in acc.iter().enumerate() {
+            let p = out.ptr.add(r * out.stride);
+            let (mut v0, mut v1) = (_mm512_add_ps(a[0], b0), _mm512_add_ps(a[1], b1));
+            if out.gelu {
+                let mut lanes = [0.0f32; PANEL];
+                _mm512_storeu_ps(lanes.as_mut_ptr(), v0);
+                _mm512_storeu_ps(lanes.as_mut_ptr().add(16), v1);
+                for v in lanes.iter_mut() {
+                    *v = gelu_fast(*v);
+                }
+                v0 = _mm512_loadu_ps(lanes.as_ptr());
+                v1 = _mm512_loadu_ps(lanes.as_ptr().add(16));
+            }
+            _mm512_mask_storeu_ps(p, m0, v0);
+            _mm512_mask_storeu_ps(p.add(16), m1, v1);
+        }
+    }
+}
+
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn panel_avx512(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    let mut r = 0;
+    while r < rows {
+        let (xs, o) = (&x[r * n..], out.rows_from(r));
+        let left = rows - r;
+        // SAFETY: AVX-512F is present (caller); each call gets `take` whole rows.
+        let take = unsafe {
+            match left {
+                1 => panel_rows_avx512::<1>(xs, n, panel, o),
+                2 => panel_rows_avx512::<2>(xs, n, panel, o),
+                3 => panel_rows_avx512::<3>(xs, n, panel, o),
+                4 => panel_rows_avx512::<4>(xs, n, panel, o),
+                5 => panel_rows_avx512::<5>(xs, n, panel, o),
+                6 => panel_rows_avx512::<6>(xs, n, panel, o),
+                7 => panel_rows_avx512::<7>(xs, n, panel, o),
+                8 => panel_rows_avx512::<8>(xs, n, panel, o),
+                9 => panel_rows_avx512::<9>(xs, n, panel, o),
+                10 => panel_rows_avx512::<10>(xs, n, panel, o),
+                11 => panel_rows_avx512::<11>(xs, n, panel, o),
+                _ => panel_rows_avx512::<ROWS_AVX512>(xs, n, panel, o),
+            }
+            left.min(ROWS_AVX512)
+        };
+        r += take;
+    }
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Isa {
+    Avx512,
+    Avx2,
+    Portable,
+}
+
+fn isa() -> Isa {
     #[cfg(target_arch = "x86_64")]
     {
-        static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-        *AVX2.get_or_init(|| std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
+        static ISA: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+        *ISA.get_or_init(|| {
+            if std::env::var_os("AHA_NO_AVX512").is_none() && std::arch::is_x86_feature_detected!("avx512f") {
+                Isa::Avx512
+            } else if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                Isa::Avx2
+            } else {
+                Isa::Portable
+            }
+        })
     }
     #[cfg(not(target_arch = "x86_64"))]
-    false
+    Isa::Portable
+}
+
+/// `out [rows, ..cols] = x [rows, n] · panel + bias`, on the best kernel this CPU has.
+fn panel_product(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    match isa() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `isa` found AVX-512F.
+        Isa::Avx512 => unsafe { panel_avx512(x, n, rows, panel, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `isa` found AVX2 and FMA.
+        Isa::Avx2 => unsafe { panel_avx2(x, n, rows, panel, out) },
+        _ => panel_portable::<false>(x, n, rows, panel, out),
+    }
 }
 
 impl Linear {
-    /// `prefix.weight` `[outputs, inputs]` and, when `bias`, `prefix.bias`.
-    pub fn load(w: &Weights, prefix: &str, inputs: usize, outputs: usize, bias: bool) -> Result<Self, String> {
-        Ok(Linear {
-            weight: take(w, &format!("{prefix}.weight"), &[outputs, inputs])?,
-            bias: if bias { Some(take(w, &format!("{prefix}.bias"), &[outputs])?) } else { None },
-            inputs,
-            outputs,
-        })
+    /// From a row-major `[outputs, inputs]` weight.
+    pub fn new(weight: &[f32], bias: Option<Vec<f32>>, inputs: usize, outputs: usize) -> Self {
+        let panels = outputs.div_ceil(PANEL);
+        let mut packed = vec![0.0f32; panels * inputs * PANEL];
+        for o in 0..outputs {
+            let (p, j) = (o / PANEL, o % PANEL);
+            for k in 0..inputs {
+                packed[(p * inputs + k) * PANEL + j] = weight[o * inputs + k];
+            }
+        }
+        let mut padded = vec![[0.0f32; PANEL]; panels];
+        for (o, b) in bias.iter().flatten().enumerate() {
+            padded[o / PANEL][o % PANEL] = *b;
+        }
+        Linear { packed, bias: padded, inputs, outputs }
     }
 
-    /// `x` is `[rows, inputs]`. Large layers are split over output blocks on the rayon pool.
+    /// `prefix.weight` `[outputs, inputs]` and, when `bias`, `prefix.bias`.
+    pub fn load(w: &Weights, prefix: &str, inputs: usize, outputs: usize, bias: bool) -> Result<Self, String> {
+        let weight = take(w, &format!("{prefix}.weight"), &[outputs, inputs])?;
+        let bias = if bias { Some(take(w, &format!("{prefix}.bias"), &[outputs])?) } else { None };
+        Ok(Linear::new(&weight, bias, inputs, outputs))
+    }
+
+    /// `x` is `[rows, inputs]`. Large layers are split over output panels on the rayon pool; every panel is read
+    /// from memory once for all rows.
     pub fn forward(&self, x: &[f32]) -> Vec<f32> {
+        self.product(x, false)
+    }
+
+    /// `gelu(x Wᵀ + b)`, the activation applied as each block of outputs is stored.
+    pub fn forward_gelu(&self, x: &[f32]) -> Vec<f32> {
+        self.product(x, true)
+    }
+
+    fn product(&self, x: &[f32], gelu: bool) -> Vec<f32> {
         use rayon::prelude::*;
         let (n, m) = (self.inputs, self.outputs);
         let rows = x.len() / n;
-        let mut yt = vec![0.0f32; rows * m];
-        let block = 32usize;
-        let avx2 = has_avx2();
-        let run = |first: usize, out: &mut [f32]| {
-            #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: the CPU supports AVX2 and FMA (checked by `has_avx2`).
-                unsafe { block_dots_avx2(&self.weight, x, n, rows, first, out) };
-                return;
-            }
-            let _ = avx2;
-            block_dots::<false>(&self.weight, x, n, rows, first, out)
-        };
-        if n * m >= 1 << 16 {
-            yt.par_chunks_mut(block * rows).enumerate().for_each(|(b, out)| run(b * block, out));
-        } else {
-            run(0, &mut yt);
-        }
         let mut y = vec![0.0f32; rows * m];
-        for o in 0..m {
-            let b = self.bias.as_ref().map_or(0.0, |b| b[o]);
-            for r in 0..rows {
-                y[r * m + o] = yt[o * rows + r] + b;
-            }
+        let base = SharedOut(y.as_mut_ptr());
+        let run = |p: usize| {
+            let out = PanelOut { ptr: base.at(p * PANEL), stride: m, cols: PANEL.min(m - p * PANEL), bias: &self.bias[p], gelu };
+            panel_product(x, n, rows, &self.packed[p * n * PANEL..(p + 1) * n * PANEL], out)
+        };
+        let panels = m.div_ceil(PANEL);
+        if n * m * rows.min(8) >= 1 << 17 {
+            (0..panels).into_par_iter().for_each(run);
+        } else {
+            (0..panels).for_each(run);
         }
         y
     }
 }
+
+/// The output matrix shared by the panel tasks of one product; each task writes only its own columns.
+#[derive(Clone, Copy)]
+struct SharedOut(*mut f32);
+
+impl SharedOut {
+    fn at(&self, offset: usize) -> *mut f32 {
+        self.0.wrapping_add(offset)
+    }
+}
+// SAFETY: tasks write disjoint columns of the matrix (one panel each) and the matrix outlives them.
+unsafe impl Send for SharedOut {}
+// SAFETY: as above.
+unsafe impl Sync for SharedOut {}
 
 /// `nn.LayerNorm` over the last dimension.
 #[derive(Clone, Debug)]
@@ -201,9 +352,42 @@ impl LayerNorm {
     }
 }
 
-/// Exact GELU, `x·Φ(x)` (`F.gelu` without the tanh approximation).
+/// Exact GELU, `x·Φ(x)` (`F.gelu` without the tanh approximation), in f64 as the reference
+/// (`Φ(x) = ½·erfc(−x/√2)`, which keeps its relative accuracy in the negative tail where `1 + erf` cancels).
 pub fn gelu(x: f32) -> f32 {
-    (0.5 * x as f64 * (1.0 + libm::erf(x as f64 / std::f64::consts::SQRT_2))) as f32
+    (0.5 * x as f64 * libm::erfc(-x as f64 / std::f64::consts::SQRT_2)) as f32
+}
+
+/// `e^x` in f32 from operations the compiler vectorises: `x = n·ln2 + r` with `|r| ≤ ln2/2` (ln 2 split in two
+/// parts so `r` is exact), a degree-7 Taylor polynomial for `e^r` (truncation ≤ 6e-9 relative), `2^n` from the
+/// exponent bits.
+#[inline(always)]
+fn exp_f32(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * std::f32::consts::LOG2_E + 0.5).floor();
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    p * f32::from_bits(((n as i32 + 127) << 23) as u32)
+}
+
+/// GELU in f32 for the hot path: `Φ(x) = ½·erfc(−x/√2)` with the Chebyshev-fitted `erfc` of Numerical Recipes
+/// (§6.2, `erfcc`; fractional error below 1.2e-7 everywhere), so the negative tail keeps its relative accuracy.
+/// Branch-free, so a loop over it vectorises.
+#[inline(always)]
+pub fn gelu_fast(x: f32) -> f32 {
+    let z = x.abs() * std::f32::consts::FRAC_1_SQRT_2;
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_2
+        + t * (1.000_023_7
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07 + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let erfc = t * exp_f32(poly);
+    let phi = if x >= 0.0 { 1.0 - 0.5 * erfc } else { 0.5 * erfc };
+    x * phi
 }
 
 pub fn silu(x: f32) -> f32 {
@@ -228,12 +412,12 @@ impl EncoderLayer {
         if heads == 0 || !dim.is_multiple_of(heads) {
             return Err(format!("{dim} features cannot be split into {heads} heads"));
         }
-        let in_proj = Linear {
-            weight: take(w, &format!("{prefix}.self_attn.in_proj_weight"), &[3 * dim, dim])?,
-            bias: Some(take(w, &format!("{prefix}.self_attn.in_proj_bias"), &[3 * dim])?),
-            inputs: dim,
-            outputs: 3 * dim,
-        };
+        let in_proj = Linear::new(
+            &take(w, &format!("{prefix}.self_attn.in_proj_weight"), &[3 * dim, dim])?,
+            Some(take(w, &format!("{prefix}.self_attn.in_proj_bias"), &[3 * dim])?),
+            dim,
+            3 * dim,
+        );
         Ok(EncoderLayer {
             in_proj,
             out_proj: Linear::load(w, &format!("{prefix}.self_attn.out_proj"), dim, dim, true)?,
@@ -270,9 +454,12 @@ impl EncoderLayer {
 
     #[allow(clippy::too_many_arguments)]
     fn attend(&self, qkv: &[f32], attn: &mut [f32], scores: &mut [f32], t: usize, dim: usize, hd: usize, scale: f32) {
+        let mut q = vec![0.0f32; hd];
         for h in 0..self.heads {
             for i in 0..t {
-                let q: Vec<f32> = qkv[i * 3 * dim + h * hd..i * 3 * dim + (h + 1) * hd].iter().map(|v| v * scale).collect();
+                for (a, v) in q.iter_mut().zip(&qkv[i * 3 * dim + h * hd..i * 3 * dim + (h + 1) * hd]) {
+                    *a = v * scale;
+                }
                 for (j, s) in scores.iter_mut().enumerate() {
                     *s = dot(&q, &qkv[j * 3 * dim + dim + h * hd..j * 3 * dim + dim + (h + 1) * hd]);
                 }
@@ -297,10 +484,7 @@ impl EncoderLayer {
         let sa = self.out_proj.forward(attn);
         let mut y: Vec<f32> = x.iter().zip(&sa).map(|(a, b)| a + b).collect();
         self.norm1.forward_in_place(&mut y);
-        let mut hidden = self.linear1.forward(&y);
-        for v in hidden.iter_mut() {
-            *v = gelu(*v);
-        }
+        let hidden = self.linear1.forward_gelu(&y);
         let ff = self.linear2.forward(&hidden);
         for (a, b) in y.iter_mut().zip(&ff) {
             *a += b;
@@ -326,6 +510,58 @@ pub fn sinusoid_row(position: usize, dim: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn packed_linear_matches_the_definition() {
+        let mut rng = gs_core::linalg::SplitMix64::new(9);
+        for (inputs, outputs) in [(1usize, 1usize), (7, 33), (64, 276), (300, 65)] {
+            let weight: Vec<f32> = (0..inputs * outputs).map(|_| rng.unit() as f32 - 0.5).collect();
+            let bias: Vec<f32> = (0..outputs).map(|_| rng.unit() as f32).collect();
+            let lin = Linear::new(&weight, Some(bias.clone()), inputs, outputs);
+            for rows in [1usize, 2, 5, 12, 13, 30] {
+                let x: Vec<f32> = (0..rows * inputs).map(|_| rng.unit() as f32 - 0.5).collect();
+                let y = lin.forward(&x);
+                for (r, yr) in y.chunks(outputs).enumerate() {
+                    for (o, v) in yr.iter().enumerate() {
+                        let want: f64 =
+                            bias[o] as f64 + (0..inputs).map(|k| weight[o * inputs + k] as f64 * x[r * inputs + k] as f64).sum::<f64>();
+                        assert!((*v as f64 - want).abs() < 1e-5 * (1.0 + inputs as f64).sqrt(), "{inputs}x{outputs} r{r} o{o}");
+                    }
+                }
+                // The portable kernel gives the same numbers up to rounding.
+                // The portable kernel gives the same numbers up to rounding.
+                let mut first = vec![0.0f32; rows * PANEL];
+                let out = PanelOut { ptr: first.as_mut_ptr(), stride: PANEL, cols: PANEL.min(outputs), bias: &lin.bias[0], gelu: false };
+                panel_portable::<false>(&x, inputs, rows, &lin.packed[..inputs * PANEL], out);
+                for r in 0..rows {
+                    for j in 0..PANEL.min(outputs) {
+                        assert!((first[r * PANEL + j] - y[r * outputs + j]).abs() < 1e-4);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn fast_gelu_matches_the_exact_one() {
+        let mut worst_abs = 0.0f64;
+        let mut worst_rel = 0.0f64;
+        for i in -20000..=20000 {
+            let x = i as f32 * 1e-3;
+            let (exact, fast) = (gelu(x) as f64, gelu_fast(x) as f64);
+            worst_abs = worst_abs.max((fast - exact).abs());
+            if exact.abs() > 1e-30 {
+                worst_rel = worst_rel.max(((fast - exact) / exact).abs());
+            }
+        }
+        // Absolute error below one f32 ulp of the largest value; relative error in the far negative tail is set by
+        // the f32 rounding of z² inside the exponential (ulp(50) ≈ 4e-6), where `1 + erf` in f32 would give 0.
+        assert!(worst_abs < 5e-7 && worst_rel < 5e-5, "abs {worst_abs:e} rel {worst_rel:e}");
+        for x in [1e30f32, -1e30] {
+            let g = gelu_fast(x);
+            assert!(if x > 0.0 { g == x } else { g == 0.0 || g == -0.0 }, "{x} -> {g}");
+        }
+    }
 
     #[test]
     fn gelu_is_exact() {
