@@ -51,6 +51,7 @@ fn main() {
     println!("DART primitive benchmark (full-size architecture, random weights), {} rayon threads", rayon::current_num_threads());
     println!("{:<58} {:>9} {:>10}", "case", "best ms", "median ms");
     let c = Condition { history: &history, text: &text, guidance: 5.0 };
+    let conds: Vec<Condition> = (0..16).map(|_| Condition { history: &history, text: &text, guidance: 5.0 }).collect();
     if wanted("plain f32, batch 1 ") {
         let (b, m) = time(5, || {
             let (z, _) = ddim(&den, &sched, &noises[0], &c);
@@ -58,7 +59,6 @@ fn main() {
         });
         println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 1 (guidance batched, + decode)");
     }
-    let conds: Vec<Condition> = (0..16).map(|_| Condition { history: &history, text: &text, guidance: 5.0 }).collect();
     if wanted("plain f32, batch 16 ") {
         let (b, m) = time(3, || {
             let zs = ddim_many(&den, &sched, &noises, &conds);
@@ -66,6 +66,19 @@ fn main() {
             std::hint::black_box(vae.decode_many(&inputs));
         });
         println!("{:<58} {b:>9.1} {m:>10.1}", "plain f32, batch 16 (32 sequences per pass, + decode)");
+    }
+
+    if wanted("optimisation iteration, batch 1 (plain") {
+        let pg = motion_latent::grad::PrimitiveGrad::new(&den, &vae, &sched);
+        let rot = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let (b, m) = time(5, || {
+            let (feats, tape) = pg.forward(&noises[..1], &conds[..1]);
+            let j = motion_latent::grad::world_joints(&feats[0], &norm, Layout::DART, &rot, glam::DVec3::ZERO);
+            let dj: Vec<f32> = j.iter().map(|v| 2.0 * v).collect();
+            let df = motion_latent::grad::world_joints_backward(&dj, &norm, Layout::DART, &rot);
+            std::hint::black_box(pg.backward(&tape, &[df]));
+        });
+        println!("{:<58} {b:>9.1} {m:>10.1}", "optimisation iteration, batch 1 (plain f32, hand backward)");
     }
 
     for (label, maker) in [("burn flex, inference", Maker::cpu_inference(Precision::F32))] {
@@ -97,7 +110,7 @@ fn main() {
             println!("{:<58} {b:>9.1} {m:>10.1}", format!("{label}, batch {batch} (guidance batched, + decode)"));
         }
     }
-    if !wanted("optimisation iteration") {
+    if !wanted("optimisation iteration, batch 1 (burn") {
         return;
     }
     let maker = Maker::cpu(Precision::F32);
@@ -117,5 +130,5 @@ fn main() {
         let g = j.powi_scalar(2).sum().backward();
         std::hint::black_box(x.grad(&g).map(|t| t.into_data()));
     });
-    println!("{:<58} {b:>9.1} {m:>10.1}", "optimisation iteration, batch 1 (burn autodiff fwd + bwd)");
+    println!("{:<58} {b:>9.1} {m:>10.1}", "optimisation iteration, batch 1 (burn autodiff)");
 }

@@ -18,6 +18,7 @@ pub mod config;
 pub mod diff;
 pub mod diffusion;
 pub mod geometry;
+pub mod grad;
 pub mod model;
 pub mod nn;
 pub mod prompts;

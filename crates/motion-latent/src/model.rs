@@ -8,7 +8,7 @@
 //!   SiLU → Linear), plus the sinusoid table, through post-norm encoder layers; the last token → `output_process`
 //!   predicts the scaled clean latent x0.
 
-use crate::nn::{EncoderLayer, LayerNorm, Linear, Weights, silu, sinusoid_row, take};
+use crate::nn::{EncoderLayer, LayerBack, LayerNorm, LayerTape, Linear, NormTape, Weights, silu, sinusoid_row, take};
 
 /// Sizes of the primitive VAE (`mvae/*/args_read.yaml` `model_args`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -98,16 +98,25 @@ impl SkipEncoder {
         })
     }
 
-    /// `x` holds sequences of `tokens` tokens.
-    fn forward(&self, x: &[f32], tokens: usize) -> Vec<f32> {
+    /// `x` holds sequences of `tokens` tokens; `tape` gets one layer tape per block in execution order.
+    fn forward(&self, x: &[f32], tokens: usize, mut tape: Option<&mut SkipTape>) -> Vec<f32> {
         let d = self.norm.gamma.len();
         let mut x = x.to_vec();
         let mut skips = Vec::with_capacity(self.input_blocks.len());
+        let layer = |b: &EncoderLayer, x: &[f32], tape: &mut Option<&mut SkipTape>| match tape.as_deref_mut() {
+            Some(tp) => {
+                let mut lt = LayerTape::default();
+                let y = b.forward_taped(x, tokens, Some(&mut lt));
+                tp.layers.push(lt);
+                y
+            }
+            None => b.forward_seqs(x, tokens),
+        };
         for b in &self.input_blocks {
-            x = b.forward_seqs(&x, tokens);
+            x = layer(b, &x, &mut tape);
             skips.push(x.clone());
         }
-        x = self.middle.forward_seqs(&x, tokens);
+        x = layer(&self.middle, &x, &mut tape);
         for (b, lin) in self.output_blocks.iter().zip(&self.linear_blocks) {
             let skip = skips.pop().unwrap_or_default();
             let t = x.len() / d;
@@ -116,11 +125,61 @@ impl SkipEncoder {
                 cat.extend_from_slice(&x[r * d..(r + 1) * d]);
                 cat.extend_from_slice(&skip[r * d..(r + 1) * d]);
             }
-            x = b.forward_seqs(&lin.forward(&cat), tokens);
+            x = layer(b, &lin.forward(&cat), &mut tape);
         }
-        self.norm.forward_in_place(&mut x);
+        self.norm.forward_taped(&mut x, tape.map(|t| &mut t.norm));
         x
     }
+
+    fn back(&self) -> SkipBack {
+        SkipBack {
+            layers: self.input_blocks.iter().chain([&self.middle]).chain(&self.output_blocks).map(EncoderLayer::back).collect(),
+            links: self.linear_blocks.iter().map(Linear::transposed).collect(),
+        }
+    }
+
+    /// `∂L/∂x` from `∂L/∂y` for a taped pass.
+    fn backward(&self, tape: &SkipTape, back: &SkipBack, dy: &[f32]) -> Vec<f32> {
+        let d = self.norm.gamma.len();
+        let blocks = self.input_blocks.len();
+        let mut g = self.norm.backward(&tape.norm, dy);
+        // Gradients reaching each input block's output through the skip links, filled by the output blocks.
+        let mut skip_grads: Vec<Vec<f32>> = vec![Vec::new(); blocks];
+        for i in (0..blocks).rev() {
+            let layer = blocks + 1 + i;
+            g = self.output_blocks[i].backward(&tape.layers[layer], &back.layers[layer], &g);
+            let dcat = back.links[i].forward(&g);
+            let rows = dcat.len() / (2 * d);
+            let (mut dx, mut ds) = (Vec::with_capacity(rows * d), Vec::with_capacity(rows * d));
+            for r in 0..rows {
+                dx.extend_from_slice(&dcat[r * 2 * d..r * 2 * d + d]);
+                ds.extend_from_slice(&dcat[r * 2 * d + d..(r + 1) * 2 * d]);
+            }
+            // Output block i pops the skip of input block `blocks - 1 - i`.
+            skip_grads[blocks - 1 - i] = ds;
+            g = dx;
+        }
+        g = self.middle.backward(&tape.layers[blocks], &back.layers[blocks], &g);
+        for i in (0..blocks).rev() {
+            for (a, b) in g.iter_mut().zip(&skip_grads[i]) {
+                *a += b;
+            }
+            g = self.input_blocks[i].backward(&tape.layers[i], &back.layers[i], &g);
+        }
+        g
+    }
+}
+
+#[derive(Debug, Default)]
+struct SkipTape {
+    layers: Vec<LayerTape>,
+    norm: NormTape,
+}
+
+#[derive(Debug)]
+struct SkipBack {
+    layers: Vec<LayerBack>,
+    links: Vec<Linear>,
 }
 
 /// The decoding half of DART's primitive VAE (all that inference needs).
@@ -164,6 +223,42 @@ impl VaeDecoder {
 
     /// Decode several samples in one pass.
     pub fn decode_many(&self, inputs: &[(&[f32], &[f32])]) -> Vec<Vec<f32>> {
+        self.decode_impl(inputs, None)
+    }
+
+    /// [`Self::decode_many`], keeping what [`Self::backward_latent`] needs.
+    pub fn decode_taped(&self, inputs: &[(&[f32], &[f32])]) -> (Vec<Vec<f32>>, DecoderTape) {
+        let mut tape = DecoderTape { samples: inputs.len(), ..DecoderTape::default() };
+        let out = self.decode_impl(inputs, Some(&mut tape.skip));
+        (out, tape)
+    }
+
+    /// The transposed weights for [`Self::backward_latent`].
+    pub fn back(&self) -> DecoderBack {
+        DecoderBack { skip: self.decoder.back(), final_layer: self.final_layer.transposed(), latent_proj: self.latent_proj.transposed() }
+    }
+
+    /// `∂L/∂z` per sample (the latent as passed to the decoder, before the `latent_std` scaling) from `∂L/∂(decoded
+    /// normalised features)` per sample.
+    pub fn backward_latent(&self, tape: &DecoderTape, back: &DecoderBack, d_features: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        let c = &self.cfg;
+        let d = c.h_dim;
+        let tokens = c.latent_tokens + c.history + c.future;
+        let flat: Vec<f32> = d_features.iter().flatten().copied().collect();
+        let d_fut = back.final_layer.forward(&flat);
+        let mut dseq = vec![0.0f32; tape.samples * tokens * d];
+        let skip = (c.latent_tokens + c.history) * d;
+        for s in 0..tape.samples {
+            dseq[s * tokens * d + skip..(s + 1) * tokens * d].copy_from_slice(&d_fut[s * c.future * d..(s + 1) * c.future * d]);
+        }
+        let dx = self.decoder.backward(&tape.skip, &back.skip, &dseq);
+        let dlat: Vec<f32> =
+            (0..tape.samples).flat_map(|s| dx[s * tokens * d..(s * tokens + c.latent_tokens) * d].iter().copied()).collect();
+        let dz = back.latent_proj.forward(&dlat);
+        dz.chunks_exact(c.latent_tokens * c.latent_width).map(|g| g.iter().map(|v| v * self.latent_std).collect()).collect()
+    }
+
+    fn decode_impl(&self, inputs: &[(&[f32], &[f32])], tape: Option<&mut SkipTape>) -> Vec<Vec<f32>> {
         let c = &self.cfg;
         let d = c.h_dim;
         let tokens = c.latent_tokens + c.history + c.future;
@@ -180,11 +275,41 @@ impl VaeDecoder {
                 *v += p;
             }
         }
-        let out = self.decoder.forward(&seq, tokens);
+        let out = self.decoder.forward(&seq, tokens, tape);
         let skip = (c.latent_tokens + c.history) * d;
         let fut: Vec<f32> = (0..inputs.len()).flat_map(|s| out[s * tokens * d + skip..(s + 1) * tokens * d].iter().copied()).collect();
         self.final_layer.forward(&fut).chunks_exact(c.future * c.nfeats).map(|v| v.to_vec()).collect()
     }
+}
+
+/// What a taped decode keeps.
+#[derive(Debug, Default)]
+pub struct DecoderTape {
+    samples: usize,
+    skip: SkipTape,
+}
+
+/// The decoder's transposed weights.
+#[derive(Debug)]
+pub struct DecoderBack {
+    skip: SkipBack,
+    final_layer: Linear,
+    latent_proj: Linear,
+}
+
+/// What a taped denoiser pass keeps.
+#[derive(Debug, Default)]
+pub struct DenoiserTape {
+    samples: usize,
+    layers: Vec<LayerTape>,
+}
+
+/// The denoiser's transposed weights.
+#[derive(Debug)]
+pub struct DenoiserBack {
+    layers: Vec<LayerBack>,
+    output: Linear,
+    embed_noise: Linear,
 }
 
 /// DART's `DenoiserTransformer`.
@@ -228,6 +353,45 @@ impl Denoiser {
 
     /// Several samples `(x_t, history, text)` at step `t` in one pass (the weights are read once for all).
     pub fn forward_many(&self, inputs: &[(&[f32], &[f32], &[f32])], t: usize) -> Vec<Vec<f32>> {
+        self.forward_impl(inputs, t, None)
+    }
+
+    /// [`Self::forward_many`], keeping what [`Self::backward_noise`] needs.
+    pub fn forward_taped(&self, inputs: &[(&[f32], &[f32], &[f32])], t: usize) -> (Vec<Vec<f32>>, DenoiserTape) {
+        let mut tape = DenoiserTape { samples: inputs.len(), layers: Vec::new() };
+        let out = self.forward_impl(inputs, t, Some(&mut tape.layers));
+        (out, tape)
+    }
+
+    /// The transposed weights for [`Self::backward_noise`].
+    pub fn back(&self) -> DenoiserBack {
+        DenoiserBack {
+            layers: self.layers.iter().map(EncoderLayer::back).collect(),
+            output: self.output.transposed(),
+            embed_noise: self.embed_noise.transposed(),
+        }
+    }
+
+    /// `∂L/∂x_t` per sample from `∂L/∂(predicted x0)` per sample, for a taped pass (history and text are constants).
+    pub fn backward_noise(&self, tape: &DenoiserTape, back: &DenoiserBack, d_out: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        let d = self.dim;
+        let (h, l) = (self.cfg.history, self.cfg.latent_tokens);
+        let tokens = 2 + h + l;
+        let flat: Vec<f32> = d_out.iter().flatten().copied().collect();
+        let d_last = back.output.forward(&flat);
+        let mut g = vec![0.0f32; tape.samples * tokens * d];
+        for s in 0..tape.samples {
+            g[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].copy_from_slice(&d_last[s * l * d..(s + 1) * l * d]);
+        }
+        for (i, layer) in self.layers.iter().enumerate().rev() {
+            g = layer.backward(&tape.layers[i], &back.layers[i], &g);
+        }
+        let d_noise_tok: Vec<f32> =
+            (0..tape.samples).flat_map(|s| g[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].iter().copied()).collect();
+        back.embed_noise.forward(&d_noise_tok).chunks_exact(l * self.cfg.latent_width).map(|c| c.to_vec()).collect()
+    }
+
+    fn forward_impl(&self, inputs: &[(&[f32], &[f32], &[f32])], t: usize, mut tape: Option<&mut Vec<LayerTape>>) -> Vec<Vec<f32>> {
         let d = self.dim;
         let mut time = self.time1.forward(&sinusoid_row(t, d));
         for v in time.iter_mut() {
@@ -254,7 +418,15 @@ impl Denoiser {
             }
         }
         for layer in &self.layers {
-            seq = layer.forward_seqs(&seq, tokens);
+            seq = match tape.as_deref_mut() {
+                Some(tp) => {
+                    let mut lt = LayerTape::default();
+                    let y = layer.forward_taped(&seq, tokens, Some(&mut lt));
+                    tp.push(lt);
+                    y
+                }
+                None => layer.forward_seqs(&seq, tokens),
+            };
         }
         let lasts: Vec<f32> =
             (0..inputs.len()).flat_map(|s| seq[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].iter().copied()).collect();

@@ -274,6 +274,32 @@ impl Linear {
         Linear { packed, bias: padded, inputs, outputs }
     }
 
+    /// The weight `W[o, k]` back in row-major order.
+    pub fn weight(&self) -> Vec<f32> {
+        let n = self.inputs;
+        let mut w = vec![0.0f32; self.outputs * n];
+        for (o, row) in w.chunks_exact_mut(n).enumerate() {
+            let (p, j) = (o / PANEL, o % PANEL);
+            for (k, v) in row.iter_mut().enumerate() {
+                *v = self.packed[(p * n + k) * PANEL + j];
+            }
+        }
+        w
+    }
+
+    /// `x ↦ x W` without bias: the map that carries output gradients back to input gradients.
+    pub fn transposed(&self) -> Linear {
+        let (n, m) = (self.inputs, self.outputs);
+        let w = self.weight();
+        let mut wt = vec![0.0f32; n * m];
+        for o in 0..m {
+            for k in 0..n {
+                wt[k * m + o] = w[o * n + k];
+            }
+        }
+        Linear::new(&wt, None, m, n)
+    }
+
     /// `prefix.weight` `[outputs, inputs]` and, when `bias`, `prefix.bias`.
     pub fn load(w: &Weights, prefix: &str, inputs: usize, outputs: usize, bias: bool) -> Result<Self, String> {
         let weight = take(w, &format!("{prefix}.weight"), &[outputs, inputs])?;
@@ -326,6 +352,13 @@ unsafe impl Send for SharedOut {}
 // SAFETY: as above.
 unsafe impl Sync for SharedOut {}
 
+/// What a layer norm keeps for its backward pass.
+#[derive(Clone, Debug, Default)]
+pub struct NormTape {
+    pub xhat: Vec<f32>,
+    pub inv: Vec<f32>,
+}
+
 /// `nn.LayerNorm` over the last dimension.
 #[derive(Clone, Debug)]
 pub struct LayerNorm {
@@ -340,15 +373,52 @@ impl LayerNorm {
     }
 
     pub fn forward_in_place(&self, x: &mut [f32]) {
+        self.forward_taped(x, None);
+    }
+
+    /// As [`Self::forward_in_place`], keeping the normalised values `x̂` and `1/σ` per row for the backward pass.
+    pub fn forward_taped(&self, x: &mut [f32], mut tape: Option<&mut NormTape>) {
         let d = self.gamma.len();
+        if let Some(t) = tape.as_deref_mut() {
+            t.xhat.clear();
+            t.inv.clear();
+        }
         for row in x.chunks_mut(d) {
             let mean = row.iter().map(|&v| v as f64).sum::<f64>() / d as f64;
             let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / d as f64;
             let inv = 1.0 / (var + self.eps as f64).sqrt();
             for (k, v) in row.iter_mut().enumerate() {
-                *v = ((*v as f64 - mean) * inv) as f32 * self.gamma[k] + self.beta[k];
+                let xhat = ((*v as f64 - mean) * inv) as f32;
+                if let Some(t) = tape.as_deref_mut() {
+                    t.xhat.push(xhat);
+                }
+                *v = xhat * self.gamma[k] + self.beta[k];
+            }
+            if let Some(t) = tape.as_deref_mut() {
+                t.inv.push(inv as f32);
             }
         }
+    }
+
+    /// `∂L/∂x` from `∂L/∂y`: `(1/σ)·(ĝ − mean(ĝ) − x̂·mean(ĝ ⊙ x̂))` with `ĝ = γ ⊙ ∂L/∂y`.
+    pub fn backward(&self, tape: &NormTape, dy: &[f32]) -> Vec<f32> {
+        let d = self.gamma.len();
+        let mut dx = vec![0.0f32; dy.len()];
+        for (r, (out, g)) in dx.chunks_exact_mut(d).zip(dy.chunks_exact(d)).enumerate() {
+            let xhat = &tape.xhat[r * d..(r + 1) * d];
+            let (mut m1, mut m2) = (0.0f64, 0.0f64);
+            for k in 0..d {
+                let gh = (g[k] * self.gamma[k]) as f64;
+                m1 += gh;
+                m2 += gh * xhat[k] as f64;
+            }
+            let (m1, m2) = (m1 / d as f64, m2 / d as f64);
+            let inv = tape.inv[r] as f64;
+            for k in 0..d {
+                out[k] = (inv * ((g[k] * self.gamma[k]) as f64 - m1 - xhat[k] as f64 * m2)) as f32;
+            }
+        }
+        dx
     }
 }
 
@@ -384,10 +454,18 @@ pub fn gelu_fast(x: f32) -> f32 {
             + t * (0.374_091_96
                 + t * (0.096_784_18
                     + t * (-0.186_288_06
-                        + t * (0.278_868_07 + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+                        + t * (0.278_868_07 + t * (-1.135_204 + t * (1.488_515_9 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
     let erfc = t * exp_f32(poly);
     let phi = if x >= 0.0 { 1.0 - 0.5 * erfc } else { 0.5 * erfc };
     x * phi
+}
+
+/// `d gelu/dx = Φ(x) + x·φ(x)`, from the same f32 approximations as [`gelu_fast`].
+#[inline(always)]
+pub fn gelu_fast_derivative(x: f32) -> f32 {
+    let cdf = if x == 0.0 { 0.5 } else { gelu_fast(x) / x };
+    let pdf = exp_f32(-0.5 * x * x) * (0.5 * std::f32::consts::FRAC_2_SQRT_PI * std::f32::consts::FRAC_1_SQRT_2);
+    cdf + x * pdf
 }
 
 pub fn silu(x: f32) -> f32 {
@@ -437,23 +515,124 @@ impl EncoderLayer {
     /// `x` holds several sequences of `tokens` tokens each, `[sequences · tokens, dim]`; attention stays within
     /// each sequence, and the linear layers run over all rows at once (each weight read once).
     pub fn forward_seqs(&self, x: &[f32], tokens: usize) -> Vec<f32> {
+        self.forward_taped(x, tokens, None)
+    }
+
+    /// As [`Self::forward_seqs`], filling `tape` with what [`Self::backward`] needs.
+    pub fn forward_taped(&self, x: &[f32], tokens: usize, mut tape: Option<&mut LayerTape>) -> Vec<f32> {
         let dim = self.out_proj.inputs;
         let t = tokens;
         let hd = dim / self.heads;
         let qkv = self.in_proj.forward(x);
         let scale = 1.0 / (hd as f32).sqrt();
+        let seqs = x.len() / (t * dim);
         let mut attn = vec![0.0f32; x.len()];
         let mut scores = vec![0.0f32; t];
-        for seq in 0..x.len() / (t * dim) {
+        let mut probs = if tape.is_some() { vec![0.0f32; seqs * self.heads * t * t] } else { Vec::new() };
+        for seq in 0..seqs {
             let qkv = &qkv[seq * t * 3 * dim..(seq + 1) * t * 3 * dim];
             let attn = &mut attn[seq * t * dim..(seq + 1) * t * dim];
-            self.attend(qkv, attn, &mut scores, t, dim, hd, scale);
+            let probs = if probs.is_empty() { None } else { Some(&mut probs[seq * self.heads * t * t..(seq + 1) * self.heads * t * t]) };
+            self.attend(qkv, attn, &mut scores, probs, t, dim, hd, scale);
         }
-        self.finish(x, &attn)
+        let sa = self.out_proj.forward(&attn);
+        let mut y: Vec<f32> = x.iter().zip(&sa).map(|(a, b)| a + b).collect();
+        self.norm1.forward_taped(&mut y, tape.as_deref_mut().map(|t| &mut t.norm1));
+        let hidden = match tape.as_deref_mut() {
+            Some(tp) => {
+                tp.pre_gelu = self.linear1.forward(&y);
+                tp.pre_gelu.iter().map(|&u| gelu_fast(u)).collect()
+            }
+            None => self.linear1.forward_gelu(&y),
+        };
+        let ff = self.linear2.forward(&hidden);
+        for (a, b) in y.iter_mut().zip(&ff) {
+            *a += b;
+        }
+        self.norm2.forward_taped(&mut y, tape.as_deref_mut().map(|t| &mut t.norm2));
+        if let Some(tp) = tape {
+            tp.qkv = qkv;
+            tp.probs = probs;
+            tp.tokens = t;
+        }
+        y
+    }
+
+    /// `∂L/∂x` from `∂L/∂y` for a pass recorded in `tape`; `back` holds the transposed weights.
+    pub fn backward(&self, tape: &LayerTape, back: &LayerBack, dy: &[f32]) -> Vec<f32> {
+        let dim = self.out_proj.inputs;
+        let (t, hd) = (tape.tokens, dim / self.heads);
+        let scale = 1.0 / (hd as f32).sqrt();
+        let dz2 = self.norm2.backward(&tape.norm2, dy);
+        let mut du = back.linear2.forward(&dz2);
+        for (g, &u) in du.iter_mut().zip(&tape.pre_gelu) {
+            *g *= gelu_fast_derivative(u);
+        }
+        let mut dy1 = back.linear1.forward(&du);
+        for (a, b) in dy1.iter_mut().zip(&dz2) {
+            *a += b;
+        }
+        let dz1 = self.norm1.backward(&tape.norm1, &dy1);
+        let dattn = back.out_proj.forward(&dz1);
+        let mut dqkv = vec![0.0f32; tape.qkv.len()];
+        let mut dp = vec![0.0f32; t];
+        for seq in 0..dy.len() / (t * dim) {
+            let qkv = &tape.qkv[seq * t * 3 * dim..(seq + 1) * t * 3 * dim];
+            let dq = &mut dqkv[seq * t * 3 * dim..(seq + 1) * t * 3 * dim];
+            let da = &dattn[seq * t * dim..(seq + 1) * t * dim];
+            for h in 0..self.heads {
+                let probs = &tape.probs[((seq * self.heads + h) * t) * t..((seq * self.heads + h) * t + t) * t];
+                let (qo, ko, vo) = (h * hd, dim + h * hd, 2 * dim + h * hd);
+                for i in 0..t {
+                    let p = &probs[i * t..(i + 1) * t];
+                    let dai = &da[i * dim + h * hd..i * dim + (h + 1) * hd];
+                    // dP_ij = dA_i · V_j; dS = P ⊙ (dP − Σ P dP).
+                    let mut pdp = 0.0f32;
+                    for j in 0..t {
+                        dp[j] = dot(dai, &qkv[j * 3 * dim + vo..j * 3 * dim + vo + hd]);
+                        pdp += p[j] * dp[j];
+                    }
+                    for j in 0..t {
+                        let ds = p[j] * (dp[j] - pdp) * scale;
+                        for c in 0..hd {
+                            // dV_j += P_ij dA_i; dq_i += dS_ij K_j; dk_j += dS_ij q_i (scale folded into dS).
+                            dq[j * 3 * dim + vo + c] += p[j] * dai[c];
+                            dq[i * 3 * dim + qo + c] += ds * qkv[j * 3 * dim + ko + c];
+                            dq[j * 3 * dim + ko + c] += ds * qkv[i * 3 * dim + qo + c];
+                        }
+                    }
+                }
+            }
+        }
+        let mut dx = back.in_proj.forward(&dqkv);
+        for (a, b) in dx.iter_mut().zip(&dz1) {
+            *a += b;
+        }
+        dx
+    }
+
+    /// The transposed weights [`Self::backward`] multiplies by.
+    pub fn back(&self) -> LayerBack {
+        LayerBack {
+            in_proj: self.in_proj.transposed(),
+            out_proj: self.out_proj.transposed(),
+            linear1: self.linear1.transposed(),
+            linear2: self.linear2.transposed(),
+        }
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn attend(&self, qkv: &[f32], attn: &mut [f32], scores: &mut [f32], t: usize, dim: usize, hd: usize, scale: f32) {
+    fn attend(
+        &self,
+        qkv: &[f32],
+        attn: &mut [f32],
+        scores: &mut [f32],
+        mut probs: Option<&mut [f32]>,
+        t: usize,
+        dim: usize,
+        hd: usize,
+        scale: f32,
+    ) {
         let mut q = vec![0.0f32; hd];
         for h in 0..self.heads {
             for i in 0..t {
@@ -471,6 +650,9 @@ impl EncoderLayer {
                 }
                 for (j, s) in scores.iter().enumerate() {
                     let p = s / sum;
+                    if let Some(pr) = probs.as_deref_mut() {
+                        pr[(h * t + i) * t + j] = p;
+                    }
                     let v = &qkv[j * 3 * dim + 2 * dim + h * hd..j * 3 * dim + 2 * dim + (h + 1) * hd];
                     for (o, vv) in attn[i * dim + h * hd..i * dim + (h + 1) * hd].iter_mut().zip(v) {
                         *o += p * vv;
@@ -479,19 +661,27 @@ impl EncoderLayer {
             }
         }
     }
+}
 
-    fn finish(&self, x: &[f32], attn: &[f32]) -> Vec<f32> {
-        let sa = self.out_proj.forward(attn);
-        let mut y: Vec<f32> = x.iter().zip(&sa).map(|(a, b)| a + b).collect();
-        self.norm1.forward_in_place(&mut y);
-        let hidden = self.linear1.forward_gelu(&y);
-        let ff = self.linear2.forward(&hidden);
-        for (a, b) in y.iter_mut().zip(&ff) {
-            *a += b;
-        }
-        self.norm2.forward_in_place(&mut y);
-        y
-    }
+/// What one encoder-layer pass keeps for its backward pass.
+#[derive(Clone, Debug, Default)]
+pub struct LayerTape {
+    tokens: usize,
+    qkv: Vec<f32>,
+    /// Attention probabilities `[sequences, heads, tokens, tokens]`.
+    probs: Vec<f32>,
+    norm1: NormTape,
+    pre_gelu: Vec<f32>,
+    norm2: NormTape,
+}
+
+/// An encoder layer's weights transposed, for carrying gradients back.
+#[derive(Clone, Debug)]
+pub struct LayerBack {
+    in_proj: Linear,
+    out_proj: Linear,
+    linear1: Linear,
+    linear2: Linear,
 }
 
 /// The sinusoidal table of MDM/DART's `PositionalEncoding`: `pe[p, 2i] = sin(p·e^{-2i·ln(10000)/d})`,

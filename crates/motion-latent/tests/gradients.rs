@@ -99,3 +99,93 @@ fn gradient_wrt_start_noise_matches_finite_differences() {
     }
     assert!(worst <= 1e-2, "worst relative error {worst}");
 }
+
+/// The hand-written backward of the plain f32 path against burn's autodiff in float64 on the same loss (which the
+/// test above checks against central differences; differences of the f32 path itself drown in rounding, the loss
+/// being ~200 and the gradient ~1e-3), for two samples at once (the batched passes must keep samples apart).
+#[test]
+fn hand_written_gradient_matches_autodiff_and_finite_differences() {
+    use motion_latent::diffusion::Condition;
+    use motion_latent::grad::{PrimitiveGrad, world_joints, world_joints_backward};
+    use motion_latent::model::{Denoiser, VaeDecoder};
+    let Some(t) = tiny() else {
+        eprintln!("skipping: ../shared is absent");
+        return;
+    };
+    let f = &t.files;
+    let g = &t.golden;
+    let den = Denoiser::load(&f.denoiser, f.den_cfg).unwrap();
+    let dec = VaeDecoder::load(&f.vae, f.vae_cfg).unwrap();
+    let sched = Schedule::cosine(10);
+    let pg = PrimitiveGrad::new(&den, &dec, &sched);
+    let noise_all = g.read_f32("in.noise_xT").unwrap();
+    let hist_all = g.read_f32("in.history_normalized").unwrap();
+    let text_all = g.read_f32("in.text_embedding").unwrap();
+    let rot = [0.6, -0.8, 0.0, 0.8, 0.6, 0.0, 0.0, 0.0, 1.0];
+    let shift = glam::DVec3::new(1.0, -2.0, 0.9);
+    let (jn, frames) = (22usize, 8usize);
+    // The burn test's loss, with its gradient with respect to the joints.
+    let loss_and_grad = |j: &[f32]| {
+        let mut l = 0.0f64;
+        let mut d = vec![0.0f32; j.len()];
+        for k in 0..jn * 3 {
+            let v = j[7 * jn * 3 + k] as f64 - 0.3;
+            l += v * v;
+            d[7 * jn * 3 + k] += (2.0 * v) as f32;
+        }
+        for fr in 0..frames - 1 {
+            for k in 0..jn * 3 {
+                let (a, b) = ((fr + 1) * jn * 3 + k, fr * jn * 3 + k);
+                let v = j[a] as f64 - j[b] as f64;
+                l += 0.1 * v * v;
+                d[a] += (0.2 * v) as f32;
+                d[b] -= (0.2 * v) as f32;
+            }
+        }
+        (l, d)
+    };
+    let noises: Vec<Vec<f32>> = noise_all.chunks(16).map(|c| c.to_vec()).collect();
+    let conds: Vec<Condition> = (0..2)
+        .map(|i| Condition { history: &hist_all[i * 552..(i + 1) * 552], text: &text_all[i * 512..(i + 1) * 512], guidance: 5.0 })
+        .collect();
+    let plain_loss = |noises: &[Vec<f32>]| -> (Vec<f64>, Vec<Vec<f32>>) {
+        let (feats, tape) = pg.forward(noises, &conds);
+        let mut losses = Vec::new();
+        let mut dfeat = Vec::new();
+        for fe in &feats {
+            let j = world_joints(fe, &f.normalizer, Layout::DART, &rot, shift);
+            let (l, dj) = loss_and_grad(&j);
+            losses.push(l);
+            dfeat.push(world_joints_backward(&dj, &f.normalizer, Layout::DART, &rot));
+        }
+        let grads = pg.backward(&tape, &dfeat);
+        (losses, grads)
+    };
+    let (losses, grads) = plain_loss(&noises);
+
+    let m = Maker::cpu(Precision::F64);
+    let p = primitive(&t, &m);
+    let mut worst_ad = 0.0f64;
+    for s in 0..2 {
+        let hist = m.tensor(&hist_all[s * 552..(s + 1) * 552], [1, 2, 276]);
+        let text = m.tensor(&text_all[s * 512..(s + 1) * 512], [1, 1, 512]);
+        let noise: Vec<f64> = noises[s].iter().map(|&v| v as f64).collect();
+        let x = m.tensor_f64(&noise, [1, 1, 16]).require_grad();
+        let j = p.world_joints(x.clone(), hist, text, 5.0, &rot, shift);
+        let last = j.clone().narrow(1, 7, 1).sub_scalar(0.3).powi_scalar(2).sum();
+        let vel = j.clone().narrow(1, 1, 7).sub(j.narrow(1, 0, 7)).powi_scalar(2).sum();
+        let l = last.add(vel.mul_scalar(0.1));
+        let burn_loss = values(l.clone())[0];
+        let ad = values(x.grad(&l.backward()).unwrap());
+        let norm = ad.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let diff = ad.iter().zip(&grads[s]).map(|(a, b)| (a - *b as f64).powi(2)).sum::<f64>().sqrt();
+        eprintln!(
+            "sample {s}: loss plain {:.6} burn {burn_loss:.6}; |grad| {norm:.4e}, |hand − autodiff| / |grad| {:.2e}",
+            losses[s],
+            diff / norm
+        );
+        assert!((losses[s] - burn_loss).abs() <= 1e-4 * burn_loss.abs().max(1.0));
+        worst_ad = worst_ad.max(diff / norm);
+    }
+    assert!(worst_ad <= 1e-3, "hand-written gradient off autodiff by {worst_ad}");
+}

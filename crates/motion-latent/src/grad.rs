@@ -1,0 +1,146 @@
+//! Hand-written reverse mode through one primitive on the plain f32 path: guided DDIM from the start noise, the
+//! VAE decode and the world placement of the joints, differentiated with respect to the start noise only (the
+//! networks' weights, the history and the text are constants, so no weight gradient is ever formed).
+//!
+//! Per DDIM step (η = 0) the update is affine in `x_t` and the guided prediction,
+//! `x_{t−1} = α_t·x̂0 + β_t·x_t` with `α_t = √ᾱ_{t−1} − √(1−ᾱ_{t−1})/√(1/ᾱ_t − 1)` and
+//! `β_t = √(1−ᾱ_{t−1})·√(1/ᾱ_t)/√(1/ᾱ_t − 1)`, and `x̂0 = (1−s)·f(x_t, ∅) + s·f(x_t, c)`, so
+//! `∂L/∂x_t = β_t·∂L/∂x_{t−1} + J_∅ᵀ((1−s)·α_t·∂L/∂x_{t−1}) + J_cᵀ(s·α_t·∂L/∂x_{t−1})`. Each `Jᵀv` is one backward
+//! pass through the denoiser recorded in the forward pass (see [`crate::nn::EncoderLayer::backward`]). The same
+//! chain on burn's autodiff is in [`crate::diff`]; this one exists because it is 3-5x faster.
+
+use glam::DVec3;
+
+use crate::diffusion::{Condition, Schedule};
+use crate::geometry::Layout;
+use crate::model::{DecoderBack, DecoderTape, Denoiser, DenoiserBack, DenoiserTape, VaeDecoder};
+use crate::rollout::Normalizer;
+
+/// The two networks with their transposed weights, ready for forward-with-tape and backward passes.
+pub struct PrimitiveGrad<'m> {
+    pub denoiser: &'m Denoiser,
+    pub decoder: &'m VaeDecoder,
+    pub schedule: &'m Schedule,
+    den_back: DenoiserBack,
+    dec_back: DecoderBack,
+}
+
+/// What a forward pass keeps: one denoiser tape per step with its affine coefficients, and the decoder's tape.
+pub struct PrimitiveTape {
+    samples: usize,
+    guidance: Vec<f32>,
+    steps: Vec<(DenoiserTape, f64, f64)>,
+    decoder: DecoderTape,
+}
+
+impl<'m> PrimitiveGrad<'m> {
+    /// Transposes every weight once (the backward passes multiply by `Wᵀ`).
+    pub fn new(denoiser: &'m Denoiser, decoder: &'m VaeDecoder, schedule: &'m Schedule) -> Self {
+        PrimitiveGrad { denoiser, decoder, schedule, den_back: denoiser.back(), dec_back: decoder.back() }
+    }
+
+    /// Guided DDIM from each start noise, then decode: the normalised future features per sample (the same numbers
+    /// as [`crate::diffusion::ddim_many`] + [`VaeDecoder::decode_many`]) and the tape for [`Self::backward`].
+    pub fn forward(&self, noises: &[Vec<f32>], conds: &[Condition]) -> (Vec<Vec<f32>>, PrimitiveTape) {
+        let mut xs: Vec<Vec<f32>> = noises.to_vec();
+        let zeros: Vec<Vec<f32>> = conds.iter().map(|c| vec![0.0f32; c.text.len()]).collect();
+        let mut steps = Vec::with_capacity(self.schedule.steps());
+        for t in (0..self.schedule.steps()).rev() {
+            let mut inputs: Vec<(&[f32], &[f32], &[f32])> = Vec::with_capacity(2 * xs.len());
+            for (x, c) in xs.iter().zip(conds) {
+                inputs.push((x, c.history, c.text));
+            }
+            for ((x, c), z) in xs.iter().zip(conds).zip(&zeros) {
+                inputs.push((x, c.history, z));
+            }
+            let (out, tape) = self.denoiser.forward_taped(&inputs, t);
+            let b = xs.len();
+            let ab = self.schedule.alphas_cumprod[t];
+            let ab_prev = self.schedule.alphas_cumprod_prev[t];
+            let (r, rm1) = ((1.0 / ab).sqrt(), (1.0 / ab - 1.0).sqrt());
+            for (i, x) in xs.iter_mut().enumerate() {
+                let g = conds[i].guidance;
+                *x = x
+                    .iter()
+                    .zip(out[i].iter().zip(&out[b + i]))
+                    .map(|(&xt, (&k, &u))| {
+                        let p = (u + g * (k - u)) as f64;
+                        let eps = (r * xt as f64 - p) / rm1;
+                        (p * ab_prev.sqrt() + (1.0 - ab_prev).sqrt() * eps) as f32
+                    })
+                    .collect();
+            }
+            let alpha = ab_prev.sqrt() - (1.0 - ab_prev).sqrt() / rm1;
+            let beta = (1.0 - ab_prev).sqrt() * r / rm1;
+            steps.push((tape, alpha, beta));
+        }
+        let inputs: Vec<(&[f32], &[f32])> = xs.iter().zip(conds).map(|(z, c)| (&z[..], c.history)).collect();
+        let (features, decoder) = self.decoder.decode_taped(&inputs);
+        let guidance = conds.iter().map(|c| c.guidance).collect();
+        (features, PrimitiveTape { samples: noises.len(), guidance, steps, decoder })
+    }
+
+    /// `∂L/∂noise` per sample from `∂L/∂features` (normalised future features, as [`Self::forward`] returns them).
+    pub fn backward(&self, tape: &PrimitiveTape, d_features: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        let mut dx = self.decoder.backward_latent(&tape.decoder, &self.dec_back, d_features);
+        for (den_tape, alpha, beta) in tape.steps.iter().rev() {
+            let mut d_out: Vec<Vec<f32>> = Vec::with_capacity(2 * tape.samples);
+            for (i, g) in dx.iter().enumerate() {
+                let s = tape.guidance[i] as f64;
+                d_out.push(g.iter().map(|v| (s * alpha * *v as f64) as f32).collect());
+            }
+            for (i, g) in dx.iter().enumerate() {
+                let s = tape.guidance[i] as f64;
+                d_out.push(g.iter().map(|v| ((1.0 - s) * alpha * *v as f64) as f32).collect());
+            }
+            let through = self.denoiser.backward_noise(den_tape, &self.den_back, &d_out);
+            for (i, g) in dx.iter_mut().enumerate() {
+                for (k, v) in g.iter_mut().enumerate() {
+                    *v = (*beta * *v as f64) as f32 + through[i][k] + through[tape.samples + i][k];
+                }
+            }
+        }
+        dx
+    }
+}
+
+/// World joints `[F·J·3]` of normalised future features: denormalised, the joint slots placed by `rotation`
+/// (row-major) and `translation`.
+pub fn world_joints(features: &[f32], norm: &Normalizer, layout: Layout, rotation: &[f64; 9], translation: DVec3) -> Vec<f32> {
+    let nf = norm.mean.len();
+    let range = layout.joints_pos();
+    let mut out = Vec::with_capacity(features.len() / nf * 3 * layout.joints);
+    for frame in features.chunks_exact(nf) {
+        for j in 0..layout.joints {
+            let p: [f64; 3] = std::array::from_fn(|a| {
+                let i = range.start + 3 * j + a;
+                (frame[i] * norm.std[i] + norm.mean[i]) as f64
+            });
+            for row in 0..3 {
+                let v = rotation[3 * row] * p[0] + rotation[3 * row + 1] * p[1] + rotation[3 * row + 2] * p[2] + translation[row];
+                out.push(v as f32);
+            }
+        }
+    }
+    out
+}
+
+/// `∂L/∂features` (normalised) from `∂L/∂(world joints)` for [`world_joints`]: `std ⊙ Rᵀ·g` in the joint slots,
+/// zero elsewhere.
+pub fn world_joints_backward(d_joints: &[f32], norm: &Normalizer, layout: Layout, rotation: &[f64; 9]) -> Vec<f32> {
+    let nf = norm.mean.len();
+    let range = layout.joints_pos();
+    let frames = d_joints.len() / (3 * layout.joints);
+    let mut out = vec![0.0f32; frames * nf];
+    for f in 0..frames {
+        for j in 0..layout.joints {
+            let g = &d_joints[(f * layout.joints + j) * 3..(f * layout.joints + j) * 3 + 3];
+            for a in 0..3 {
+                let rt = rotation[a] * g[0] as f64 + rotation[3 + a] * g[1] as f64 + rotation[6 + a] * g[2] as f64;
+                let i = range.start + 3 * j + a;
+                out[f * nf + i] = (rt * norm.std[i] as f64) as f32;
+            }
+        }
+    }
+    out
+}
