@@ -417,19 +417,23 @@ impl Denoiser {
                 }
             }
         }
-        for layer in &self.layers {
-            seq = match tape.as_deref_mut() {
+        let last_layer = self.layers.len().saturating_sub(1);
+        let mut lasts = Vec::new();
+        for (i, layer) in self.layers.iter().enumerate() {
+            match tape.as_deref_mut() {
                 Some(tp) => {
                     let mut lt = LayerTape::default();
-                    let y = layer.forward_taped(&seq, tokens, Some(&mut lt));
+                    seq = layer.forward_taped(&seq, tokens, Some(&mut lt));
                     tp.push(lt);
-                    y
                 }
-                None => layer.forward_seqs(&seq, tokens),
-            };
+                // Only the last token is read after the last layer.
+                None if i == last_layer => lasts = layer.forward_seqs_last(&seq, tokens, l),
+                None => seq = layer.forward_seqs(&seq, tokens),
+            }
         }
-        let lasts: Vec<f32> =
-            (0..inputs.len()).flat_map(|s| seq[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].iter().copied()).collect();
+        if lasts.is_empty() {
+            lasts = (0..inputs.len()).flat_map(|s| seq[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].iter().copied()).collect();
+        }
         let out = self.output.forward(&lasts);
         let w = l * self.cfg.latent_width;
         out.chunks_exact(w).map(|c| c.to_vec()).collect()

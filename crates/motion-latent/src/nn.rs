@@ -379,6 +379,11 @@ impl LayerNorm {
     /// As [`Self::forward_in_place`], keeping the normalised values `x̂` and `1/σ` per row for the backward pass.
     pub fn forward_taped(&self, x: &mut [f32], mut tape: Option<&mut NormTape>) {
         let d = self.gamma.len();
+        if tape.is_none() && x.len() >= 64 * d {
+            use rayon::prelude::*;
+            x.par_chunks_mut(16 * d).for_each(|rows| self.forward_taped(rows, None));
+            return;
+        }
         if let Some(t) = tape.as_deref_mut() {
             t.xhat.clear();
             t.inv.clear();
@@ -518,8 +523,26 @@ impl EncoderLayer {
         self.forward_taped(x, tokens, None)
     }
 
+    /// The outputs of only the last `keep` tokens of each sequence, `[sequences · keep, dim]`: every token still
+    /// serves as key and value, but the output projection and the feed-forward block run on the kept rows only
+    /// (a network's last layer, when only its last token is read).
+    pub fn forward_seqs_last(&self, x: &[f32], tokens: usize, keep: usize) -> Vec<f32> {
+        let dim = self.out_proj.inputs;
+        let attn = self.attention(x, tokens, None);
+        let keep = keep.min(tokens);
+        let gather =
+            |m: &[f32]| -> Vec<f32> { m.chunks_exact(tokens * dim).flat_map(|s| s[(tokens - keep) * dim..].iter().copied()).collect() };
+        self.finish(&gather(x), &gather(&attn), None)
+    }
+
     /// As [`Self::forward_seqs`], filling `tape` with what [`Self::backward`] needs.
     pub fn forward_taped(&self, x: &[f32], tokens: usize, mut tape: Option<&mut LayerTape>) -> Vec<f32> {
+        let attn = self.attention(x, tokens, tape.as_deref_mut());
+        self.finish(x, &attn, tape)
+    }
+
+    /// Multi-head self-attention within each sequence, before the output projection.
+    fn attention(&self, x: &[f32], tokens: usize, tape: Option<&mut LayerTape>) -> Vec<f32> {
         let dim = self.out_proj.inputs;
         let t = tokens;
         let hd = dim / self.heads;
@@ -529,13 +552,31 @@ impl EncoderLayer {
         let mut attn = vec![0.0f32; x.len()];
         let mut scores = vec![0.0f32; t];
         let mut probs = if tape.is_some() { vec![0.0f32; seqs * self.heads * t * t] } else { Vec::new() };
-        for seq in 0..seqs {
-            let qkv = &qkv[seq * t * 3 * dim..(seq + 1) * t * 3 * dim];
-            let attn = &mut attn[seq * t * dim..(seq + 1) * t * dim];
-            let probs = if probs.is_empty() { None } else { Some(&mut probs[seq * self.heads * t * t..(seq + 1) * self.heads * t * t]) };
-            self.attend(qkv, attn, &mut scores, probs, t, dim, hd, scale);
+        if probs.is_empty() && seqs >= 8 {
+            use rayon::prelude::*;
+            attn.par_chunks_mut(t * dim).zip(qkv.par_chunks(t * 3 * dim)).for_each(|(attn, qkv)| {
+                self.attend(qkv, attn, &mut vec![0.0f32; t], None, t, dim, hd, scale);
+            });
+        } else {
+            for seq in 0..seqs {
+                let qkv = &qkv[seq * t * 3 * dim..(seq + 1) * t * 3 * dim];
+                let attn = &mut attn[seq * t * dim..(seq + 1) * t * dim];
+                let probs =
+                    if probs.is_empty() { None } else { Some(&mut probs[seq * self.heads * t * t..(seq + 1) * self.heads * t * t]) };
+                self.attend(qkv, attn, &mut scores, probs, t, dim, hd, scale);
+            }
         }
-        let sa = self.out_proj.forward(&attn);
+        if let Some(tp) = tape {
+            tp.qkv = qkv;
+            tp.probs = probs;
+            tp.tokens = t;
+        }
+        attn
+    }
+
+    /// Output projection, residual, norm, feed-forward, residual, norm.
+    fn finish(&self, x: &[f32], attn: &[f32], mut tape: Option<&mut LayerTape>) -> Vec<f32> {
+        let sa = self.out_proj.forward(attn);
         let mut y: Vec<f32> = x.iter().zip(&sa).map(|(a, b)| a + b).collect();
         self.norm1.forward_taped(&mut y, tape.as_deref_mut().map(|t| &mut t.norm1));
         let hidden = match tape.as_deref_mut() {
@@ -549,12 +590,7 @@ impl EncoderLayer {
         for (a, b) in y.iter_mut().zip(&ff) {
             *a += b;
         }
-        self.norm2.forward_taped(&mut y, tape.as_deref_mut().map(|t| &mut t.norm2));
-        if let Some(tp) = tape {
-            tp.qkv = qkv;
-            tp.probs = probs;
-            tp.tokens = t;
-        }
+        self.norm2.forward_taped(&mut y, tape.map(|t| &mut t.norm2));
         y
     }
 
