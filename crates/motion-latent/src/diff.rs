@@ -213,6 +213,53 @@ impl DiffDenoiser {
     }
 }
 
+/// `SkipTransformerEncoder` on burn tensors.
+struct Skip {
+    inputs: Vec<Layer>,
+    middle: Layer,
+    outputs: Vec<Layer>,
+    links: Vec<Lin>,
+    norm: Norm,
+}
+
+impl Skip {
+    fn load(m: &Maker, w: &Weights, prefix: &str, cfg: &VaeConfig) -> Result<Self, String> {
+        let d = cfg.h_dim;
+        let blocks = (cfg.num_layers.max(1) - 1) / 2;
+        let layer = |name: String| Layer::load(m, w, &name, d, cfg.ff_size, cfg.num_heads);
+        Ok(Skip {
+            inputs: (0..blocks).map(|i| layer(format!("{prefix}.input_blocks.{i}"))).collect::<Result<_, _>>()?,
+            middle: layer(format!("{prefix}.middle_block"))?,
+            outputs: (0..blocks).map(|i| layer(format!("{prefix}.output_blocks.{i}"))).collect::<Result<_, _>>()?,
+            links: (0..blocks).map(|i| Lin::load(m, w, &format!("{prefix}.linear_blocks.{i}"), 2 * d, d)).collect::<Result<_, _>>()?,
+            norm: Norm::load(m, w, &format!("{prefix}.norm"), d)?,
+        })
+    }
+
+    fn forward(&self, mut x: Tensor<3>) -> Tensor<3> {
+        let mut skips = Vec::new();
+        for l in &self.inputs {
+            x = l.forward(x);
+            skips.push(x.clone());
+        }
+        x = self.middle.forward(x);
+        for (l, link) in self.outputs.iter().zip(&self.links) {
+            let skip = skips.pop().unwrap_or_else(|| x.clone());
+            x = l.forward(link.forward(Tensor::cat(vec![x, skip], 2)));
+        }
+        self.norm.forward(x)
+    }
+}
+
+/// A learned position table `prefix.pe` `[>= tokens, 1, d]` as `[1, tokens, d]`.
+fn learned_pos(m: &Maker, w: &Weights, name: &str, tokens: usize, d: usize) -> Result<Tensor<3>, String> {
+    let pe = w.get(name).ok_or_else(|| format!("missing weight `{name}`"))?;
+    if pe.shape.len() != 3 || pe.shape[1] != 1 || pe.shape[2] != d || pe.shape[0] < tokens {
+        return Err(format!("weight `{name}` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape));
+    }
+    Ok(m.tensor(&pe.data[..tokens * d], [1, tokens, d]))
+}
+
 /// The VAE decoder on burn tensors.
 pub struct DiffDecoder {
     cfg: VaeConfig,
@@ -220,11 +267,7 @@ pub struct DiffDecoder {
     latent_proj: Lin,
     skel: Lin,
     pos: Tensor<3>,
-    inputs: Vec<Layer>,
-    middle: Layer,
-    outputs: Vec<Layer>,
-    links: Vec<Lin>,
-    norm: Norm,
+    decoder: Skip,
     final_layer: Lin,
     maker: Maker,
 }
@@ -233,23 +276,13 @@ impl DiffDecoder {
     pub fn load(m: &Maker, w: &Weights, cfg: VaeConfig) -> Result<Self, String> {
         let d = cfg.h_dim;
         let tokens = cfg.latent_tokens + cfg.history + cfg.future;
-        let pe = w.get("query_pos_decoder.pe").ok_or("missing weight `query_pos_decoder.pe`")?;
-        if pe.shape.len() != 3 || pe.shape[2] != d || pe.shape[0] < tokens {
-            return Err(format!("weight `query_pos_decoder.pe` is {:?}", pe.shape));
-        }
-        let blocks = (cfg.num_layers.max(1) - 1) / 2;
-        let layer = |name: String| Layer::load(m, w, &name, d, cfg.ff_size, cfg.num_heads);
         Ok(DiffDecoder {
             cfg,
             latent_std: take(w, "latent_std", &[])?.first().copied().ok_or("latent_std is empty")? as f64,
             latent_proj: Lin::load(m, w, "decoder_latent_proj", cfg.latent_width, d)?,
             skel: Lin::load(m, w, "skel_embedding", cfg.nfeats, d)?,
-            pos: m.tensor(&pe.data[..tokens * d], [1, tokens, d]),
-            inputs: (0..blocks).map(|i| layer(format!("decoder.input_blocks.{i}"))).collect::<Result<_, _>>()?,
-            middle: layer("decoder.middle_block".into())?,
-            outputs: (0..blocks).map(|i| layer(format!("decoder.output_blocks.{i}"))).collect::<Result<_, _>>()?,
-            links: (0..blocks).map(|i| Lin::load(m, w, &format!("decoder.linear_blocks.{i}"), 2 * d, d)).collect::<Result<_, _>>()?,
-            norm: Norm::load(m, w, "decoder.norm", d)?,
+            pos: learned_pos(m, w, "query_pos_decoder.pe", tokens, d)?,
+            decoder: Skip::load(m, w, "decoder", &cfg)?,
             final_layer: Lin::load(m, w, "final_layer", d, cfg.nfeats)?,
             maker: m.clone(),
         })
@@ -261,20 +294,45 @@ impl DiffDecoder {
         let b = z.dims()[0];
         let zeros = Tensor::<3>::zeros([b, c.future, c.h_dim], (&self.maker.device, z.dtype()));
         let seq = Tensor::cat(vec![self.latent_proj.forward(z.mul_scalar(self.latent_std)), self.skel.forward(history), zeros], 1);
-        let mut x = seq.add(self.pos.clone());
-        let mut skips = Vec::new();
-        for l in &self.inputs {
-            x = l.forward(x);
-            skips.push(x.clone());
-        }
-        x = self.middle.forward(x);
-        for (l, link) in self.outputs.iter().zip(&self.links) {
-            let skip = skips.pop().unwrap_or_else(|| x.clone());
-            x = l.forward(link.forward(Tensor::cat(vec![x, skip], 2)));
-        }
-        let x = self.norm.forward(x);
+        let x = self.decoder.forward(seq.add(self.pos.clone()));
         let start = c.latent_tokens + c.history;
         self.final_layer.forward(x.narrow(1, start, c.future))
+    }
+}
+
+/// The VAE encoder on burn tensors (the same computation as [`crate::model::VaeEncoder`]).
+pub struct DiffEncoder {
+    cfg: VaeConfig,
+    global_tokens: Tensor<3>,
+    skel: Lin,
+    pos: Tensor<3>,
+    encoder: Skip,
+    latent_proj: Lin,
+}
+
+impl DiffEncoder {
+    pub fn load(m: &Maker, w: &Weights, cfg: VaeConfig) -> Result<Self, String> {
+        let d = cfg.h_dim;
+        let lt = cfg.latent_tokens;
+        Ok(DiffEncoder {
+            cfg,
+            global_tokens: m.tensor(&take(w, "global_motion_token", &[2 * lt, d])?, [1, 2 * lt, d]),
+            skel: Lin::load(m, w, "skel_embedding", cfg.nfeats, d)?,
+            pos: learned_pos(m, w, "query_pos_encoder.pe", 2 * lt + cfg.history + cfg.future, d)?,
+            encoder: Skip::load(m, w, "encoder", &cfg)?,
+            latent_proj: Lin::load(m, w, "encoder_latent_proj", d, cfg.latent_width)?,
+        })
+    }
+
+    /// `(μ, log σ²)`, each `[B, L, W]`, from normalised `history` `[B, H, nfeats]` and `future` `[B, F, nfeats]`.
+    pub fn encode(&self, history: Tensor<3>, future: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+        let b = history.dims()[0];
+        let lt = self.cfg.latent_tokens;
+        let seq =
+            Tensor::cat(vec![self.global_tokens.clone().repeat_dim(0, b), self.skel.forward(Tensor::cat(vec![history, future], 1))], 1);
+        let x = self.encoder.forward(seq.add(self.pos.clone()));
+        let lat = self.latent_proj.forward(x.narrow(1, 0, 2 * lt));
+        (lat.clone().narrow(1, 0, lt), lat.narrow(1, lt, lt).clamp(-10.0, 10.0))
     }
 }
 

@@ -5,14 +5,17 @@
 //!
 //! - [`pt`]: PyTorch checkpoints (zip `torch.save` archives and the legacy stream format) read without Python,
 //!   building only tensors and dicts; [`config`]: `args_read.yaml`, strict key/shape checks, random weights.
-//! - [`nn`], [`model`]: the VAE decoder and the denoiser in f32 with PyTorch's exact layer semantics (batched,
-//!   each weight read once per pass); [`diffusion`]: cosine schedule, DDIM/DDPM, classifier-free guidance.
+//! - [`nn`], [`model`]: the VAE encoder and decoder and the denoiser in f32 with PyTorch's exact layer semantics
+//!   (batched; weights packed in 32-output panels for an AVX-512 / AVX2 / portable micro-kernel, each panel read
+//!   once per pass); [`diffusion`]: cosine schedule, DDIM/DDPM, classifier-free guidance.
+//! - [`grad`]: hand-written reverse mode of that f32 chain with respect to the start noises (the fast path for
+//!   latent optimisation).
 //! - [`geometry`]: the 12 + 12J feature layout, pytorch3d 6D, canonical frames, world transform and
 //!   re-canonicalisation; [`rollout`]: primitives chained into world frames and `motion.npz`.
 //! - [`diff`]: the same chain on burn tensors with reverse-mode autodiff, for optimising the start noises.
 //! - [`prompts`]: text-embedding tables and DART's prompt scripts; [`store`]: the project's model folder.
 //!
-//! Not yet: the VAE encoder and training (issue 7), and the `use_predicted_joints = False` branch (needs SMPL-X).
+//! Not yet: training (issue 7), and the `use_predicted_joints = False` branch (needs SMPL-X).
 
 pub mod config;
 pub mod diff;

@@ -282,6 +282,66 @@ impl VaeDecoder {
     }
 }
 
+/// The encoding half of DART's primitive VAE (training and analysis): tokens `[global_motion_token (2L),
+/// skel_embedding(history H), skel_embedding(future F)]` + the learned encoder position embedding → the encoder
+/// skip transformer → the first 2L outputs → `encoder_latent_proj` → `μ` (first L tokens) and
+/// `log σ² = clamp(·, −10, 10)` (next L) (`mld_vae.py` encode, `dart_motion.md` §1.4).
+#[derive(Clone, Debug)]
+pub struct VaeEncoder {
+    pub cfg: VaeConfig,
+    global_tokens: Vec<f32>,
+    skel_embedding: Linear,
+    pos: Vec<f32>,
+    encoder: SkipEncoder,
+    latent_proj: Linear,
+}
+
+impl VaeEncoder {
+    /// From a VAE state dict (keys without a prefix, as in the checkpoint).
+    pub fn load(w: &Weights, cfg: VaeConfig) -> Result<Self, String> {
+        let d = cfg.h_dim;
+        let tokens = 2 * cfg.latent_tokens + cfg.history + cfg.future;
+        let pe = w.get("query_pos_encoder.pe").ok_or("missing weight `query_pos_encoder.pe`")?;
+        if pe.shape.len() != 3 || pe.shape[1] != 1 || pe.shape[2] != d || pe.shape[0] < tokens {
+            return Err(format!("weight `query_pos_encoder.pe` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape));
+        }
+        Ok(VaeEncoder {
+            cfg,
+            global_tokens: take(w, "global_motion_token", &[2 * cfg.latent_tokens, d])?,
+            skel_embedding: Linear::load(w, "skel_embedding", cfg.nfeats, d, true)?,
+            pos: pe.data[..tokens * d].to_vec(),
+            encoder: SkipEncoder::load(w, "encoder", &cfg)?,
+            latent_proj: Linear::load(w, "encoder_latent_proj", d, cfg.latent_width, true)?,
+        })
+    }
+
+    /// `(μ, log σ²)`, each `[latent_tokens, latent_width]`, per sample of normalised `(history [H, nfeats],
+    /// future [F, nfeats])`.
+    pub fn encode_many(&self, inputs: &[(&[f32], &[f32])]) -> Vec<(Vec<f32>, Vec<f32>)> {
+        let c = &self.cfg;
+        let d = c.h_dim;
+        let lt = c.latent_tokens;
+        let tokens = 2 * lt + c.history + c.future;
+        let frames: Vec<f32> = inputs.iter().flat_map(|(h, f)| h.iter().chain(f.iter()).copied()).collect();
+        let emb = self.skel_embedding.forward(&frames);
+        let per = (c.history + c.future) * d;
+        let mut seq = Vec::with_capacity(inputs.len() * tokens * d);
+        for s in 0..inputs.len() {
+            let start = seq.len();
+            seq.extend_from_slice(&self.global_tokens);
+            seq.extend_from_slice(&emb[s * per..(s + 1) * per]);
+            for (v, p) in seq[start..].iter_mut().zip(&self.pos) {
+                *v += p;
+            }
+        }
+        let out = self.encoder.forward(&seq, tokens, None);
+        let heads: Vec<f32> = (0..inputs.len()).flat_map(|s| out[s * tokens * d..(s * tokens + 2 * lt) * d].iter().copied()).collect();
+        let lat = self.latent_proj.forward(&heads);
+        let w = lt * c.latent_width;
+        lat.chunks_exact(2 * w).map(|v| (v[..w].to_vec(), v[w..].iter().map(|x| x.clamp(-10.0, 10.0)).collect())).collect()
+    }
+}
+
 /// What a taped decode keeps.
 #[derive(Debug, Default)]
 pub struct DecoderTape {

@@ -189,3 +189,39 @@ fn hand_written_gradient_matches_autodiff_and_finite_differences() {
     }
     assert!(worst_ad <= 1e-3, "hand-written gradient off autodiff by {worst_ad}");
 }
+
+/// The VAE encoder, two independent implementations (plain f32 and burn in float64) on the tiny checkpoint: the
+/// golden history with DART's own decoded future as the primitive to encode.
+#[test]
+fn vae_encoder_plain_and_burn_agree() {
+    use motion_latent::diff::DiffEncoder;
+    use motion_latent::model::VaeEncoder;
+    let Some(t) = tiny() else {
+        eprintln!("skipping: ../shared is absent");
+        return;
+    };
+    let f = &t.files;
+    let g = &t.golden;
+    let hist = g.read_f32("in.history_normalized").unwrap();
+    let fut = g.read_f32("out.vae_decode_features_normalized").unwrap();
+    let enc = VaeEncoder::load(&f.vae, f.vae_cfg).unwrap();
+    let inputs: Vec<(&[f32], &[f32])> = (0..2).map(|s| (&hist[s * 552..(s + 1) * 552], &fut[s * 2208..(s + 1) * 2208])).collect();
+    let plain = enc.encode_many(&inputs);
+    // One sample alone gives the same numbers as in the batch.
+    let alone = enc.encode_many(&inputs[1..]);
+    assert_eq!(alone[0], plain[1]);
+    let m = Maker::cpu_inference(Precision::F64);
+    let de = DiffEncoder::load(&m, &f.vae, f.vae_cfg).unwrap();
+    let (mu, logvar) = de.encode(m.tensor(&hist, [2, 2, 276]), m.tensor(&fut, [2, 8, 276]));
+    let (mu, logvar) = (values(mu), values(logvar));
+    let mut worst = 0.0f64;
+    for s in 0..2 {
+        for k in 0..16 {
+            worst = worst.max((plain[s].0[k] as f64 - mu[s * 16 + k]).abs()).max((plain[s].1[k] as f64 - logvar[s * 16 + k]).abs());
+        }
+    }
+    let spread = mu.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    eprintln!("VAE encoder: plain f32 vs burn f64 max abs {worst:.2e} (|mu| up to {spread:.3})");
+    assert!(worst <= 1e-5 && spread > 1e-3, "{worst} {spread}");
+    assert!(logvar.iter().all(|v| (-10.0..=10.0).contains(v)));
+}
