@@ -13,16 +13,15 @@ use glam::DVec3;
 
 use crate::diffusion::{Condition, Schedule};
 use crate::geometry::Layout;
-use crate::model::{DecoderBack, DecoderTape, Denoiser, DenoiserBack, DenoiserTape, VaeDecoder};
+use crate::model::{DecoderTape, Denoiser, DenoiserTape, VaeDecoder};
 use crate::rollout::Normalizer;
 
-/// The two networks with their transposed weights, ready for forward-with-tape and backward passes.
+/// The two networks and the schedule, for forward-with-tape and backward passes (the backward passes read the
+/// same packed weights as the forward ones).
 pub struct PrimitiveGrad<'m> {
     pub denoiser: &'m Denoiser,
     pub decoder: &'m VaeDecoder,
     pub schedule: &'m Schedule,
-    den_back: DenoiserBack,
-    dec_back: DecoderBack,
 }
 
 /// What a forward pass keeps: one denoiser tape per step with its affine coefficients, and the decoder's tape.
@@ -34,9 +33,8 @@ pub struct PrimitiveTape {
 }
 
 impl<'m> PrimitiveGrad<'m> {
-    /// Transposes every weight once (the backward passes multiply by `Wᵀ`).
     pub fn new(denoiser: &'m Denoiser, decoder: &'m VaeDecoder, schedule: &'m Schedule) -> Self {
-        PrimitiveGrad { denoiser, decoder, schedule, den_back: denoiser.back(), dec_back: decoder.back() }
+        PrimitiveGrad { denoiser, decoder, schedule }
     }
 
     /// Guided DDIM from each start noise, then decode: the normalised future features per sample (the same numbers
@@ -82,7 +80,7 @@ impl<'m> PrimitiveGrad<'m> {
 
     /// `∂L/∂noise` per sample from `∂L/∂features` (normalised future features, as [`Self::forward`] returns them).
     pub fn backward(&self, tape: &PrimitiveTape, d_features: &[Vec<f32>]) -> Vec<Vec<f32>> {
-        let mut dx = self.decoder.backward_latent(&tape.decoder, &self.dec_back, d_features);
+        let mut dx = self.decoder.backward_latent(&tape.decoder, d_features);
         for (den_tape, alpha, beta) in tape.steps.iter().rev() {
             let mut d_out: Vec<Vec<f32>> = Vec::with_capacity(2 * tape.samples);
             for (i, g) in dx.iter().enumerate() {
@@ -93,7 +91,7 @@ impl<'m> PrimitiveGrad<'m> {
                 let s = tape.guidance[i] as f64;
                 d_out.push(g.iter().map(|v| ((1.0 - s) * alpha * *v as f64) as f32).collect());
             }
-            let through = self.denoiser.backward_noise(den_tape, &self.den_back, &d_out);
+            let through = self.denoiser.backward_noise(den_tape, &d_out);
             for (i, g) in dx.iter_mut().enumerate() {
                 for (k, v) in g.iter_mut().enumerate() {
                     *v = (*beta * *v as f64) as f32 + through[i][k] + through[tape.samples + i][k];

@@ -8,7 +8,7 @@
 //!   SiLU → Linear), plus the sinusoid table, through post-norm encoder layers; the last token → `output_process`
 //!   predicts the scaled clean latent x0.
 
-use crate::nn::{EncoderLayer, LayerBack, LayerNorm, LayerTape, Linear, NormTape, Weights, silu, sinusoid_row, take};
+use crate::nn::{EncoderLayer, LayerNorm, LayerTape, Linear, NormTape, Weights, silu, sinusoid_row, take};
 
 /// Sizes of the primitive VAE (`mvae/*/args_read.yaml` `model_args`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -131,15 +131,8 @@ impl SkipEncoder {
         x
     }
 
-    fn back(&self) -> SkipBack {
-        SkipBack {
-            layers: self.input_blocks.iter().chain([&self.middle]).chain(&self.output_blocks).map(EncoderLayer::back).collect(),
-            links: self.linear_blocks.iter().map(Linear::transposed).collect(),
-        }
-    }
-
     /// `∂L/∂x` from `∂L/∂y` for a taped pass.
-    fn backward(&self, tape: &SkipTape, back: &SkipBack, dy: &[f32]) -> Vec<f32> {
+    fn backward(&self, tape: &SkipTape, dy: &[f32]) -> Vec<f32> {
         let d = self.norm.gamma.len();
         let blocks = self.input_blocks.len();
         let mut g = self.norm.backward(&tape.norm, dy);
@@ -147,8 +140,8 @@ impl SkipEncoder {
         let mut skip_grads: Vec<Vec<f32>> = vec![Vec::new(); blocks];
         for i in (0..blocks).rev() {
             let layer = blocks + 1 + i;
-            g = self.output_blocks[i].backward(&tape.layers[layer], &back.layers[layer], &g);
-            let dcat = back.links[i].forward(&g);
+            g = self.output_blocks[i].backward(&tape.layers[layer], &g);
+            let dcat = self.linear_blocks[i].backward_input(&g);
             let rows = dcat.len() / (2 * d);
             let (mut dx, mut ds) = (Vec::with_capacity(rows * d), Vec::with_capacity(rows * d));
             for r in 0..rows {
@@ -159,12 +152,12 @@ impl SkipEncoder {
             skip_grads[blocks - 1 - i] = ds;
             g = dx;
         }
-        g = self.middle.backward(&tape.layers[blocks], &back.layers[blocks], &g);
+        g = self.middle.backward(&tape.layers[blocks], &g);
         for i in (0..blocks).rev() {
             for (a, b) in g.iter_mut().zip(&skip_grads[i]) {
                 *a += b;
             }
-            g = self.input_blocks[i].backward(&tape.layers[i], &back.layers[i], &g);
+            g = self.input_blocks[i].backward(&tape.layers[i], &g);
         }
         g
     }
@@ -174,12 +167,6 @@ impl SkipEncoder {
 struct SkipTape {
     layers: Vec<LayerTape>,
     norm: NormTape,
-}
-
-#[derive(Debug)]
-struct SkipBack {
-    layers: Vec<LayerBack>,
-    links: Vec<Linear>,
 }
 
 /// The decoding half of DART's primitive VAE (all that inference needs).
@@ -233,28 +220,23 @@ impl VaeDecoder {
         (out, tape)
     }
 
-    /// The transposed weights for [`Self::backward_latent`].
-    pub fn back(&self) -> DecoderBack {
-        DecoderBack { skip: self.decoder.back(), final_layer: self.final_layer.transposed(), latent_proj: self.latent_proj.transposed() }
-    }
-
     /// `∂L/∂z` per sample (the latent as passed to the decoder, before the `latent_std` scaling) from `∂L/∂(decoded
     /// normalised features)` per sample.
-    pub fn backward_latent(&self, tape: &DecoderTape, back: &DecoderBack, d_features: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    pub fn backward_latent(&self, tape: &DecoderTape, d_features: &[Vec<f32>]) -> Vec<Vec<f32>> {
         let c = &self.cfg;
         let d = c.h_dim;
         let tokens = c.latent_tokens + c.history + c.future;
         let flat: Vec<f32> = d_features.iter().flatten().copied().collect();
-        let d_fut = back.final_layer.forward(&flat);
+        let d_fut = self.final_layer.backward_input(&flat);
         let mut dseq = vec![0.0f32; tape.samples * tokens * d];
         let skip = (c.latent_tokens + c.history) * d;
         for s in 0..tape.samples {
             dseq[s * tokens * d + skip..(s + 1) * tokens * d].copy_from_slice(&d_fut[s * c.future * d..(s + 1) * c.future * d]);
         }
-        let dx = self.decoder.backward(&tape.skip, &back.skip, &dseq);
+        let dx = self.decoder.backward(&tape.skip, &dseq);
         let dlat: Vec<f32> =
             (0..tape.samples).flat_map(|s| dx[s * tokens * d..(s * tokens + c.latent_tokens) * d].iter().copied()).collect();
-        let dz = back.latent_proj.forward(&dlat);
+        let dz = self.latent_proj.backward_input(&dlat);
         dz.chunks_exact(c.latent_tokens * c.latent_width).map(|g| g.iter().map(|v| v * self.latent_std).collect()).collect()
     }
 
@@ -349,27 +331,11 @@ pub struct DecoderTape {
     skip: SkipTape,
 }
 
-/// The decoder's transposed weights.
-#[derive(Debug)]
-pub struct DecoderBack {
-    skip: SkipBack,
-    final_layer: Linear,
-    latent_proj: Linear,
-}
-
 /// What a taped denoiser pass keeps.
 #[derive(Debug, Default)]
 pub struct DenoiserTape {
     samples: usize,
     layers: Vec<LayerTape>,
-}
-
-/// The denoiser's transposed weights.
-#[derive(Debug)]
-pub struct DenoiserBack {
-    layers: Vec<LayerBack>,
-    output: Linear,
-    embed_noise: Linear,
 }
 
 /// DART's `DenoiserTransformer`.
@@ -423,32 +389,23 @@ impl Denoiser {
         (out, tape)
     }
 
-    /// The transposed weights for [`Self::backward_noise`].
-    pub fn back(&self) -> DenoiserBack {
-        DenoiserBack {
-            layers: self.layers.iter().map(EncoderLayer::back).collect(),
-            output: self.output.transposed(),
-            embed_noise: self.embed_noise.transposed(),
-        }
-    }
-
     /// `∂L/∂x_t` per sample from `∂L/∂(predicted x0)` per sample, for a taped pass (history and text are constants).
-    pub fn backward_noise(&self, tape: &DenoiserTape, back: &DenoiserBack, d_out: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    pub fn backward_noise(&self, tape: &DenoiserTape, d_out: &[Vec<f32>]) -> Vec<Vec<f32>> {
         let d = self.dim;
         let (h, l) = (self.cfg.history, self.cfg.latent_tokens);
         let tokens = 2 + h + l;
         let flat: Vec<f32> = d_out.iter().flatten().copied().collect();
-        let d_last = back.output.forward(&flat);
+        let d_last = self.output.backward_input(&flat);
         let mut g = vec![0.0f32; tape.samples * tokens * d];
         for s in 0..tape.samples {
             g[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].copy_from_slice(&d_last[s * l * d..(s + 1) * l * d]);
         }
         for (i, layer) in self.layers.iter().enumerate().rev() {
-            g = layer.backward(&tape.layers[i], &back.layers[i], &g);
+            g = layer.backward(&tape.layers[i], &g);
         }
         let d_noise_tok: Vec<f32> =
             (0..tape.samples).flat_map(|s| g[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].iter().copied()).collect();
-        back.embed_noise.forward(&d_noise_tok).chunks_exact(l * self.cfg.latent_width).map(|c| c.to_vec()).collect()
+        self.embed_noise.backward_input(&d_noise_tok).chunks_exact(l * self.cfg.latent_width).map(|c| c.to_vec()).collect()
     }
 
     fn forward_impl(&self, inputs: &[(&[f32], &[f32], &[f32])], t: usize, mut tape: Option<&mut Vec<LayerTape>>) -> Vec<Vec<f32>> {

@@ -243,6 +243,107 @@ fn isa() -> Isa {
     Isa::Portable
 }
 
+/// Input rows per block of the backward kernels (two inputs × this many rows of accumulators).
+const BACK_ROWS: usize = 10;
+
+/// `dx[r, k..k+KK] = Σ_o dy[r, o]·W[o, k..k+KK]` for `R` rows, reading `W` in its forward panel layout: the
+/// reduction runs over the 32 outputs of each panel in two 16-lane vectors, and each accumulator is summed across
+/// lanes once at the end. `dy` rows are padded to whole panels (`stride = panels·PANEL`).
+///
+/// # Safety
+/// AVX-512F must be present; `dy` must hold `R` rows of `stride`, `packed` the whole weight, and `out` must own
+/// columns `k..k+KK` of `R` rows with row stride `out_stride`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn back_rows_avx512<const R: usize, const KK: usize>(
+    dy: &[f32],
+    stride: usize,
+    packed: &[f32],
+    n: usize,
+    k: usize,
+    out: *mut f32,
+    out_stride: usize,
+) {
+    use std::arch::x86_64::*;
+    let panels = stride / PANEL;
+    debug_assert!(dy.len() >= R * stride && packed.len() >= panels * n * PANEL && k + KK <= n);
+    let mut acc = [[_mm512_setzero_ps(); KK]; R];
+    let (dp, wp) = (dy.as_ptr(), packed.as_ptr());
+    for p in 0..panels {
+        // SAFETY: p < panels and k + KK <= n keep every read inside `packed`; rows r < R inside `dy`.
+        unsafe {
+            let base = wp.add((p * n + k) * PANEL);
+            let w: [[__m512; 2]; KK] =
+                std::array::from_fn(|kk| [_mm512_loadu_ps(base.add(kk * PANEL)), _mm512_loadu_ps(base.add(kk * PANEL + 16))]);
+            for (r, a) in acc.iter_mut().enumerate() {
+                let d0 = _mm512_loadu_ps(dp.add(r * stride + p * PANEL));
+                let d1 = _mm512_loadu_ps(dp.add(r * stride + p * PANEL + 16));
+                for kk in 0..KK {
+                    a[kk] = _mm512_fmadd_ps(d1, w[kk][1], _mm512_fmadd_ps(d0, w[kk][0], a[kk]));
+                }
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        for (kk, v) in a.iter().enumerate() {
+            // SAFETY: `out` owns these columns (caller).
+            unsafe { *out.add(r * out_stride + k + kk) = _mm512_reduce_add_ps(*v) };
+        }
+    }
+}
+
+/// Columns `k0..k1` of `dx = dy · W` for all rows, in blocks of [`BACK_ROWS`] rows and pairs of columns.
+///
+/// # Safety
+/// AVX-512F must be present; as [`back_rows_avx512`] for every block.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn back_columns_avx512(
+    dy: &[f32],
+    stride: usize,
+    rows: usize,
+    packed: &[f32],
+    n: usize,
+    cols: std::ops::Range<usize>,
+    out: *mut f32,
+) {
+    macro_rules! rows_block {
+        ($kk:literal, $left:expr, $dy:expr, $k:expr, $o:expr) => {
+            // SAFETY: forwarded from the caller.
+            unsafe {
+                match $left {
+                    1 => back_rows_avx512::<1, $kk>($dy, stride, packed, n, $k, $o, n),
+                    2 => back_rows_avx512::<2, $kk>($dy, stride, packed, n, $k, $o, n),
+                    3 => back_rows_avx512::<3, $kk>($dy, stride, packed, n, $k, $o, n),
+                    4 => back_rows_avx512::<4, $kk>($dy, stride, packed, n, $k, $o, n),
+                    5 => back_rows_avx512::<5, $kk>($dy, stride, packed, n, $k, $o, n),
+                    6 => back_rows_avx512::<6, $kk>($dy, stride, packed, n, $k, $o, n),
+                    7 => back_rows_avx512::<7, $kk>($dy, stride, packed, n, $k, $o, n),
+                    8 => back_rows_avx512::<8, $kk>($dy, stride, packed, n, $k, $o, n),
+                    9 => back_rows_avx512::<9, $kk>($dy, stride, packed, n, $k, $o, n),
+                    _ => back_rows_avx512::<BACK_ROWS, $kk>($dy, stride, packed, n, $k, $o, n),
+                }
+            }
+        };
+    }
+    let mut r = 0;
+    while r < rows {
+        let left = (rows - r).min(BACK_ROWS);
+        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
+        let mut k = cols.start;
+        while k + 2 <= cols.end {
+            rows_block!(2, left, d, k, o);
+            k += 2;
+        }
+        if k < cols.end {
+            rows_block!(1, left, d, k, o);
+        }
+        r += left;
+    }
+}
+
 /// `out [rows, ..cols] = x [rows, n] · panel + bias`, on the best kernel this CPU has.
 fn panel_product(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
     match isa() {
@@ -285,6 +386,53 @@ impl Linear {
             }
         }
         w
+    }
+
+    /// `dx = dy · W` (`dy` `[rows, outputs]` → `[rows, inputs]`): output gradients carried back to the inputs,
+    /// reading the same packed weight as the forward pass (no transposed copy, so forward and backward passes share
+    /// one working set in cache).
+    pub fn backward_input(&self, dy: &[f32]) -> Vec<f32> {
+        use rayon::prelude::*;
+        let (n, m) = (self.inputs, self.outputs);
+        let rows = dy.len() / m;
+        let panels = m.div_ceil(PANEL);
+        let stride = panels * PANEL;
+        let mut padded = vec![0.0f32; rows * stride];
+        for (dst, src) in padded.chunks_exact_mut(stride).zip(dy.chunks_exact(m)) {
+            dst[..m].copy_from_slice(src);
+        }
+        let mut dx = vec![0.0f32; rows * n];
+        if isa() != Isa::Avx512 {
+            for (r, out) in dx.chunks_exact_mut(n).enumerate() {
+                for p in 0..panels {
+                    let g = &padded[r * stride + p * PANEL..r * stride + (p + 1) * PANEL];
+                    for (k, o) in out.iter_mut().enumerate() {
+                        let w = &self.packed[(p * n + k) * PANEL..(p * n + k + 1) * PANEL];
+                        *o += w.iter().zip(g).map(|(a, b)| a * b).sum::<f32>();
+                    }
+                }
+            }
+            return dx;
+        }
+        let base = SharedOut(dx.as_mut_ptr());
+        let block = 64usize;
+        let run = |b: usize| {
+            let cols = b * block..((b + 1) * block).min(n);
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX-512F is present (`isa`); each task writes only its own columns of `dx`.
+            unsafe {
+                back_columns_avx512(&padded, stride, rows, &self.packed, n, cols, base.at(0))
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let _ = (cols, &base);
+        };
+        let tasks = n.div_ceil(block);
+        if n * m * rows.min(8) >= 1 << 17 {
+            (0..tasks).into_par_iter().for_each(run);
+        } else {
+            (0..tasks).for_each(run);
+        }
+        dx
     }
 
     /// `x ↦ x W` without bias: the map that carries output gradients back to input gradients.
@@ -440,8 +588,11 @@ pub fn gelu(x: f32) -> f32 {
 fn exp_f32(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
+    // Round to nearest by adding and removing 1.5·2²³ (exact in f32 for |v| < 2²²), which needs no `floor`: that
+    // is a library call on x86-64 without SSE4.1 and would stop the loop from vectorising.
+    const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * std::f32::consts::LOG2_E + 0.5).floor();
+    let n = (x * std::f32::consts::LOG2_E + ROUND) - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
     p * f32::from_bits(((n as i32 + 127) << 23) as u32)
@@ -594,22 +745,22 @@ impl EncoderLayer {
         y
     }
 
-    /// `∂L/∂x` from `∂L/∂y` for a pass recorded in `tape`; `back` holds the transposed weights.
-    pub fn backward(&self, tape: &LayerTape, back: &LayerBack, dy: &[f32]) -> Vec<f32> {
+    /// `∂L/∂x` from `∂L/∂y` for a pass recorded in `tape`.
+    pub fn backward(&self, tape: &LayerTape, dy: &[f32]) -> Vec<f32> {
         let dim = self.out_proj.inputs;
         let (t, hd) = (tape.tokens, dim / self.heads);
         let scale = 1.0 / (hd as f32).sqrt();
         let dz2 = self.norm2.backward(&tape.norm2, dy);
-        let mut du = back.linear2.forward(&dz2);
+        let mut du = self.linear2.backward_input(&dz2);
         for (g, &u) in du.iter_mut().zip(&tape.pre_gelu) {
             *g *= gelu_fast_derivative(u);
         }
-        let mut dy1 = back.linear1.forward(&du);
+        let mut dy1 = self.linear1.backward_input(&du);
         for (a, b) in dy1.iter_mut().zip(&dz2) {
             *a += b;
         }
         let dz1 = self.norm1.backward(&tape.norm1, &dy1);
-        let dattn = back.out_proj.forward(&dz1);
+        let dattn = self.out_proj.backward_input(&dz1);
         let mut dqkv = vec![0.0f32; tape.qkv.len()];
         let mut dp = vec![0.0f32; t];
         for seq in 0..dy.len() / (t * dim) {
@@ -640,21 +791,11 @@ impl EncoderLayer {
                 }
             }
         }
-        let mut dx = back.in_proj.forward(&dqkv);
+        let mut dx = self.in_proj.backward_input(&dqkv);
         for (a, b) in dx.iter_mut().zip(&dz1) {
             *a += b;
         }
         dx
-    }
-
-    /// The transposed weights [`Self::backward`] multiplies by.
-    pub fn back(&self) -> LayerBack {
-        LayerBack {
-            in_proj: self.in_proj.transposed(),
-            out_proj: self.out_proj.transposed(),
-            linear1: self.linear1.transposed(),
-            linear2: self.linear2.transposed(),
-        }
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -711,15 +852,6 @@ pub struct LayerTape {
     norm2: NormTape,
 }
 
-/// An encoder layer's weights transposed, for carrying gradients back.
-#[derive(Clone, Debug)]
-pub struct LayerBack {
-    in_proj: Linear,
-    out_proj: Linear,
-    linear1: Linear,
-    linear2: Linear,
-}
-
 /// The sinusoidal table of MDM/DART's `PositionalEncoding`: `pe[p, 2i] = sin(p·e^{-2i·ln(10000)/d})`,
 /// `pe[p, 2i+1] = cos(...)`, computed as PyTorch does (f32 `div_term`, f32 products).
 pub fn sinusoid_row(position: usize, dim: usize) -> Vec<f32> {
@@ -764,6 +896,22 @@ mod tests {
                         assert!((first[r * PANEL + j] - y[r * outputs + j]).abs() < 1e-4);
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn backward_input_is_the_transposed_product() {
+        let mut rng = gs_core::linalg::SplitMix64::new(4);
+        for (inputs, outputs) in [(1usize, 1usize), (7, 33), (64, 276), (301, 65), (512, 1536)] {
+            let weight: Vec<f32> = (0..inputs * outputs).map(|_| rng.unit() as f32 - 0.5).collect();
+            let lin = Linear::new(&weight, None, inputs, outputs);
+            let back = lin.transposed();
+            for rows in [1usize, 3, 10, 11, 23] {
+                let dy: Vec<f32> = (0..rows * outputs).map(|_| rng.unit() as f32 - 0.5).collect();
+                let (got, want) = (lin.backward_input(&dy), back.forward(&dy));
+                let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+                assert!(worst < 1e-5 * (outputs as f32).sqrt(), "{inputs}x{outputs} rows {rows}: {worst}");
             }
         }
     }
