@@ -344,6 +344,83 @@ unsafe fn back_columns_avx512(
     }
 }
 
+/// The portable form of [`back_rows_avx512`]: `R` rows × `KK` columns of 8-lane accumulators (vectorised by the
+/// compiler; one column of 10 rows keeps 10 accumulators and a panel row in AVX2's 16 registers, and each weight is
+/// streamed once for all ten rows).
+#[inline(always)]
+fn back_rows_portable<const R: usize, const KK: usize, const FUSED: bool>(
+    dy: &[f32],
+    stride: usize,
+    packed: &[f32],
+    n: usize,
+    k: usize,
+    out: *mut f32,
+) {
+    let panels = stride / PANEL;
+    let mut acc = [[[0.0f32; 8]; KK]; R];
+    for p in 0..panels {
+        let base = (p * n + k) * PANEL;
+        let w: [&[f32]; KK] = std::array::from_fn(|kk| &packed[base + kk * PANEL..base + (kk + 1) * PANEL]);
+        for (r, a) in acc.iter_mut().enumerate() {
+            let d = &dy[r * stride + p * PANEL..r * stride + (p + 1) * PANEL];
+            for kk in 0..KK {
+                for c in 0..PANEL / 8 {
+                    for l in 0..8 {
+                        let (x, y) = (d[c * 8 + l], w[kk][c * 8 + l]);
+                        a[kk][l] = if FUSED { x.mul_add(y, a[kk][l]) } else { a[kk][l] + x * y };
+                    }
+                }
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        for (kk, v) in a.iter().enumerate() {
+            // SAFETY: `out` owns columns k..k+KK of these rows (see `Linear::backward_input`).
+            unsafe { *out.add(r * n + k + kk) = ((v[0] + v[4]) + (v[1] + v[5])) + ((v[2] + v[6]) + (v[3] + v[7])) };
+        }
+    }
+}
+
+/// Columns `cols` of `dx = dy · W` for all rows on the portable kernel (`out` points at the whole `dx`,
+/// `[rows, n]`, of which only these columns are written, so parallel callers write disjoint elements).
+#[inline(always)]
+fn back_columns_portable<const FUSED: bool>(
+    dy: &[f32],
+    stride: usize,
+    rows: usize,
+    packed: &[f32],
+    n: usize,
+    cols: std::ops::Range<usize>,
+    out: *mut f32,
+) {
+    let mut r = 0;
+    while r < rows {
+        let left = (rows - r).min(BACK_ROWS);
+        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
+        for k in cols.clone() {
+            match left {
+                1 => back_rows_portable::<1, 1, FUSED>(d, stride, packed, n, k, o),
+                2 => back_rows_portable::<2, 1, FUSED>(d, stride, packed, n, k, o),
+                3 => back_rows_portable::<3, 1, FUSED>(d, stride, packed, n, k, o),
+                4 => back_rows_portable::<4, 1, FUSED>(d, stride, packed, n, k, o),
+                5 => back_rows_portable::<5, 1, FUSED>(d, stride, packed, n, k, o),
+                6 => back_rows_portable::<6, 1, FUSED>(d, stride, packed, n, k, o),
+                7 => back_rows_portable::<7, 1, FUSED>(d, stride, packed, n, k, o),
+                8 => back_rows_portable::<8, 1, FUSED>(d, stride, packed, n, k, o),
+                9 => back_rows_portable::<9, 1, FUSED>(d, stride, packed, n, k, o),
+                _ => back_rows_portable::<BACK_ROWS, 1, FUSED>(d, stride, packed, n, k, o),
+            }
+        }
+        r += left;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn back_columns_avx2(dy: &[f32], stride: usize, rows: usize, packed: &[f32], n: usize, cols: std::ops::Range<usize>, out: *mut f32) {
+    back_columns_portable::<true>(dy, stride, rows, packed, n, cols, out)
+}
+
 /// `out [rows, ..cols] = x [rows, n] · panel + bias`, on the best kernel this CPU has.
 fn panel_product(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
     match isa() {
@@ -402,29 +479,20 @@ impl Linear {
             dst[..m].copy_from_slice(src);
         }
         let mut dx = vec![0.0f32; rows * n];
-        if isa() != Isa::Avx512 {
-            for (r, out) in dx.chunks_exact_mut(n).enumerate() {
-                for p in 0..panels {
-                    let g = &padded[r * stride + p * PANEL..r * stride + (p + 1) * PANEL];
-                    for (k, o) in out.iter_mut().enumerate() {
-                        let w = &self.packed[(p * n + k) * PANEL..(p * n + k + 1) * PANEL];
-                        *o += w.iter().zip(g).map(|(a, b)| a * b).sum::<f32>();
-                    }
-                }
-            }
-            return dx;
-        }
         let base = SharedOut(dx.as_mut_ptr());
         let block = 64usize;
+        let isa = isa();
         let run = |b: usize| {
             let cols = b * block..((b + 1) * block).min(n);
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: AVX-512F is present (`isa`); each task writes only its own columns of `dx`.
-            unsafe {
-                back_columns_avx512(&padded, stride, rows, &self.packed, n, cols, base.at(0))
-            };
-            #[cfg(not(target_arch = "x86_64"))]
-            let _ = (cols, &base);
+            match isa {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: AVX-512F is present (`isa`); each task writes only its own columns of `dx`.
+                Isa::Avx512 => unsafe { back_columns_avx512(&padded, stride, rows, &self.packed, n, cols, base.at(0)) },
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `isa` found AVX2 and FMA; each task writes only its own columns of `dx`.
+                Isa::Avx2 => unsafe { back_columns_avx2(&padded, stride, rows, &self.packed, n, cols, base.at(0)) },
+                _ => back_columns_portable::<false>(&padded, stride, rows, &self.packed, n, cols, base.at(0)),
+            }
         };
         let tasks = n.div_ceil(block);
         if n * m * rows.min(8) >= 1 << 17 {
