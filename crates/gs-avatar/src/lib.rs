@@ -13,5 +13,6 @@ pub mod correction;
 pub mod lbs;
 pub mod lbs_lanes;
 pub mod makehuman;
+pub mod retarget;
 
 pub use body::{BodyKind, BodyModel, BodyPose, PosedBody, axis_angle_to_matrix};

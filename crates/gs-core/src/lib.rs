@@ -10,8 +10,11 @@
 //!   `shared/reference/formats_and_rasterizer.md`.
 //! - [`artifact`]: the safetensors-based container for every `.bin` artifact (versioned, hashed inputs, atomic
 //!   writes) and [`track`], the per-frame Gaussian track format.
+//! - [`motion`]: `motion.npz` (AMASS-style skeletal motion); [`bvh`]: BVH motion-capture files and their forward
+//!   kinematics.
 
 pub mod artifact;
+pub mod bvh;
 pub mod cloud;
 mod fsutil;
 pub mod io;
