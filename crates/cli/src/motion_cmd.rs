@@ -30,14 +30,26 @@ pub struct MotionArgs {
     #[arg(long, value_name = "DIR")]
     pub export_model: Option<PathBuf>,
     /// Prompt table (JSON from tools/make_prompt_table.py)
-    #[arg(long, value_name = "FILE")]
-    pub prompts: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "from_bvh")]
+    pub prompts: Option<PathBuf>,
     /// What to do, one text per primitive in DART's syntax: "walk*3,turn left*2" (8 frames each)
-    #[arg(long)]
-    pub text: String,
+    #[arg(long, required_unless_present = "from_bvh")]
+    pub text: Option<String>,
     /// The first 3 frames of this motion.npz (22 SMPL-X body joints with `joints`) seed the history
-    #[arg(long, value_name = "FILE")]
-    pub seed_motion: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "from_bvh")]
+    pub seed_motion: Option<PathBuf>,
+    /// Instead of generating: retarget this CMU-skeleton BVH (plain or .gz) onto the default body
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["model", "dart_vae", "prompts", "text", "seed_motion"])]
+    pub from_bvh: Option<PathBuf>,
+    /// With --from-bvh: drop the first frame (an added T-pose, as in cgspeed's CMU conversions)
+    #[arg(long, requires = "from_bvh")]
+    pub drop_first_frame: bool,
+    /// With --from-bvh: metres per BVH unit (CMU: inches x 1/0.45)
+    #[arg(long, default_value_t = gs_avatar::retarget::CMU_METRES_PER_UNIT, requires = "from_bvh")]
+    pub bvh_scale: f64,
+    /// With --from-bvh: frame rate of the written motion
+    #[arg(long, default_value_t = 30.0, requires = "from_bvh")]
+    pub out_fps: f64,
     /// Output motion.npz
     #[arg(long)]
     pub out: PathBuf,
@@ -53,9 +65,10 @@ pub struct MotionArgs {
     /// Rest-pose pelvis of the body a DART model was trained on (SMPL-X male, betas 0); a model folder has its own
     #[arg(long, default_value = "0.0031,-0.3514,0.012", value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = crate::render_cmd::parse_vec3)]
     pub pelvis_delta: DVec3,
-    /// Frame rate of a DART model (a model folder has its own)
-    #[arg(long, default_value_t = 30.0)]
-    pub fps: f64,
+    /// Frame rate of a DART model (a model folder has its own); with --from-bvh, the capture's true frame rate
+    /// (overrides the header's frame time)
+    #[arg(long)]
+    pub fps: Option<f64>,
 }
 
 fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
@@ -82,13 +95,46 @@ fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
         .collect())
 }
 
-pub fn run(args: &MotionArgs) -> Result<()> {
-    if !(args.guidance.is_finite() && args.fps.is_finite() && args.fps > 0.0) {
-        bail!("--guidance and --fps must be finite numbers");
+/// `--from-bvh`: read, retarget onto the default body, write.
+fn run_from_bvh(args: &MotionArgs, path: &Path) -> Result<()> {
+    use gs_avatar::retarget::{RetargetOptions, retarget_cmu};
+    let mut bvh = gs_core::bvh::Bvh::read(path)?;
+    if args.drop_first_frame {
+        bvh.drop_frames(1);
     }
+    let opts = RetargetOptions { source_fps: args.fps, target_fps: args.out_fps, metres_per_unit: args.bvh_scale, joints: 22 };
+    let body = gs_avatar::BodyModel::default_body();
+    let motion = retarget_cmu(&bvh, &body, &opts).with_context(|| format!("{}", path.display()))?;
+    gs_core::write_atomically(&args.out, |w| motion.write(w)).with_context(|| format!("{}", args.out.display()))?;
+    eprintln!(
+        "aha: retargeted {} frames at {:.4} fps to {} frames at {} fps on the default body; wrote {}",
+        bvh.frame_count(),
+        opts.source_fps.unwrap_or(1.0 / bvh.frame_time),
+        motion.frame_count(),
+        opts.target_fps,
+        args.out.display()
+    );
+    Ok(())
+}
+
+pub fn run(args: &MotionArgs) -> Result<()> {
+    if let Some(fps) = args.fps {
+        if !(fps.is_finite() && fps > 0.0) {
+            bail!("--fps must be a positive number, not {fps}");
+        }
+    }
+    if let Some(path) = &args.from_bvh {
+        return run_from_bvh(args, path);
+    }
+    if !args.guidance.is_finite() {
+        bail!("--guidance must be a finite number");
+    }
+    let (Some(prompts), Some(text), Some(seed_motion)) = (&args.prompts, &args.text, &args.seed_motion) else {
+        bail!("give --prompts, --text and --seed-motion (or --from-bvh)");
+    };
     let files = match (&args.model, &args.dart_vae, &args.dart_denoiser, &args.mean_std) {
         (Some(dir), ..) => ModelFiles::read(dir),
-        (None, Some(v), Some(d), Some(ms)) => ModelFiles::from_dart(v, d, ms, args.pelvis_delta.to_array(), args.fps),
+        (None, Some(v), Some(d), Some(ms)) => ModelFiles::from_dart(v, d, ms, args.pelvis_delta.to_array(), args.fps.unwrap_or(30.0)),
         _ => bail!("give --model DIR, or --dart-vae, --dart-denoiser and --mean-std"),
     }
     .map_err(anyhow::Error::msg)?;
@@ -102,17 +148,17 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         bail!("the model has {} joints; motion.npz output is written for the 22 SMPL-X body joints", layout.joints);
     }
     let den_cfg = model.denoiser.cfg;
-    let table = PromptTable::read(&args.prompts).map_err(anyhow::Error::msg)?;
+    let table = PromptTable::read(prompts).map_err(anyhow::Error::msg)?;
     if table.dim != den_cfg.clip_dim {
-        bail!("{}: embeddings have {} values; the denoiser expects {}", args.prompts.display(), table.dim, den_cfg.clip_dim);
+        bail!("{}: embeddings have {} values; the denoiser expects {}", prompts.display(), table.dim, den_cfg.clip_dim);
     }
-    let texts: Vec<Vec<f32>> = expand_script(&args.text)
+    let texts: Vec<Vec<f32>> = expand_script(text)
         .map_err(anyhow::Error::msg)?
         .iter()
         .map(|t| table.embedding(t))
         .collect::<Result<_, _>>()
         .map_err(anyhow::Error::msg)?;
-    let frames = seed_frames(&args.seed_motion)?;
+    let frames = seed_frames(seed_motion)?;
     let (seed_features, start) = features_from_frames(&frames, layout, model.pelvis_delta).map_err(anyhow::Error::msg)?;
     let sampler = if args.sampler == "ddpm" { Sampler::Ddpm } else { Sampler::Ddim };
     let req = RolloutRequest { texts: &texts, guidance: args.guidance, sampler, seed: args.seed, noises: None };

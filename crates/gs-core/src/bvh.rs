@@ -169,7 +169,7 @@ impl Bvh {
                     let offset = t.vec3("OFFSET")?;
                     t.expect("CHANNELS")?;
                     let n = t.number("the channel count")?;
-                    if !(n >= 0.0 && n <= 6.0 && n.fract() == 0.0) {
+                    if !((0.0..=6.0).contains(&n) && n.fract() == 0.0) {
                         return Err(t.err(format!("a joint has 0 to 6 channels, not {n}")));
                     }
                     let mut channels = Vec::with_capacity(n as usize);
