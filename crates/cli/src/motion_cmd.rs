@@ -118,10 +118,10 @@ fn run_from_bvh(args: &MotionArgs, path: &Path) -> Result<()> {
 }
 
 pub fn run(args: &MotionArgs) -> Result<()> {
-    if let Some(fps) = args.fps {
-        if !(fps.is_finite() && fps > 0.0) {
-            bail!("--fps must be a positive number, not {fps}");
-        }
+    if let Some(fps) = args.fps
+        && !(fps.is_finite() && fps > 0.0)
+    {
+        bail!("--fps must be a positive number, not {fps}");
     }
     if let Some(path) = &args.from_bvh {
         return run_from_bvh(args, path);
