@@ -24,22 +24,54 @@ pub enum Precision {
     F64,
 }
 
-/// Makes constant and input tensors on one device in one precision.
+/// A trainable weight: its name in the state dict, how many leading values of that tensor it covers (learned
+/// position tables are used only up to the sequence length), and the flat leaf tensor whose gradient is read.
+pub struct Param {
+    pub name: String,
+    pub len: usize,
+    pub tensor: Tensor<1>,
+}
+
+/// Makes constant and input tensors on one device in one precision. A training maker also makes every weight a
+/// leaf that records its gradient, and lists them.
 #[derive(Clone)]
 pub struct Maker {
     pub device: Device,
     pub precision: Precision,
+    params: Option<std::rc::Rc<std::cell::RefCell<Vec<Param>>>>,
 }
 
 impl Maker {
     /// The CPU device with autodiff.
     pub fn cpu(precision: Precision) -> Self {
-        Maker { device: Device::flex().autodiff(), precision }
+        Maker { device: Device::flex().autodiff(), precision, params: None }
     }
 
     /// The CPU device without autodiff (inference only).
     pub fn cpu_inference(precision: Precision) -> Self {
-        Maker { device: Device::flex(), precision }
+        Maker { device: Device::flex(), precision, params: None }
+    }
+
+    /// The autodiff CPU device, with networks loaded through it trainable (see [`Maker::take_params`]).
+    pub fn cpu_training(precision: Precision) -> Self {
+        Maker { device: Device::flex().autodiff(), precision, params: Some(Default::default()) }
+    }
+
+    /// A weight: trainable (a recorded leaf) on a training maker, a constant otherwise.
+    pub fn param<const D: usize>(&self, name: &str, values: &[f32], shape: [usize; D]) -> Tensor<D> {
+        match &self.params {
+            Some(list) => {
+                let leaf = self.tensor(values, [values.len()]).require_grad();
+                list.borrow_mut().push(Param { name: name.to_string(), len: values.len(), tensor: leaf.clone() });
+                leaf.reshape(shape)
+            }
+            None => self.tensor(values, shape),
+        }
+    }
+
+    /// The trainable weights made so far (emptying the list).
+    pub fn take_params(&self) -> Vec<Param> {
+        self.params.as_ref().map(|l| std::mem::take(&mut *l.borrow_mut())).unwrap_or_default()
     }
 
     pub fn dtype(&self) -> DType {
@@ -84,15 +116,17 @@ struct Lin {
 
 impl Lin {
     fn load(m: &Maker, w: &Weights, prefix: &str, inputs: usize, outputs: usize) -> Result<Self, String> {
-        let weight = take(w, &format!("{prefix}.weight"), &[outputs, inputs])?;
-        let bias = take(w, &format!("{prefix}.bias"), &[outputs])?;
-        Ok(Lin { w: m.tensor(&weight, [outputs, inputs]).transpose(), b: m.tensor(&bias, [1, outputs]), outputs })
+        let (wn, bn) = (format!("{prefix}.weight"), format!("{prefix}.bias"));
+        let weight = take(w, &wn, &[outputs, inputs])?;
+        let bias = take(w, &bn, &[outputs])?;
+        Ok(Lin { w: m.param(&wn, &weight, [outputs, inputs]).transpose(), b: m.param(&bn, &bias, [1, outputs]), outputs })
     }
 
     fn packed(m: &Maker, w: &Weights, prefix: &str, dim: usize) -> Result<Self, String> {
-        let weight = take(w, &format!("{prefix}.in_proj_weight"), &[3 * dim, dim])?;
-        let bias = take(w, &format!("{prefix}.in_proj_bias"), &[3 * dim])?;
-        Ok(Lin { w: m.tensor(&weight, [3 * dim, dim]).transpose(), b: m.tensor(&bias, [1, 3 * dim]), outputs: 3 * dim })
+        let (wn, bn) = (format!("{prefix}.in_proj_weight"), format!("{prefix}.in_proj_bias"));
+        let weight = take(w, &wn, &[3 * dim, dim])?;
+        let bias = take(w, &bn, &[3 * dim])?;
+        Ok(Lin { w: m.param(&wn, &weight, [3 * dim, dim]).transpose(), b: m.param(&bn, &bias, [1, 3 * dim]), outputs: 3 * dim })
     }
 
     /// `x` `[B, T, in]` → `[B, T, out]`.
@@ -109,10 +143,8 @@ struct Norm {
 
 impl Norm {
     fn load(m: &Maker, w: &Weights, prefix: &str, dim: usize) -> Result<Self, String> {
-        Ok(Norm {
-            g: m.tensor(&take(w, &format!("{prefix}.weight"), &[dim])?, [1, 1, dim]),
-            b: m.tensor(&take(w, &format!("{prefix}.bias"), &[dim])?, [1, 1, dim]),
-        })
+        let (gn, bn) = (format!("{prefix}.weight"), format!("{prefix}.bias"));
+        Ok(Norm { g: m.param(&gn, &take(w, &gn, &[dim])?, [1, 1, dim]), b: m.param(&bn, &take(w, &bn, &[dim])?, [1, 1, dim]) })
     }
 
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
@@ -202,6 +234,19 @@ impl DiffDenoiser {
         let b = x_t.dims()[0];
         let time_row = self.maker.tensor(&crate::nn::sinusoid_row(t, d), [1, 1, d]);
         let time = self.time2.forward(activation::silu(self.time1.forward(time_row))).repeat_dim(0, b);
+        self.forward_with_time(x_t, time, history, text)
+    }
+
+    /// As [`Self::forward`] with one diffusion step per sample (training).
+    pub fn forward_steps(&self, x_t: Tensor<3>, steps: &[usize], history: Tensor<3>, text: Tensor<3>) -> Tensor<3> {
+        let d = self.cfg.h_dim;
+        let rows: Vec<f32> = steps.iter().flat_map(|&t| crate::nn::sinusoid_row(t, d)).collect();
+        let time_rows = self.maker.tensor(&rows, [steps.len(), 1, d]);
+        let time = self.time2.forward(activation::silu(self.time1.forward(time_rows)));
+        self.forward_with_time(x_t, time, history, text)
+    }
+
+    fn forward_with_time(&self, x_t: Tensor<3>, time: Tensor<3>, history: Tensor<3>, text: Tensor<3>) -> Tensor<3> {
         let seq = Tensor::cat(vec![time, self.text.forward(text), self.history.forward(history), self.noise.forward(x_t)], 1);
         let mut x = seq.add(self.pos.clone());
         for l in &self.layers {
@@ -257,7 +302,7 @@ fn learned_pos(m: &Maker, w: &Weights, name: &str, tokens: usize, d: usize) -> R
     if pe.shape.len() != 3 || pe.shape[1] != 1 || pe.shape[2] != d || pe.shape[0] < tokens {
         return Err(format!("weight `{name}` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape));
     }
-    Ok(m.tensor(&pe.data[..tokens * d], [1, tokens, d]))
+    Ok(m.param(name, &pe.data[..tokens * d], [1, tokens, d]))
 }
 
 /// The VAE decoder on burn tensors.
@@ -316,7 +361,7 @@ impl DiffEncoder {
         let lt = cfg.latent_tokens;
         Ok(DiffEncoder {
             cfg,
-            global_tokens: m.tensor(&take(w, "global_motion_token", &[2 * lt, d])?, [1, 2 * lt, d]),
+            global_tokens: m.param("global_motion_token", &take(w, "global_motion_token", &[2 * lt, d])?, [1, 2 * lt, d]),
             skel: Lin::load(m, w, "skel_embedding", cfg.nfeats, d)?,
             pos: learned_pos(m, w, "query_pos_encoder.pe", 2 * lt + cfg.history + cfg.future, d)?,
             encoder: Skip::load(m, w, "encoder", &cfg)?,

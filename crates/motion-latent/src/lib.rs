@@ -28,3 +28,4 @@ pub mod prompts;
 pub mod pt;
 pub mod rollout;
 pub mod store;
+pub mod train;

@@ -38,6 +38,13 @@ impl PromptTable {
         Ok(PromptTable { dim, prompts })
     }
 
+    /// Write the table as JSON (atomically).
+    pub fn write(&self, path: &Path) -> Result<(), String> {
+        let v = serde_json::json!({"format": "aha.prompts", "format_version": 1, "dim": self.dim, "prompts": self.prompts});
+        let text = serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?;
+        gs_core::write_atomically(path, |w| std::io::Write::write_all(w, text.as_bytes())).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
     /// The embedding of `prompt`; an unknown prompt is an error that lists the known ones.
     pub fn embedding(&self, prompt: &str) -> Result<Vec<f32>, String> {
         if prompt.is_empty() {

@@ -19,6 +19,9 @@ use crate::rollout::{MotionModel, Normalizer};
 pub const MODEL_FORMAT: &str = "aha.motion_model";
 pub const MODEL_VERSION: u32 = 1;
 
+/// DART's sinusoidal position buffers: derived data, not stored in the project's format.
+const SINUSOID_BUFFERS: [&str; 2] = ["sequence_pos_encoder.pe", "embed_timestep.sequence_pos_encoder.pe"];
+
 /// Everything a model folder holds, before the networks are built.
 pub struct ModelFiles {
     pub vae: Weights,
@@ -63,6 +66,10 @@ impl ModelFiles {
         let mut w = ArtifactWriter::with_meta(ArtifactMeta::new(MODEL_FORMAT, MODEL_VERSION));
         for (prefix, weights) in [("vae.", &self.vae), ("den.", &self.denoiser)] {
             for (k, t) in weights {
+                // The denoiser's sinusoid tables are fixed buffers (5000 rows each); they are rebuilt on reading.
+                if prefix == "den." && SINUSOID_BUFFERS.contains(&k.as_str()) {
+                    continue;
+                }
                 w.f32(&format!("{prefix}{k}"), &t.shape, &t.data);
             }
         }
@@ -127,6 +134,13 @@ impl ModelFiles {
                 vae.insert(k.to_string(), t);
             } else if let Some(k) = name.strip_prefix("den.") {
                 den.insert(k.to_string(), t);
+            }
+        }
+        for k in SINUSOID_BUFFERS {
+            if !den.contains_key(k) {
+                let d = den_cfg.h_dim;
+                let data: Vec<f32> = (0..5000).flat_map(|p| crate::nn::sinusoid_row(p, d)).collect();
+                den.insert(k.to_string(), PtTensor { shape: vec![5000, 1, d], data, dtype: "Float" });
             }
         }
         check_keys(&vae, &vae_keys(&vae_cfg), &format!("{} (vae)", st.display()))?;

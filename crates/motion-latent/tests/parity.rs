@@ -149,9 +149,19 @@ fn dart_model_converts_to_the_project_format() {
     let dir = aha_testkit::scratch_dir("model-store");
     files.write(&dir).unwrap();
     let back = ModelFiles::read(&dir).unwrap();
-    let plain = |w: &motion_latent::nn::Weights| w.iter().map(|(k, t)| (k.clone(), t.shape.clone(), t.data.clone())).collect::<Vec<_>>();
+    // The sinusoid buffers are not stored but rebuilt; they must equal the ones PyTorch made.
+    let buffers = ["sequence_pos_encoder.pe", "embed_timestep.sequence_pos_encoder.pe"];
+    let plain = |w: &motion_latent::nn::Weights| {
+        w.iter().filter(|(k, _)| !buffers.contains(&k.as_str())).map(|(k, t)| (k.clone(), t.shape.clone(), t.data.clone())).collect::<Vec<_>>()
+    };
     assert!(plain(&back.vae) == plain(&files.vae), "VAE tensors differ after the round trip");
     assert!(plain(&back.denoiser) == plain(&files.denoiser), "denoiser tensors differ after the round trip");
+    for k in buffers {
+        let (a, b) = (&files.denoiser[k], &back.denoiser[k]);
+        assert_eq!(a.shape, b.shape);
+        let e = a.data.iter().zip(&b.data).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(e < 2e-4, "{k}: rebuilt sinusoid differs from PyTorch's by {e}");
+    }
     assert_eq!((back.vae_cfg, back.den_cfg, back.joints), (files.vae_cfg, files.den_cfg, 22));
     let (a, b) = (files.build().unwrap(), back.build().unwrap());
     let seed = vec![0.1f64; 552];

@@ -1,0 +1,416 @@
+//! `aha train`: train a small DART-architecture model on BVH motion capture (the shipped CMU clips), VAE first,
+//! then the latent denoiser, with checkpoints that a later `--resume` continues from.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use gs_core::motion::Motion;
+use gs_core::{Artifact, ArtifactMeta, ArtifactWriter};
+use motion_latent::config::{denoiser_keys, random_weights, vae_keys};
+use motion_latent::diffusion::Schedule;
+use motion_latent::geometry::Layout;
+use motion_latent::model::{DenoiserConfig, VaeConfig};
+use motion_latent::nn::Weights;
+use motion_latent::pt::PtTensor;
+use motion_latent::store::ModelFiles;
+use motion_latent::train::{Adam, Dataset, DenoiserData, denoiser_step, fit_normalizer, latent_scale, learning_rate, one_hot_table, primitives, vae_step};
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Folder of the BVH clips the labels file names
+    #[arg(long, value_name = "DIR")]
+    pub clips: PathBuf,
+    /// Labels file (aha.motion_labels JSON), e.g. data/motion/cmu_labels.json
+    #[arg(long, value_name = "FILE")]
+    pub labels: PathBuf,
+    /// Output model folder (model.safetensors, config.json, labels.json, seed.npz, train_log.json)
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 3000)]
+    pub vae_steps: usize,
+    #[arg(long, default_value_t = 3000)]
+    pub denoiser_steps: usize,
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f32,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Frames between the starts of consecutive training primitives
+    #[arg(long, default_value_t = 4)]
+    pub stride: usize,
+    /// Use only the first N clips of the training split (quick runs, tests)
+    #[arg(long)]
+    pub max_clips: Option<usize>,
+    /// Network size: `small` (the shipped model) or `tiny` (tests)
+    #[arg(long, default_value = "small", value_parser = ["small", "tiny"])]
+    pub size: String,
+    /// Save a checkpoint every N steps (to OUT/checkpoint.safetensors)
+    #[arg(long, default_value_t = 250)]
+    pub checkpoint_every: usize,
+    /// Continue from OUT/checkpoint.safetensors
+    #[arg(long)]
+    pub resume: bool,
+}
+
+const CHECKPOINT_FORMAT: &str = "aha.train_checkpoint";
+
+struct ClipSpec {
+    file: String,
+    label: String,
+    fps: f64,
+    drop_first_frame: bool,
+    segments: Vec<(f64, f64, String)>,
+    heldout: bool,
+}
+
+fn read_labels(path: &Path) -> Result<(Vec<String>, Vec<ClipSpec>)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    if v["format"] != "aha.motion_labels" || v["format_version"].as_u64() != Some(1) {
+        bail!("{}: not an aha.motion_labels version 1 file", path.display());
+    }
+    let labels: Vec<String> =
+        v["labels"].as_array().map(|a| a.iter().filter_map(|x| x.as_str().map(String::from)).collect()).unwrap_or_default();
+    if labels.is_empty() {
+        bail!("{}: `labels` is empty", path.display());
+    }
+    let mut clips = Vec::new();
+    for (i, c) in v["clips"].as_array().map(Vec::as_slice).unwrap_or_default().iter().enumerate() {
+        let bad = |what: &str| anyhow::anyhow!("{}: clip {i}: {what}", path.display());
+        let label = c["label"].as_str().ok_or_else(|| bad("no `label`"))?.to_string();
+        if !labels.contains(&label) {
+            bail!("{}: clip {i}: label `{label}` is not one of {labels:?}", path.display());
+        }
+        let mut segments = Vec::new();
+        for s in c["segments"].as_array().map(Vec::as_slice).unwrap_or_default() {
+            let (a, b) = (s["start_s"].as_f64().ok_or_else(|| bad("segment without start_s"))?, s["end_s"].as_f64().ok_or_else(|| bad("segment without end_s"))?);
+            let l = s["label"].as_str().ok_or_else(|| bad("segment without label"))?.to_string();
+            if !labels.contains(&l) {
+                bail!("{}: clip {i}: segment label `{l}` is not one of {labels:?}", path.display());
+            }
+            segments.push((a, b, l));
+        }
+        clips.push(ClipSpec {
+            file: c["file"].as_str().ok_or_else(|| bad("no `file`"))?.to_string(),
+            label,
+            fps: c["fps"].as_f64().filter(|f| *f > 0.0).ok_or_else(|| bad("no positive `fps`"))?,
+            drop_first_frame: c["drop_first_frame"].as_bool().unwrap_or(false),
+            segments,
+            heldout: c["split"].as_str() == Some("heldout"),
+        });
+    }
+    Ok((labels, clips))
+}
+
+/// Horizontal root speed per frame (m/s), central differences.
+fn root_speed(m: &Motion) -> Vec<f64> {
+    let n = m.frame_count();
+    (0..n)
+        .map(|t| {
+            let (a, b) = (t.saturating_sub(1), (t + 1).min(n - 1));
+            let d = DVec3::from(m.trans[b]) - DVec3::from(m.trans[a]);
+            d.truncate().length() * m.fps / (b - a).max(1) as f64
+        })
+        .collect()
+}
+
+/// Per-frame label indices: the clip label, idle segments where the root really stands still, and — in
+/// locomotion clips — idle where the root stands still for a second or more.
+fn frame_labels(m: &Motion, spec: &ClipSpec, labels: &[String]) -> Vec<usize> {
+    let index = |l: &str| labels.iter().position(|x| x == l).unwrap_or(0);
+    let n = m.frame_count();
+    let mut out = vec![index(&spec.label); n];
+    let speed = root_speed(m);
+    let still = 0.15;
+    for (a, b, l) in &spec.segments {
+        let (s, e) = (((a * m.fps).round() as usize).min(n), ((b * m.fps).round() as usize).min(n));
+        if s < e && (l != "idle" || speed[s..e].iter().all(|v| *v < still)) {
+            out[s..e].fill(index(l));
+        }
+    }
+    if ["walk", "run", "turn"].contains(&spec.label.as_str()) && labels.iter().any(|l| l == "idle") {
+        let mut t = 0;
+        while t < n {
+            if speed[t] < still {
+                let s = t;
+                while t < n && speed[t] < still {
+                    t += 1;
+                }
+                if (t - s) as f64 >= m.fps {
+                    out[s..t].fill(index("idle"));
+                }
+            } else {
+                t += 1;
+            }
+        }
+    }
+    out
+}
+
+fn sizes(size: &str, labels: usize) -> (VaeConfig, DenoiserConfig) {
+    let (vh, vff, vl, dh, dff, dl, lw) = match size {
+        "tiny" => (32, 64, 3, 32, 64, 2, 16),
+        _ => (128, 256, 3, 256, 512, 4, 64),
+    };
+    let vae = VaeConfig { nfeats: 276, latent_tokens: 1, latent_width: lw, h_dim: vh, ff_size: vff, num_layers: vl, num_heads: 4, history: 2, future: 8 };
+    let den = DenoiserConfig {
+        h_dim: dh,
+        ff_size: dff,
+        num_layers: dl,
+        num_heads: 4,
+        clip_dim: labels,
+        history: 2,
+        nfeats: 276,
+        latent_tokens: 1,
+        latent_width: lw,
+    };
+    (vae, den)
+}
+
+struct State {
+    vae: Weights,
+    den: Weights,
+    vae_adam: Adam,
+    den_adam: Adam,
+    /// 1 = VAE, 2 = denoiser, 3 = done; `step` within the stage.
+    stage: u64,
+    step: usize,
+    log: Vec<(u64, usize, f64, f64, f64)>,
+}
+
+fn save_checkpoint(path: &Path, s: &State, seed: u64) -> Result<()> {
+    let mut meta = ArtifactMeta::new(CHECKPOINT_FORMAT, 1);
+    meta.set("stage", s.stage)
+        .set("step", s.step)
+        .set("seed", seed)
+        .set("vae_adam_t", s.vae_adam.t)
+        .set("den_adam_t", s.den_adam.t)
+        .set("log", serde_json::to_string(&s.log)?);
+    let mut w = ArtifactWriter::with_meta(meta);
+    for (prefix, weights, adam) in [("vae.", &s.vae, &s.vae_adam), ("den.", &s.den, &s.den_adam)] {
+        for (k, t) in weights {
+            w.f32(&format!("{prefix}{k}"), &t.shape, &t.data);
+            if let (Some(m), Some(v)) = (adam.m.get(k), adam.v.get(k)) {
+                w.f32(&format!("m.{prefix}{k}"), &[m.len()], m).f32(&format!("v.{prefix}{k}"), &[v.len()], v);
+            }
+        }
+    }
+    w.write(path).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+fn load_checkpoint(path: &Path, seed: u64) -> Result<State> {
+    let a = Artifact::open_as(path, CHECKPOINT_FORMAT, 1).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let get = |k: &str| a.metadata.get(k).cloned().with_context(|| format!("{}: no `{k}` in the metadata", path.display()));
+    if get("seed")?.parse::<u64>().ok() != Some(seed) {
+        bail!("{}: the checkpoint was made with --seed {}, not {seed}", path.display(), get("seed")?);
+    }
+    let mut s = State {
+        vae: Weights::new(),
+        den: Weights::new(),
+        vae_adam: Adam { t: get("vae_adam_t")?.parse()?, ..Adam::default() },
+        den_adam: Adam { t: get("den_adam_t")?.parse()?, ..Adam::default() },
+        stage: get("stage")?.parse()?,
+        step: get("step")?.parse()?,
+        log: serde_json::from_str(&get("log")?)?,
+    };
+    for (name, info) in &a.tensors {
+        let data = a.read_f32(name).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let (slot, rest) = match name.split_once('.') {
+            Some(("m", r)) => (1, r),
+            Some(("v", r)) => (2, r),
+            _ => (0, name.as_str()),
+        };
+        let (is_vae, key) = match rest.split_once('.') {
+            Some(("vae", k)) => (true, k),
+            Some(("den", k)) => (false, k),
+            _ => continue,
+        };
+        let (weights, adam) = if is_vae { (&mut s.vae, &mut s.vae_adam) } else { (&mut s.den, &mut s.den_adam) };
+        match slot {
+            0 => {
+                weights.insert(key.to_string(), PtTensor { shape: info.shape.clone(), data, dtype: "Float" });
+            }
+            1 => {
+                adam.m.insert(key.to_string(), data);
+            }
+            _ => {
+                adam.v.insert(key.to_string(), data);
+            }
+        }
+    }
+    Ok(s)
+}
+
+fn progress(stage: &str, step: usize, steps: usize, loss: &motion_latent::train::StepLoss, started: Instant, done_before: usize) {
+    let rate = (step + 1 - done_before) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+    let eta = (steps - step - 1) as f64 / rate.max(1e-9);
+    eprint!(
+        "\raha: {stage} {:>5}/{steps} loss {:.4} (rec {:.4}, other {:.4})  {:.2} steps/s  ETA {:.0}:{:02.0}   ",
+        step + 1,
+        loss.total,
+        loss.reconstruction,
+        loss.other,
+        rate,
+        (eta / 60.0).floor(),
+        eta % 60.0
+    );
+}
+
+pub fn run(args: &TrainArgs) -> Result<()> {
+    if args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
+        bail!("--batch must be positive and --lr a positive number");
+    }
+    let (labels, specs) = read_labels(&args.labels)?;
+    let body = gs_avatar::BodyModel::default_body();
+    let layout = Layout::DART;
+    let pelvis_delta = body.rest_joints[0];
+    let opts = |fps| gs_avatar::retarget::RetargetOptions { source_fps: Some(fps), ..Default::default() };
+    let mut train_clips = Vec::new();
+    let heldout = specs.iter().filter(|s| s.heldout).count();
+    let mut seed_motion: Option<Motion> = None;
+    let train_specs: Vec<&ClipSpec> = specs.iter().filter(|s| !s.heldout).take(args.max_clips.unwrap_or(usize::MAX)).collect();
+    eprintln!("aha: retargeting {} training clips ({heldout} held out) onto the default body", train_specs.len());
+    for spec in &train_specs {
+        let path = args.clips.join(&spec.file);
+        let mut bvh = gs_core::bvh::Bvh::read(&path)?;
+        if spec.drop_first_frame {
+            bvh.drop_frames(1);
+        }
+        let m = gs_avatar::retarget::retarget_cmu(&bvh, &body, &opts(spec.fps)).with_context(|| format!("{}", path.display()))?;
+        let fl = frame_labels(&m, spec, &labels);
+        // The standing seed: three frames from the first idle stretch of a training clip.
+        let idle = labels.iter().position(|l| l == "idle");
+        if seed_motion.is_none()
+            && let Some(i) = idle
+            && let Some(t) = (0..fl.len().saturating_sub(3)).find(|&t| fl[t..t + 3].iter().all(|&l| l == i))
+        {
+            seed_motion = Some(slice_motion(&m, t, 3));
+        }
+        train_clips.push((m, fl));
+    }
+    let ds: Dataset = primitives(&train_clips, layout, pelvis_delta, 2, 8, args.stride).map_err(anyhow::Error::msg)?;
+    if ds.len() < args.batch {
+        bail!("only {} training primitives; need at least one batch ({})", ds.len(), args.batch);
+    }
+    let mut per_label = vec![0usize; labels.len()];
+    for &l in &ds.labels {
+        per_label[l] += 1;
+    }
+    eprintln!(
+        "aha: {} primitives ({})",
+        ds.len(),
+        labels.iter().zip(&per_label).map(|(l, n)| format!("{l} {n}")).collect::<Vec<_>>().join(", ")
+    );
+    let norm = fit_normalizer(&ds).map_err(anyhow::Error::msg)?;
+    let (vae_cfg, den_cfg) = sizes(&args.size, labels.len());
+    std::fs::create_dir_all(&args.out).with_context(|| format!("{}", args.out.display()))?;
+    let ckpt = args.out.join("checkpoint.safetensors");
+    let mut s = if args.resume && ckpt.exists() {
+        let s = load_checkpoint(&ckpt, args.seed)?;
+        eprintln!("aha: resuming from {} (stage {}, step {})", ckpt.display(), s.stage, s.step);
+        s
+    } else {
+        let mut vae = random_weights(&vae_keys(&vae_cfg), args.seed ^ 1);
+        vae.insert("latent_std".into(), PtTensor { shape: vec![], data: vec![1.0], dtype: "Float" });
+        let den = random_weights(&denoiser_keys(&den_cfg), args.seed ^ 2);
+        State { vae, den, vae_adam: Adam::default(), den_adam: Adam::default(), stage: 1, step: 0, log: Vec::new() }
+    };
+    let schedule = Schedule::cosine(10);
+    if s.stage == 1 {
+        let started = Instant::now();
+        let first = s.step;
+        while s.step < args.vae_steps {
+            let lr = learning_rate(args.lr, s.step, args.vae_steps);
+            let l = vae_step(&mut s.vae, &mut s.vae_adam, vae_cfg, &ds, &norm, layout, args.seed, s.step, args.batch, lr)
+                .map_err(anyhow::Error::msg)?;
+            progress("VAE", s.step, args.vae_steps, &l, started, first);
+            s.log.push((1, s.step, l.total, l.reconstruction, l.other));
+            s.step += 1;
+            if s.step % args.checkpoint_every == 0 || s.step == args.vae_steps {
+                save_checkpoint(&ckpt, &s, args.seed)?;
+            }
+        }
+        eprintln!();
+        s.stage = 2;
+        s.step = 0;
+    }
+    let (latent_std, mus) = latent_scale(&s.vae, vae_cfg, &ds, &norm).map_err(anyhow::Error::msg)?;
+    s.vae.insert("latent_std".into(), PtTensor { shape: vec![], data: vec![latent_std], dtype: "Float" });
+    let latents: Vec<Vec<f32>> = mus.iter().map(|m| m.iter().map(|v| v / latent_std).collect()).collect();
+    let table = one_hot_table(&labels);
+    let embeddings: Vec<Vec<f32>> = labels.iter().map(|l| table.prompts[l].clone()).collect();
+    let data = DenoiserData { ds: &ds, norm: &norm, latents: &latents, label_embeddings: &embeddings };
+    if s.stage == 2 {
+        let started = Instant::now();
+        let first = s.step;
+        while s.step < args.denoiser_steps {
+            let lr = learning_rate(args.lr, s.step, args.denoiser_steps);
+            let l = denoiser_step(&mut s.den, &mut s.den_adam, den_cfg, &s.vae, vae_cfg, &data, &schedule, args.seed, s.step, args.batch, lr)
+                .map_err(anyhow::Error::msg)?;
+            progress("denoiser", s.step, args.denoiser_steps, &l, started, first);
+            s.log.push((2, s.step, l.total, l.reconstruction, l.other));
+            s.step += 1;
+            if s.step % args.checkpoint_every == 0 || s.step == args.denoiser_steps {
+                save_checkpoint(&ckpt, &s, args.seed)?;
+            }
+        }
+        eprintln!();
+        s.stage = 3;
+        save_checkpoint(&ckpt, &s, args.seed)?;
+    }
+    // The model folder.
+    let files = ModelFiles {
+        vae: s.vae.clone(),
+        denoiser: s.den.clone(),
+        vae_cfg,
+        den_cfg,
+        normalizer: norm.clone(),
+        joints: layout.joints,
+        pelvis_delta: pelvis_delta.to_array(),
+        fps: 30.0,
+    };
+    files.write(&args.out).map_err(anyhow::Error::msg)?;
+    table.write(&args.out.join("labels.json")).map_err(anyhow::Error::msg)?;
+    if let Some(seed) = &seed_motion {
+        let p = args.out.join("seed.npz");
+        gs_core::write_atomically(&p, |w| seed.write(w)).with_context(|| format!("{}", p.display()))?;
+    }
+    let mut last: BTreeMap<&str, f64> = BTreeMap::new();
+    for (name, stage) in [("vae", 1u64), ("denoiser", 2)] {
+        let tail: Vec<f64> = s.log.iter().filter(|e| e.0 == stage).rev().take(50).map(|e| e.2).collect();
+        if !tail.is_empty() {
+            last.insert(name, tail.iter().sum::<f64>() / tail.len() as f64);
+        }
+    }
+    let log = serde_json::json!({
+        "labels": labels, "primitives": ds.len(), "primitives_per_label": per_label, "train_clips": train_specs.len(),
+        "heldout_clips": heldout, "vae_steps": args.vae_steps, "denoiser_steps": args.denoiser_steps, "batch": args.batch,
+        "lr": args.lr, "seed": args.seed, "latent_std": latent_std, "final_loss_mean_of_last_50": last,
+        "losses": s.log.iter().map(|e| [e.0 as f64, e.1 as f64, e.2, e.3, e.4]).collect::<Vec<_>>(),
+    });
+    let p = args.out.join("train_log.json");
+    gs_core::write_atomically(&p, |w| std::io::Write::write_all(w, serde_json::to_string(&log).unwrap_or_default().as_bytes()))
+        .with_context(|| format!("{}", p.display()))?;
+    eprintln!("aha: wrote the model to {} (latent_std {latent_std:.4})", args.out.display());
+    Ok(())
+}
+
+/// Frames `start..start+n` of a motion.
+fn slice_motion(m: &Motion, start: usize, n: usize) -> Motion {
+    let j = m.joint_count();
+    Motion {
+        fps: m.fps,
+        joint_names: m.joint_names.clone(),
+        parents: m.parents.clone(),
+        poses: m.poses[start * j..(start + n) * j].to_vec(),
+        trans: m.trans[start..start + n].to_vec(),
+        betas: m.betas.clone(),
+        gender: m.gender.clone(),
+        joints: m.joints.as_ref().map(|v| v[start * j..(start + n) * j].to_vec()),
+        contacts: None,
+    }
+}
