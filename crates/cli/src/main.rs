@@ -9,11 +9,12 @@ use gs_core::{ReadOptions, Track, read_scene, write_scene};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod default_model;
 mod motion_cmd;
-mod train_cmd;
 mod nav_cmd;
 mod pose_cmd;
 mod render_cmd;
+mod train_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -161,8 +162,15 @@ first 3 frames of --seed-motion (22 SMPL-X body joints with world `joints`). Out
 keys (SMPL-X `trans`, axis-angle `poses` of the 22 body joints) plus world `joints`.")]
     Motion(Box<motion_cmd::MotionArgs>),
     /// Train a small DART-architecture motion model on BVH motion capture (VAE, then latent denoiser)
-    #[command(long_about = "Train a motion model of DART's architecture, scaled down, on BVH clips named by a labels file (data/motion/cmu_labels.json for the CMU clips): every clip is retargeted onto the default body, cut into 10-frame primitives (2 history + 8 future frames at 30 fps, canonicalised per primitive) labelled by action, and normalised; the VAE is trained first (Huber reconstruction, KL, delta consistency), then the latent denoiser (10-step cosine diffusion, x0 prediction, label dropped 10% of the time for classifier-free guidance). The text input is the action label through a fixed one-hot table shipped with the model. Progress is printed; a checkpoint is saved every --checkpoint-every steps and --resume continues from it. Output: a model folder for `aha motion --model`.")]
+    #[command(
+        long_about = "Train a motion model of DART's architecture, scaled down, on BVH clips named by a labels file (data/motion/cmu_labels.json for the CMU clips): every clip is retargeted onto the default body, cut into 10-frame primitives (2 history + 8 future frames at 30 fps, canonicalised per primitive) labelled by action, and normalised; the VAE is trained first (Huber reconstruction, KL, delta consistency), then the latent denoiser (10-step cosine diffusion, x0 prediction, label dropped 10% of the time for classifier-free guidance). The text input is the action label through a fixed one-hot table shipped with the model. Progress is printed; a checkpoint is saved every --checkpoint-every steps and --resume continues from it. Output: a model folder for `aha motion --model`."
+    )]
     Train(Box<train_cmd::TrainArgs>),
+    /// Quality figures of a motion model against held-out real clips (skating, penetration, jerk, speed)
+    #[command(
+        long_about = "Roll out every label of a model for --seconds from its standing seed (--seeds rollouts each) and retarget the held-out clips of the labels file; print, per label, the foot-skating ratio (GMD/OmniControl definition, 5 cm contact height above the foot joint's rest height, 0.5 m/s), DART's weighted skate, floor penetration of the lowest joint (mean and max), DART's jerk and the mean horizontal pelvis speed, generated against real."
+    )]
+    Evaluate(Box<train_cmd::EvaluateArgs>),
     /// Pose an avatar with a motion and write the Gaussian track (posed_gaussians.bin)
     #[command(long_about = "Drive an avatar with a motion: for every frame, forward kinematics of the avatar's skeleton \
 with the motion's joint rotations (axis-angle) and root translation, then linear blend skinning of the Gaussians \
@@ -425,6 +433,7 @@ fn main() -> ExitCode {
         Command::Navmap(args) => nav_cmd::navmap(&args),
         Command::Motion(args) => motion_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
+        Command::Evaluate(args) => train_cmd::evaluate(&args),
         Command::Path(args) => nav_cmd::path(&args),
         Command::Avatar { action: Some(AvatarAction::FitPoseCorrection(args)), .. } => pose_cmd::fit(&args),
         Command::Avatar { action: None, out, default, count, seed, gaussians, habitat, body, binding, drop_invalid, betas } => match out {

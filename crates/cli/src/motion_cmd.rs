@@ -9,7 +9,7 @@ use gs_avatar::makehuman::SMPL_PARENTS;
 use gs_core::motion::Motion;
 use motion_latent::geometry::{BodyFrame, features_from_frames};
 use motion_latent::prompts::{PromptTable, expand_script};
-use motion_latent::rollout::{RolloutRequest, Sampler, frames_to_motion};
+use motion_latent::rollout::{MotionModel, RolloutRequest, Sampler, frames_to_motion};
 use motion_latent::store::ModelFiles;
 
 #[derive(clap::Args)]
@@ -29,14 +29,21 @@ pub struct MotionArgs {
     /// Also save the loaded model in the project's format (e.g. a converted DART model)
     #[arg(long, value_name = "DIR")]
     pub export_model: Option<PathBuf>,
-    /// Prompt table (JSON from tools/make_prompt_table.py)
-    #[arg(long, value_name = "FILE", required_unless_present = "from_bvh")]
+    /// Prompt table (JSON from tools/make_prompt_table.py); a model folder's own `labels.json` by default
+    #[arg(long, value_name = "FILE")]
     pub prompts: Option<PathBuf>,
     /// What to do, one text per primitive in DART's syntax: "walk*3,turn left*2" (8 frames each)
-    #[arg(long, required_unless_present = "from_bvh")]
+    #[arg(long, conflicts_with = "label")]
     pub text: Option<String>,
-    /// The first 3 frames of this motion.npz (22 SMPL-X body joints with `joints`) seed the history
-    #[arg(long, value_name = "FILE", required_unless_present = "from_bvh")]
+    /// One action for the whole motion (any label or prompt of the model), with --seconds
+    #[arg(long)]
+    pub label: Option<String>,
+    /// Length of a --label motion in seconds (rounded up to whole primitives)
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// The first 3 frames of this motion.npz (the model's joints, with `joints`) seed the history; a model folder's
+    /// own `seed.npz` (standing) by default
+    #[arg(long, value_name = "FILE")]
     pub seed_motion: Option<PathBuf>,
     /// Instead of generating: retarget this CMU-skeleton BVH (plain or .gz) onto the default body
     #[arg(long, value_name = "FILE", conflicts_with_all = ["model", "dart_vae", "prompts", "text", "seed_motion"])]
@@ -71,7 +78,23 @@ pub struct MotionArgs {
     pub fps: Option<f64>,
 }
 
-fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
+/// Roll `model` out from the seed frames, one text embedding per primitive, into a 22-joint motion.
+pub fn generate(
+    model: &MotionModel,
+    texts: &[Vec<f32>],
+    seed: &[BodyFrame],
+    rng_seed: u64,
+    guidance: f32,
+    sampler: Sampler,
+) -> Result<Motion> {
+    let (seed_features, start) = features_from_frames(seed, model.layout, model.pelvis_delta).map_err(anyhow::Error::msg)?;
+    let req = RolloutRequest { texts, guidance, sampler, seed: rng_seed, noises: None };
+    let result = model.rollout(&seed_features, start, &req).map_err(anyhow::Error::msg)?;
+    let names: Vec<String> = SMPL_JOINTS[..22].iter().map(|s| s.to_string()).collect();
+    Ok(frames_to_motion(&result.frames, names, SMPL_PARENTS[..22].to_vec(), model.fps, "male"))
+}
+
+pub fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
     let m = Motion::read(path, |_| None)?;
     let j = m.joint_count();
     if j != 22 {
@@ -129,10 +152,21 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     if !args.guidance.is_finite() {
         bail!("--guidance must be a finite number");
     }
-    let (Some(prompts), Some(text), Some(seed_motion)) = (&args.prompts, &args.text, &args.seed_motion) else {
-        bail!("give --prompts, --text and --seed-motion (or --from-bvh)");
+    let default_dir;
+    let model_dir: Option<&Path> = match (&args.model, &args.dart_vae) {
+        (Some(dir), _) => Some(dir),
+        (None, None) => {
+            default_dir = crate::default_model::dir()?;
+            Some(&default_dir)
+        }
+        _ => None,
     };
-    let files = match (&args.model, &args.dart_vae, &args.dart_denoiser, &args.mean_std) {
+    let from_model = |name: &str| model_dir.map(|d| d.join(name)).filter(|p| p.exists());
+    let prompts =
+        args.prompts.clone().or_else(|| from_model("labels.json")).context("give --prompts (the model folder has no labels.json)")?;
+    let seed_motion =
+        args.seed_motion.clone().or_else(|| from_model("seed.npz")).context("give --seed-motion (the model folder has no seed.npz)")?;
+    let files = match (model_dir, &args.dart_vae, &args.dart_denoiser, &args.mean_std) {
         (Some(dir), ..) => ModelFiles::read(dir),
         (None, Some(v), Some(d), Some(ms)) => ModelFiles::from_dart(v, d, ms, args.pelvis_delta.to_array(), args.fps.unwrap_or(30.0)),
         _ => bail!("give --model DIR, or --dart-vae, --dart-denoiser and --mean-std"),
@@ -148,23 +182,31 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         bail!("the model has {} joints; motion.npz output is written for the 22 SMPL-X body joints", layout.joints);
     }
     let den_cfg = model.denoiser.cfg;
-    let table = PromptTable::read(prompts).map_err(anyhow::Error::msg)?;
+    let table = PromptTable::read(&prompts).map_err(anyhow::Error::msg)?;
     if table.dim != den_cfg.clip_dim {
         bail!("{}: embeddings have {} values; the denoiser expects {}", prompts.display(), table.dim, den_cfg.clip_dim);
     }
-    let texts: Vec<Vec<f32>> = expand_script(text)
+    let script = match (&args.text, &args.label) {
+        (Some(t), _) => t.clone(),
+        (None, Some(label)) => {
+            if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
+                bail!("--seconds must be between 0 and 3600, not {}", args.seconds);
+            }
+            let frames = (args.seconds * model.fps).ceil() as usize;
+            let primitives = frames.saturating_sub(model.vae.cfg.history).div_ceil(model.vae.cfg.future).max(1);
+            format!("{label}*{primitives}")
+        }
+        (None, None) => bail!("give --label (with --seconds) or --text"),
+    };
+    let texts: Vec<Vec<f32>> = expand_script(&script)
         .map_err(anyhow::Error::msg)?
         .iter()
         .map(|t| table.embedding(t))
         .collect::<Result<_, _>>()
         .map_err(anyhow::Error::msg)?;
-    let frames = seed_frames(seed_motion)?;
-    let (seed_features, start) = features_from_frames(&frames, layout, model.pelvis_delta).map_err(anyhow::Error::msg)?;
+    let frames = seed_frames(&seed_motion)?;
     let sampler = if args.sampler == "ddpm" { Sampler::Ddpm } else { Sampler::Ddim };
-    let req = RolloutRequest { texts: &texts, guidance: args.guidance, sampler, seed: args.seed, noises: None };
-    let result = model.rollout(&seed_features, start, &req).map_err(anyhow::Error::msg)?;
-    let names: Vec<String> = SMPL_JOINTS[..22].iter().map(|s| s.to_string()).collect();
-    let motion = frames_to_motion(&result.frames, names, SMPL_PARENTS[..22].to_vec(), model.fps, "male");
+    let motion = generate(&model, &texts, &frames, args.seed, args.guidance, sampler)?;
     gs_core::write_atomically(&args.out, |w| motion.write(w)).with_context(|| format!("{}", args.out.display()))?;
     eprintln!(
         "aha: {} primitives, {} frames ({:.2} s at {} fps); wrote {}",

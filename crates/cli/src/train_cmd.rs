@@ -16,7 +16,9 @@ use motion_latent::model::{DenoiserConfig, VaeConfig};
 use motion_latent::nn::Weights;
 use motion_latent::pt::PtTensor;
 use motion_latent::store::ModelFiles;
-use motion_latent::train::{Adam, Dataset, DenoiserData, denoiser_step, fit_normalizer, latent_scale, learning_rate, one_hot_table, primitives, vae_step};
+use motion_latent::train::{
+    Adam, Dataset, DenoiserData, denoiser_step, fit_normalizer, latent_scale, learning_rate, one_hot_table, primitives, vae_step,
+};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -87,7 +89,10 @@ fn read_labels(path: &Path) -> Result<(Vec<String>, Vec<ClipSpec>)> {
         }
         let mut segments = Vec::new();
         for s in c["segments"].as_array().map(Vec::as_slice).unwrap_or_default() {
-            let (a, b) = (s["start_s"].as_f64().ok_or_else(|| bad("segment without start_s"))?, s["end_s"].as_f64().ok_or_else(|| bad("segment without end_s"))?);
+            let (a, b) = (
+                s["start_s"].as_f64().ok_or_else(|| bad("segment without start_s"))?,
+                s["end_s"].as_f64().ok_or_else(|| bad("segment without end_s"))?,
+            );
             let l = s["label"].as_str().ok_or_else(|| bad("segment without label"))?.to_string();
             if !labels.contains(&l) {
                 bail!("{}: clip {i}: segment label `{l}` is not one of {labels:?}", path.display());
@@ -156,7 +161,17 @@ fn sizes(size: &str, labels: usize) -> (VaeConfig, DenoiserConfig) {
         "tiny" => (32, 64, 3, 32, 64, 2, 16),
         _ => (128, 256, 3, 256, 512, 4, 64),
     };
-    let vae = VaeConfig { nfeats: 276, latent_tokens: 1, latent_width: lw, h_dim: vh, ff_size: vff, num_layers: vl, num_heads: 4, history: 2, future: 8 };
+    let vae = VaeConfig {
+        nfeats: 276,
+        latent_tokens: 1,
+        latent_width: lw,
+        h_dim: vh,
+        ff_size: vff,
+        num_layers: vl,
+        num_heads: 4,
+        history: 2,
+        future: 8,
+    };
     let den = DenoiserConfig {
         h_dim: dh,
         ff_size: dff,
@@ -349,8 +364,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         let first = s.step;
         while s.step < args.denoiser_steps {
             let lr = learning_rate(args.lr, s.step, args.denoiser_steps);
-            let l = denoiser_step(&mut s.den, &mut s.den_adam, den_cfg, &s.vae, vae_cfg, &data, &schedule, args.seed, s.step, args.batch, lr)
-                .map_err(anyhow::Error::msg)?;
+            let l =
+                denoiser_step(&mut s.den, &mut s.den_adam, den_cfg, &s.vae, vae_cfg, &data, &schedule, args.seed, s.step, args.batch, lr)
+                    .map_err(anyhow::Error::msg)?;
             progress("denoiser", s.step, args.denoiser_steps, &l, started, first);
             s.log.push((2, s.step, l.total, l.reconstruction, l.other));
             s.step += 1;
@@ -413,4 +429,117 @@ fn slice_motion(m: &Motion, start: usize, n: usize) -> Motion {
         joints: m.joints.as_ref().map(|v| v[start * j..(start + n) * j].to_vec()),
         contacts: None,
     }
+}
+
+#[derive(clap::Args)]
+pub struct EvaluateArgs {
+    /// Model folder (the embedded default model when absent)
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// Folder of the BVH clips the labels file names
+    #[arg(long, value_name = "DIR")]
+    pub clips: PathBuf,
+    /// Labels file whose held-out clips are the real reference
+    #[arg(long, value_name = "FILE")]
+    pub labels: PathBuf,
+    /// Rollouts per label
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    #[arg(long, default_value_t = 5.0)]
+    pub guidance: f32,
+    /// Also write the figures as JSON
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+fn figures(m: &Motion, body: &gs_avatar::BodyModel) -> motion_latent::quality::Quality {
+    let feet = [10usize, 11];
+    let rest: Vec<f64> = feet.iter().map(|&f| body.rest_joints[f].z).collect();
+    let joints = m.joints.as_deref().unwrap_or_default();
+    motion_latent::quality::quality(joints, m.joint_count(), m.fps, &feet, &rest, 0)
+}
+
+/// Roll out every label of a model (several seeds) and compare with the held-out real clips of the same label.
+pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
+    use motion_latent::quality::{Quality, mean};
+    let (labels, specs) = read_labels(&args.labels)?;
+    let body = gs_avatar::BodyModel::default_body();
+    let mut real: BTreeMap<String, Vec<Quality>> = BTreeMap::new();
+    for spec in specs.iter().filter(|s| s.heldout) {
+        let path = args.clips.join(&spec.file);
+        let mut bvh = gs_core::bvh::Bvh::read(&path)?;
+        if spec.drop_first_frame {
+            bvh.drop_frames(1);
+        }
+        let opts = gs_avatar::retarget::RetargetOptions { source_fps: Some(spec.fps), ..Default::default() };
+        let m = gs_avatar::retarget::retarget_cmu(&bvh, &body, &opts).with_context(|| format!("{}", path.display()))?;
+        let q = figures(&m, &body);
+        real.entry(spec.label.clone()).or_default().push(q);
+        real.entry("all".into()).or_default().push(q);
+    }
+    let default_dir;
+    let dir = match &args.model {
+        Some(d) => d.as_path(),
+        None => {
+            default_dir = crate::default_model::dir()?;
+            &default_dir
+        }
+    };
+    let files = ModelFiles::read(dir).map_err(anyhow::Error::msg)?;
+    let model = files.build().map_err(anyhow::Error::msg)?;
+    let table = motion_latent::prompts::PromptTable::read(&dir.join("labels.json")).map_err(anyhow::Error::msg)?;
+    let seed = crate::motion_cmd::seed_frames(&dir.join("seed.npz"))?;
+    let prims = ((args.seconds * model.fps).ceil() as usize).saturating_sub(2).div_ceil(8).max(1);
+    let mut generated: BTreeMap<String, Vec<Quality>> = BTreeMap::new();
+    for label in table.prompts.keys() {
+        let e = table.embedding(label).map_err(anyhow::Error::msg)?;
+        let texts = vec![e; prims];
+        for s in 0..args.seeds {
+            let m = crate::motion_cmd::generate(&model, &texts, &seed, s, args.guidance, motion_latent::rollout::Sampler::Ddim)?;
+            let q = figures(&m, &body);
+            generated.entry(label.clone()).or_default().push(q);
+            generated.entry("all".into()).or_default().push(q);
+        }
+    }
+    println!(
+        "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let mut json = serde_json::Map::new();
+    for label in labels.iter().map(String::as_str).chain(["all"]) {
+        let g = mean(generated.get(label).map(Vec::as_slice).unwrap_or_default());
+        let r = mean(real.get(label).map(Vec::as_slice).unwrap_or_default());
+        let has_real = real.contains_key(label);
+        let rr = |v: f64, d: usize| if has_real { format!("{v:.d$}") } else { "–".into() };
+        println!(
+            "| {label} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} |",
+            g.skating_ratio,
+            rr(r.skating_ratio, 3),
+            g.dart_skate,
+            rr(r.dart_skate, 3),
+            g.penetration_mean,
+            rr(r.penetration_mean, 4),
+            g.penetration_max,
+            rr(r.penetration_max, 3),
+            g.jerk,
+            rr(r.jerk, 1),
+            g.speed,
+            rr(r.speed, 2)
+        );
+        let to_json = |q: &Quality| {
+            serde_json::json!({"skating_ratio": q.skating_ratio, "dart_skate": q.dart_skate, "penetration_mean": q.penetration_mean,
+                "penetration_max": q.penetration_max, "jerk": q.jerk, "speed": q.speed, "frames": q.frames})
+        };
+        json.insert(
+            label.into(),
+            serde_json::json!({"generated": to_json(&g), "real": if has_real { to_json(&r) } else { serde_json::Value::Null }}),
+        );
+    }
+    if let Some(p) = &args.json {
+        let text = serde_json::to_string_pretty(&serde_json::Value::Object(json))?;
+        gs_core::write_atomically(p, |w| std::io::Write::write_all(w, text.as_bytes())).with_context(|| format!("{}", p.display()))?;
+    }
+    Ok(())
 }

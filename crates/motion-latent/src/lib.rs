@@ -26,6 +26,7 @@ pub mod model;
 pub mod nn;
 pub mod prompts;
 pub mod pt;
+pub mod quality;
 pub mod rollout;
 pub mod store;
 pub mod train;

@@ -176,7 +176,8 @@ impl Adam {
 fn gradients(params: Vec<Param>, grads: &burn::tensor::Gradients) -> BTreeMap<String, Vec<f32>> {
     let mut out: BTreeMap<String, Vec<f32>> = BTreeMap::new();
     for p in params {
-        let g: Vec<f32> = p.tensor.grad(grads).map(|t| values(t).into_iter().map(|v| v as f32).collect()).unwrap_or_else(|| vec![0.0; p.len]);
+        let g: Vec<f32> =
+            p.tensor.grad(grads).map(|t| values(t).into_iter().map(|v| v as f32).collect()).unwrap_or_else(|| vec![0.0; p.len]);
         let e = out.entry(p.name).or_insert_with(|| vec![0.0; p.len]);
         if e.len() < g.len() {
             e.resize(g.len(), 0.0);

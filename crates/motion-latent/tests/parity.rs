@@ -152,7 +152,10 @@ fn dart_model_converts_to_the_project_format() {
     // The sinusoid buffers are not stored but rebuilt; they must equal the ones PyTorch made.
     let buffers = ["sequence_pos_encoder.pe", "embed_timestep.sequence_pos_encoder.pe"];
     let plain = |w: &motion_latent::nn::Weights| {
-        w.iter().filter(|(k, _)| !buffers.contains(&k.as_str())).map(|(k, t)| (k.clone(), t.shape.clone(), t.data.clone())).collect::<Vec<_>>()
+        w.iter()
+            .filter(|(k, _)| !buffers.contains(&k.as_str()))
+            .map(|(k, t)| (k.clone(), t.shape.clone(), t.data.clone()))
+            .collect::<Vec<_>>()
     };
     assert!(plain(&back.vae) == plain(&files.vae), "VAE tensors differ after the round trip");
     assert!(plain(&back.denoiser) == plain(&files.denoiser), "denoiser tensors differ after the round trip");

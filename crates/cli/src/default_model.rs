@@ -1,0 +1,45 @@
+//! The default motion model (`data/models/default/`), embedded in the program so `aha motion` and `aha demo` work
+//! on a fresh machine. Its files are unpacked once into a cache folder named by their content hash (the model
+//! reader works on files), written atomically so an interrupted unpacking is never used.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+
+const FILES: [(&str, &[u8]); 4] = [
+    ("model.safetensors", include_bytes!("../../../data/models/default/model.safetensors")),
+    ("config.json", include_bytes!("../../../data/models/default/config.json")),
+    ("labels.json", include_bytes!("../../../data/models/default/labels.json")),
+    ("seed.npz", include_bytes!("../../../data/models/default/seed.npz")),
+];
+
+/// FNV-1a over all the files: names the cache folder, so another build's model never shadows this one.
+fn content_hash() -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for (name, bytes) in FILES {
+        for b in name.as_bytes().iter().chain(bytes.iter()) {
+            h = (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// The folder holding the unpacked default model.
+pub fn dir() -> Result<PathBuf> {
+    let base = std::env::var_os("AHA_CACHE_DIR")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("aha")))
+        .or_else(|| std::env::var_os("HOME").map(|d| PathBuf::from(d).join(".cache").join("aha")))
+        .unwrap_or_else(|| std::env::temp_dir().join("aha-cache"));
+    let dir = base.join(format!("default-model-{:016x}", content_hash()));
+    for (name, bytes) in FILES {
+        let path = dir.join(name);
+        if std::fs::metadata(&path).map(|m| m.len() == bytes.len() as u64).unwrap_or(false) {
+            continue;
+        }
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create the model cache {}", dir.display()))?;
+        gs_core::write_atomically(&path, |w| std::io::Write::write_all(w, bytes))
+            .with_context(|| format!("cannot unpack the default model to {}", path.display()))?;
+    }
+    Ok(dir)
+}

@@ -1,0 +1,133 @@
+//! Motion-quality figures on world joints (z up, metres), following `dart_motion.md` §6.
+//!
+//! - **Skating ratio** (GMD / OmniControl `calculate_skating_ratio`, here z-up at the motion's frame rate): per foot
+//!   joint, height `h` above its rest height (the foot joints sit inside the mesh, so a planted foot has `h ≈ 0`),
+//!   horizontal speed `v = ‖Δf_xy‖·fps` and its 5-frame box average `v̄`; a frame skates when a foot is in contact
+//!   (`h_t < 5 cm` and `h_{t+1} < 5 cm`) while `v > 0.5 m/s` and `v̄ > 0.5 m/s`; ratio = skating frames / (T − 1).
+//! - **DART skate** (`evaluation/inbetween.py calc_skate`): `fps · mean ‖f_t − f_{t−1}‖·(2 − 2^{clamp(max h / 3 cm)})`.
+//! - **Floor penetration**: per frame, how far the lowest joint is below z = 0 (0 when above); mean and max.
+//! - **Jerk** (DART `calc_jerk`): `mean_{t,j} ‖Δ³J‖·fps³`.
+//! - **Speed**: mean horizontal pelvis speed.
+
+/// Quality figures of one motion.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Quality {
+    pub skating_ratio: f64,
+    pub dart_skate: f64,
+    pub penetration_mean: f64,
+    pub penetration_max: f64,
+    pub jerk: f64,
+    pub speed: f64,
+    pub frames: usize,
+}
+
+/// Figures for `joints` `[T, J, 3]` (frame-major) at `fps`; `feet` are joint indices and `rest_heights` their rest
+/// heights; `pelvis` the pelvis joint.
+pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_heights: &[f64], pelvis: usize) -> Quality {
+    let t = joints.len() / nj.max(1);
+    let at = |f: usize, j: usize| joints[f * nj + j];
+    let mut q = Quality { frames: t, ..Quality::default() };
+    if t < 2 {
+        return q;
+    }
+    // Skating ratio.
+    let mut skating = vec![false; t - 1];
+    let mut dart = 0.0;
+    for (k, &foot) in feet.iter().enumerate() {
+        let h: Vec<f64> = (0..t).map(|f| at(f, foot)[2] - rest_heights[k]).collect();
+        let v: Vec<f64> = (1..t)
+            .map(|f| {
+                let (a, b) = (at(f - 1, foot), at(f, foot));
+                ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt() * fps
+            })
+            .collect();
+        let avg: Vec<f64> = (0..v.len())
+            .map(|i| {
+                let (s, e) = (i.saturating_sub(2), (i + 3).min(v.len()));
+                v[s..e].iter().sum::<f64>() / (e - s) as f64
+            })
+            .collect();
+        for i in 0..t - 1 {
+            let contact = h[i] < 0.05 && h[i + 1] < 0.05;
+            if contact && v[i] > 0.5 && avg[i] > 0.5 {
+                skating[i] = true;
+            }
+            let (a, b) = (at(i, foot), at(i + 1, foot));
+            let d = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
+            let w = 2.0 - 2f64.powf((h[i].max(h[i + 1]) / 0.03).clamp(0.0, 1.0));
+            dart += d * w;
+        }
+    }
+    q.skating_ratio = skating.iter().filter(|s| **s).count() as f64 / (t - 1) as f64;
+    q.dart_skate = fps * dart / ((t - 1) * feet.len().max(1)) as f64;
+    // Penetration.
+    let pen: Vec<f64> = (0..t).map(|f| (0..nj).map(|j| -at(f, j)[2]).fold(0.0, f64::max)).collect();
+    q.penetration_mean = pen.iter().sum::<f64>() / t as f64;
+    q.penetration_max = pen.iter().copied().fold(0.0, f64::max);
+    // Jerk.
+    if t >= 4 {
+        let mut sum = 0.0;
+        for f in 0..t - 3 {
+            for j in 0..nj {
+                let d: [f64; 3] = std::array::from_fn(|c| at(f + 3, j)[c] - 3.0 * at(f + 2, j)[c] + 3.0 * at(f + 1, j)[c] - at(f, j)[c]);
+                sum += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            }
+        }
+        q.jerk = sum / ((t - 3) * nj) as f64 * fps.powi(3);
+    }
+    // Speed.
+    let path: f64 = (1..t)
+        .map(|f| {
+            let (a, b) = (at(f - 1, pelvis), at(f, pelvis));
+            ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt()
+        })
+        .sum();
+    q.speed = path / ((t - 1) as f64 / fps);
+    q
+}
+
+/// The mean of several figures, weighted by frame count.
+pub fn mean(qs: &[Quality]) -> Quality {
+    let total: usize = qs.iter().map(|q| q.frames).sum();
+    let w = |f: fn(&Quality) -> f64| qs.iter().map(|q| f(q) * q.frames as f64).sum::<f64>() / total.max(1) as f64;
+    Quality {
+        skating_ratio: w(|q| q.skating_ratio),
+        dart_skate: w(|q| q.dart_skate),
+        penetration_mean: w(|q| q.penetration_mean),
+        penetration_max: qs.iter().map(|q| q.penetration_max).fold(0.0, f64::max),
+        jerk: w(|q| q.jerk),
+        speed: w(|q| q.speed),
+        frames: total,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sliding_planted_foot_skates_and_lifted_one_does_not() {
+        // Two joints: pelvis at 0.9 m moving 1 m/s, one foot on the floor sliding with it (skating) for 30 frames.
+        let fps = 30.0;
+        let mut j = Vec::new();
+        for f in 0..30 {
+            let x = f as f64 / fps;
+            j.push([x, 0.0, 0.9]);
+            j.push([x, 0.0, 0.0]);
+        }
+        let q = quality(&j, 2, fps, &[1], &[0.0], 0);
+        assert!((q.skating_ratio - 1.0).abs() < 1e-12 && (q.speed - 1.0).abs() < 1e-9 && q.jerk < 1e-9, "{q:?}");
+        // Lift the foot 10 cm: no contact, no skating; DART's weight is 0 above 3 cm.
+        for f in 0..30 {
+            j[2 * f + 1][2] = 0.1;
+        }
+        let q = quality(&j, 2, fps, &[1], &[0.0], 0);
+        assert_eq!((q.skating_ratio, q.dart_skate), (0.0, 0.0));
+        // Sink it 2 cm below the floor: penetration.
+        for f in 0..30 {
+            j[2 * f + 1][2] = -0.02;
+        }
+        let q = quality(&j, 2, fps, &[1], &[0.0], 0);
+        assert!((q.penetration_mean - 0.02).abs() < 1e-12 && (q.penetration_max - 0.02).abs() < 1e-12);
+    }
+}
