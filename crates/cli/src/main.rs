@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod default_model;
+mod demo;
 mod motion_cmd;
 mod nav_cmd;
 mod pose_cmd;
@@ -171,6 +172,24 @@ keys (SMPL-X `trans`, axis-angle `poses` of the 22 body joints) plus world `join
         long_about = "Roll out every label of a model for --seconds from its standing seed (--seeds rollouts each) and retarget the held-out clips of the labels file; print, per label, the foot-skating ratio (GMD/OmniControl definition, 5 cm contact height above the foot joint's rest height, 0.5 m/s), DART's weighted skate, floor penetration of the lowest joint (mean and max), DART's jerk and the mean horizontal pelvis speed, generated against real."
     )]
     Evaluate(Box<train_cmd::EvaluateArgs>),
+    /// Run the whole pipeline on the embedded defaults: floor scene, default avatar, a walk, a follow-camera video
+    #[command(
+        long_about = "The first thing to run: on the embedded defaults only (no input files, no network), build a floor scene of flat Gaussians with a checkerboard texture (so foot contact and sliding are easy to see), build the default avatar, roll out --seconds of walking with the default motion model, pose the avatar with it, and render the result with a follow camera to OUT/frames/*.png and, when ffmpeg is installed, OUT/demo.mp4. Every intermediate file (floor.ply, avatar.bin, motion.npz, posed_gaussians.bin) stays in OUT for the other subcommands."
+    )]
+    Demo {
+        /// Output folder
+        #[arg(long, default_value = "aha_demo")]
+        out: PathBuf,
+        /// Image size WxH
+        #[arg(long, default_value = "640x360")]
+        size: String,
+        /// Seconds of walking
+        #[arg(long, default_value_t = 6.0)]
+        seconds: f64,
+        /// Random seed of the motion
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Pose an avatar with a motion and write the Gaussian track (posed_gaussians.bin)
     #[command(long_about = "Drive an avatar with a motion: for every frame, forward kinematics of the avatar's skeleton \
 with the motion's joint rotations (axis-angle) and root translation, then linear blend skinning of the Gaussians \
@@ -424,7 +443,23 @@ fn convert(input: &Path, output: &Path, drop_invalid: bool, frame: Option<usize>
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    match dispatch(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("aha: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Run one subcommand given as command-line words (`aha demo` chains stages this way).
+fn run_words(words: &[String]) -> Result<()> {
+    let cli = Cli::try_parse_from(std::iter::once("aha".to_string()).chain(words.iter().cloned())).map_err(|e| anyhow::anyhow!("{e}"))?;
+    dispatch(cli.command)
+}
+
+fn dispatch(command: Command) -> Result<()> {
+    match command {
         Command::Inspect { file, json, drop_invalid } => inspect(&file, json, drop_invalid),
         Command::Convert { input, output, drop_invalid, frame, sh_degree } => convert(&input, &output, drop_invalid, frame, sh_degree),
         Command::Render(args) => render_cmd::run(&args),
@@ -443,12 +478,6 @@ fn main() -> ExitCode {
             },
             None => Err(anyhow::anyhow!("--out is required")),
         },
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("aha: error: {e:#}");
-            ExitCode::FAILURE
-        }
+        Command::Demo { out, size, seconds, seed } => demo::run(&out, size, seconds, seed, run_words),
     }
 }

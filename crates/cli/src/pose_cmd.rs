@@ -108,12 +108,23 @@ fn import_ply_sequence(dir: &Path, fps: f64, placement: Option<&Similarity>, out
     Ok(())
 }
 
-/// For each avatar joint, the motion joint of the same name; an avatar joint the motion lacks, or a different
-/// parent, is an error naming them.
-fn match_joints(avatar: &Avatar, motion: &Motion, avatar_path: &Path, motion_path: &Path) -> Result<Vec<usize>> {
+/// For each avatar joint, the motion joint of the same name. Leaf joints the motion lacks (the hands of a
+/// 22-joint SMPL-X body motion such as DART's) keep their rest pose, with a note; any other missing joint, or a
+/// different parent, is an error naming them.
+fn match_joints(avatar: &Avatar, motion: &Motion, avatar_path: &Path, motion_path: &Path) -> Result<Vec<Option<usize>>> {
     let index: Vec<Option<usize>> = avatar.joint_names.iter().map(|n| motion.joint_names.iter().position(|m| m == n)).collect();
+    let is_leaf = |j: usize| !avatar.parents.iter().any(|&p| p == j as i32);
     let missing: Vec<&str> = avatar.joint_names.iter().zip(&index).filter(|(_, i)| i.is_none()).map(|(n, _)| n.as_str()).collect();
-    if !missing.is_empty() {
+    let all_leaves = (0..index.len()).filter(|&j| index[j].is_none()).all(is_leaf);
+    if !missing.is_empty() && all_leaves && index.iter().any(Option::is_some) {
+        eprintln!(
+            "aha: {} has no rotations for the leaf joint{} {}; {} the rest pose",
+            motion_path.display(),
+            if missing.len() > 1 { "s" } else { "" },
+            missing.join(", "),
+            if missing.len() > 1 { "they keep" } else { "it keeps" }
+        );
+    } else if !missing.is_empty() {
         bail!(
             "the skeletons differ: {} has no joint{} {} of {} (its joints: {})",
             motion_path.display(),
@@ -123,15 +134,15 @@ fn match_joints(avatar: &Avatar, motion: &Motion, avatar_path: &Path, motion_pat
             motion.joint_names.join(", ")
         );
     }
-    let index: Vec<usize> = index.into_iter().flatten().collect();
     if let Some(mp) = &motion.parents {
         let wrong: Vec<String> = avatar
             .parents
             .iter()
             .enumerate()
             .filter(|(i, p)| {
+                let Some(k) = index[*i] else { return false };
                 let mine = if **p < 0 { None } else { Some(avatar.joint_names[**p as usize].as_str()) };
-                let theirs = usize::try_from(mp[index[*i]]).ok().and_then(|q| motion.joint_names.get(q)).map(String::as_str);
+                let theirs = usize::try_from(mp[k]).ok().and_then(|q| motion.joint_names.get(q)).map(String::as_str);
                 mine != theirs
             })
             .map(|(i, _)| avatar.joint_names[i].clone())
@@ -193,7 +204,8 @@ pub fn fit(args: &FitArgs) -> Result<()> {
             bail!("training frame {t} has {} Gaussians, the avatar {}", means.len(), avatar.len());
         }
         let poses = motion.frame_poses(t);
-        let rotations: Vec<_> = index.iter().map(|&i| axis_angle_to_matrix(DVec3::from(poses[i]))).collect();
+        let rotations: Vec<_> =
+            index.iter().map(|i| i.map_or(glam::DMat3::IDENTITY, |i| axis_angle_to_matrix(DVec3::from(poses[i])))).collect();
         let transforms =
             gs_avatar::body::skinning_transforms(&avatar.parents, &avatar.rest_joints, &rotations, DVec3::from(motion.trans[t]));
         let blended = avatar.blended_maps(&transforms);
@@ -231,7 +243,7 @@ pub fn run(args: &PoseArgs) -> Result<()> {
         bail!("{} has no frames", motion_path.display());
     }
     let index = match_joints(&avatar, &motion, avatar_path, motion_path)?;
-    let extra = motion.joint_count() - index.len();
+    let extra = motion.joint_count() - index.iter().flatten().count();
     if extra > 0 {
         eprintln!("aha: {} of the motion's joints are not in the avatar and are ignored", extra);
     }
@@ -269,7 +281,8 @@ pub fn run(args: &PoseArgs) -> Result<()> {
     )?;
     for t in 0..frames {
         let poses = motion.frame_poses(t);
-        let rotations: Vec<_> = index.iter().map(|&i| axis_angle_to_matrix(DVec3::from(poses[i]))).collect();
+        let rotations: Vec<_> =
+            index.iter().map(|i| i.map_or(glam::DMat3::IDENTITY, |i| axis_angle_to_matrix(DVec3::from(poses[i])))).collect();
         let mut frame = avatar.pose_with(&rotations, DVec3::from(motion.trans[t]));
         if let Some(s) = &placement {
             s.apply_to_geometry(&mut frame.means, &mut frame.rotations, &mut frame.log_scales);
