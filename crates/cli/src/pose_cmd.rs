@@ -113,7 +113,7 @@ fn import_ply_sequence(dir: &Path, fps: f64, placement: Option<&Similarity>, out
 /// different parent, is an error naming them.
 fn match_joints(avatar: &Avatar, motion: &Motion, avatar_path: &Path, motion_path: &Path) -> Result<Vec<Option<usize>>> {
     let index: Vec<Option<usize>> = avatar.joint_names.iter().map(|n| motion.joint_names.iter().position(|m| m == n)).collect();
-    let is_leaf = |j: usize| !avatar.parents.iter().any(|&p| p == j as i32);
+    let is_leaf = |j: usize| !avatar.parents.contains(&(j as i32));
     let missing: Vec<&str> = avatar.joint_names.iter().zip(&index).filter(|(_, i)| i.is_none()).map(|(n, _)| n.as_str()).collect();
     let all_leaves = (0..index.len()).filter(|&j| index[j].is_none()).all(is_leaf);
     if !missing.is_empty() && all_leaves && index.iter().any(Option::is_some) {

@@ -56,6 +56,9 @@ pub struct TrainArgs {
     /// Continue from OUT/checkpoint.safetensors
     #[arg(long)]
     pub resume: bool,
+    /// Stop (with a checkpoint) after this many steps of this run; continue later with --resume
+    #[arg(long)]
+    pub stop_after: Option<usize>,
 }
 
 const CHECKPOINT_FORMAT: &str = "aha.train_checkpoint";
@@ -286,7 +289,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let opts = |fps| gs_avatar::retarget::RetargetOptions { source_fps: Some(fps), ..Default::default() };
     let mut train_clips = Vec::new();
     let heldout = specs.iter().filter(|s| s.heldout).count();
-    let mut seed_motion: Option<Motion> = None;
+    let mut seed_motion: Option<(f64, Motion)> = None;
     let train_specs: Vec<&ClipSpec> = specs.iter().filter(|s| !s.heldout).take(args.max_clips.unwrap_or(usize::MAX)).collect();
     eprintln!("aha: retargeting {} training clips ({heldout} held out) onto the default body", train_specs.len());
     for spec in &train_specs {
@@ -297,13 +300,15 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         }
         let m = gs_avatar::retarget::retarget_cmu(&bvh, &body, &opts(spec.fps)).with_context(|| format!("{}", path.display()))?;
         let fl = frame_labels(&m, spec, &labels);
-        // The standing seed: three frames from the first idle stretch of a training clip.
+        // The standing seed: three frames of the stillest idle stretch (any stretch when no frame is idle).
         let idle = labels.iter().position(|l| l == "idle");
-        if seed_motion.is_none()
-            && let Some(i) = idle
-            && let Some(t) = (0..fl.len().saturating_sub(3)).find(|&t| fl[t..t + 3].iter().all(|&l| l == i))
-        {
-            seed_motion = Some(slice_motion(&m, t, 3));
+        let speed = root_speed(&m);
+        for t in 0..fl.len().saturating_sub(3) {
+            let is_idle = idle.is_some_and(|i| fl[t..t + 3].iter().all(|&l| l == i));
+            let score = (if is_idle { 0.0 } else { 1e3 }) + speed[t..t + 3].iter().sum::<f64>();
+            if seed_motion.as_ref().is_none_or(|(best, _)| score < *best) {
+                seed_motion = Some((score, slice_motion(&m, t, 3)));
+            }
         }
         train_clips.push((m, fl));
     }
@@ -335,10 +340,20 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         State { vae, den, vae_adam: Adam::default(), den_adam: Adam::default(), stage: 1, step: 0, log: Vec::new() }
     };
     let schedule = Schedule::cosine(10);
+    let mut budget = args.stop_after.unwrap_or(usize::MAX);
+    let stop = |s: &State| -> Result<()> {
+        save_checkpoint(&ckpt, s, args.seed)?;
+        eprintln!("\naha: stopped at stage {} step {}; continue with --resume", s.stage, s.step);
+        Ok(())
+    };
     if s.stage == 1 {
         let started = Instant::now();
         let first = s.step;
         while s.step < args.vae_steps {
+            if budget == 0 {
+                return stop(&s);
+            }
+            budget -= 1;
             let lr = learning_rate(args.lr, s.step, args.vae_steps);
             let l = vae_step(&mut s.vae, &mut s.vae_adam, vae_cfg, &ds, &norm, layout, args.seed, s.step, args.batch, lr)
                 .map_err(anyhow::Error::msg)?;
@@ -363,6 +378,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         let started = Instant::now();
         let first = s.step;
         while s.step < args.denoiser_steps {
+            if budget == 0 {
+                return stop(&s);
+            }
+            budget -= 1;
             let lr = learning_rate(args.lr, s.step, args.denoiser_steps);
             let l =
                 denoiser_step(&mut s.den, &mut s.den_adam, den_cfg, &s.vae, vae_cfg, &data, &schedule, args.seed, s.step, args.batch, lr)
@@ -391,7 +410,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     };
     files.write(&args.out).map_err(anyhow::Error::msg)?;
     table.write(&args.out.join("labels.json")).map_err(anyhow::Error::msg)?;
-    if let Some(seed) = &seed_motion {
+    if let Some((_, seed)) = &seed_motion {
         let p = args.out.join("seed.npz");
         gs_core::write_atomically(&p, |w| seed.write(w)).with_context(|| format!("{}", p.display()))?;
     }

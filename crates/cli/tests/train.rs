@@ -1,0 +1,131 @@
+//! `aha train` on a few shipped CMU clips: the losses fall, a resumed run ends exactly where an uninterrupted one
+//! does, and the model folder it writes drives `aha motion --label`. Also `aha motion --from-bvh` and `aha demo`.
+
+mod common;
+use common::{aha, p, text};
+
+fn losses(dir: &std::path::Path, stage: f64) -> Vec<f64> {
+    let log: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("train_log.json")).unwrap()).unwrap();
+    log["losses"].as_array().unwrap().iter().filter(|e| e[0].as_f64() == Some(stage)).map(|e| e[2].as_f64().unwrap()).collect()
+}
+
+#[test]
+fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
+    let clips = aha_testkit::shared_or_skip!("data/mocap/cmu");
+    let labels = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/motion/cmu_labels.json");
+    let dir = aha_testkit::scratch_dir("cli-train");
+    let run = |out: &std::path::Path, vae: &str, den: &str, resume: bool| {
+        let mut args = vec![
+            "train",
+            "--clips",
+            p(&clips),
+            "--labels",
+            labels,
+            "--out",
+            p(out),
+            "--size",
+            "tiny",
+            "--max-clips",
+            "4",
+            "--batch",
+            "16",
+            "--vae-steps",
+            vae,
+            "--denoiser-steps",
+            den,
+            "--checkpoint-every",
+            "10",
+            "--lr",
+            "2e-3",
+        ];
+        if resume {
+            args.push("--resume");
+        }
+        let o = aha(&args);
+        assert!(o.status.success(), "{}", text(&o));
+        text(&o)
+    };
+    let whole = dir.join("whole");
+    let out = run(&whole, "60", "60", false);
+    assert!(out.contains("primitives") && out.contains("wrote the model"), "{out}");
+    for stage in [1.0, 2.0] {
+        let l = losses(&whole, stage);
+        assert_eq!(l.len(), 60);
+        let (first, last) = (l[..10].iter().sum::<f64>() / 10.0, l[50..].iter().sum::<f64>() / 10.0);
+        eprintln!("stage {stage}: mean loss of steps 1-10 {first:.4}, of steps 51-60 {last:.4}");
+        assert!(last < 0.8 * first, "stage {stage}: {first} -> {last}");
+    }
+    // Interrupted after 25 steps, then resumed: the same model as the uninterrupted run.
+    let parts = dir.join("parts");
+    let mut stop_args = vec!["--stop-after", "25"];
+    let o = {
+        let mut args = vec![
+            "train",
+            "--clips",
+            p(&clips),
+            "--labels",
+            labels,
+            "--out",
+            p(&parts),
+            "--size",
+            "tiny",
+            "--max-clips",
+            "4",
+            "--batch",
+            "16",
+            "--vae-steps",
+            "60",
+            "--denoiser-steps",
+            "60",
+            "--checkpoint-every",
+            "10",
+            "--lr",
+            "2e-3",
+        ];
+        args.append(&mut stop_args);
+        aha(&args)
+    };
+    assert!(o.status.success() && text(&o).contains("stopped at stage 1 step 25"), "{}", text(&o));
+    assert!(!parts.join("model.safetensors").exists());
+    let o = run(&parts, "60", "60", true);
+    assert!(o.contains("resuming"), "{o}");
+    let read = |d: &std::path::Path| {
+        let a = gs_core::Artifact::open(&d.join("model.safetensors")).unwrap();
+        a.order.iter().map(|n| (n.clone(), a.read_f32(n).unwrap())).collect::<Vec<_>>()
+    };
+    assert!(read(&whole) == read(&parts), "a resumed run differs from an uninterrupted one");
+    // The folder drives `aha motion`.
+    let m = dir.join("walk.npz");
+    let o = aha(&["motion", "--model", p(&whole), "--label", "walk", "--seconds", "2", "--out", p(&m)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let motion = gs_core::motion::Motion::read(&m, |_| None).unwrap();
+    assert_eq!((motion.frame_count(), motion.joint_count()), (66, 22));
+    let o = aha(&["motion", "--model", p(&whole), "--label", "moonwalk", "--out", p(&m)]);
+    assert!(!o.status.success() && text(&o).contains("unknown prompt `moonwalk`") && text(&o).contains("`walk`"), "{}", text(&o));
+}
+
+#[test]
+fn motion_from_bvh_and_its_errors() {
+    let clip = aha_testkit::shared_or_skip!("data/mocap/cmu/02_01.bvh.gz");
+    let dir = aha_testkit::scratch_dir("cli-bvh");
+    let out = dir.join("m.npz");
+    let o = aha(&["motion", "--from-bvh", p(&clip), "--drop-first-frame", "--fps", "120", "--out", p(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let m = gs_core::motion::Motion::read(&out, |_| None).unwrap();
+    assert_eq!((m.frame_count(), m.joint_count(), m.fps), (86, 22, 30.0));
+    let bad = dir.join("bad.bvh");
+    std::fs::write(&bad, "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xrotation Yrotation Zrotation\n}\nMOTION\nFrames: 5\nFrame Time: 0.01\n0 0 0\n").unwrap();
+    let o = aha(&["motion", "--from-bvh", p(&bad), "--out", p(&dir.join("x.npz"))]);
+    assert!(!o.status.success() && text(&o).contains("bad.bvh") && text(&o).contains("truncated"), "{}", text(&o));
+    assert!(!dir.join("x.npz").exists());
+}
+
+#[test]
+fn demo_runs_on_the_embedded_defaults() {
+    let dir = aha_testkit::scratch_dir("cli-demo");
+    let o = aha(&["demo", "--out", p(&dir), "--size", "64x36", "--seconds", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in ["motion.npz", "floor.ply", "avatar.bin", "posed_gaussians.bin", "frames/000000.png"] {
+        assert!(dir.join(f).exists(), "{f} missing: {}", text(&o));
+    }
+}
