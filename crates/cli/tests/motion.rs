@@ -103,7 +103,8 @@ fn motion_from_tiny_dart_checkpoints() {
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(std::fs::read(&out4).unwrap(), std::fs::read(&out).unwrap());
     let o = aha(&["motion", "--prompts", p(&prompts), "--text", "walk", "--seed-motion", p(&seed_path), "--out", p(&bad)]);
-    assert!(!o.status.success() && text(&o).contains("--model"), "{}", text(&o));
+    // Without a model the embedded default one is used, whose label table is not 512-D CLIP.
+    assert!(!o.status.success() && text(&o).contains("embeddings have 512 values; the denoiser expects"), "{}", text(&o));
     // numpy reads it (skipped without numpy).
     let script = format!(
         "import numpy as np\nd = np.load('{}')\nassert d['poses'].shape == (18, 66), d['poses'].shape\nassert d['trans'].shape == (18, 3)\nassert d['joints'].shape == (18, 22, 3)\nassert float(d['mocap_framerate']) == 30.0\nassert str(d['format']) == 'aha.motion'\nprint('numpy ok')\n",
