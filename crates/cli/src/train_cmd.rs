@@ -59,6 +59,12 @@ pub struct TrainArgs {
     /// Stop (with a checkpoint) after this many steps of this run; continue later with --resume
     #[arg(long)]
     pub stop_after: Option<usize>,
+    /// Standard deviation of the noise added to the normalised history in denoiser training (against drift)
+    #[arg(long, default_value_t = 0.05)]
+    pub history_noise: f32,
+    /// Take the VAE (and its latent scale) from this model folder and train only the denoiser
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    pub vae_from: Option<PathBuf>,
 }
 
 const CHECKPOINT_FORMAT: &str = "aha.train_checkpoint";
@@ -334,10 +340,22 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         eprintln!("aha: resuming from {} (stage {}, step {})", ckpt.display(), s.stage, s.step);
         s
     } else {
-        let mut vae = random_weights(&vae_keys(&vae_cfg), args.seed ^ 1);
-        vae.insert("latent_std".into(), PtTensor { shape: vec![], data: vec![1.0], dtype: "Float" });
         let den = random_weights(&denoiser_keys(&den_cfg), args.seed ^ 2);
-        State { vae, den, vae_adam: Adam::default(), den_adam: Adam::default(), stage: 1, step: 0, log: Vec::new() }
+        match &args.vae_from {
+            Some(dir) => {
+                let from = ModelFiles::read(dir).map_err(anyhow::Error::msg)?;
+                if from.vae_cfg != vae_cfg || from.normalizer != norm {
+                    bail!("{}: its VAE or normalisation differs from this run's (other --size, clips or labels?)", dir.display());
+                }
+                eprintln!("aha: using the VAE of {}", dir.display());
+                State { vae: from.vae, den, vae_adam: Adam::default(), den_adam: Adam::default(), stage: 2, step: 0, log: Vec::new() }
+            }
+            None => {
+                let mut vae = random_weights(&vae_keys(&vae_cfg), args.seed ^ 1);
+                vae.insert("latent_std".into(), PtTensor { shape: vec![], data: vec![1.0], dtype: "Float" });
+                State { vae, den, vae_adam: Adam::default(), den_adam: Adam::default(), stage: 1, step: 0, log: Vec::new() }
+            }
+        }
     };
     let schedule = Schedule::cosine(10);
     let mut budget = args.stop_after.unwrap_or(usize::MAX);
@@ -368,12 +386,18 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         s.stage = 2;
         s.step = 0;
     }
-    let (latent_std, mus) = latent_scale(&s.vae, vae_cfg, &ds, &norm).map_err(anyhow::Error::msg)?;
+    // The latent scale is measured on the training latents (deterministic, so a resumed run gets the same value);
+    // a reused VAE keeps its own.
+    let (measured, mus) = latent_scale(&s.vae, vae_cfg, &ds, &norm).map_err(anyhow::Error::msg)?;
+    let latent_std = match &args.vae_from {
+        Some(_) => s.vae.get("latent_std").and_then(|t| t.data.first().copied()).unwrap_or(measured),
+        None => measured,
+    };
     s.vae.insert("latent_std".into(), PtTensor { shape: vec![], data: vec![latent_std], dtype: "Float" });
     let latents: Vec<Vec<f32>> = mus.iter().map(|m| m.iter().map(|v| v / latent_std).collect()).collect();
     let table = one_hot_table(&labels);
     let embeddings: Vec<Vec<f32>> = labels.iter().map(|l| table.prompts[l].clone()).collect();
-    let data = DenoiserData { ds: &ds, norm: &norm, latents: &latents, label_embeddings: &embeddings };
+    let data = DenoiserData { ds: &ds, norm: &norm, latents: &latents, label_embeddings: &embeddings, history_noise: args.history_noise };
     if s.stage == 2 {
         let started = Instant::now();
         let first = s.step;

@@ -11,7 +11,8 @@
 //!   `get_latent_scale`).
 //! - Stage 2, the denoiser: `x0 = μ/latent_std`, `t ~ U{0..T−1}`, `x_t = √ᾱ_t·x0 + √(1−ᾱ_t)·ε`, the label
 //!   embedding zeroed with probability 0.1 (classifier-free guidance), `L = Huber(x̂0, x0) + Huber(decode(x̂0), x)`
-//!   through the frozen decoder.
+//!   through the frozen decoder. Optionally Gaussian noise on the normalised history (a cheap stand-in for DART's
+//!   scheduled rollout training, which feeds the model its own previous primitive), against rollout drift.
 //! - AdamW (β 0.9/0.999, ε 1e-8, weight decay 0.01 on matrices), global gradient-norm clip 1.0, linear warm-up and
 //!   linear decay of the learning rate; every step's randomness comes from `(seed, stage, step)`, so a resumed run
 //!   continues exactly as an uninterrupted one.
@@ -321,6 +322,9 @@ pub struct DenoiserData<'a> {
     pub latents: &'a [Vec<f32>],
     /// Embedding per label index.
     pub label_embeddings: &'a [Vec<f32>],
+    /// Standard deviation of Gaussian noise added to the normalised history the denoiser sees (0 = none), so it
+    /// learns to recover from the small errors its own rollouts feed back as history.
+    pub history_noise: f32,
 }
 
 /// One denoiser training step through the frozen decoder `vae`.
@@ -340,7 +344,13 @@ pub fn denoiser_step(
 ) -> Result<StepLoss, String> {
     let ds = data.ds;
     let (idx, mut rng) = batch_indices(seed, 2, step, ds.len(), batch);
-    let (h, f) = normalised_batch(ds, data.norm, &idx, cfg.history);
+    let (mut h, f) = normalised_batch(ds, data.norm, &idx, cfg.history);
+    if data.history_noise > 0.0 {
+        let noise = normal(&mut rng, h.len());
+        for (v, n) in h.iter_mut().zip(noise) {
+            *v += data.history_noise * n;
+        }
+    }
     let m = Maker::cpu_training(Precision::F32);
     let den = DiffDenoiser::load(&m, weights, cfg)?;
     let params = m.take_params();
