@@ -108,15 +108,17 @@ fn import_ply_sequence(dir: &Path, fps: f64, placement: Option<&Similarity>, out
     Ok(())
 }
 
-/// For each avatar joint, the motion joint of the same name. Leaf joints the motion lacks (the hands of a
-/// 22-joint SMPL-X body motion such as DART's) keep their rest pose, with a note; any other missing joint, or a
-/// different parent, is an error naming them.
+/// For each avatar joint, the motion joint of the same name. Leaf joints the motion lacks keep their rest pose,
+/// with a note, when every joint of the motion is one of the avatar's (a subset skeleton, such as the 22 body joints
+/// of DART's motions); any other missing joint — a motion with joints the avatar does not know is more likely named
+/// differently — or a different parent is an error naming them.
 fn match_joints(avatar: &Avatar, motion: &Motion, avatar_path: &Path, motion_path: &Path) -> Result<Vec<Option<usize>>> {
     let index: Vec<Option<usize>> = avatar.joint_names.iter().map(|n| motion.joint_names.iter().position(|m| m == n)).collect();
     let is_leaf = |j: usize| !avatar.parents.contains(&(j as i32));
     let missing: Vec<&str> = avatar.joint_names.iter().zip(&index).filter(|(_, i)| i.is_none()).map(|(n, _)| n.as_str()).collect();
     let all_leaves = (0..index.len()).filter(|&j| index[j].is_none()).all(is_leaf);
-    if !missing.is_empty() && all_leaves && index.iter().any(Option::is_some) {
+    let subset = motion.joint_names.iter().all(|m| avatar.joint_names.contains(m));
+    if !missing.is_empty() && all_leaves && subset && index.iter().any(Option::is_some) {
         eprintln!(
             "aha: {} has no rotations for the leaf joint{} {}; {} the rest pose",
             motion_path.display(),
