@@ -65,6 +65,12 @@ pub struct TrainArgs {
     /// Take the VAE (and its latent scale) from this model folder and train only the denoiser
     #[arg(long, value_name = "DIR", conflicts_with = "resume")]
     pub vae_from: Option<PathBuf>,
+    /// With --vae-from: also start the denoiser from that folder's (fine-tuning)
+    #[arg(long, requires = "vae_from")]
+    pub denoiser_too: bool,
+    /// Denoiser batches draw each label equally often
+    #[arg(long)]
+    pub balance_labels: bool,
 }
 
 const CHECKPOINT_FORMAT: &str = "aha.train_checkpoint";
@@ -347,7 +353,11 @@ pub fn run(args: &TrainArgs) -> Result<()> {
                 if from.vae_cfg != vae_cfg || from.normalizer != norm {
                     bail!("{}: its VAE or normalisation differs from this run's (other --size, clips or labels?)", dir.display());
                 }
-                eprintln!("aha: using the VAE of {}", dir.display());
+                eprintln!("aha: using the VAE{} of {}", if args.denoiser_too { " and the denoiser" } else { "" }, dir.display());
+                if args.denoiser_too && from.den_cfg != den_cfg {
+                    bail!("{}: its denoiser differs in size from this run's", dir.display());
+                }
+                let den = if args.denoiser_too { from.denoiser } else { den };
                 State { vae: from.vae, den, vae_adam: Adam::default(), den_adam: Adam::default(), stage: 2, step: 0, log: Vec::new() }
             }
             None => {
@@ -397,7 +407,21 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let latents: Vec<Vec<f32>> = mus.iter().map(|m| m.iter().map(|v| v / latent_std).collect()).collect();
     let table = one_hot_table(&labels);
     let embeddings: Vec<Vec<f32>> = labels.iter().map(|l| table.prompts[l].clone()).collect();
-    let data = DenoiserData { ds: &ds, norm: &norm, latents: &latents, label_embeddings: &embeddings, history_noise: args.history_noise };
+    let by_label = args.balance_labels.then(|| {
+        let mut g = vec![Vec::new(); labels.len()];
+        for (i, &l) in ds.labels.iter().enumerate() {
+            g[l].push(i);
+        }
+        g
+    });
+    let data = DenoiserData {
+        ds: &ds,
+        norm: &norm,
+        latents: &latents,
+        label_embeddings: &embeddings,
+        history_noise: args.history_noise,
+        by_label,
+    };
     if s.stage == 2 {
         let started = Instant::now();
         let first = s.step;

@@ -325,6 +325,9 @@ pub struct DenoiserData<'a> {
     /// Standard deviation of Gaussian noise added to the normalised history the denoiser sees (0 = none), so it
     /// learns to recover from the small errors its own rollouts feed back as history.
     pub history_noise: f32,
+    /// When set, batches draw a label uniformly, then a primitive of that label (primitive indices per label), so
+    /// rare actions are seen as often as common ones.
+    pub by_label: Option<Vec<Vec<usize>>>,
 }
 
 /// One denoiser training step through the frozen decoder `vae`.
@@ -343,7 +346,14 @@ pub fn denoiser_step(
     lr: f32,
 ) -> Result<StepLoss, String> {
     let ds = data.ds;
-    let (idx, mut rng) = batch_indices(seed, 2, step, ds.len(), batch);
+    let (mut idx, mut rng) = batch_indices(seed, 2, step, ds.len(), batch);
+    if let Some(groups) = &data.by_label {
+        let groups: Vec<&Vec<usize>> = groups.iter().filter(|g| !g.is_empty()).collect();
+        for i in idx.iter_mut() {
+            let g = groups[rng.below(groups.len())];
+            *i = g[rng.below(g.len())];
+        }
+    }
     let (mut h, f) = normalised_batch(ds, data.norm, &idx, cfg.history);
     if data.history_noise > 0.0 {
         let noise = normal(&mut rng, h.len());
