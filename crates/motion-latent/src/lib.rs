@@ -15,7 +15,10 @@
 //! - [`diff`]: the same chain on burn tensors with reverse-mode autodiff, for optimising the start noises.
 //! - [`prompts`]: text-embedding tables and DART's prompt scripts; [`store`]: the project's model folder.
 //!
-//! Not yet: training (issue 7), and the `use_predicted_joints = False` branch (needs SMPL-X).
+//! - [`train`]: datasets of canonical primitives, the VAE and denoiser training steps (burn with trainable leaves,
+//!   AdamW); [`quality`]: skating, penetration, jerk and speed of motions.
+//!
+//! Not implemented: the `use_predicted_joints = False` branch (needs SMPL-X) and DART's scheduled rollout training.
 
 pub mod config;
 pub mod diff;
