@@ -275,6 +275,35 @@ fn load_checkpoint(path: &Path, seed: u64) -> Result<State> {
     Ok(s)
 }
 
+/// Run the steps of the current stage from `s.step` to `steps`, with progress, log and checkpoints; `false` when the
+/// step budget of this run ran out first.
+fn run_stage(
+    s: &mut State,
+    name: &str,
+    steps: usize,
+    args: &TrainArgs,
+    budget: &mut usize,
+    ckpt: &Path,
+    mut step: impl FnMut(&mut State, f32) -> Result<motion_latent::train::StepLoss, String>,
+) -> Result<bool> {
+    let (started, first) = (Instant::now(), s.step);
+    while s.step < steps {
+        if *budget == 0 {
+            return Ok(false);
+        }
+        *budget -= 1;
+        let l = step(s, learning_rate(args.lr, s.step, steps)).map_err(anyhow::Error::msg)?;
+        progress(name, s.step, steps, &l, started, first);
+        s.log.push((s.stage, s.step, l.total, l.reconstruction, l.other));
+        s.step += 1;
+        if s.step.is_multiple_of(args.checkpoint_every) || s.step == steps {
+            save_checkpoint(ckpt, s, args.seed)?;
+        }
+    }
+    eprintln!();
+    Ok(true)
+}
+
 fn progress(stage: &str, step: usize, steps: usize, loss: &motion_latent::train::StepLoss, started: Instant, done_before: usize) {
     let rate = (step + 1 - done_before) as f64 / started.elapsed().as_secs_f64().max(1e-9);
     let eta = (steps - step - 1) as f64 / rate.max(1e-9);
@@ -291,8 +320,11 @@ fn progress(stage: &str, step: usize, steps: usize, loss: &motion_latent::train:
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {
-    if args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
-        bail!("--batch must be positive and --lr a positive number");
+    if args.batch == 0 || args.checkpoint_every == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
+        bail!("--batch and --checkpoint-every must be positive and --lr a positive number");
+    }
+    if !(args.history_noise.is_finite() && args.history_noise >= 0.0) {
+        bail!("--history-noise must be a non-negative number, not {}", args.history_noise);
     }
     let (labels, specs) = read_labels(&args.labels)?;
     let body = gs_avatar::BodyModel::default_body();
@@ -375,24 +407,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         Ok(())
     };
     if s.stage == 1 {
-        let started = Instant::now();
-        let first = s.step;
-        while s.step < args.vae_steps {
-            if budget == 0 {
-                return stop(&s);
-            }
-            budget -= 1;
-            let lr = learning_rate(args.lr, s.step, args.vae_steps);
-            let l = vae_step(&mut s.vae, &mut s.vae_adam, vae_cfg, &ds, &norm, layout, args.seed, s.step, args.batch, lr)
-                .map_err(anyhow::Error::msg)?;
-            progress("VAE", s.step, args.vae_steps, &l, started, first);
-            s.log.push((1, s.step, l.total, l.reconstruction, l.other));
-            s.step += 1;
-            if s.step % args.checkpoint_every == 0 || s.step == args.vae_steps {
-                save_checkpoint(&ckpt, &s, args.seed)?;
-            }
+        let steps = args.vae_steps;
+        let finished = run_stage(&mut s, "VAE", steps, args, &mut budget, &ckpt, |s, lr| {
+            vae_step(&mut s.vae, &mut s.vae_adam, vae_cfg, &ds, &norm, layout, args.seed, s.step, args.batch, lr)
+        })?;
+        if !finished {
+            return stop(&s);
         }
-        eprintln!();
         s.stage = 2;
         s.step = 0;
     }
@@ -423,25 +444,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         by_label,
     };
     if s.stage == 2 {
-        let started = Instant::now();
-        let first = s.step;
-        while s.step < args.denoiser_steps {
-            if budget == 0 {
-                return stop(&s);
-            }
-            budget -= 1;
-            let lr = learning_rate(args.lr, s.step, args.denoiser_steps);
-            let l =
-                denoiser_step(&mut s.den, &mut s.den_adam, den_cfg, &s.vae, vae_cfg, &data, &schedule, args.seed, s.step, args.batch, lr)
-                    .map_err(anyhow::Error::msg)?;
-            progress("denoiser", s.step, args.denoiser_steps, &l, started, first);
-            s.log.push((2, s.step, l.total, l.reconstruction, l.other));
-            s.step += 1;
-            if s.step % args.checkpoint_every == 0 || s.step == args.denoiser_steps {
-                save_checkpoint(&ckpt, &s, args.seed)?;
-            }
+        let vae = s.vae.clone();
+        let steps = args.denoiser_steps;
+        let finished = run_stage(&mut s, "denoiser", steps, args, &mut budget, &ckpt, |s, lr| {
+            denoiser_step(&mut s.den, &mut s.den_adam, den_cfg, &vae, vae_cfg, &data, &schedule, args.seed, s.step, args.batch, lr)
+        })?;
+        if !finished {
+            return stop(&s);
         }
-        eprintln!();
         s.stage = 3;
         save_checkpoint(&ckpt, &s, args.seed)?;
     }

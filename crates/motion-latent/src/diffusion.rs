@@ -101,32 +101,44 @@ pub fn ddim_many(model: &Denoiser, sched: &Schedule, noises: &[Vec<f32>], conds:
     let mut xs: Vec<Vec<f32>> = noises.to_vec();
     let zeros: Vec<Vec<f32>> = conds.iter().map(|c| vec![0.0f32; c.text.len()]).collect();
     for t in (0..sched.steps()).rev() {
-        let mut inputs: Vec<(&[f32], &[f32], &[f32])> = Vec::with_capacity(2 * xs.len());
-        for (x, c) in xs.iter().zip(conds) {
-            inputs.push((x, c.history, c.text));
-        }
-        for ((x, c), z) in xs.iter().zip(conds).zip(&zeros) {
-            inputs.push((x, c.history, z));
-        }
-        let out = model.forward_many(&inputs, t);
-        let b = xs.len();
-        let ab = sched.alphas_cumprod[t];
-        let ab_prev = sched.alphas_cumprod_prev[t];
-        let (r, rm1) = ((1.0 / ab).sqrt(), (1.0 / ab - 1.0).sqrt());
-        for (i, x) in xs.iter_mut().enumerate() {
-            let g = conds[i].guidance;
-            *x = x
-                .iter()
-                .zip(out[i].iter().zip(&out[b + i]))
-                .map(|(&xt, (&k, &u))| {
-                    let p = (u + g * (k - u)) as f64;
-                    let eps = (r * xt as f64 - p) / rm1;
-                    (p * ab_prev.sqrt() + (1.0 - ab_prev).sqrt() * eps) as f32
-                })
-                .collect();
-        }
+        let out = model.forward_many(&guided_inputs(&xs, conds, &zeros), t);
+        ddim_step_many(sched, t, &mut xs, &out, conds);
     }
     xs
+}
+
+/// The denoiser inputs of one guided step for several samples: all conditional passes, then all unconditional ones
+/// (`zeros` holds a zero text vector per sample).
+pub fn guided_inputs<'a>(xs: &'a [Vec<f32>], conds: &[Condition<'a>], zeros: &'a [Vec<f32>]) -> Vec<(&'a [f32], &'a [f32], &'a [f32])> {
+    let mut inputs: Vec<(&[f32], &[f32], &[f32])> = Vec::with_capacity(2 * xs.len());
+    for (x, c) in xs.iter().zip(conds) {
+        inputs.push((x, c.history, c.text));
+    }
+    for ((x, c), z) in xs.iter().zip(conds).zip(zeros) {
+        inputs.push((x, c.history, z));
+    }
+    inputs
+}
+
+/// One DDIM (η = 0) step for every sample from the batched predictions `out` (conditional ones first, as
+/// [`guided_inputs`] orders them), in f64 as DART computes it.
+pub fn ddim_step_many(sched: &Schedule, t: usize, xs: &mut [Vec<f32>], out: &[Vec<f32>], conds: &[Condition]) {
+    let b = xs.len();
+    let ab = sched.alphas_cumprod[t];
+    let ab_prev = sched.alphas_cumprod_prev[t];
+    let (r, rm1) = ((1.0 / ab).sqrt(), (1.0 / ab - 1.0).sqrt());
+    for (i, x) in xs.iter_mut().enumerate() {
+        let g = conds[i].guidance;
+        *x = x
+            .iter()
+            .zip(out[i].iter().zip(&out[b + i]))
+            .map(|(&xt, (&k, &u))| {
+                let p = (u + g * (k - u)) as f64;
+                let eps = (r * xt as f64 - p) / rm1;
+                (p * ab_prev.sqrt() + (1.0 - ab_prev).sqrt() * eps) as f32
+            })
+            .collect();
+    }
 }
 
 /// Standard normal draws (Box-Muller on the seeded generator).

@@ -44,30 +44,11 @@ impl<'m> PrimitiveGrad<'m> {
         let zeros: Vec<Vec<f32>> = conds.iter().map(|c| vec![0.0f32; c.text.len()]).collect();
         let mut steps = Vec::with_capacity(self.schedule.steps());
         for t in (0..self.schedule.steps()).rev() {
-            let mut inputs: Vec<(&[f32], &[f32], &[f32])> = Vec::with_capacity(2 * xs.len());
-            for (x, c) in xs.iter().zip(conds) {
-                inputs.push((x, c.history, c.text));
-            }
-            for ((x, c), z) in xs.iter().zip(conds).zip(&zeros) {
-                inputs.push((x, c.history, z));
-            }
-            let (out, tape) = self.denoiser.forward_taped(&inputs, t);
-            let b = xs.len();
+            let (out, tape) = self.denoiser.forward_taped(&crate::diffusion::guided_inputs(&xs, conds, &zeros), t);
+            crate::diffusion::ddim_step_many(self.schedule, t, &mut xs, &out, conds);
             let ab = self.schedule.alphas_cumprod[t];
             let ab_prev = self.schedule.alphas_cumprod_prev[t];
             let (r, rm1) = ((1.0 / ab).sqrt(), (1.0 / ab - 1.0).sqrt());
-            for (i, x) in xs.iter_mut().enumerate() {
-                let g = conds[i].guidance;
-                *x = x
-                    .iter()
-                    .zip(out[i].iter().zip(&out[b + i]))
-                    .map(|(&xt, (&k, &u))| {
-                        let p = (u + g * (k - u)) as f64;
-                        let eps = (r * xt as f64 - p) / rm1;
-                        (p * ab_prev.sqrt() + (1.0 - ab_prev).sqrt() * eps) as f32
-                    })
-                    .collect();
-            }
             let alpha = ab_prev.sqrt() - (1.0 - ab_prev).sqrt() / rm1;
             let beta = (1.0 - ab_prev).sqrt() * r / rm1;
             steps.push((tape, alpha, beta));
