@@ -169,7 +169,8 @@ keys (SMPL-X `trans`, axis-angle `poses` of the 22 body joints) plus world `join
     Train(Box<train_cmd::TrainArgs>),
     /// Quality figures of a motion model against held-out real clips (skating, penetration, jerk, speed)
     #[command(
-        long_about = "Roll out every label of a model for --seconds from its standing seed (--seeds rollouts each) and retarget the held-out clips of the labels file; print, per label, the foot-skating ratio (GMD/OmniControl definition, 5 cm contact height above the foot joint's rest height, 0.5 m/s), DART's weighted skate, floor penetration of the lowest joint (mean and max), DART's jerk and the mean horizontal pelvis speed, generated against real."
+        long_about = "Roll out every label of a model for --seconds from its standing seed (--seeds rollouts each) and retarget the held-out clips of the labels file; print, per label, the foot-skating ratio (GMD/OmniControl definition, 5 cm contact height above the foot joint's rest height, 0.5 m/s), DART's weighted skate, floor penetration of the lowest joint (mean and max), DART's jerk and the mean horizontal pelvis speed, generated against real. (`aha eval`, in the design, is for one motion in a scene.)",
+        name = "evaluate-model"
     )]
     Evaluate(Box<train_cmd::EvaluateArgs>),
     /// Run the whole pipeline on the embedded defaults: floor scene, default avatar, a walk, a follow-camera video
