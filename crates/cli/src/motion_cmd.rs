@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 use gs_avatar::body::SMPL_JOINTS;
 use gs_avatar::makehuman::SMPL_PARENTS;
 use gs_core::motion::Motion;
@@ -94,28 +94,23 @@ pub fn generate(
     Ok(frames_to_motion(&result.frames, names, SMPL_PARENTS[..22].to_vec(), model.fps, "male"))
 }
 
+/// The first 3 frames of a 22-joint motion with world joints, as a model's seed history.
 pub fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
     let m = Motion::read(path, |_| None)?;
     let j = m.joint_count();
     if j != 22 {
         bail!("{}: the seed motion has {j} joints; a DART seed needs the 22 SMPL-X body joints", path.display());
     }
-    let joints = m.joints.as_ref().with_context(|| format!("{}: the seed motion has no `joints` array", path.display()))?;
+    if m.joints.is_none() {
+        bail!("{}: the seed motion has no `joints` array", path.display());
+    }
     if m.frame_count() < 3 {
         bail!("{}: the seed motion has {} frames; 3 are needed", path.display(), m.frame_count());
     }
-    Ok((0..3)
-        .map(|t| {
-            let rot = |p: &[f64; 3]| DMat3::from_axis_angle(DVec3::from_array(*p).normalize_or(DVec3::X), DVec3::from_array(*p).length());
-            let poses = m.frame_poses(t);
-            BodyFrame {
-                transl: DVec3::from_array(m.trans[t]),
-                global_orient: rot(&poses[0]),
-                body_pose: poses[1..].iter().map(rot).collect(),
-                joints: joints[t * j..(t + 1) * j].iter().map(|p| DVec3::from_array(*p)).collect(),
-            }
-        })
-        .collect())
+    let mut frames = motion_latent::train::frames_from_motion(&m, motion_latent::geometry::Layout::DART)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    frames.truncate(3);
+    Ok(frames)
 }
 
 /// `--from-bvh`: read, retarget onto the default body, write.

@@ -14,7 +14,8 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
     let clips = aha_testkit::shared_or_skip!("data/mocap/cmu");
     let labels = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/motion/cmu_labels.json");
     let dir = aha_testkit::scratch_dir("cli-train");
-    let run = |out: &std::path::Path, vae: &str, den: &str, resume: bool| {
+    // Every run has the same schedule; `extra` adds --stop-after or --resume.
+    let train = |out: &std::path::Path, extra: &[&str]| {
         let mut args = vec![
             "train",
             "--clips",
@@ -30,23 +31,21 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
             "--batch",
             "16",
             "--vae-steps",
-            vae,
+            "60",
             "--denoiser-steps",
-            den,
+            "60",
             "--checkpoint-every",
             "10",
             "--lr",
             "2e-3",
         ];
-        if resume {
-            args.push("--resume");
-        }
+        args.extend_from_slice(extra);
         let o = aha(&args);
         assert!(o.status.success(), "{}", text(&o));
         text(&o)
     };
     let whole = dir.join("whole");
-    let out = run(&whole, "60", "60", false);
+    let out = train(&whole, &[]);
     assert!(out.contains("primitives") && out.contains("wrote the model"), "{out}");
     for stage in [1.0, 2.0] {
         let l = losses(&whole, stage);
@@ -57,37 +56,10 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
     }
     // Interrupted after 25 steps, then resumed: the same model as the uninterrupted run.
     let parts = dir.join("parts");
-    let mut stop_args = vec!["--stop-after", "25"];
-    let o = {
-        let mut args = vec![
-            "train",
-            "--clips",
-            p(&clips),
-            "--labels",
-            labels,
-            "--out",
-            p(&parts),
-            "--size",
-            "tiny",
-            "--max-clips",
-            "4",
-            "--batch",
-            "16",
-            "--vae-steps",
-            "60",
-            "--denoiser-steps",
-            "60",
-            "--checkpoint-every",
-            "10",
-            "--lr",
-            "2e-3",
-        ];
-        args.append(&mut stop_args);
-        aha(&args)
-    };
-    assert!(o.status.success() && text(&o).contains("stopped at stage 1 step 25"), "{}", text(&o));
+    let o = train(&parts, &["--stop-after", "25"]);
+    assert!(o.contains("stopped at stage 1 step 25"), "{o}");
     assert!(!parts.join("model.safetensors").exists());
-    let o = run(&parts, "60", "60", true);
+    let o = train(&parts, &["--resume"]);
     assert!(o.contains("resuming"), "{o}");
     let read = |d: &std::path::Path| {
         let a = gs_core::Artifact::open(&d.join("model.safetensors")).unwrap();

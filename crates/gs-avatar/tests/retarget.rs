@@ -3,7 +3,7 @@
 
 use glam::DVec3;
 use gs_avatar::BodyModel;
-use gs_avatar::retarget::{CMU_METRES_PER_UNIT, RetargetOptions, cmu_joint_map, retarget_cmu};
+use gs_avatar::retarget::{RetargetOptions, cmu_joint_map, retarget_cmu};
 use gs_core::bvh::Bvh;
 
 struct Clip {
@@ -134,7 +134,6 @@ fn retargeted_bones_follow_the_capture() {
             assert!(pelvis.iter().all(|z| (0.75..1.15).contains(z)), "{}", c.file);
         }
     }
-    let _ = CMU_METRES_PER_UNIT;
 }
 
 #[test]

@@ -160,7 +160,8 @@ impl Adam {
             let Some(w) = weights.get_mut(name) else { continue };
             let m = self.m.entry(name.clone()).or_insert_with(|| vec![0.0; w.data.len()]);
             let v = self.v.entry(name.clone()).or_insert_with(|| vec![0.0; w.data.len()]);
-            let decay = if w.shape.len() >= 2 && !name.contains("pe") { wd } else { 0.0 };
+            // No decay on vectors and on the learned position tables (`*.pe`).
+            let decay = if w.shape.len() >= 2 && !name.ends_with(".pe") { wd } else { 0.0 };
             for (k, gk) in g.iter().enumerate().take(w.data.len()) {
                 let gk = gk * scale;
                 m[k] = b1 * m[k] + (1.0 - b1) * gk;
@@ -236,19 +237,33 @@ fn normalised_batch(ds: &Dataset, norm: &Normalizer, idx: &[usize], history: usi
 /// Delta-consistency of de-normalised future features `[B, F, nfeats]`: each frame's transl and joint deltas against
 /// the next frame's positions minus its own.
 fn delta_consistency(x: Tensor<3>, layout: Layout) -> Tensor<1> {
-    let [b, f, _] = x.dims();
+    let f = x.dims()[1];
     let part = |r: std::ops::Range<usize>, from: usize, len: usize| x.clone().narrow(2, r.start, r.len()).narrow(1, from, len);
-    let mut total: Option<Tensor<1>> = None;
-    for (pos, delta) in [(layout.transl(), layout.transl_delta()), (layout.joints_pos(), layout.joints_delta())] {
+    let term = |pos: std::ops::Range<usize>, delta: std::ops::Range<usize>| {
         let diff = part(pos.clone(), 1, f - 1).sub(part(pos, 0, f - 1));
-        let d = huber(part(delta, 0, f - 1).sub(diff).mul_scalar(1.0));
-        total = Some(match total {
-            None => d,
-            Some(t) => t.add(d),
-        });
+        huber(part(delta, 0, f - 1).sub(diff))
+    };
+    term(layout.transl(), layout.transl_delta()).add(term(layout.joints_pos(), layout.joints_delta()))
+}
+
+/// The end of a training step: the losses read back (an error when not finite), the gradients of the recorded
+/// leaves, and one AdamW step on `weights`.
+fn finish_step(
+    stage: &str,
+    step: usize,
+    (loss, reconstruction, other): (Tensor<1>, Tensor<1>, Tensor<1>),
+    params: Vec<Param>,
+    weights: &mut Weights,
+    adam: &mut Adam,
+    lr: f32,
+) -> Result<StepLoss, String> {
+    let out = StepLoss { total: values(loss.clone())[0], reconstruction: values(reconstruction)[0], other: values(other)[0] };
+    if !out.total.is_finite() {
+        return Err(format!("{stage} step {step}: the loss is not finite"));
     }
-    let _ = b;
-    total.unwrap_or_else(|| x.sum().mul_scalar(0.0))
+    let grads = gradients(params, &loss.backward());
+    adam.step(weights, &grads, lr, 1.0);
+    Ok(out)
 }
 
 /// One VAE training step: returns the losses; `weights` are updated in place.
@@ -284,13 +299,7 @@ pub fn vae_step(
     let std = m.tensor(&norm.std, [1, 1, nf]);
     let delta = delta_consistency(rec.mul(std).add(mean), layout);
     let loss = rec_loss.clone().add(kl.mul_scalar(1e-6)).add(delta.clone().mul_scalar(100.0));
-    let out = StepLoss { total: values(loss.clone())[0], reconstruction: values(rec_loss)[0], other: values(delta)[0] };
-    if !out.total.is_finite() {
-        return Err(format!("VAE step {step}: the loss is not finite"));
-    }
-    let grads = gradients(params, &loss.backward());
-    adam.step(weights, &grads, lr, 1.0);
-    Ok(out)
+    finish_step("VAE", step, (loss, rec_loss, delta), params, weights, adam, lr)
 }
 
 /// `latent_std` of DART's `get_latent_scale`: the standard deviation of all elements of the encoded means of the
@@ -394,13 +403,7 @@ pub fn denoiser_step(
     let lat_loss = huber(pred.clone().sub(m.tensor(&x0, shape)));
     let feat_loss = huber(dec.decode(pred, hist).sub(m.tensor(&f, [b, vae_cfg.future, cfg.nfeats])));
     let loss = lat_loss.clone().add(feat_loss.clone());
-    let out = StepLoss { total: values(loss.clone())[0], reconstruction: values(lat_loss)[0], other: values(feat_loss)[0] };
-    if !out.total.is_finite() {
-        return Err(format!("denoiser step {step}: the loss is not finite"));
-    }
-    let grads = gradients(params, &loss.backward());
-    adam.step(weights, &grads, lr, 1.0);
-    Ok(out)
+    finish_step("denoiser", step, (loss, lat_loss, feat_loss), params, weights, adam, lr)
 }
 
 /// One-hot label embeddings (the fixed table shipped with a trained model).
