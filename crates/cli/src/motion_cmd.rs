@@ -107,7 +107,7 @@ pub fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
     if m.frame_count() < 3 {
         bail!("{}: the seed motion has {} frames; 3 are needed", path.display(), m.frame_count());
     }
-    let mut frames = motion_latent::train::frames_from_motion(&m, motion_latent::geometry::Layout::DART)
+    let mut frames = motion_latent::geometry::frames_from_motion(&m, motion_latent::geometry::Layout::DART)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     frames.truncate(3);
     Ok(frames)

@@ -206,6 +206,30 @@ pub fn features_from_frames(frames: &[BodyFrame], layout: Layout, pelvis_delta: 
     Ok((out, Placement { rotation: r, translation: t, pelvis_delta: d }))
 }
 
+/// The body frames of a 22-joint (or any `layout`) motion with world joints.
+pub fn frames_from_motion(m: &gs_core::motion::Motion, layout: Layout) -> Result<Vec<BodyFrame>, String> {
+    let j = m.joint_count();
+    if j != layout.joints {
+        return Err(format!("the motion has {j} joints; the model needs {}", layout.joints));
+    }
+    let joints = m.joints.as_ref().ok_or("the motion has no `joints` array")?;
+    let rot = |p: &[f64; 3]| {
+        let v = DVec3::from_array(*p);
+        DMat3::from_axis_angle(v.normalize_or(DVec3::X), v.length())
+    };
+    Ok((0..m.frame_count())
+        .map(|t| {
+            let poses = m.frame_poses(t);
+            BodyFrame {
+                transl: DVec3::from_array(m.trans[t]),
+                global_orient: rot(&poses[0]),
+                body_pose: poses[1..].iter().map(rot).collect(),
+                joints: joints[t * j..(t + 1) * j].iter().map(|p| DVec3::from_array(*p)).collect(),
+            }
+        })
+        .collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

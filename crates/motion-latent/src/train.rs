@@ -26,7 +26,7 @@ use gs_core::motion::Motion;
 
 use crate::diff::{DiffDecoder, DiffDenoiser, DiffEncoder, Maker, Param, Precision, values};
 use crate::diffusion::{Schedule, normal};
-use crate::geometry::{BodyFrame, Layout, features_from_frames};
+use crate::geometry::{Layout, features_from_frames, frames_from_motion};
 use crate::model::{DenoiserConfig, VaeConfig, VaeEncoder};
 use crate::nn::Weights;
 use crate::rollout::Normalizer;
@@ -53,30 +53,6 @@ impl Dataset {
         let w = self.frames * self.nfeats;
         &self.features[i * w..(i + 1) * w]
     }
-}
-
-/// The body frames of a 22-joint (or any `layout`) motion with world joints.
-pub fn frames_from_motion(m: &Motion, layout: Layout) -> Result<Vec<BodyFrame>, String> {
-    let j = m.joint_count();
-    if j != layout.joints {
-        return Err(format!("the motion has {j} joints; the model needs {}", layout.joints));
-    }
-    let joints = m.joints.as_ref().ok_or("the motion has no `joints` array")?;
-    let rot = |p: &[f64; 3]| {
-        let v = DVec3::from_array(*p);
-        glam::DMat3::from_axis_angle(v.normalize_or(DVec3::X), v.length())
-    };
-    Ok((0..m.frame_count())
-        .map(|t| {
-            let poses = m.frame_poses(t);
-            BodyFrame {
-                transl: DVec3::from_array(m.trans[t]),
-                global_orient: rot(&poses[0]),
-                body_pose: poses[1..].iter().map(rot).collect(),
-                joints: joints[t * j..(t + 1) * j].iter().map(|p| DVec3::from_array(*p)).collect(),
-            }
-        })
-        .collect())
 }
 
 /// Cut primitives of `history + future` frames every `stride` frames from each `(motion, label per frame)`.
