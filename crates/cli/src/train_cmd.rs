@@ -17,7 +17,8 @@ use motion_latent::nn::Weights;
 use motion_latent::pt::PtTensor;
 use motion_latent::store::ModelFiles;
 use motion_latent::train::{
-    Adam, Dataset, DenoiserData, denoiser_step, fit_normalizer, latent_scale, learning_rate, one_hot_table, primitives, vae_step,
+    Adam, Dataset, DenoiserData, RolloutTraining, denoiser_step, fit_normalizer, latent_scale, learning_rate, one_hot_table, primitives,
+    vae_step,
 };
 
 #[derive(clap::Args)]
@@ -71,6 +72,20 @@ pub struct TrainArgs {
     /// Denoiser batches draw each label equally often
     #[arg(long)]
     pub balance_labels: bool,
+    /// With --balance-labels: locomotion primitives (walk, run, turn) whose history moves slower than 0.6 m/s
+    /// (starting and stopping) form one more group of their own, drawn as often as a label
+    #[arg(long, requires = "balance_labels")]
+    pub boost_starts: bool,
+    /// Scheduled rollout training: the final probability that a denoiser sample's history is the model's own
+    /// rollout instead of the real one (0 = off)
+    #[arg(long, default_value_t = 0.0)]
+    pub rollout_prob: f32,
+    /// The longest chain of predicted primitives before a trained one
+    #[arg(long, default_value_t = 2)]
+    pub rollout_chain: usize,
+    /// The fraction of the denoiser steps over which the rollout probability rises from 0
+    #[arg(long, default_value_t = 0.5)]
+    pub rollout_ramp: f32,
 }
 
 const CHECKPOINT_FORMAT: &str = "aha.train_checkpoint";
@@ -326,6 +341,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if !(args.history_noise.is_finite() && args.history_noise >= 0.0) {
         bail!("--history-noise must be a non-negative number, not {}", args.history_noise);
     }
+    if !((0.0..=1.0).contains(&args.rollout_prob) && (0.0..=1.0).contains(&args.rollout_ramp)) {
+        bail!("--rollout-prob and --rollout-ramp must lie in [0, 1]");
+    }
     let (labels, specs) = read_labels(&args.labels)?;
     let body = gs_avatar::BodyModel::default_body();
     let layout = Layout::DART;
@@ -433,7 +451,24 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         for (i, &l) in ds.labels.iter().enumerate() {
             g[l].push(i);
         }
+        if args.boost_starts {
+            let starts = locomotion_starts(&ds, &labels, layout);
+            eprintln!("aha: {} locomotion primitives start or stop (history slower than 0.6 m/s)", starts.len());
+            g.push(starts);
+        }
         g
+    });
+    let decoder = motion_latent::model::VaeDecoder::load(&s.vae, vae_cfg).map_err(anyhow::Error::msg)?;
+    let encoder = motion_latent::model::VaeEncoder::load(&s.vae, vae_cfg).map_err(anyhow::Error::msg)?;
+    let rollout = (args.rollout_prob > 0.0).then_some(RolloutTraining {
+        decoder: &decoder,
+        encoder: &encoder,
+        latent_std,
+        layout,
+        guidance: 5.0,
+        max_chain: args.rollout_chain,
+        probability: args.rollout_prob,
+        ramp: args.rollout_ramp,
     });
     let data = DenoiserData {
         ds: &ds,
@@ -442,12 +477,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         label_embeddings: &embeddings,
         history_noise: args.history_noise,
         by_label,
+        rollout,
     };
     if s.stage == 2 {
         let vae = s.vae.clone();
         let steps = args.denoiser_steps;
         let finished = run_stage(&mut s, "denoiser", steps, args, &mut budget, &ckpt, |s, lr| {
-            denoiser_step(&mut s.den, &mut s.den_adam, den_cfg, &vae, vae_cfg, &data, &schedule, args.seed, s.step, args.batch, lr)
+            let at = (s.step, steps);
+            denoiser_step(&mut s.den, &mut s.den_adam, den_cfg, &vae, vae_cfg, &data, &schedule, args.seed, at, args.batch, lr)
         })?;
         if !finished {
             return stop(&s);
@@ -490,6 +527,21 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         .with_context(|| format!("{}", p.display()))?;
     eprintln!("aha: wrote the model to {} (latent_std {latent_std:.4})", args.out.display());
     Ok(())
+}
+
+/// Primitives labelled walk, run or turn whose last history frame moves horizontally slower than 0.6 m/s: the
+/// starts and stops of locomotion, rare in the data but what a rollout from a standing seed needs first.
+fn locomotion_starts(ds: &Dataset, labels: &[String], layout: Layout) -> Vec<usize> {
+    let moving: Vec<usize> = ["walk", "run", "turn"].iter().filter_map(|l| labels.iter().position(|x| x == l)).collect();
+    let w = ds.nfeats;
+    (0..ds.len())
+        .filter(|&i| {
+            let row = &ds.features[i * ds.frames * w + w..i * ds.frames * w + 2 * w];
+            let d = &row[layout.transl_delta()];
+            let speed = (d[0] as f64).hypot(d[1] as f64) * 30.0;
+            moving.contains(&ds.labels[i]) && speed < 0.6
+        })
+        .collect()
 }
 
 /// Frames `start..start+n` of a motion.

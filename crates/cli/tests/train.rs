@@ -1,5 +1,6 @@
-//! `aha train` on a few shipped CMU clips: the losses fall, a resumed run ends exactly where an uninterrupted one
-//! does, and the model folder it writes drives `aha motion --label`. Also `aha motion --from-bvh` and `aha demo`.
+//! `aha train` on a few shipped CMU clips: the losses fall, a resumed run (with scheduled rollout training) ends
+//! exactly where an uninterrupted one does, and the model folder it writes drives `aha motion --label`. Also
+//! `aha motion --from-bvh` and `aha demo`.
 
 mod common;
 use common::{aha, p, text};
@@ -54,12 +55,18 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
         eprintln!("stage {stage}: mean loss of steps 1-10 {first:.4}, of steps 51-60 {last:.4}");
         assert!(last < 0.8 * first, "stage {stage}: {first} -> {last}");
     }
-    // Interrupted after 25 steps, then resumed: the same model as the uninterrupted run.
+    // With scheduled rollout training and the balanced sampler (whose losses are not comparable step to step: the
+    // model's own histories change as it learns), interrupted in the denoiser stage, then resumed: the same model
+    // as the uninterrupted run.
+    let rollout = ["--rollout-prob", "0.5", "--rollout-ramp", "0.5", "--balance-labels", "--boost-starts"];
+    let whole = dir.join("rollout");
+    let o = train(&whole, &rollout);
+    assert!(o.contains("start or stop"), "{o}");
     let parts = dir.join("parts");
-    let o = train(&parts, &["--stop-after", "25"]);
-    assert!(o.contains("stopped at stage 1 step 25"), "{o}");
+    let o = train(&parts, &[&rollout[..], &["--stop-after", "85"]].concat());
+    assert!(o.contains("stopped at stage 2 step 25"), "{o}");
     assert!(!parts.join("model.safetensors").exists());
-    let o = train(&parts, &["--resume"]);
+    let o = train(&parts, &[&rollout[..], &["--resume"]].concat());
     assert!(o.contains("resuming"), "{o}");
     let read = |d: &std::path::Path| {
         let a = gs_core::Artifact::open(&d.join("model.safetensors")).unwrap();
@@ -67,6 +74,7 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
     };
     assert!(read(&whole) == read(&parts), "a resumed run differs from an uninterrupted one");
     // The folder drives `aha motion`.
+    let whole = dir.join("whole");
     let m = dir.join("walk.npz");
     let o = aha(&["motion", "--model", p(&whole), "--label", "walk", "--seconds", "2", "--out", p(&m)]);
     assert!(o.status.success(), "{}", text(&o));

@@ -175,8 +175,16 @@ pub fn features_from_frames(frames: &[BodyFrame], layout: Layout, pelvis_delta: 
         return Err(format!("frame {bad} does not have {} joints", layout.joints));
     }
     let (r, t) = canonical_frame(&frames[0].joints);
+    let place = Placement { rotation: r, translation: t, pelvis_delta };
+    Ok((features_in_frame(frames, layout, &place), place))
+}
+
+/// Features of world `frames` expressed in the given canonical frame (`place`, as [`Placement::to_world`] maps it
+/// back): T frames give T − 1 rows. Scheduled rollout training uses it to put the real future of a clip into the
+/// frame the model's own predicted history defines.
+pub fn features_in_frame(frames: &[BodyFrame], layout: Layout, place: &Placement) -> Vec<f64> {
+    let (r, t, d) = (place.rotation, place.translation, place.pelvis_delta);
     let rt = r.transpose();
-    let d = pelvis_delta;
     let canon: Vec<BodyFrame> = frames
         .iter()
         .map(|f| BodyFrame {
@@ -187,7 +195,7 @@ pub fn features_from_frames(frames: &[BodyFrame], layout: Layout, pelvis_delta: 
         })
         .collect();
     let w = layout.width();
-    let mut out = vec![0.0; (frames.len() - 1) * w];
+    let mut out = vec![0.0; frames.len().saturating_sub(1) * w];
     for (k, row) in out.chunks_exact_mut(w).enumerate() {
         let (a, b) = (&canon[k], &canon[k + 1]);
         row[layout.transl()].copy_from_slice(&a.transl.to_array());
@@ -203,7 +211,7 @@ pub fn features_from_frames(frames: &[BodyFrame], layout: Layout, pelvis_delta: 
             row[layout.joints_delta()][3 * j..3 * j + 3].copy_from_slice(&(*pb - *pa).to_array());
         }
     }
-    Ok((out, Placement { rotation: r, translation: t, pelvis_delta: d }))
+    out
 }
 
 /// The body frames of a 22-joint (or any `layout`) motion with world joints.

@@ -25,19 +25,29 @@ use gs_core::linalg::SplitMix64;
 use gs_core::motion::Motion;
 
 use crate::diff::{DiffDecoder, DiffDenoiser, DiffEncoder, Maker, Param, Precision, values};
+use crate::diffusion::{Condition, ddim_many};
 use crate::diffusion::{Schedule, normal};
-use crate::geometry::{Layout, features_from_frames, frames_from_motion};
-use crate::model::{DenoiserConfig, VaeConfig, VaeEncoder};
+use crate::geometry::{BodyFrame, Layout, Placement, features_from_frames, features_in_frame, frames_from_motion, recanonicalise};
+use crate::model::{Denoiser, DenoiserConfig, VaeConfig, VaeDecoder, VaeEncoder};
 use crate::nn::Weights;
 use crate::rollout::Normalizer;
 
-/// Primitives cut from clips: `[N, H + F, nfeats]` raw features (f32) and a label per primitive.
+/// Primitives cut from clips: `[N, H + F, nfeats]` raw features (f32) and a label per primitive, with where each
+/// came from (the clips' world frames are kept for scheduled rollout training).
 #[derive(Clone, Debug, Default)]
 pub struct Dataset {
     pub features: Vec<f32>,
     pub labels: Vec<usize>,
     pub nfeats: usize,
     pub frames: usize,
+    /// `(clip, first frame)` per primitive.
+    pub origin: Vec<(usize, usize)>,
+    /// The canonical frame of each primitive in its clip's world.
+    pub placements: Vec<Placement>,
+    /// World frames per clip.
+    pub clip_frames: Vec<Vec<BodyFrame>>,
+    /// Primitive index by `(clip, first frame)`.
+    pub by_origin: BTreeMap<(usize, usize), usize>,
 }
 
 impl Dataset {
@@ -68,13 +78,15 @@ pub fn primitives(
     let mut ds = Dataset { nfeats: layout.width(), frames: n, ..Dataset::default() };
     for (k, (m, labels)) in clips.iter().enumerate() {
         let frames = frames_from_motion(m, layout).map_err(|e| format!("clip {k}: {e}"))?;
+        ds.clip_frames.push(frames.clone());
         if labels.len() != frames.len() {
             return Err(format!("clip {k}: {} labels for {} frames", labels.len(), frames.len()));
         }
         let mut start = 0;
         // Features of n frames need n + 1 (the deltas look one frame ahead).
         while start + n < frames.len() {
-            let (f, _) = features_from_frames(&frames[start..start + n + 1], layout, pelvis_delta).map_err(|e| format!("clip {k}: {e}"))?;
+            let (f, place) =
+                features_from_frames(&frames[start..start + n + 1], layout, pelvis_delta).map_err(|e| format!("clip {k}: {e}"))?;
             if f.len() != n * ds.nfeats {
                 return Err(format!("clip {k}: {} features for {n} frames", f.len()));
             }
@@ -85,6 +97,9 @@ pub fn primitives(
                     *count.entry(l).or_insert(0usize) += 1;
                 }
                 ds.labels.push(count.iter().max_by_key(|(l, c)| (**c, std::cmp::Reverse(**l))).map_or(0, |(l, _)| *l));
+                ds.by_origin.insert((k, start), ds.origin.len());
+                ds.origin.push((k, start));
+                ds.placements.push(place);
             }
             start += stride.max(1);
         }
@@ -313,6 +328,118 @@ pub struct DenoiserData<'a> {
     /// When set, batches draw a label uniformly, then a primitive of that label (primitive indices per label), so
     /// rare actions are seen as often as common ones.
     pub by_label: Option<Vec<Vec<usize>>>,
+    /// Scheduled rollout training (DART `train_mld.py` stages 2–3); `None` trains on real histories only.
+    pub rollout: Option<RolloutTraining<'a>>,
+}
+
+/// Scheduled rollout training: with probability `probability(step)` a training primitive's history is not the real
+/// one but what the model itself predicts when it rolls out 1..=`max_chain` primitives from the real history that
+/// many primitives earlier (guided DDIM, as `aha motion` samples); the target future is the clip's real one,
+/// expressed in the canonical frame of the predicted history (so the model learns to steer back to the real
+/// trajectory), and the target latent is its encoding with that history. This is what removes the exposure bias of
+/// training on real histories only (drift, and never leaving a standing history).
+pub struct RolloutTraining<'a> {
+    /// The frozen VAE's decoder and encoder (plain f32) and its latent scale.
+    pub decoder: &'a VaeDecoder,
+    pub encoder: &'a VaeEncoder,
+    pub latent_std: f32,
+    pub layout: Layout,
+    pub guidance: f32,
+    /// Longest chain of predicted primitives before the trained one.
+    pub max_chain: usize,
+    /// Final probability of a predicted history; it rises linearly from 0 over the first `ramp` of the steps.
+    pub probability: f32,
+    pub ramp: f32,
+}
+
+impl RolloutTraining<'_> {
+    /// The probability of a predicted history at `step` of `steps`.
+    pub fn probability_at(&self, step: usize, steps: usize) -> f32 {
+        let ramp_steps = (self.ramp * steps as f32).max(1.0);
+        self.probability * (step as f32 / ramp_steps).min(1.0)
+    }
+}
+
+/// One training sample of the denoiser stage: normalised history and future, and the scaled target latent.
+struct DenoiserSample {
+    history: Vec<f32>,
+    future: Vec<f32>,
+    latent: Vec<f32>,
+}
+
+/// The real future frames of primitive `target` (after its `history` frames) as features in the canonical frame
+/// `place`; with the primitive's own placement these are its stored future rows.
+pub fn real_future_in_frame(ds: &Dataset, target: usize, history: usize, layout: Layout, place: &Placement) -> Vec<f64> {
+    let (clip, start) = ds.origin[target];
+    let future = ds.frames - history;
+    features_in_frame(&ds.clip_frames[clip][start + history..start + history + future + 1], layout, place)
+}
+
+/// Replace the samples of the `chains` (`(batch slot, chain length)`) by scheduled-rollout ones: each target
+/// primitive's history is the current denoiser's own rollout from the real history `length` primitives earlier.
+#[allow(clippy::too_many_arguments)]
+fn rollout_samples(
+    den: &Denoiser,
+    schedule: &Schedule,
+    data: &DenoiserData,
+    r: &RolloutTraining,
+    idx: &[usize],
+    chains: &[(usize, usize)],
+    rng: &mut SplitMix64,
+    samples: &mut [DenoiserSample],
+) -> Result<(), String> {
+    let ds = data.ds;
+    let (h, fut) = (den.cfg.history, ds.frames - den.cfg.history);
+    let w = ds.nfeats;
+    let latent = den.cfg.latent_tokens * den.cfg.latent_width;
+    // Per chain: the current (denormalised) history, its placement, and the primitive being generated next.
+    let mut state: Vec<(Vec<f64>, Placement, usize)> = chains
+        .iter()
+        .map(|&(slot, len)| {
+            let (clip, start) = ds.origin[idx[slot]];
+            let first = ds.by_origin[&(clip, start - len * fut)];
+            let hist: Vec<f64> = ds.sample(first)[..h * w].iter().map(|&v| v as f64).collect();
+            (hist, ds.placements[first], first)
+        })
+        .collect();
+    let longest = chains.iter().map(|c| c.1).max().unwrap_or(0);
+    for step in 0..longest {
+        let active: Vec<usize> = (0..chains.len()).filter(|&c| chains[c].1 > step).collect();
+        let norm_hist: Vec<Vec<f32>> = active.iter().map(|&c| data.norm.normalize(&state[c].0)).collect();
+        let conds: Vec<Condition> = active
+            .iter()
+            .zip(&norm_hist)
+            .map(|(&c, hn)| Condition { history: hn, text: &data.label_embeddings[ds.labels[state[c].2]], guidance: r.guidance })
+            .collect();
+        let noises: Vec<Vec<f32>> = active.iter().map(|_| normal(rng, latent)).collect();
+        let x0 = ddim_many(den, schedule, &noises, &conds);
+        let inputs: Vec<(&[f32], &[f32])> = x0.iter().zip(&norm_hist).map(|(z, hn)| (z.as_slice(), hn.as_slice())).collect();
+        let futures = r.decoder.decode_many(&inputs);
+        for (&c, future) in active.iter().zip(futures) {
+            let (hist, place, current) = &state[c];
+            let mut window = hist.clone();
+            window.extend(data.norm.denormalize(&future));
+            let (next_hist, _, _, next_place) = recanonicalise(&window[window.len() - h * w..], r.layout, place);
+            let (clip, start) = ds.origin[*current];
+            let next = *ds.by_origin.get(&(clip, start + fut)).ok_or("a rollout chain left its clip")?;
+            if next_hist.iter().any(|v| !v.is_finite()) {
+                return Err("a training rollout produced a non-finite history".into());
+            }
+            state[c] = (next_hist, next_place, next);
+        }
+    }
+    let mut pairs = Vec::with_capacity(chains.len());
+    for (c, &(slot, _)) in chains.iter().enumerate() {
+        let (hist, place, target) = &state[c];
+        let future = real_future_in_frame(ds, *target, h, r.layout, place);
+        pairs.push((slot, data.norm.normalize(hist), data.norm.normalize(&future)));
+    }
+    let inputs: Vec<(&[f32], &[f32])> = pairs.iter().map(|(_, a, b)| (a.as_slice(), b.as_slice())).collect();
+    let encoded = r.encoder.encode_many(&inputs);
+    for ((slot, history, future), (mu, _)) in pairs.into_iter().zip(encoded) {
+        samples[slot] = DenoiserSample { history, future, latent: mu.iter().map(|v| v / r.latent_std).collect() };
+    }
+    Ok(())
 }
 
 /// One denoiser training step through the frozen decoder `vae`.
@@ -326,7 +453,7 @@ pub fn denoiser_step(
     data: &DenoiserData,
     schedule: &Schedule,
     seed: u64,
-    step: usize,
+    (step, steps): (usize, usize),
     batch: usize,
     lr: f32,
 ) -> Result<StepLoss, String> {
@@ -339,7 +466,40 @@ pub fn denoiser_step(
             *i = g[rng.below(g.len())];
         }
     }
-    let (mut h, f) = normalised_batch(ds, data.norm, &idx, cfg.history);
+    let (hw, fw) = (cfg.history * ds.nfeats, (ds.frames - cfg.history) * ds.nfeats);
+    let (h, f) = normalised_batch(ds, data.norm, &idx, cfg.history);
+    let mut samples: Vec<DenoiserSample> = idx
+        .iter()
+        .enumerate()
+        .map(|(i, &s)| DenoiserSample {
+            history: h[i * hw..(i + 1) * hw].to_vec(),
+            future: f[i * fw..(i + 1) * fw].to_vec(),
+            latent: data.latents[s].clone(),
+        })
+        .collect();
+    if let Some(r) = &data.rollout {
+        let p = r.probability_at(step, steps);
+        let fut = ds.frames - cfg.history;
+        let mut chains = Vec::new();
+        for (slot, &i) in idx.iter().enumerate() {
+            if r.max_chain == 0 || rng.unit() >= p as f64 {
+                continue;
+            }
+            let (clip, start) = ds.origin[i];
+            // The longest chain (up to a random length) whose earlier primitives all exist.
+            let want = 1 + rng.below(r.max_chain);
+            let len = (1..=want).take_while(|k| start >= k * fut && ds.by_origin.contains_key(&(clip, start - k * fut))).count();
+            if len > 0 {
+                chains.push((slot, len));
+            }
+        }
+        if !chains.is_empty() {
+            let den = Denoiser::load(weights, cfg)?;
+            rollout_samples(&den, schedule, data, r, &idx, &chains, &mut rng, &mut samples)?;
+        }
+    }
+    let mut h: Vec<f32> = samples.iter().flat_map(|s| s.history.iter().copied()).collect();
+    let f: Vec<f32> = samples.iter().flat_map(|s| s.future.iter().copied()).collect();
     if data.history_noise > 0.0 {
         let noise = normal(&mut rng, h.len());
         for (v, n) in h.iter_mut().zip(noise) {
@@ -354,13 +514,13 @@ pub fn denoiser_step(
     let dec = DiffDecoder::load(&frozen, vae, vae_cfg)?;
     let b = idx.len();
     let lw = cfg.latent_tokens * cfg.latent_width;
-    let steps: Vec<usize> = (0..b).map(|_| rng.below(schedule.steps())).collect();
+    let t: Vec<usize> = (0..b).map(|_| rng.below(schedule.steps())).collect();
     let noise = normal(&mut rng, b * lw);
     let mut x0 = Vec::with_capacity(b * lw);
     let mut xt = Vec::with_capacity(b * lw);
-    for (i, &s) in idx.iter().enumerate() {
-        let ab = schedule.alphas_cumprod[steps[i]];
-        for (k, &v) in data.latents[s].iter().enumerate() {
+    for (i, sample) in samples.iter().enumerate() {
+        let ab = schedule.alphas_cumprod[t[i]];
+        for (k, &v) in sample.latent.iter().enumerate() {
             x0.push(v);
             xt.push((ab.sqrt() * v as f64 + (1.0 - ab).sqrt() * noise[i * lw + k] as f64) as f32);
         }
@@ -375,7 +535,7 @@ pub fn denoiser_step(
     }
     let shape = [b, cfg.latent_tokens, cfg.latent_width];
     let hist = m.tensor(&h, [b, cfg.history, cfg.nfeats]);
-    let pred = den.forward_steps(m.tensor(&xt, shape), &steps, hist.clone(), m.tensor(&text, [b, 1, cfg.clip_dim]));
+    let pred = den.forward_steps(m.tensor(&xt, shape), &t, hist.clone(), m.tensor(&text, [b, 1, cfg.clip_dim]));
     let lat_loss = huber(pred.clone().sub(m.tensor(&x0, shape)));
     let feat_loss = huber(dec.decode(pred, hist).sub(m.tensor(&f, [b, vae_cfg.future, cfg.nfeats])));
     let loss = lat_loss.clone().add(feat_loss.clone());
@@ -395,4 +555,59 @@ pub fn one_hot_table(labels: &[String]) -> crate::prompts::PromptTable {
         })
         .collect();
     crate::prompts::PromptTable { dim, prompts }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 22-joint toy clip: the pelvis walks along a curve at about 1 m/s, the other joints sway around it.
+    fn toy_clip(frames: usize) -> Motion {
+        let j = 22;
+        let mut poses = Vec::new();
+        let mut joints = Vec::new();
+        let mut trans = Vec::new();
+        for t in 0..frames {
+            let s = t as f64 / 30.0;
+            let yaw = 0.3 * s;
+            let pelvis = DVec3::new(s.sin() * 2.0, 1.0 - s.cos(), 0.9 + 0.02 * (6.0 * s).sin());
+            trans.push(pelvis.to_array());
+            for k in 0..j {
+                poses.push([0.1 * (s + k as f64).sin(), 0.05 * k as f64 * s.cos(), if k == 0 { yaw } else { 0.02 }]);
+                let off = DVec3::new(0.1 * (k % 3) as f64 - 0.1, 0.05 * (k % 5) as f64, -0.04 * k as f64 + 0.5);
+                joints.push((pelvis + glam::DMat3::from_rotation_z(yaw) * off + DVec3::Z * 0.01 * (s * k as f64).sin()).to_array());
+            }
+        }
+        Motion {
+            fps: 30.0,
+            joint_names: (0..j).map(|k| format!("j{k}")).collect(),
+            parents: None,
+            poses,
+            trans,
+            betas: vec![0.0; 10],
+            gender: "neutral".into(),
+            joints: Some(joints),
+            contacts: None,
+        }
+    }
+
+    #[test]
+    fn the_real_future_in_a_primitives_own_frame_is_its_stored_future() {
+        let clip = toy_clip(60);
+        let ds = primitives(&[(clip, vec![0; 60])], Layout::DART, DVec3::new(0.0, -0.2, 0.0), 2, 8, 4).unwrap();
+        assert_eq!(ds.len(), 13);
+        let w = ds.nfeats;
+        for i in [0, 5, 10] {
+            assert_eq!(ds.by_origin[&ds.origin[i]], i);
+            let future = real_future_in_frame(&ds, i, 2, Layout::DART, &ds.placements[i]);
+            let stored = &ds.sample(i)[2 * w..];
+            assert_eq!(future.len(), stored.len());
+            let worst = future.iter().zip(stored).map(|(a, b)| (*a as f32 - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-5, "primitive {i}: {worst}");
+            // In the frame of the primitive 8 frames later the same frames are not the stored rows.
+            let later = ds.by_origin[&(0, ds.origin[i].1 + 8)];
+            let moved = real_future_in_frame(&ds, i, 2, Layout::DART, &ds.placements[later]);
+            assert!(moved.iter().zip(stored).any(|(a, b)| (*a as f32 - b).abs() > 0.05));
+        }
+    }
 }
