@@ -9,7 +9,7 @@ use gs_avatar::makehuman::SMPL_PARENTS;
 use gs_core::motion::Motion;
 use motion_latent::geometry::{BodyFrame, features_from_frames};
 use motion_latent::prompts::{PromptTable, expand_script};
-use motion_latent::rollout::{MotionModel, RolloutRequest, Sampler, frames_to_motion};
+use motion_latent::rollout::{FloorTracking, MotionModel, RolloutRequest, Sampler, frames_to_motion};
 use motion_latent::store::ModelFiles;
 
 #[derive(clap::Args)]
@@ -66,6 +66,10 @@ pub struct MotionArgs {
     /// Classifier-free guidance scale
     #[arg(long, default_value_t = 5.0)]
     pub guidance: f32,
+    /// Place the primitives exactly as the model predicts them, without keeping the lowest joint on the seed's
+    /// floor height (floor tracking, see `FloorTracking`; off for ablations and for comparing with DART)
+    #[arg(long)]
+    pub no_floor_tracking: bool,
     /// ddim (deterministic given the noise) or ddpm
     #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
     pub sampler: String,
@@ -86,9 +90,11 @@ pub fn generate(
     rng_seed: u64,
     guidance: f32,
     sampler: Sampler,
+    floor_tracking: bool,
 ) -> Result<Motion> {
     let (seed_features, start) = features_from_frames(seed, model.layout, model.pelvis_delta).map_err(anyhow::Error::msg)?;
-    let req = RolloutRequest { texts, guidance, sampler, seed: rng_seed, noises: None };
+    let floor = floor_tracking.then(|| FloorTracking::for_seed(seed, model.fps));
+    let req = RolloutRequest { texts, guidance, sampler, seed: rng_seed, noises: None, floor };
     let result = model.rollout(&seed_features, start, &req).map_err(anyhow::Error::msg)?;
     let names: Vec<String> = SMPL_JOINTS[..22].iter().map(|s| s.to_string()).collect();
     Ok(frames_to_motion(&result.frames, names, SMPL_PARENTS[..22].to_vec(), model.fps, "male"))
@@ -201,7 +207,7 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         .map_err(anyhow::Error::msg)?;
     let frames = seed_frames(&seed_motion)?;
     let sampler = if args.sampler == "ddpm" { Sampler::Ddpm } else { Sampler::Ddim };
-    let motion = generate(&model, &texts, &frames, args.seed, args.guidance, sampler)?;
+    let motion = generate(&model, &texts, &frames, args.seed, args.guidance, sampler, !args.no_floor_tracking)?;
     gs_core::write_atomically(&args.out, |w| motion.write(w)).with_context(|| format!("{}", args.out.display()))?;
     eprintln!(
         "aha: {} primitives, {} frames ({:.2} s at {} fps); wrote {}",

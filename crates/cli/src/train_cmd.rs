@@ -72,8 +72,8 @@ pub struct TrainArgs {
     /// Denoiser batches draw each label equally often
     #[arg(long)]
     pub balance_labels: bool,
-    /// With --balance-labels: locomotion primitives (walk, run, turn) whose history moves slower than 0.6 m/s
-    /// (starting and stopping) form one more group of their own, drawn as often as a label
+    /// With --balance-labels: locomotion primitives (walk, run, turn) whose history moves slower than 0.6 m/s and
+    /// that speed up (setting off) form one more group of their own, drawn as often as a label
     #[arg(long, requires = "balance_labels")]
     pub boost_starts: bool,
     /// Scheduled rollout training: the final probability that a denoiser sample's history is the model's own
@@ -89,6 +89,8 @@ pub struct TrainArgs {
 }
 
 const CHECKPOINT_FORMAT: &str = "aha.train_checkpoint";
+/// The frame rate clips are resampled to and the model runs at.
+const MODEL_FPS: f64 = 30.0;
 
 struct ClipSpec {
     file: String,
@@ -153,8 +155,10 @@ fn root_speed(m: &Motion) -> Vec<f64> {
         .collect()
 }
 
-/// Per-frame label indices: the clip label, idle segments where the root really stands still, and — in
-/// locomotion clips — idle where the root stands still for a second or more.
+/// Per-frame label indices: the clip label, its segments (idle ones only where the root really stands still), and
+/// — in locomotion clips — idle where the root stands still for half a second or more (or until the clip ends),
+/// together with the slowing-down that leads into it. A stop thus teaches `idle` (come to rest), and the slow
+/// frames of a locomotion label are only ever starts, so from a standing history `walk` means "set off".
 fn frame_labels(m: &Motion, spec: &ClipSpec, labels: &[String]) -> Vec<usize> {
     let index = |l: &str| labels.iter().position(|x| x == l).unwrap_or(0);
     let n = m.frame_count();
@@ -167,7 +171,10 @@ fn frame_labels(m: &Motion, spec: &ClipSpec, labels: &[String]) -> Vec<usize> {
             out[s..e].fill(index(l));
         }
     }
-    if ["walk", "run", "turn"].contains(&spec.label.as_str()) && labels.iter().any(|l| l == "idle") {
+    let locomotion = ["walk", "run", "turn"];
+    let relabel = locomotion.contains(&spec.label.as_str()) || spec.segments.iter().any(|(_, _, l)| locomotion.contains(&l.as_str()));
+    if relabel && labels.iter().any(|l| l == "idle") {
+        let idle = index("idle");
         let mut t = 0;
         while t < n {
             if speed[t] < still {
@@ -175,8 +182,13 @@ fn frame_labels(m: &Motion, spec: &ClipSpec, labels: &[String]) -> Vec<usize> {
                 while t < n && speed[t] < still {
                     t += 1;
                 }
-                if (t - s) as f64 >= m.fps {
-                    out[s..t].fill(index("idle"));
+                if ((t - s) as f64 >= 0.5 * m.fps || t == n) && locomotion.iter().any(|l| out[s] == index(l)) {
+                    // Back over the slowing-down: below walking pace and getting slower.
+                    let mut b = s;
+                    while b > 0 && speed[b - 1] < 0.6 && speed[b - 1] >= speed[b] && locomotion.iter().any(|l| out[b - 1] == index(l)) {
+                        b -= 1;
+                    }
+                    out[b..t].fill(idle);
                 }
             } else {
                 t += 1;
@@ -452,8 +464,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             g[l].push(i);
         }
         if args.boost_starts {
-            let starts = locomotion_starts(&ds, &labels, layout);
-            eprintln!("aha: {} locomotion primitives start or stop (history slower than 0.6 m/s)", starts.len());
+            let starts = locomotion_starts(&ds, &labels, layout, MODEL_FPS);
+            eprintln!("aha: {} locomotion primitives set off (history slower than 0.6 m/s, speeding up)", starts.len());
             g.push(starts);
         }
         g
@@ -501,7 +513,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         normalizer: norm.clone(),
         joints: layout.joints,
         pelvis_delta: pelvis_delta.to_array(),
-        fps: 30.0,
+        fps: MODEL_FPS,
     };
     files.write(&args.out).map_err(anyhow::Error::msg)?;
     table.write(&args.out.join("labels.json")).map_err(anyhow::Error::msg)?;
@@ -529,17 +541,21 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// Primitives labelled walk, run or turn whose last history frame moves horizontally slower than 0.6 m/s: the
-/// starts and stops of locomotion, rare in the data but what a rollout from a standing seed needs first.
-fn locomotion_starts(ds: &Dataset, labels: &[String], layout: Layout) -> Vec<usize> {
+/// Primitives labelled walk, run or turn whose last history frame moves horizontally slower than 0.6 m/s and whose
+/// last frame moves faster: the starts of locomotion, rare in the data but what a rollout from a standing seed
+/// needs first.
+fn locomotion_starts(ds: &Dataset, labels: &[String], layout: Layout, fps: f64) -> Vec<usize> {
     let moving: Vec<usize> = ["walk", "run", "turn"].iter().filter_map(|l| labels.iter().position(|x| x == l)).collect();
     let w = ds.nfeats;
+    let speed = |i: usize, frame: usize| {
+        let row = &ds.features[(i * ds.frames + frame) * w..(i * ds.frames + frame + 1) * w];
+        let d = &row[layout.transl_delta()];
+        (d[0] as f64).hypot(d[1] as f64) * fps
+    };
     (0..ds.len())
         .filter(|&i| {
-            let row = &ds.features[i * ds.frames * w + w..i * ds.frames * w + 2 * w];
-            let d = &row[layout.transl_delta()];
-            let speed = (d[0] as f64).hypot(d[1] as f64) * 30.0;
-            moving.contains(&ds.labels[i]) && speed < 0.6
+            let (from, to) = (speed(i, 1), speed(i, ds.frames - 1));
+            moving.contains(&ds.labels[i]) && from < 0.6 && to > from + 0.1
         })
         .collect()
 }
@@ -578,6 +594,9 @@ pub struct EvaluateArgs {
     pub seconds: f64,
     #[arg(long, default_value_t = 5.0)]
     pub guidance: f32,
+    /// Roll out without floor tracking (the raw model)
+    #[arg(long)]
+    pub no_floor_tracking: bool,
     /// Also write the figures as JSON
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -626,16 +645,17 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
         let e = table.embedding(label).map_err(anyhow::Error::msg)?;
         let texts = vec![e; prims];
         for s in 0..args.seeds {
-            let m = crate::motion_cmd::generate(&model, &texts, &seed, s, args.guidance, motion_latent::rollout::Sampler::Ddim)?;
+            let sampler = motion_latent::rollout::Sampler::Ddim;
+            let m = crate::motion_cmd::generate(&model, &texts, &seed, s, args.guidance, sampler, !args.no_floor_tracking)?;
             let q = figures(&m, &body);
             generated.entry(label.clone()).or_default().push(q);
             generated.entry("all".into()).or_default().push(q);
         }
     }
     println!(
-        "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) |"
+        "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | lowest joint gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     let mut json = serde_json::Map::new();
     for label in labels.iter().map(String::as_str).chain(["all"]) {
         let g = mean(generated.get(label).map(Vec::as_slice).unwrap_or_default());
@@ -643,7 +663,7 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
         let has_real = real.contains_key(label);
         let rr = |v: f64, d: usize| if has_real { format!("{v:.d$}") } else { "–".into() };
         println!(
-            "| {label} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} |",
+            "| {label} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} |",
             g.skating_ratio,
             rr(r.skating_ratio, 3),
             g.dart_skate,
@@ -652,6 +672,8 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
             rr(r.penetration_mean, 4),
             g.penetration_max,
             rr(r.penetration_max, 3),
+            g.lowest_mean,
+            rr(r.lowest_mean, 3),
             g.jerk,
             rr(r.jerk, 1),
             g.speed,
@@ -659,7 +681,7 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
         );
         let to_json = |q: &Quality| {
             serde_json::json!({"skating_ratio": q.skating_ratio, "dart_skate": q.dart_skate, "penetration_mean": q.penetration_mean,
-                "penetration_max": q.penetration_max, "jerk": q.jerk, "speed": q.speed, "frames": q.frames})
+                "penetration_max": q.penetration_max, "lowest_mean": q.lowest_mean, "jerk": q.jerk, "speed": q.speed, "frames": q.frames})
         };
         json.insert(
             label.into(),

@@ -61,7 +61,7 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
     let rollout = ["--rollout-prob", "0.5", "--rollout-ramp", "0.5", "--balance-labels", "--boost-starts"];
     let whole = dir.join("rollout");
     let o = train(&whole, &rollout);
-    assert!(o.contains("start or stop"), "{o}");
+    assert!(o.contains("set off"), "{o}");
     let parts = dir.join("parts");
     let o = train(&parts, &[&rollout[..], &["--stop-after", "85"]].concat());
     assert!(o.contains("stopped at stage 2 step 25"), "{o}");
@@ -107,5 +107,24 @@ fn demo_runs_on_the_embedded_defaults() {
     assert!(o.status.success(), "{}", text(&o));
     for f in ["motion.npz", "floor.ply", "avatar.bin", "posed_gaussians.bin", "frames/000000.png"] {
         assert!(dir.join(f).exists(), "{f} missing: {}", text(&o));
+    }
+}
+
+#[test]
+fn free_rollouts_of_the_default_model_stay_on_the_floor() {
+    // Floor tracking (on by default) keeps the lowest joint near the seed's standing height (toes, ~4 cm) for 10 s
+    // of any label; a figure that floats or sinks fails.
+    let dir = aha_testkit::scratch_dir("cli-floor");
+    for label in ["walk", "other", "sit-stand"] {
+        let out = dir.join(format!("{label}.npz"));
+        let o = aha(&["motion", "--label", label, "--seconds", "10", "--seed", "1", "--out", p(&out)]);
+        assert!(o.status.success(), "{}", text(&o));
+        let m = gs_core::motion::Motion::read(&out, |_| None).unwrap();
+        let joints = m.joints.as_ref().unwrap();
+        let lowest: Vec<f64> = joints.chunks_exact(22).map(|f| f.iter().map(|j| j[2]).fold(f64::INFINITY, f64::min)).collect();
+        let (lo, hi) = lowest.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &z| (a.min(z), b.max(z)));
+        let mean = lowest.iter().sum::<f64>() / lowest.len() as f64;
+        eprintln!("{label}: lowest joint {lo:.3} .. {hi:.3} m, mean {mean:.3} m");
+        assert!(lo > -0.05 && mean > 0.0 && mean < 0.1 && hi < 0.4, "{label}: lowest joint {lo:.3} .. {hi:.3} m, mean {mean:.3}");
     }
 }

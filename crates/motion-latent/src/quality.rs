@@ -6,6 +6,8 @@
 //!   (`h_t < 5 cm` and `h_{t+1} < 5 cm`) while `v > 0.5 m/s` and `v̄ > 0.5 m/s`; ratio = skating frames / (T − 1).
 //! - **DART skate** (`evaluation/inbetween.py calc_skate`): `fps · mean ‖f_t − f_{t−1}‖·(2 − 2^{clamp(max h / 3 cm)})`.
 //! - **Floor penetration**: per frame, how far the lowest joint is below z = 0 (0 when above); mean and max.
+//! - **Lowest joint height**: the mean over frames of the lowest joint's height, which shows floating (a figure
+//!   that rises off the floor has no foot contacts, so it neither skates nor penetrates).
 //! - **Jerk** (DART `calc_jerk`): `mean_{t,j} ‖Δ³J‖·fps³`.
 //! - **Speed**: mean horizontal pelvis speed.
 
@@ -16,6 +18,7 @@ pub struct Quality {
     pub dart_skate: f64,
     pub penetration_mean: f64,
     pub penetration_max: f64,
+    pub lowest_mean: f64,
     pub jerk: f64,
     pub speed: f64,
     pub frames: usize,
@@ -64,6 +67,7 @@ pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_he
     let pen: Vec<f64> = (0..t).map(|f| (0..nj).map(|j| -at(f, j)[2]).fold(0.0, f64::max)).collect();
     q.penetration_mean = pen.iter().sum::<f64>() / t as f64;
     q.penetration_max = pen.iter().copied().fold(0.0, f64::max);
+    q.lowest_mean = (0..t).map(|f| (0..nj).map(|j| at(f, j)[2]).fold(f64::INFINITY, f64::min)).sum::<f64>() / t as f64;
     // Jerk.
     if t >= 4 {
         let mut sum = 0.0;
@@ -95,6 +99,7 @@ pub fn mean(qs: &[Quality]) -> Quality {
         dart_skate: w(|q| q.dart_skate),
         penetration_mean: w(|q| q.penetration_mean),
         penetration_max: qs.iter().map(|q| q.penetration_max).fold(0.0, f64::max),
+        lowest_mean: w(|q| q.lowest_mean),
         jerk: w(|q| q.jerk),
         speed: w(|q| q.speed),
         frames: total,
@@ -123,6 +128,7 @@ mod tests {
         }
         let q = quality(&j, 2, fps, &[1], &[0.0], 0);
         assert_eq!((q.skating_ratio, q.dart_skate), (0.0, 0.0));
+        assert!((q.lowest_mean - 0.1).abs() < 1e-12);
         // Sink it 2 cm below the floor: penetration.
         for f in 0..30 {
             j[2 * f + 1][2] = -0.02;

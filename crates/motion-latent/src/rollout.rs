@@ -69,6 +69,51 @@ pub struct RolloutRequest<'a> {
     pub seed: u64,
     /// Start noises, one per primitive; drawn from `seed` when `None`.
     pub noises: Option<&'a [Vec<f32>]>,
+    /// Keep the rollout on a known floor; `None` places the primitives exactly as the model predicts them.
+    pub floor: Option<FloorTracking>,
+}
+
+/// Floor tracking for rollouts on a known floor. DART's canonical frames put the origin at the pelvis, so the model
+/// never sees its height above the floor: small errors in its predicted vertical motion add up, primitive after
+/// primitive, into a figure that floats up or sinks in. After each primitive the lowest joint of the last `window`
+/// frames is compared with `contact_height` (the height the lowest joint has when standing, e.g. the seed's) and the
+/// difference, at most `max_step` metres per primitive, is fed in as a vertical offset that ramps in over the
+/// primitive's new frames and carries on to the later ones. The model's inputs do not change (they are relative to
+/// the pelvis); a window longer than a jump keeps jumps and steps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FloorTracking {
+    pub contact_height: f64,
+    pub window: usize,
+    pub max_step: f64,
+}
+
+impl FloorTracking {
+    /// Tracking with a 1 s window and at most 3 cm per primitive, at the seed's lowest joint height.
+    pub fn for_seed(seed: &[BodyFrame], fps: f64) -> FloorTracking {
+        let lowest = seed.iter().flat_map(|f| f.joints.iter().map(|j| j.z)).fold(f64::INFINITY, f64::min);
+        FloorTracking {
+            contact_height: if lowest.is_finite() { lowest } else { 0.0 },
+            window: fps.round().max(1.0) as usize,
+            max_step: 0.03,
+        }
+    }
+
+    /// Shift the `new` last frames of `frames` by a ramp up to the correction and return the correction.
+    fn apply(&self, frames: &mut [BodyFrame], new: usize) -> f64 {
+        let from = frames.len().saturating_sub(self.window.max(new));
+        let lowest = frames[from..].iter().flat_map(|f| f.joints.iter().map(|j| j.z)).fold(f64::INFINITY, f64::min);
+        if !lowest.is_finite() || new == 0 {
+            return 0.0;
+        }
+        let c = (self.contact_height - lowest).clamp(-self.max_step, self.max_step);
+        let start = frames.len() - new;
+        for (i, f) in frames[start..].iter_mut().enumerate() {
+            let dz = c * (i + 1) as f64 / new as f64;
+            f.transl.z += dz;
+            f.joints.iter_mut().for_each(|j| j.z += dz);
+        }
+        c
+    }
 }
 
 /// The world frames of a rollout and the final placement and history (to chain another rollout).
@@ -113,6 +158,9 @@ impl MotionModel {
             for fr in emit.chunks_exact(w) {
                 frames.push(placement.to_world(&frame_from_features(fr, self.layout)));
             }
+            if let Some(floor) = &req.floor {
+                placement.translation.z += floor.apply(&mut frames, f);
+            }
             let last = &window[window.len() - h * w..];
             let (next, _, _, next_place) = recanonicalise(last, self.layout, &placement);
             history = next;
@@ -146,5 +194,41 @@ pub fn frames_to_motion(frames: &[BodyFrame], joint_names: Vec<String>, parents:
         gender: gender.into(),
         joints: Some(joints),
         contacts: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DMat3;
+
+    fn frame(z: f64) -> BodyFrame {
+        BodyFrame {
+            transl: DVec3::new(0.0, 0.0, z + 0.9),
+            global_orient: DMat3::IDENTITY,
+            body_pose: vec![],
+            joints: vec![DVec3::new(0.0, 0.0, z)],
+        }
+    }
+
+    #[test]
+    fn floor_tracking_ramps_a_bounded_correction_over_the_new_frames() {
+        let floor = FloorTracking { contact_height: 0.0, window: 4, max_step: 0.03 };
+        // Floating 10 cm: the 4 new frames ramp down to a 3 cm correction; the older frames stay.
+        let mut frames: Vec<BodyFrame> = (0..8).map(|_| frame(0.1)).collect();
+        let c = floor.apply(&mut frames, 4);
+        assert!((c + 0.03).abs() < 1e-12);
+        let z: Vec<f64> = frames.iter().map(|f| f.joints[0].z).collect();
+        for (k, want) in [0.1, 0.1, 0.1, 0.1, 0.0925, 0.085, 0.0775, 0.07].iter().enumerate() {
+            assert!((z[k] - want).abs() < 1e-12, "{z:?}");
+            assert!((frames[k].transl.z - 0.9 - want).abs() < 1e-12);
+        }
+        // A jump inside the window, with the feet on the floor before it: no correction.
+        let mut frames: Vec<BodyFrame> = [0.0, 0.0, 0.2, 0.3, 0.2].iter().map(|&z| frame(z)).collect();
+        assert_eq!(floor.apply(&mut frames, 3), 0.0);
+        // Sunk 1 cm: lifted by exactly 1 cm.
+        let mut frames: Vec<BodyFrame> = (0..4).map(|_| frame(-0.01)).collect();
+        assert!((floor.apply(&mut frames, 4) - 0.01).abs() < 1e-12);
+        assert!((frames[3].joints[0].z).abs() < 1e-12);
     }
 }

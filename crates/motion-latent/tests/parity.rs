@@ -114,7 +114,7 @@ fn rollout_chains_primitives_deterministically() {
     let texts = vec![text.clone(); 3];
     let noises = vec![noise.clone(); 3];
     let guidance = golden.read_f32("in.guidance").unwrap()[0];
-    let req = RolloutRequest { texts: &texts, guidance, sampler: Sampler::Ddim, seed: 1, noises: Some(&noises) };
+    let req = RolloutRequest { texts: &texts, guidance, sampler: Sampler::Ddim, seed: 1, noises: Some(&noises), floor: None };
     let a = model.rollout(&seed, start, &req).unwrap();
     assert_eq!(a.frames.len(), 2 + 8 * 3);
     // The first primitive's future frames are DART's decoded features, denormalised and placed (identity here).
@@ -124,7 +124,7 @@ fn rollout_chains_primitives_deterministically() {
     let e = placed.joints.iter().zip(&a.frames[2].joints).map(|(p, q)| (*p - *q).length()).fold(0.0, f64::max);
     assert!(e < 1e-4, "{e}");
     // Seeded sampling is reproducible; a different seed differs.
-    let r1 = RolloutRequest { texts: &texts, guidance, sampler: Sampler::Ddpm, seed: 7, noises: None };
+    let r1 = RolloutRequest { texts: &texts, guidance, sampler: Sampler::Ddpm, seed: 7, noises: None, floor: None };
     let b1 = model.rollout(&seed, start, &r1).unwrap();
     let b2 = model.rollout(&seed, start, &r1).unwrap();
     assert_eq!(b1.frames, b2.frames);
@@ -180,6 +180,7 @@ fn dart_model_converts_to_the_project_format() {
         sampler: motion_latent::rollout::Sampler::Ddim,
         seed: 4,
         noises: None,
+        floor: None,
     };
     assert_eq!(a.rollout(&seed, start, &req).unwrap().frames, b.rollout(&seed, start, &req).unwrap().frames);
     // A damaged folder names what is wrong.
