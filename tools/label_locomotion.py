@@ -6,7 +6,7 @@ plain walking or running (walking to a chair, across a room, in a playground). L
 those stretches teach the model that "other" walks and leave "walk" with few starts and stops. This tool retargets
 each such clip with `aha motion --from-bvh` and marks, as a segment:
 
-- walk: the pelvis moves horizontally at 0.6-2.0 m/s (1 s moving average) for at least 1.5 s while it stays at
+- walk: the pelvis moves horizontally at 0.5-2.0 m/s (1 s moving average) for at least 1 s while it stays at
   standing height (above 0.75 m, bobbing less than 0.12 m) and both feet plant in turn (rules out crawling, jumping
   and hopping); the segment is widened on both sides while the pelvis still moves faster than 0.15 m/s at that
   height, so the start from standing and the stop belong to it;
@@ -73,7 +73,7 @@ def locomotion_segments(joints):
     speed = moving_average(np.linalg.norm(vel, axis=1), int(FPS))
     height = pelvis[:, 2]
     found = []
-    for label, lo, hi, min_s, bob in (("walk", 0.6, 2.0, 1.5, 0.12), ("run", 2.0, 8.0, 1.0, 0.25)):
+    for label, lo, hi, min_s, bob in (("walk", 0.5, 2.0, 1.0, 0.12), ("run", 2.0, 8.0, 1.0, 0.25)):
         for s, e in spans((speed >= lo) & (speed < hi) & (height > 0.75), int(min_s * FPS)):
             if np.ptp(height[s:e]) > bob or not both_feet_step(joints[s:e]):
                 continue
@@ -128,7 +128,7 @@ def main():
             clip["segments"].sort(key=lambda x: x["start_s"])
     doc["note"] = doc["note"].split(" Kinematic walk/run")[0] + (
         " Kinematic walk/run segments (\"source\": \"kinematic\") inside clips of other categories come from"
-        " tools/label_locomotion.py: pelvis at standing height moving 0.6-2.0 m/s (walk) or faster (run).")
+        " tools/label_locomotion.py: pelvis at standing height moving 0.5-2.0 m/s (walk) or faster (run).")
     with open(args.out or args.labels, "w") as f:
         json.dump(doc, f, indent=1)
         f.write("\n")
