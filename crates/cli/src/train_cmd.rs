@@ -83,6 +83,10 @@ pub struct TrainArgs {
     /// The longest chain of predicted primitives before a trained one
     #[arg(long, default_value_t = 2)]
     pub rollout_chain: usize,
+    /// Weight of the foot-contact loss on the denoiser (MDM's: decoded feet must not move where the real ones are
+    /// planted; 0 = off)
+    #[arg(long, default_value_t = 0.0)]
+    pub foot_contact: f32,
     /// The fraction of the denoiser steps over which the rollout probability rises from 0
     #[arg(long, default_value_t = 0.5)]
     pub rollout_ramp: f32,
@@ -353,6 +357,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if !(args.history_noise.is_finite() && args.history_noise >= 0.0) {
         bail!("--history-noise must be a non-negative number, not {}", args.history_noise);
     }
+    if !(args.foot_contact.is_finite() && args.foot_contact >= 0.0) {
+        bail!("--foot-contact must be a non-negative number, not {}", args.foot_contact);
+    }
     if !((0.0..=1.0).contains(&args.rollout_prob) && (0.0..=1.0).contains(&args.rollout_ramp)) {
         bail!("--rollout-prob and --rollout-ramp must lie in [0, 1]");
     }
@@ -374,12 +381,17 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         }
         let m = gs_avatar::retarget::retarget_cmu(&bvh, &body, &opts(spec.fps)).with_context(|| format!("{}", path.display()))?;
         let fl = frame_labels(&m, spec, &labels);
-        // The standing seed: three frames of the stillest idle stretch (any stretch when no frame is idle).
+        // The standing seed: three frames of the stillest idle stretch that a locomotion label follows within a
+        // second (standing, about to set off: a neutral stance from which every label can start), else of the
+        // stillest idle stretch, else of any.
         let idle = labels.iter().position(|l| l == "idle");
+        let moving: Vec<usize> = ["walk", "run", "turn"].iter().filter_map(|l| labels.iter().position(|x| x == l)).collect();
         let speed = root_speed(&m);
+        let second = MODEL_FPS as usize;
         for t in 0..fl.len().saturating_sub(3) {
             let is_idle = idle.is_some_and(|i| fl[t..t + 3].iter().all(|&l| l == i));
-            let score = (if is_idle { 0.0 } else { 1e3 }) + speed[t..t + 3].iter().sum::<f64>();
+            let ready = is_idle && fl[t + 3..(t + 3 + second).min(fl.len())].iter().any(|l| moving.contains(l));
+            let score = (if ready { 0.0 } else if is_idle { 1e3 } else { 2e3 }) + speed[t..t + 3].iter().sum::<f64>();
             if seed_motion.as_ref().is_none_or(|(best, _)| score < *best) {
                 seed_motion = Some((score, slice_motion(&m, t, 3)));
             }
@@ -490,6 +502,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         history_noise: args.history_noise,
         by_label,
         rollout,
+        foot_contact: (args.foot_contact > 0.0).then(|| motion_latent::train::FootContact {
+            weight: args.foot_contact,
+            joints: vec![7, 8, 10, 11],
+            planted_speed: 0.2,
+            fps: MODEL_FPS as f32,
+            layout,
+        }),
     };
     if s.stage == 2 {
         let vae = s.vae.clone();

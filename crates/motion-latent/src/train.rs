@@ -330,6 +330,58 @@ pub struct DenoiserData<'a> {
     pub by_label: Option<Vec<Vec<usize>>>,
     /// Scheduled rollout training (DART `train_mld.py` stages 2–3); `None` trains on real histories only.
     pub rollout: Option<RolloutTraining<'a>>,
+    /// The foot-contact loss; `None` leaves it out.
+    pub foot_contact: Option<FootContact>,
+}
+
+/// The foot-contact loss of MDM (Tevet et al., ICLR 2023, `L_foot`), on the decoded future: wherever a foot joint
+/// of the real future is planted (horizontal speed below `planted_speed`), the horizontal speed of the same joint
+/// in the decoded prediction is penalised, `weight · mean_planted ‖p̂_xy,t+1 − p̂_xy,t‖·fps` (m/s). Without it the
+/// small model's feet slide through their stance phases.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FootContact {
+    pub weight: f32,
+    /// Foot joint indices (SMPL: ankles 7, 8 and feet 10, 11).
+    pub joints: Vec<usize>,
+    pub planted_speed: f32,
+    pub fps: f32,
+    pub layout: Layout,
+}
+
+impl FootContact {
+    /// The planted mask `[B, F − 1, feet]` of denormalised future features `[B, F, nfeats]` (f32, row-major).
+    fn mask(&self, future: &[f32], batch: usize, frames: usize, nfeats: usize) -> Vec<f32> {
+        let base = self.layout.joints_pos().start;
+        let mut out = Vec::with_capacity(batch * (frames - 1) * self.joints.len());
+        for b in 0..batch {
+            for t in 0..frames - 1 {
+                for &j in &self.joints {
+                    let at = |f: usize, c: usize| future[(b * frames + f) * nfeats + base + 3 * j + c];
+                    let speed = (at(t + 1, 0) - at(t, 0)).hypot(at(t + 1, 1) - at(t, 1)) * self.fps;
+                    out.push(if speed < self.planted_speed { 1.0 } else { 0.0 });
+                }
+            }
+        }
+        out
+    }
+
+    /// The loss on the denormalised decoded future `x` `[B, F, nfeats]` with the planted `mask`.
+    fn loss(&self, x: Tensor<3>, mask: Tensor<3>) -> Tensor<1> {
+        let [_, frames, _] = x.dims();
+        let base = self.layout.joints_pos().start;
+        let speeds: Vec<Tensor<3>> = self
+            .joints
+            .iter()
+            .map(|&j| {
+                let xy = x.clone().narrow(2, base + 3 * j, 2);
+                let d = xy.clone().narrow(1, 1, frames - 1).sub(xy.narrow(1, 0, frames - 1));
+                d.powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt().mul_scalar(self.fps as f64)
+            })
+            .collect();
+        let speed = Tensor::cat(speeds, 2);
+        let planted = mask.clone().sum().add_scalar(1.0);
+        speed.mul(mask).sum().div(planted).mul_scalar(self.weight as f64)
+    }
 }
 
 /// Scheduled rollout training: with probability `probability(step)` a training primitive's history is not the real
@@ -537,8 +589,17 @@ pub fn denoiser_step(
     let hist = m.tensor(&h, [b, cfg.history, cfg.nfeats]);
     let pred = den.forward_steps(m.tensor(&xt, shape), &t, hist.clone(), m.tensor(&text, [b, 1, cfg.clip_dim]));
     let lat_loss = huber(pred.clone().sub(m.tensor(&x0, shape)));
-    let feat_loss = huber(dec.decode(pred, hist).sub(m.tensor(&f, [b, vae_cfg.future, cfg.nfeats])));
-    let loss = lat_loss.clone().add(feat_loss.clone());
+    let decoded = dec.decode(pred, hist);
+    let feat_loss = huber(decoded.clone().sub(m.tensor(&f, [b, vae_cfg.future, cfg.nfeats])));
+    let mut loss = lat_loss.clone().add(feat_loss.clone());
+    if let Some(foot) = &data.foot_contact {
+        let frames = vae_cfg.future;
+        let real: Vec<f32> = f.iter().enumerate().map(|(k, v)| v * data.norm.std[k % cfg.nfeats] + data.norm.mean[k % cfg.nfeats]).collect();
+        let mask = m.tensor(&foot.mask(&real, b, frames, cfg.nfeats), [b, frames - 1, foot.joints.len()]);
+        let mean = m.tensor(&data.norm.mean, [1, 1, cfg.nfeats]);
+        let std = m.tensor(&data.norm.std, [1, 1, cfg.nfeats]);
+        loss = loss.add(foot.loss(decoded.mul(std).add(mean), mask));
+    }
     finish_step("denoiser", step, (loss, lat_loss, feat_loss), params, weights, adam, lr)
 }
 
