@@ -11,8 +11,10 @@
 //!   `get_latent_scale`).
 //! - Stage 2, the denoiser: `x0 = μ/latent_std`, `t ~ U{0..T−1}`, `x_t = √ᾱ_t·x0 + √(1−ᾱ_t)·ε`, the label
 //!   embedding zeroed with probability 0.1 (classifier-free guidance), `L = Huber(x̂0, x0) + Huber(decode(x̂0), x)`
-//!   through the frozen decoder. Optionally Gaussian noise on the normalised history (a cheap stand-in for DART's
-//!   scheduled rollout training, which feeds the model its own previous primitive), against rollout drift.
+//!   through the frozen decoder. Options: Gaussian noise on the normalised history; DART's scheduled rollout
+//!   training ([`RolloutTraining`]: the history is, with a probability that rises over training, the model's own
+//!   rollout of the 1..K previous primitives, the target the real future in that history's frame); MDM's
+//!   foot-contact loss ([`FootContact`]); label-balanced batches with an extra group of locomotion starts.
 //! - AdamW (β 0.9/0.999, ε 1e-8, weight decay 0.01 on matrices), global gradient-norm clip 1.0, linear warm-up and
 //!   linear decay of the learning rate; every step's randomness comes from `(seed, stage, step)`, so a resumed run
 //!   continues exactly as an uninterrupted one.
