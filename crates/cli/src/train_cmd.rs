@@ -391,7 +391,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         for t in 0..fl.len().saturating_sub(3) {
             let is_idle = idle.is_some_and(|i| fl[t..t + 3].iter().all(|&l| l == i));
             let ready = is_idle && fl[t + 3..(t + 3 + second).min(fl.len())].iter().any(|l| moving.contains(l));
-            let score = (if ready { 0.0 } else if is_idle { 1e3 } else { 2e3 }) + speed[t..t + 3].iter().sum::<f64>();
+            let rank = [ready, is_idle, true].iter().position(|&c| c).unwrap_or(2) as f64;
+            let score = 1e3 * rank + speed[t..t + 3].iter().sum::<f64>();
             if seed_motion.as_ref().is_none_or(|(best, _)| score < *best) {
                 seed_motion = Some((score, slice_motion(&m, t, 3)));
             }

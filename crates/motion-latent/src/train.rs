@@ -596,7 +596,8 @@ pub fn denoiser_step(
     let mut loss = lat_loss.clone().add(feat_loss.clone());
     if let Some(foot) = &data.foot_contact {
         let frames = vae_cfg.future;
-        let real: Vec<f32> = f.iter().enumerate().map(|(k, v)| v * data.norm.std[k % cfg.nfeats] + data.norm.mean[k % cfg.nfeats]).collect();
+        let real: Vec<f32> =
+            f.iter().enumerate().map(|(k, v)| v * data.norm.std[k % cfg.nfeats] + data.norm.mean[k % cfg.nfeats]).collect();
         let mask = m.tensor(&foot.mask(&real, b, frames, cfg.nfeats), [b, frames - 1, foot.joints.len()]);
         let mean = m.tensor(&data.norm.mean, [1, 1, cfg.nfeats]);
         let std = m.tensor(&data.norm.std, [1, 1, cfg.nfeats]);
