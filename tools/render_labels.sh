@@ -30,7 +30,7 @@ t = np.load(sys.argv[1])['trans']
 mid = (t.min(0) + t.max(0)) / 2
 print(f'{mid[0]:.3f},{mid[1]:.3f},0.9', max(4.0, float(np.ptp(t[:, :2], 0).max()) / 2 + 3.0))" "$out/$label.npz")
     "$aha" render --scene "$out/floor_demo/floor.ply" --track "$out/$label.bin" --camera orbit --up z --turns 0.5 \
-        --target "$target" --radius "$radius" --elevation 15 --size "$size" --background 0.85,0.9,0.97 \
+        --target="$target" --radius "$radius" --elevation 15 --size "$size" --background 0.85,0.9,0.97 \
         --out "$out/$label" --video "$out/$label.mp4"
 done
 echo "videos in $out/*.mp4"
