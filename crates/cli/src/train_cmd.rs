@@ -17,8 +17,8 @@ use motion_latent::nn::Weights;
 use motion_latent::pt::PtTensor;
 use motion_latent::store::ModelFiles;
 use motion_latent::train::{
-    Adam, Dataset, DenoiserData, RolloutTraining, denoiser_step, fit_normalizer, latent_scale, learning_rate, one_hot_table, primitives,
-    vae_step,
+    Adam, Dataset, DenoiserData, RolloutTraining, VaeTraining, denoiser_step, fit_normalizer, latent_scale, learning_rate, one_hot_table,
+    primitives, vae_step,
 };
 
 #[derive(clap::Args)]
@@ -69,6 +69,10 @@ pub struct TrainArgs {
     /// With --vae-from: also start the denoiser from that folder's (fine-tuning)
     #[arg(long, requires = "vae_from")]
     pub denoiser_too: bool,
+    /// With --vae-from: first fine-tune the VAE's decoder alone for this many steps (the encoder, and so the latent
+    /// space a trained denoiser works in, stay as they are), with --foot-contact on the reconstruction too
+    #[arg(long, requires = "vae_from")]
+    pub decoder_steps: Option<usize>,
     /// Denoiser batches draw each label equally often
     #[arg(long)]
     pub balance_labels: bool,
@@ -433,7 +437,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
                     bail!("{}: its denoiser differs in size from this run's", dir.display());
                 }
                 let den = if args.denoiser_too { from.denoiser } else { den };
-                State { vae: from.vae, den, vae_adam: Adam::default(), den_adam: Adam::default(), stage: 2, step: 0, log: Vec::new() }
+                let stage = if args.decoder_steps.is_some() { 1 } else { 2 };
+                State { vae: from.vae, den, vae_adam: Adam::default(), den_adam: Adam::default(), stage, step: 0, log: Vec::new() }
             }
             None => {
                 let mut vae = random_weights(&vae_keys(&vae_cfg), args.seed ^ 1);
@@ -449,10 +454,20 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         eprintln!("\naha: stopped at stage {} step {}; continue with --resume", s.stage, s.step);
         Ok(())
     };
+    let foot_contact = (args.foot_contact > 0.0).then(|| motion_latent::train::FootContact {
+        weight: args.foot_contact,
+        joints: vec![7, 8, 10, 11],
+        planted_speed: 0.2,
+        fps: MODEL_FPS as f32,
+        layout,
+    });
     if s.stage == 1 {
-        let steps = args.vae_steps;
-        let finished = run_stage(&mut s, "VAE", steps, args, &mut budget, &ckpt, |s, lr| {
-            vae_step(&mut s.vae, &mut s.vae_adam, vae_cfg, &ds, &norm, layout, args.seed, s.step, args.batch, lr)
+        let (name, steps, how) = match args.decoder_steps {
+            Some(n) => ("decoder", n, VaeTraining { decoder_only: true, foot_contact: foot_contact.clone() }),
+            None => ("VAE", args.vae_steps, VaeTraining::default()),
+        };
+        let finished = run_stage(&mut s, name, steps, args, &mut budget, &ckpt, |s, lr| {
+            vae_step(&mut s.vae, &mut s.vae_adam, vae_cfg, &ds, &norm, layout, args.seed, s.step, args.batch, lr, &how)
         })?;
         if !finished {
             return stop(&s);
@@ -503,13 +518,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         history_noise: args.history_noise,
         by_label,
         rollout,
-        foot_contact: (args.foot_contact > 0.0).then(|| motion_latent::train::FootContact {
-            weight: args.foot_contact,
-            joints: vec![7, 8, 10, 11],
-            planted_speed: 0.2,
-            fps: MODEL_FPS as f32,
-            layout,
-        }),
+        foot_contact,
     };
     if s.stage == 2 {
         let vae = s.vae.clone();

@@ -73,8 +73,47 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
         a.order.iter().map(|n| (n.clone(), a.read_f32(n).unwrap())).collect::<Vec<_>>()
     };
     assert!(read(&whole) == read(&parts), "a resumed run differs from an uninterrupted one");
-    // The folder drives `aha motion`.
+    // Fine-tuning the decoder alone (with the foot-contact loss) leaves the encoder, and so the latent space, as it was.
     let whole = dir.join("whole");
+    let tuned = dir.join("decoder");
+    let o = aha(&[
+        "train",
+        "--clips",
+        p(&clips),
+        "--labels",
+        labels,
+        "--out",
+        p(&tuned),
+        "--size",
+        "tiny",
+        "--max-clips",
+        "4",
+        "--batch",
+        "16",
+        "--vae-from",
+        p(&whole),
+        "--denoiser-too",
+        "--decoder-steps",
+        "5",
+        "--denoiser-steps",
+        "0",
+        "--foot-contact",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (before, after) = (read(&whole), read(&tuned));
+    let mut changed = 0;
+    for ((name, a), (name_b, b)) in before.iter().zip(&after) {
+        assert_eq!(name, name_b);
+        let decoder = motion_latent::train::is_decoder_weight(name.trim_start_matches("vae."));
+        if !name.starts_with("vae.") || !decoder {
+            assert!(a == b, "{name} changed");
+        } else if a != b {
+            changed += 1;
+        }
+    }
+    assert!(changed > 0, "no decoder weight changed");
+    // The folder drives `aha motion`.
     let m = dir.join("walk.npz");
     let o = aha(&["motion", "--model", p(&whole), "--label", "walk", "--seconds", "2", "--out", p(&m)]);
     assert!(o.status.success(), "{}", text(&o));

@@ -259,6 +259,19 @@ fn finish_step(
     Ok(out)
 }
 
+/// How a VAE step trains: everything, or only the decoder (its latent space, and so a trained denoiser, stays
+/// valid), optionally with the foot-contact loss on the reconstruction.
+#[derive(Clone, Debug, Default)]
+pub struct VaeTraining {
+    pub decoder_only: bool,
+    pub foot_contact: Option<FootContact>,
+}
+
+/// Whether a VAE weight belongs to the decoder alone (the shared `skel_embedding` does not).
+pub fn is_decoder_weight(name: &str) -> bool {
+    ["decoder.", "decoder_latent_proj.", "final_layer.", "query_pos_decoder."].iter().any(|p| name.starts_with(p))
+}
+
 /// One VAE training step: returns the losses; `weights` are updated in place.
 #[allow(clippy::too_many_arguments)]
 pub fn vae_step(
@@ -272,6 +285,7 @@ pub fn vae_step(
     step: usize,
     batch: usize,
     lr: f32,
+    how: &VaeTraining,
 ) -> Result<StepLoss, String> {
     let (idx, mut rng) = batch_indices(seed, 1, step, ds.len(), batch);
     let (h, f) = normalised_batch(ds, norm, &idx, cfg.history);
@@ -290,8 +304,15 @@ pub fn vae_step(
     let kl = logvar.clone().add_scalar(1.0).sub(mu.powi_scalar(2)).sub(logvar.exp()).mean().mul_scalar(-0.5);
     let mean = m.tensor(&norm.mean, [1, 1, nf]);
     let std = m.tensor(&norm.std, [1, 1, nf]);
-    let delta = delta_consistency(rec.mul(std).add(mean), layout);
-    let loss = rec_loss.clone().add(kl.mul_scalar(1e-6)).add(delta.clone().mul_scalar(100.0));
+    let rec_world = rec.mul(std).add(mean);
+    let delta = delta_consistency(rec_world.clone(), layout);
+    let mut loss = rec_loss.clone().add(kl.mul_scalar(1e-6)).add(delta.clone().mul_scalar(100.0));
+    if let Some(foot) = &how.foot_contact {
+        let real: Vec<f32> = f.iter().enumerate().map(|(k, v)| v * norm.std[k % nf] + norm.mean[k % nf]).collect();
+        let mask = m.tensor(&foot.mask(&real, b, cfg.future, nf), [b, cfg.future - 1, foot.joints.len()]);
+        loss = loss.add(foot.loss(rec_world, mask));
+    }
+    let params = if how.decoder_only { params.into_iter().filter(|p| is_decoder_weight(&p.name)).collect() } else { params };
     finish_step("VAE", step, (loss, rec_loss, delta), params, weights, adam, lr)
 }
 
