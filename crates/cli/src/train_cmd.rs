@@ -97,6 +97,13 @@ pub struct TrainArgs {
 }
 
 const CHECKPOINT_FORMAT: &str = "aha.train_checkpoint";
+/// The labels that move the body across the floor.
+const LOCOMOTION: [&str; 3] = ["walk", "run", "turn"];
+
+/// The indices of the locomotion labels among `labels`.
+fn locomotion_indices(labels: &[String]) -> Vec<usize> {
+    LOCOMOTION.iter().filter_map(|l| labels.iter().position(|x| x == l)).collect()
+}
 /// The frame rate clips are resampled to and the model runs at.
 const MODEL_FPS: f64 = 30.0;
 
@@ -179,8 +186,8 @@ fn frame_labels(m: &Motion, spec: &ClipSpec, labels: &[String]) -> Vec<usize> {
             out[s..e].fill(index(l));
         }
     }
-    let locomotion = ["walk", "run", "turn"];
-    let relabel = locomotion.contains(&spec.label.as_str()) || spec.segments.iter().any(|(_, _, l)| locomotion.contains(&l.as_str()));
+    let moving = locomotion_indices(labels);
+    let relabel = LOCOMOTION.contains(&spec.label.as_str()) || spec.segments.iter().any(|(_, _, l)| LOCOMOTION.contains(&l.as_str()));
     if relabel && labels.iter().any(|l| l == "idle") {
         let idle = index("idle");
         let mut t = 0;
@@ -190,10 +197,10 @@ fn frame_labels(m: &Motion, spec: &ClipSpec, labels: &[String]) -> Vec<usize> {
                 while t < n && speed[t] < still {
                     t += 1;
                 }
-                if ((t - s) as f64 >= 0.5 * m.fps || t == n) && locomotion.iter().any(|l| out[s] == index(l)) {
+                if ((t - s) as f64 >= 0.5 * m.fps || t == n) && moving.contains(&out[s]) {
                     // Back over the slowing-down: below walking pace and getting slower.
                     let mut b = s;
-                    while b > 0 && speed[b - 1] < 0.6 && speed[b - 1] >= speed[b] && locomotion.iter().any(|l| out[b - 1] == index(l)) {
+                    while b > 0 && speed[b - 1] < 0.6 && speed[b - 1] >= speed[b] && moving.contains(&out[b - 1]) {
                         b -= 1;
                     }
                     out[b..t].fill(idle);
@@ -389,7 +396,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         // second (standing, about to set off: a neutral stance from which every label can start), else of the
         // stillest idle stretch, else of any.
         let idle = labels.iter().position(|l| l == "idle");
-        let moving: Vec<usize> = ["walk", "run", "turn"].iter().filter_map(|l| labels.iter().position(|x| x == l)).collect();
+        let moving = locomotion_indices(&labels);
         let speed = root_speed(&m);
         let second = MODEL_FPS as usize;
         for t in 0..fl.len().saturating_sub(3) {
@@ -574,7 +581,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
 /// last frame moves faster: the starts of locomotion, rare in the data but what a rollout from a standing seed
 /// needs first.
 fn locomotion_starts(ds: &Dataset, labels: &[String], layout: Layout, fps: f64) -> Vec<usize> {
-    let moving: Vec<usize> = ["walk", "run", "turn"].iter().filter_map(|l| labels.iter().position(|x| x == l)).collect();
+    let moving = locomotion_indices(labels);
     let w = ds.nfeats;
     let speed = |i: usize, frame: usize| {
         let row = &ds.features[(i * ds.frames + frame) * w..(i * ds.frames + frame + 1) * w];

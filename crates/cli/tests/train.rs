@@ -15,36 +15,18 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
     let clips = aha_testkit::shared_or_skip!("data/mocap/cmu");
     let labels = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/motion/cmu_labels.json");
     let dir = aha_testkit::scratch_dir("cli-train");
-    // Every run has the same schedule; `extra` adds --stop-after or --resume.
-    let train = |out: &std::path::Path, extra: &[&str]| {
-        let mut args = vec![
-            "train",
-            "--clips",
-            p(&clips),
-            "--labels",
-            labels,
-            "--out",
-            p(out),
-            "--size",
-            "tiny",
-            "--max-clips",
-            "4",
-            "--batch",
-            "16",
-            "--vae-steps",
-            "60",
-            "--denoiser-steps",
-            "60",
-            "--checkpoint-every",
-            "10",
-            "--lr",
-            "2e-3",
-        ];
+    // Every run trains the tiny model on the same 4 clips; `extra` says what and how long.
+    let run_train = |out: &std::path::Path, extra: &[&str]| {
+        let mut args =
+            vec!["train", "--clips", p(&clips), "--labels", labels, "--out", p(out), "--size", "tiny", "--max-clips", "4", "--batch", "16"];
         args.extend_from_slice(extra);
         let o = aha(&args);
         assert!(o.status.success(), "{}", text(&o));
         text(&o)
     };
+    // The runs from scratch have the same schedule; `extra` adds --stop-after, --resume or training options.
+    let schedule = ["--vae-steps", "60", "--denoiser-steps", "60", "--checkpoint-every", "10", "--lr", "2e-3"];
+    let train = |out: &std::path::Path, extra: &[&str]| run_train(out, &[&schedule[..], extra].concat());
     let whole = dir.join("whole");
     let out = train(&whole, &[]);
     assert!(out.contains("primitives") && out.contains("wrote the model"), "{out}");
@@ -76,31 +58,8 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
     // Fine-tuning the decoder alone (with the foot-contact loss) leaves the encoder, and so the latent space, as it was.
     let whole = dir.join("whole");
     let tuned = dir.join("decoder");
-    let o = aha(&[
-        "train",
-        "--clips",
-        p(&clips),
-        "--labels",
-        labels,
-        "--out",
-        p(&tuned),
-        "--size",
-        "tiny",
-        "--max-clips",
-        "4",
-        "--batch",
-        "16",
-        "--vae-from",
-        p(&whole),
-        "--denoiser-too",
-        "--decoder-steps",
-        "5",
-        "--denoiser-steps",
-        "0",
-        "--foot-contact",
-        "1",
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
+    let decoder_only = ["--vae-from", p(&whole), "--denoiser-too", "--decoder-steps", "5", "--denoiser-steps", "0", "--foot-contact", "1"];
+    run_train(&tuned, &decoder_only);
     let (before, after) = (read(&whole), read(&tuned));
     let mut changed = 0;
     for ((name, a), (name_b, b)) in before.iter().zip(&after) {

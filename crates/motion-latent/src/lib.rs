@@ -16,9 +16,10 @@
 //! - [`prompts`]: text-embedding tables and DART's prompt scripts; [`store`]: the project's model folder.
 //!
 //! - [`train`]: datasets of canonical primitives, the VAE and denoiser training steps (burn with trainable leaves,
-//!   AdamW); [`quality`]: skating, penetration, jerk and speed of motions.
+//!   AdamW), DART's scheduled rollout training and MDM's foot-contact loss; [`quality`]: skating, penetration,
+//!   floating, jerk and speed of motions.
 //!
-//! Not implemented: the `use_predicted_joints = False` branch (needs SMPL-X) and DART's scheduled rollout training.
+//! Not implemented: the `use_predicted_joints = False` branch (needs SMPL-X).
 
 pub mod config;
 pub mod diff;

@@ -80,7 +80,6 @@ pub fn primitives(
     let mut ds = Dataset { nfeats: layout.width(), frames: n, ..Dataset::default() };
     for (k, (m, labels)) in clips.iter().enumerate() {
         let frames = frames_from_motion(m, layout).map_err(|e| format!("clip {k}: {e}"))?;
-        ds.clip_frames.push(frames.clone());
         if labels.len() != frames.len() {
             return Err(format!("clip {k}: {} labels for {} frames", labels.len(), frames.len()));
         }
@@ -105,6 +104,7 @@ pub fn primitives(
             }
             start += stride.max(1);
         }
+        ds.clip_frames.push(frames);
     }
     Ok(ds)
 }
@@ -239,6 +239,12 @@ fn delta_consistency(x: Tensor<3>, layout: Layout) -> Tensor<1> {
     term(layout.transl(), layout.transl_delta()).add(term(layout.joints_pos(), layout.joints_delta()))
 }
 
+/// Normalised features `[B, F, nfeats]` back in metres and radians.
+fn denormalised(m: &Maker, x: Tensor<3>, norm: &Normalizer) -> Tensor<3> {
+    let nf = norm.mean.len();
+    x.mul(m.tensor(&norm.std, [1, 1, nf])).add(m.tensor(&norm.mean, [1, 1, nf]))
+}
+
 /// The end of a training step: the losses read back (an error when not finite), the gradients of the recorded
 /// leaves, and one AdamW step on `weights`.
 fn finish_step(
@@ -302,15 +308,11 @@ pub fn vae_step(
     let rec = dec.decode(z, hist);
     let rec_loss = huber(rec.clone().sub(fut));
     let kl = logvar.clone().add_scalar(1.0).sub(mu.powi_scalar(2)).sub(logvar.exp()).mean().mul_scalar(-0.5);
-    let mean = m.tensor(&norm.mean, [1, 1, nf]);
-    let std = m.tensor(&norm.std, [1, 1, nf]);
-    let rec_world = rec.mul(std).add(mean);
+    let rec_world = denormalised(&m, rec, norm);
     let delta = delta_consistency(rec_world.clone(), layout);
     let mut loss = rec_loss.clone().add(kl.mul_scalar(1e-6)).add(delta.clone().mul_scalar(100.0));
     if let Some(foot) = &how.foot_contact {
-        let real: Vec<f32> = f.iter().enumerate().map(|(k, v)| v * norm.std[k % nf] + norm.mean[k % nf]).collect();
-        let mask = m.tensor(&foot.mask(&real, b, cfg.future, nf), [b, cfg.future - 1, foot.joints.len()]);
-        loss = loss.add(foot.loss(rec_world, mask));
+        loss = loss.add(foot.term(&m, rec_world, &f, norm));
     }
     let params = if how.decoder_only { params.into_iter().filter(|p| is_decoder_weight(&p.name)).collect() } else { params };
     finish_step("VAE", step, (loss, rec_loss, delta), params, weights, adam, lr)
@@ -386,6 +388,15 @@ impl FootContact {
             }
         }
         out
+    }
+
+    /// The weighted loss on the denormalised decoded future `world` `[B, F, nfeats]`, planted where the real
+    /// future (`real`, normalised, row-major) is.
+    fn term(&self, m: &Maker, world: Tensor<3>, real: &[f32], norm: &Normalizer) -> Tensor<1> {
+        let [b, frames, nf] = world.dims();
+        let real: Vec<f32> = real.iter().enumerate().map(|(k, v)| v * norm.std[k % nf] + norm.mean[k % nf]).collect();
+        let mask = m.tensor(&self.mask(&real, b, frames, nf), [b, frames - 1, self.joints.len()]);
+        self.loss(world, mask)
     }
 
     /// The loss on the denormalised decoded future `x` `[B, F, nfeats]` with the planted `mask`.
@@ -616,13 +627,7 @@ pub fn denoiser_step(
     let feat_loss = huber(decoded.clone().sub(m.tensor(&f, [b, vae_cfg.future, cfg.nfeats])));
     let mut loss = lat_loss.clone().add(feat_loss.clone());
     if let Some(foot) = &data.foot_contact {
-        let frames = vae_cfg.future;
-        let real: Vec<f32> =
-            f.iter().enumerate().map(|(k, v)| v * data.norm.std[k % cfg.nfeats] + data.norm.mean[k % cfg.nfeats]).collect();
-        let mask = m.tensor(&foot.mask(&real, b, frames, cfg.nfeats), [b, frames - 1, foot.joints.len()]);
-        let mean = m.tensor(&data.norm.mean, [1, 1, cfg.nfeats]);
-        let std = m.tensor(&data.norm.std, [1, 1, cfg.nfeats]);
-        loss = loss.add(foot.loss(decoded.mul(std).add(mean), mask));
+        loss = loss.add(foot.term(&m, denormalised(&m, decoded, data.norm), &f, data.norm));
     }
     finish_step("denoiser", step, (loss, lat_loss, feat_loss), params, weights, adam, lr)
 }
