@@ -91,6 +91,14 @@ pub struct TrainArgs {
     /// planted; 0 = off)
     #[arg(long, default_value_t = 0.0)]
     pub foot_contact: f32,
+    /// Weight of the same foot-contact loss on the VAE's reconstruction (the VAE stage, or the decoder with
+    /// --decoder-steps; 0 = off)
+    #[arg(long, default_value_t = 0.0)]
+    pub vae_foot_contact: f32,
+    /// Weight of a foot-velocity loss on the VAE's reconstruction (MDM's velocity loss on ankles and feet, m/s:
+    /// the decoded feet move as the real ones on every frame; 0 = off)
+    #[arg(long, default_value_t = 0.0)]
+    pub vae_foot_velocity: f32,
     /// The fraction of the denoiser steps over which the rollout probability rises from 0
     #[arg(long, default_value_t = 0.5)]
     pub rollout_ramp: f32,
@@ -371,6 +379,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if !(args.foot_contact.is_finite() && args.foot_contact >= 0.0) {
         bail!("--foot-contact must be a non-negative number, not {}", args.foot_contact);
     }
+    if !(args.vae_foot_contact.is_finite() && args.vae_foot_contact >= 0.0) {
+        bail!("--vae-foot-contact must be a non-negative number, not {}", args.vae_foot_contact);
+    }
+    if !(args.vae_foot_velocity.is_finite() && args.vae_foot_velocity >= 0.0) {
+        bail!("--vae-foot-velocity must be a non-negative number, not {}", args.vae_foot_velocity);
+    }
     if !((0.0..=1.0).contains(&args.rollout_prob) && (0.0..=1.0).contains(&args.rollout_ramp)) {
         bail!("--rollout-prob and --rollout-ramp must lie in [0, 1]");
     }
@@ -461,17 +475,27 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         eprintln!("\naha: stopped at stage {} step {}; continue with --resume", s.stage, s.step);
         Ok(())
     };
-    let foot_contact = (args.foot_contact > 0.0).then(|| motion_latent::train::FootContact {
-        weight: args.foot_contact,
-        joints: vec![7, 8, 10, 11],
-        planted_speed: 0.2,
-        fps: MODEL_FPS as f32,
-        layout,
-    });
+    let foot_loss = |weight: f32, velocity_weight: f32| {
+        (weight > 0.0 || velocity_weight > 0.0).then(|| motion_latent::train::FootContact {
+            weight,
+            velocity_weight,
+            joints: vec![7, 8, 10, 11],
+            planted_speed: 0.2,
+            fps: MODEL_FPS as f32,
+            layout,
+        })
+    };
+    let foot_contact = foot_loss(args.foot_contact, 0.0);
     if s.stage == 1 {
         let (name, steps, how) = match args.decoder_steps {
-            Some(n) => ("decoder", n, VaeTraining { decoder_only: true, foot_contact: foot_contact.clone() }),
-            None => ("VAE", args.vae_steps, VaeTraining::default()),
+            Some(n) => {
+                ("decoder", n, VaeTraining { decoder_only: true, foot_contact: foot_loss(args.vae_foot_contact, args.vae_foot_velocity) })
+            }
+            None => (
+                "VAE",
+                args.vae_steps,
+                VaeTraining { decoder_only: false, foot_contact: foot_loss(args.vae_foot_contact, args.vae_foot_velocity) },
+            ),
         };
         let finished = run_stage(&mut s, name, steps, args, &mut budget, &ckpt, |s, lr| {
             vae_step(&mut s.vae, &mut s.vae_adam, vae_cfg, &ds, &norm, layout, args.seed, s.step, args.batch, lr, &how)
@@ -651,6 +675,7 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
     let (labels, specs) = read_labels(&args.labels)?;
     let body = gs_avatar::BodyModel::default_body();
     let mut real: BTreeMap<String, Vec<Quality>> = BTreeMap::new();
+    let mut heldout_clips = Vec::new();
     for spec in specs.iter().filter(|s| s.heldout) {
         let path = args.clips.join(&spec.file);
         let mut bvh = gs_core::bvh::Bvh::read(&path)?;
@@ -662,6 +687,8 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
         let q = figures(&m, &body);
         real.entry(spec.label.clone()).or_default().push(q);
         real.entry("all".into()).or_default().push(q);
+        let fl = frame_labels(&m, spec, &labels);
+        heldout_clips.push((m, fl));
     }
     let default_dir;
     let dir = match &args.model {
@@ -724,9 +751,104 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
             serde_json::json!({"generated": to_json(&g), "real": if has_real { to_json(&r) } else { serde_json::Value::Null }}),
         );
     }
+    let feet = primitive_table(&files, &model, &table, &labels, &heldout_clips, args.guidance)?;
+    json.insert("primitives".into(), feet);
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&serde_json::Value::Object(json))?;
         gs_core::write_atomically(p, |w| std::io::Write::write_all(w, text.as_bytes())).with_context(|| format!("{}", p.display()))?;
     }
     Ok(())
+}
+
+/// The feet of single primitives from the held-out clips' real histories, per label: the real future, the VAE's
+/// reconstruction of it and one guided DDIM sample of the denoiser (seeded by the primitive's index). This separates
+/// what the VAE cannot represent from what the denoiser gets wrong, without the drift of a rollout. Printed as a
+/// table; returned as JSON.
+fn primitive_table(
+    files: &ModelFiles,
+    model: &motion_latent::rollout::MotionModel,
+    table: &motion_latent::prompts::PromptTable,
+    labels: &[String],
+    clips: &[(Motion, Vec<usize>)],
+    guidance: f32,
+) -> Result<serde_json::Value> {
+    use motion_latent::quality::{PrimitiveFeet, primitive_feet};
+    let layout = model.layout;
+    let (h, f) = (model.vae.cfg.history, model.vae.cfg.future);
+    let ds = primitives(clips, layout, model.pelvis_delta, h, f, 4).map_err(anyhow::Error::msg)?;
+    let encoder = motion_latent::model::VaeEncoder::load(&files.vae, files.vae_cfg).map_err(anyhow::Error::msg)?;
+    let latent_std = files.vae.get("latent_std").and_then(|t| t.data.first().copied()).unwrap_or(1.0);
+    let embeddings: Vec<Vec<f32>> = labels.iter().map(|l| table.embedding(l).unwrap_or_default()).collect();
+    let w = layout.width();
+    let feet = [10usize, 11];
+    // Per label: sums of (real, reconstruction, sample) and counts.
+    let mut sums: BTreeMap<String, ([PrimitiveFeet; 3], usize)> = BTreeMap::new();
+    let mut rng = gs_core::linalg::SplitMix64::new(0);
+    let latent = model.vae.cfg.latent_tokens * model.vae.cfg.latent_width;
+    let idx: Vec<usize> = (0..ds.len()).filter(|&i| embeddings[ds.labels[i]].len() == model.denoiser.cfg.clip_dim).collect();
+    for chunk in idx.chunks(64) {
+        let norm: Vec<Vec<f32>> = chunk
+            .iter()
+            .map(|&i| {
+                let x: Vec<f64> = ds.features[i * (h + f) * w..(i + 1) * (h + f) * w].iter().map(|&v| v as f64).collect();
+                model.normalizer.normalize(&x)
+            })
+            .collect();
+        let pairs: Vec<(&[f32], &[f32])> = norm.iter().map(|x| x.split_at(h * w)).collect();
+        let mus: Vec<Vec<f32>> =
+            encoder.encode_many(&pairs).into_iter().map(|(mu, _)| mu.iter().map(|v| v / latent_std).collect()).collect();
+        let noises: Vec<Vec<f32>> = chunk.iter().map(|_| motion_latent::diffusion::normal(&mut rng, latent)).collect();
+        let conds: Vec<motion_latent::diffusion::Condition> = chunk
+            .iter()
+            .zip(&pairs)
+            .map(|(&i, (hist, _))| motion_latent::diffusion::Condition { history: hist, text: &embeddings[ds.labels[i]], guidance })
+            .collect();
+        let sampled = motion_latent::diffusion::ddim_many(&model.denoiser, &model.schedule, &noises, &conds);
+        let decode = |zs: &[Vec<f32>]| {
+            let inputs: Vec<(&[f32], &[f32])> = zs.iter().zip(&pairs).map(|(z, (hist, _))| (&z[..], *hist)).collect();
+            model.vae.decode_many(&inputs)
+        };
+        let (recs, samples) = (decode(&mus), decode(&sampled));
+        for (k, &i) in chunk.iter().enumerate() {
+            let real: Vec<f64> = ds.features[(i * (h + f) + h) * w..(i + 1) * (h + f) * w].iter().map(|&v| v as f64).collect();
+            let figs = [
+                primitive_feet(&real, layout, &feet, model.fps),
+                primitive_feet(&model.normalizer.denormalize(&recs[k]), layout, &feet, model.fps),
+                primitive_feet(&model.normalizer.denormalize(&samples[k]), layout, &feet, model.fps),
+            ];
+            for label in [labels[ds.labels[i]].as_str(), "all"] {
+                let e = sums.entry(label.into()).or_insert(([PrimitiveFeet::default(); 3], 0));
+                for (acc, fig) in e.0.iter_mut().zip(&figs) {
+                    acc.planted += fig.planted;
+                    acc.foot_speed += fig.foot_speed;
+                    acc.pelvis_speed += fig.pelvis_speed;
+                }
+                e.1 += 1;
+            }
+        }
+    }
+    println!();
+    println!("One primitive from the held-out clips' real histories (feet 10, 11; planted = slower than 0.2 m/s):");
+    println!();
+    println!(
+        "| label | primitives | feet planted real / VAE / denoiser | foot speed real / VAE / denoiser (m/s) | pelvis speed real / VAE / denoiser (m/s) |"
+    );
+    println!("|---|---|---|---|---|");
+    let mut json = serde_json::Map::new();
+    for label in labels.iter().map(String::as_str).chain(["all"]) {
+        let Some((s, n)) = sums.get(label) else { continue };
+        let m = |p: &PrimitiveFeet| PrimitiveFeet {
+            planted: p.planted / *n as f64,
+            foot_speed: p.foot_speed / *n as f64,
+            pelvis_speed: p.pelvis_speed / *n as f64,
+        };
+        let [r, v, d] = [m(&s[0]), m(&s[1]), m(&s[2])];
+        println!(
+            "| {label} | {n} | {:.3} / {:.3} / {:.3} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.2} |",
+            r.planted, v.planted, d.planted, r.foot_speed, v.foot_speed, d.foot_speed, r.pelvis_speed, v.pelvis_speed, d.pelvis_speed
+        );
+        let j = |p: &PrimitiveFeet| serde_json::json!({"planted": p.planted, "foot_speed": p.foot_speed, "pelvis_speed": p.pelvis_speed});
+        json.insert(label.into(), serde_json::json!({"primitives": n, "real": j(&r), "vae": j(&v), "denoiser": j(&d)}));
+    }
+    Ok(serde_json::Value::Object(json))
 }

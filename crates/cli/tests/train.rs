@@ -58,7 +58,8 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
     // Fine-tuning the decoder alone (with the foot-contact loss) leaves the encoder, and so the latent space, as it was.
     let whole = dir.join("whole");
     let tuned = dir.join("decoder");
-    let decoder_only = ["--vae-from", p(&whole), "--denoiser-too", "--decoder-steps", "5", "--denoiser-steps", "0", "--foot-contact", "1"];
+    let decoder_only =
+        ["--vae-from", p(&whole), "--denoiser-too", "--decoder-steps", "5", "--denoiser-steps", "0", "--vae-foot-contact", "1"];
     run_train(&tuned, &decoder_only);
     let (before, after) = (read(&whole), read(&tuned));
     let mut changed = 0;

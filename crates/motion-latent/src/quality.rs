@@ -10,6 +10,10 @@
 //!   that rises off the floor has no foot contacts, so it neither skates nor penetrates).
 //! - **Jerk** (DART `calc_jerk`): `mean_{t,j} ‖Δ³J‖·fps³`.
 //! - **Speed**: mean horizontal pelvis speed.
+//!
+//! [`primitive_feet`] looks at one primitive's future alone (features in its canonical frame), so the VAE's
+//! reconstruction and one denoiser sample can be compared with the real primitive without a rollout: how often a
+//! foot is planted (horizontal speed below 0.2 m/s, MDM's contact rule), the mean foot speed and the pelvis speed.
 
 /// Quality figures of one motion.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -90,6 +94,43 @@ pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_he
     q
 }
 
+/// Foot figures of one primitive's future (see the module notes).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PrimitiveFeet {
+    pub planted: f64,
+    pub foot_speed: f64,
+    pub pelvis_speed: f64,
+}
+
+/// [`PrimitiveFeet`] of `features` (`[F, layout.width()]`, denormalised) at `fps`; `feet` are joint indices.
+pub fn primitive_feet(features: &[f64], layout: crate::geometry::Layout, feet: &[usize], fps: f64) -> PrimitiveFeet {
+    let w = layout.width();
+    let frames = features.len() / w;
+    if frames < 2 || feet.is_empty() {
+        return PrimitiveFeet::default();
+    }
+    let at = |f: usize, j: usize| {
+        let i = f * w + layout.joints_pos().start + 3 * j;
+        (features[i], features[i + 1])
+    };
+    let (mut planted, mut speed) = (0usize, 0.0);
+    for t in 0..frames - 1 {
+        for &j in feet {
+            let (a, b) = (at(t, j), at(t + 1, j));
+            let v = (b.0 - a.0).hypot(b.1 - a.1) * fps;
+            planted += (v < 0.2) as usize;
+            speed += v;
+        }
+    }
+    let n = ((frames - 1) * feet.len()) as f64;
+    let (p0, p1) = (at(0, 0), at(frames - 1, 0));
+    PrimitiveFeet {
+        planted: planted as f64 / n,
+        foot_speed: speed / n,
+        pelvis_speed: (p1.0 - p0.0).hypot(p1.1 - p0.1) * fps / (frames - 1) as f64,
+    }
+}
+
 /// The mean of several figures, weighted by frame count.
 pub fn mean(qs: &[Quality]) -> Quality {
     let total: usize = qs.iter().map(|q| q.frames).sum();
@@ -135,5 +176,20 @@ mod tests {
         }
         let q = quality(&j, 2, fps, &[1], &[0.0], 0);
         assert!((q.penetration_mean - 0.02).abs() < 1e-12 && (q.penetration_max - 0.02).abs() < 1e-12);
+    }
+
+    #[test]
+    fn primitive_feet_counts_planted_steps_and_speeds() {
+        // 8 frames: the pelvis walks 1 m/s; foot 10 stands for 4 frames, then swings 6 cm a frame (1.8 m/s).
+        let layout = crate::geometry::Layout::DART;
+        let w = layout.width();
+        let mut f = vec![0.0f64; 8 * w];
+        for t in 0..8 {
+            f[t * w + layout.joints_pos().start] = t as f64 / 30.0;
+            f[t * w + layout.joints_pos().start + 30] = if t < 4 { 0.0 } else { 0.06 * (t - 3) as f64 };
+        }
+        let p = primitive_feet(&f, layout, &[10], 30.0);
+        assert!((p.planted - 3.0 / 7.0).abs() < 1e-12, "{p:?}");
+        assert!((p.foot_speed - 4.0 * 1.8 / 7.0).abs() < 1e-9 && (p.pelvis_speed - 1.0).abs() < 1e-9, "{p:?}");
     }
 }

@@ -366,6 +366,9 @@ pub struct DenoiserData<'a> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct FootContact {
     pub weight: f32,
+    /// Weight of the foot-velocity term (MDM's velocity loss on the foot joints, in m/s): the decoded feet move as
+    /// the real ones do on every frame, so keeping planted feet still does not slow the swing.
+    pub velocity_weight: f32,
     /// Foot joint indices (SMPL: ankles 7, 8 and feet 10, 11).
     pub joints: Vec<usize>,
     pub planted_speed: f32,
@@ -396,7 +399,30 @@ impl FootContact {
         let [b, frames, nf] = world.dims();
         let real: Vec<f32> = real.iter().enumerate().map(|(k, v)| v * norm.std[k % nf] + norm.mean[k % nf]).collect();
         let mask = m.tensor(&self.mask(&real, b, frames, nf), [b, frames - 1, self.joints.len()]);
-        self.loss(world, mask)
+        let contact = self.loss(world.clone(), mask);
+        if self.velocity_weight <= 0.0 {
+            return contact;
+        }
+        let velocity = self.velocity_loss(world, m.tensor(&real, [b, frames, nf]));
+        contact.add(velocity)
+    }
+
+    /// `velocity_weight · mean_{b,t,foot} ‖Δx̂ − Δx‖·fps` on the denormalised decoded `x` and real `real` futures.
+    fn velocity_loss(&self, x: Tensor<3>, real: Tensor<3>) -> Tensor<1> {
+        let [_, frames, _] = x.dims();
+        let base = self.layout.joints_pos().start;
+        let errors: Vec<Tensor<3>> = self
+            .joints
+            .iter()
+            .map(|&j| {
+                let vel = |t: Tensor<3>| {
+                    let p = t.narrow(2, base + 3 * j, 3);
+                    p.clone().narrow(1, 1, frames - 1).sub(p.narrow(1, 0, frames - 1))
+                };
+                vel(x.clone()).sub(vel(real.clone())).powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt()
+            })
+            .collect();
+        Tensor::cat(errors, 2).mean().mul_scalar((self.fps * self.velocity_weight) as f64)
     }
 
     /// The loss on the denormalised decoded future `x` `[B, F, nfeats]` with the planted `mask`.
@@ -699,5 +725,39 @@ mod tests {
             let moved = real_future_in_frame(&ds, i, 2, Layout::DART, &ds.placements[later]);
             assert!(moved.iter().zip(stored).any(|(a, b)| (*a as f32 - b).abs() > 0.05));
         }
+    }
+
+    #[test]
+    fn foot_losses_penalise_planted_feet_that_move_and_swing_feet_that_lag() {
+        // One foot joint (index 0 of a 1-joint layout would be too small for DART's: use DART's, foot joint 10).
+        let layout = Layout::DART;
+        let nf = layout.width();
+        let frames = 3;
+        let foot_x = layout.joints_pos().start + 3 * 10;
+        // Real: the foot planted for frames 0-1, then swinging 3 cm/frame (0.9 m/s at 30 fps).
+        let mut real = vec![0.0f32; frames * nf];
+        real[2 * nf + foot_x] = 0.03;
+        let norm = Normalizer::new(vec![0.0; nf], vec![1.0; nf]).unwrap();
+        let m = Maker::cpu_training(Precision::F64);
+        let loss = |pred: &[f32], weight: f32, velocity_weight: f32| {
+            let foot = FootContact { weight, velocity_weight, joints: vec![10], planted_speed: 0.2, fps: 30.0, layout };
+            let x = m.tensor(pred, [1, frames, nf]);
+            crate::diff::values(foot.term(&m, x, &real, &norm))[0]
+        };
+        // A prediction equal to the real future costs (almost) nothing.
+        assert!(loss(&real, 1.0, 1.0) < 1e-2);
+        // Sliding 1 cm/frame through the planted frame: 0.3 m/s over the one planted step (+ the 1e-4 floor).
+        let mut slide = real.clone();
+        slide[nf + foot_x] = 0.01;
+        slide[2 * nf + foot_x] = 0.04;
+        let contact = loss(&slide, 1.0, 0.0);
+        assert!((contact - 0.3 / 2.0).abs() < 1e-2, "{contact}");
+        // A swing that lags (foot still at frame 2): no planted frame moves, so only the velocity term sees it:
+        // mean over the two steps of |0 - 0.9| m/s = 0.45.
+        let mut lag = real.clone();
+        lag[2 * nf + foot_x] = 0.0;
+        assert!(loss(&lag, 1.0, 0.0) < 1e-2);
+        let velocity = loss(&lag, 0.0, 1.0);
+        assert!((velocity - 0.45).abs() < 1e-2, "{velocity}");
     }
 }
