@@ -55,11 +55,12 @@ fn a_few_training_steps_lower_the_losses_and_resume_exactly() {
         a.order.iter().map(|n| (n.clone(), a.read_f32(n).unwrap())).collect::<Vec<_>>()
     };
     assert!(read(&whole) == read(&parts), "a resumed run differs from an uninterrupted one");
-    // Fine-tuning the decoder alone (with the foot-contact loss) leaves the encoder, and so the latent space, as it was.
+    // Fine-tuning the decoder alone (with the foot-contact and foot-velocity losses) leaves the encoder, and so the
+    // latent space, as it was.
     let whole = dir.join("whole");
     let tuned = dir.join("decoder");
-    let decoder_only =
-        ["--vae-from", p(&whole), "--denoiser-too", "--decoder-steps", "5", "--denoiser-steps", "0", "--vae-foot-contact", "1"];
+    let feet = ["--vae-foot-contact", "1", "--vae-foot-velocity", "1"];
+    let decoder_only = [&["--vae-from", p(&whole), "--denoiser-too", "--decoder-steps", "5", "--denoiser-steps", "0"][..], &feet].concat();
     run_train(&tuned, &decoder_only);
     let (before, after) = (read(&whole), read(&tuned));
     let mut changed = 0;
