@@ -114,7 +114,7 @@ fn demo_runs_on_the_embedded_defaults() {
 fn free_rollouts_of_the_default_model_stay_on_the_floor() {
     // Floor tracking (on by default) keeps the lowest joint near the seed's standing height (toes, ~2 cm) for 10 s
     // of the labels that stay on the floor; a figure that floats or sinks fails. (`other`, which holds the CMU
-    // playground jumps, is left out: the default model's `other` jumps and rises, 0.18 m mean lowest joint against
+    // playground jumps, is left out: the default model's `other` jumps and rises, 0.176 m mean lowest joint against
     // 0.06 m in the real clips, as its model card says.)
     let dir = aha_testkit::scratch_dir("cli-floor");
     for label in ["walk", "sit-stand", "turn", "pick-reach"] {

@@ -77,9 +77,10 @@ pub struct RolloutRequest<'a> {
 /// never sees its height above the floor: small errors in its predicted vertical motion add up, primitive after
 /// primitive, into a figure that floats up or sinks in. After each primitive the lowest joint of the last `window`
 /// frames is compared with `contact_height` (the height the lowest joint has when standing, e.g. the seed's) and the
-/// difference, at most `max_step` metres per primitive, is fed in as a vertical offset that ramps in over the
-/// primitive's new frames and carries on to the later ones. The model's inputs do not change (they are relative to
-/// the pelvis); a window longer than a jump keeps jumps and steps.
+/// difference is fed in as a vertical offset that ramps in over the primitive's new frames and carries on to the
+/// later ones. A figure below the contact height is lifted by the whole difference (nothing may go through the
+/// floor); one above it is lowered by at most `max_step` metres per primitive (it may be mid-jump). The model's
+/// inputs do not change (they are relative to the pelvis); a window longer than a jump keeps jumps and steps.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FloorTracking {
     pub contact_height: f64,
@@ -88,7 +89,7 @@ pub struct FloorTracking {
 }
 
 impl FloorTracking {
-    /// Tracking with a 1 s window and at most 3 cm per primitive, at the seed's lowest joint height.
+    /// Tracking with a 1 s window, lowering at most 3 cm per primitive, at the seed's lowest joint height.
     pub fn for_seed(seed: &[BodyFrame], fps: f64) -> FloorTracking {
         let lowest = seed.iter().flat_map(|f| f.joints.iter().map(|j| j.z)).fold(f64::INFINITY, f64::min);
         FloorTracking {
@@ -105,7 +106,7 @@ impl FloorTracking {
         if !lowest.is_finite() || new == 0 {
             return 0.0;
         }
-        let c = (self.contact_height - lowest).clamp(-self.max_step, self.max_step);
+        let c = (self.contact_height - lowest).max(-self.max_step);
         let start = frames.len() - new;
         for (i, f) in frames[start..].iter_mut().enumerate() {
             let dz = c * (i + 1) as f64 / new as f64;
@@ -212,7 +213,7 @@ mod tests {
     }
 
     #[test]
-    fn floor_tracking_ramps_a_bounded_correction_over_the_new_frames() {
+    fn floor_tracking_lifts_in_full_and_lowers_by_a_bounded_ramp() {
         let floor = FloorTracking { contact_height: 0.0, window: 4, max_step: 0.03 };
         // Floating 10 cm: the 4 new frames ramp down to a 3 cm correction; the older frames stay.
         let mut frames: Vec<BodyFrame> = (0..8).map(|_| frame(0.1)).collect();
@@ -226,9 +227,12 @@ mod tests {
         // A jump inside the window, with the feet on the floor before it: no correction.
         let mut frames: Vec<BodyFrame> = [0.0, 0.0, 0.2, 0.3, 0.2].iter().map(|&z| frame(z)).collect();
         assert_eq!(floor.apply(&mut frames, 3), 0.0);
-        // Sunk 1 cm: lifted by exactly 1 cm.
+        // Sunk 1 cm: lifted by exactly 1 cm; sunk 10 cm: lifted by all 10 (the floor bounds only the lowering).
         let mut frames: Vec<BodyFrame> = (0..4).map(|_| frame(-0.01)).collect();
         assert!((floor.apply(&mut frames, 4) - 0.01).abs() < 1e-12);
         assert!((frames[3].joints[0].z).abs() < 1e-12);
+        let mut frames: Vec<BodyFrame> = (0..4).map(|_| frame(-0.1)).collect();
+        assert!((floor.apply(&mut frames, 4) - 0.1).abs() < 1e-12);
+        assert!((frames[3].joints[0].z).abs() < 1e-12 && (frames[1].joints[0].z + 0.05).abs() < 1e-12);
     }
 }
