@@ -409,34 +409,27 @@ impl FootContact {
 
     /// `velocity_weight · mean_{b,t,foot} ‖Δx̂ − Δx‖·fps` on the denormalised decoded `x` and real `real` futures.
     fn velocity_loss(&self, x: Tensor<3>, real: Tensor<3>) -> Tensor<1> {
-        let [_, frames, _] = x.dims();
-        let base = self.layout.joints_pos().start;
         let errors: Vec<Tensor<3>> = self
             .joints
             .iter()
-            .map(|&j| {
-                let vel = |t: Tensor<3>| {
-                    let p = t.narrow(2, base + 3 * j, 3);
-                    p.clone().narrow(1, 1, frames - 1).sub(p.narrow(1, 0, frames - 1))
-                };
-                vel(x.clone()).sub(vel(real.clone())).powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt()
-            })
+            .map(|&j| self.steps(x.clone(), j, 3).sub(self.steps(real.clone(), j, 3)).powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt())
             .collect();
         Tensor::cat(errors, 2).mean().mul_scalar((self.fps * self.velocity_weight) as f64)
     }
 
+    /// Frame-to-frame steps `[B, F − 1, dims]` of the first `dims` coordinates of joint `j` in `x` `[B, F, nfeats]`.
+    fn steps(&self, x: Tensor<3>, j: usize, dims: usize) -> Tensor<3> {
+        let frames = x.dims()[1];
+        let p = x.narrow(2, self.layout.joints_pos().start + 3 * j, dims);
+        p.clone().narrow(1, 1, frames - 1).sub(p.narrow(1, 0, frames - 1))
+    }
+
     /// The loss on the denormalised decoded future `x` `[B, F, nfeats]` with the planted `mask`.
     fn loss(&self, x: Tensor<3>, mask: Tensor<3>) -> Tensor<1> {
-        let [_, frames, _] = x.dims();
-        let base = self.layout.joints_pos().start;
         let speeds: Vec<Tensor<3>> = self
             .joints
             .iter()
-            .map(|&j| {
-                let xy = x.clone().narrow(2, base + 3 * j, 2);
-                let d = xy.clone().narrow(1, 1, frames - 1).sub(xy.narrow(1, 0, frames - 1));
-                d.powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt().mul_scalar(self.fps as f64)
-            })
+            .map(|&j| self.steps(x.clone(), j, 2).powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt().mul_scalar(self.fps as f64))
             .collect();
         let speed = Tensor::cat(speeds, 2);
         let planted = mask.clone().sum().add_scalar(1.0);
