@@ -105,6 +105,8 @@ pub struct TrainArgs {
 }
 
 const CHECKPOINT_FORMAT: &str = "aha.train_checkpoint";
+/// The foot joints the quality figures look at (SMPL left and right foot).
+const FEET: [usize; 2] = [10, 11];
 /// The labels that move the body across the floor.
 const LOCOMOTION: [&str; 3] = ["walk", "run", "turn"];
 
@@ -480,22 +482,20 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             weight,
             velocity_weight,
             joints: vec![7, 8, 10, 11],
-            planted_speed: 0.2,
+            planted_speed: motion_latent::quality::PLANTED_SPEED as f32,
             fps: MODEL_FPS as f32,
             layout,
         })
     };
     let foot_contact = foot_loss(args.foot_contact, 0.0);
     if s.stage == 1 {
-        let (name, steps, how) = match args.decoder_steps {
-            Some(n) => {
-                ("decoder", n, VaeTraining { decoder_only: true, foot_contact: foot_loss(args.vae_foot_contact, args.vae_foot_velocity) })
-            }
-            None => (
-                "VAE",
-                args.vae_steps,
-                VaeTraining { decoder_only: false, foot_contact: foot_loss(args.vae_foot_contact, args.vae_foot_velocity) },
-            ),
+        let (name, steps) = match args.decoder_steps {
+            Some(n) => ("decoder", n),
+            None => ("VAE", args.vae_steps),
+        };
+        let how = VaeTraining {
+            decoder_only: args.decoder_steps.is_some(),
+            foot_contact: foot_loss(args.vae_foot_contact, args.vae_foot_velocity),
         };
         let finished = run_stage(&mut s, name, steps, args, &mut budget, &ckpt, |s, lr| {
             vae_step(&mut s.vae, &mut s.vae_adam, vae_cfg, &ds, &norm, layout, args.seed, s.step, args.batch, lr, &how)
@@ -663,10 +663,9 @@ pub struct EvaluateArgs {
 }
 
 fn figures(m: &Motion, body: &gs_avatar::BodyModel) -> motion_latent::quality::Quality {
-    let feet = [10usize, 11];
-    let rest: Vec<f64> = feet.iter().map(|&f| body.rest_joints[f].z).collect();
+    let rest: Vec<f64> = FEET.iter().map(|&f| body.rest_joints[f].z).collect();
     let joints = m.joints.as_deref().unwrap_or_default();
-    motion_latent::quality::quality(joints, m.joint_count(), m.fps, &feet, &rest, 0)
+    motion_latent::quality::quality(joints, m.joint_count(), m.fps, &FEET, &rest, 0)
 }
 
 /// Roll out every label of a model (several seeds) and compare with the held-out real clips of the same label.
@@ -772,7 +771,7 @@ fn primitive_table(
     clips: &[(Motion, Vec<usize>)],
     guidance: f32,
 ) -> Result<serde_json::Value> {
-    use motion_latent::quality::{PrimitiveFeet, primitive_feet};
+    use motion_latent::quality::{PLANTED_SPEED, PrimitiveFeet, mean_feet, primitive_feet};
     let layout = model.layout;
     let (h, f) = (model.vae.cfg.history, model.vae.cfg.future);
     let ds = primitives(clips, layout, model.pelvis_delta, h, f, 4).map_err(anyhow::Error::msg)?;
@@ -780,9 +779,8 @@ fn primitive_table(
     let latent_std = files.vae.get("latent_std").and_then(|t| t.data.first().copied()).unwrap_or(1.0);
     let embeddings: Vec<Vec<f32>> = labels.iter().map(|l| table.embedding(l).unwrap_or_default()).collect();
     let w = layout.width();
-    let feet = [10usize, 11];
-    // Per label: sums of (real, reconstruction, sample) and counts.
-    let mut sums: BTreeMap<String, ([PrimitiveFeet; 3], usize)> = BTreeMap::new();
+    // Per label: the figures of the real futures, the reconstructions and the samples.
+    let mut figures: BTreeMap<String, [Vec<PrimitiveFeet>; 3]> = BTreeMap::new();
     let mut rng = gs_core::linalg::SplitMix64::new(0);
     let latent = model.vae.cfg.latent_tokens * model.vae.cfg.latent_width;
     let idx: Vec<usize> = (0..ds.len()).filter(|&i| embeddings[ds.labels[i]].len() == model.denoiser.cfg.clip_dim).collect();
@@ -812,23 +810,23 @@ fn primitive_table(
         for (k, &i) in chunk.iter().enumerate() {
             let real: Vec<f64> = ds.features[(i * (h + f) + h) * w..(i + 1) * (h + f) * w].iter().map(|&v| v as f64).collect();
             let figs = [
-                primitive_feet(&real, layout, &feet, model.fps),
-                primitive_feet(&model.normalizer.denormalize(&recs[k]), layout, &feet, model.fps),
-                primitive_feet(&model.normalizer.denormalize(&samples[k]), layout, &feet, model.fps),
+                primitive_feet(&real, layout, &FEET, model.fps),
+                primitive_feet(&model.normalizer.denormalize(&recs[k]), layout, &FEET, model.fps),
+                primitive_feet(&model.normalizer.denormalize(&samples[k]), layout, &FEET, model.fps),
             ];
             for label in [labels[ds.labels[i]].as_str(), "all"] {
-                let e = sums.entry(label.into()).or_insert(([PrimitiveFeet::default(); 3], 0));
-                for (acc, fig) in e.0.iter_mut().zip(&figs) {
-                    acc.planted += fig.planted;
-                    acc.foot_speed += fig.foot_speed;
-                    acc.pelvis_speed += fig.pelvis_speed;
+                let e = figures.entry(label.into()).or_default();
+                for (list, fig) in e.iter_mut().zip(figs) {
+                    list.push(fig);
                 }
-                e.1 += 1;
             }
         }
     }
     println!();
-    println!("One primitive from the held-out clips' real histories (feet 10, 11; planted = slower than 0.2 m/s):");
+    println!(
+        "One primitive from the held-out clips' real histories (feet {}, {}; planted = slower than {PLANTED_SPEED} m/s):",
+        FEET[0], FEET[1]
+    );
     println!();
     println!(
         "| label | primitives | feet planted real / VAE / denoiser | foot speed real / VAE / denoiser (m/s) | pelvis speed real / VAE / denoiser (m/s) |"
@@ -836,13 +834,9 @@ fn primitive_table(
     println!("|---|---|---|---|---|");
     let mut json = serde_json::Map::new();
     for label in labels.iter().map(String::as_str).chain(["all"]) {
-        let Some((s, n)) = sums.get(label) else { continue };
-        let m = |p: &PrimitiveFeet| PrimitiveFeet {
-            planted: p.planted / *n as f64,
-            foot_speed: p.foot_speed / *n as f64,
-            pelvis_speed: p.pelvis_speed / *n as f64,
-        };
-        let [r, v, d] = [m(&s[0]), m(&s[1]), m(&s[2])];
+        let Some(lists) = figures.get(label) else { continue };
+        let n = lists[0].len();
+        let [r, v, d] = [mean_feet(&lists[0]), mean_feet(&lists[1]), mean_feet(&lists[2])];
         println!(
             "| {label} | {n} | {:.3} / {:.3} / {:.3} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.2} |",
             r.planted, v.planted, d.planted, r.foot_speed, v.foot_speed, d.foot_speed, r.pelvis_speed, v.pelvis_speed, d.pelvis_speed

@@ -94,6 +94,9 @@ pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_he
     q
 }
 
+/// MDM's contact rule: a foot joint slower than this (horizontal, m/s) is planted.
+pub const PLANTED_SPEED: f64 = 0.2;
+
 /// Foot figures of one primitive's future (see the module notes).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PrimitiveFeet {
@@ -118,7 +121,7 @@ pub fn primitive_feet(features: &[f64], layout: crate::geometry::Layout, feet: &
         for &j in feet {
             let (a, b) = (at(t, j), at(t + 1, j));
             let v = (b.0 - a.0).hypot(b.1 - a.1) * fps;
-            planted += (v < 0.2) as usize;
+            planted += (v < PLANTED_SPEED) as usize;
             speed += v;
         }
     }
@@ -129,6 +132,13 @@ pub fn primitive_feet(features: &[f64], layout: crate::geometry::Layout, feet: &
         foot_speed: speed / n,
         pelvis_speed: (p1.0 - p0.0).hypot(p1.1 - p0.1) * fps / (frames - 1) as f64,
     }
+}
+
+/// The mean of several primitives' foot figures.
+pub fn mean_feet(ps: &[PrimitiveFeet]) -> PrimitiveFeet {
+    let n = ps.len().max(1) as f64;
+    let w = |f: fn(&PrimitiveFeet) -> f64| ps.iter().map(f).sum::<f64>() / n;
+    PrimitiveFeet { planted: w(|p| p.planted), foot_speed: w(|p| p.foot_speed), pelvis_speed: w(|p| p.pelvis_speed) }
 }
 
 /// The mean of several figures, weighted by frame count.

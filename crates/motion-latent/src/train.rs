@@ -722,7 +722,7 @@ mod tests {
 
     #[test]
     fn foot_losses_penalise_planted_feet_that_move_and_swing_feet_that_lag() {
-        // One foot joint (index 0 of a 1-joint layout would be too small for DART's: use DART's, foot joint 10).
+        // DART's layout, one foot joint (10) looked at.
         let layout = Layout::DART;
         let nf = layout.width();
         let frames = 3;
