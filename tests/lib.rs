@@ -2,14 +2,21 @@
 //!
 //! Tests read real inputs and reference outputs from the `shared/` folder that sits beside the checkout
 //! (`../shared` from the workspace root). The shipped program never reads it; tests that need it skip with a
-//! message when it is absent, so `cargo test` still passes on a machine without it.
-//! `AHA_SHARED` overrides the location.
+//! message when it is absent, so `cargo test` still passes on a machine without it — through one macro,
+//! [`shared_or_skip!`]. `AHA_SHARED` overrides the location; `AHA_REQUIRE_SHARED=1` turns every such skip into a
+//! failure (CI sets it).
 
 use std::path::{Path, PathBuf};
 
 /// The workspace root (the folder holding the top-level `Cargo.toml`).
 pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// Whether a test that needs `../shared` must fail instead of skipping when it is absent (`AHA_REQUIRE_SHARED=1`,
+/// which `.ci/run` sets: CI has `../shared`, so a skip there would hide a test that never ran).
+pub fn shared_required() -> bool {
+    std::env::var_os("AHA_REQUIRE_SHARED").is_some_and(|v| !v.is_empty() && v != "0")
 }
 
 /// The `shared/` folder, if present.
@@ -21,28 +28,82 @@ pub fn shared_dir() -> Option<PathBuf> {
     dir.join("README.md").is_file().then_some(dir)
 }
 
-/// A file below `shared/`, or `None` (after printing why) when `shared/` or the file is missing.
+/// Report a missing shared input: a skip message, or (with `AHA_REQUIRE_SHARED=1`) a panic that fails the test.
+pub fn missing(why: &str) {
+    if shared_required() {
+        panic!("AHA_REQUIRE_SHARED is set, but {why}");
+    }
+    eprintln!("skipping: {why}");
+}
+
+/// A file below `shared/`, or `None` (after [`missing`] said why) when `shared/` or the file is absent.
 pub fn shared_file(relative: &str) -> Option<PathBuf> {
     let Some(dir) = shared_dir() else {
-        eprintln!("skipping: ../shared is absent (set AHA_SHARED to its location to run this test)");
+        missing("../shared is absent (set AHA_SHARED to its location to run this test)");
         return None;
     };
     let path = dir.join(relative);
     if path.exists() {
         Some(path)
     } else {
-        eprintln!("skipping: {} is missing from shared/", path.display());
+        missing(&format!("{} is missing from shared/", path.display()));
         None
     }
 }
 
-/// Evaluates to the path of a shared file, or returns from the test (skipping it) when it is absent.
+/// What [`shared_or_skip!`] accepts: a path below `shared/` (looked up with [`shared_file`]), or an `Option` that a
+/// helper built from shared inputs (its `None` has already been reported through [`missing`]).
+pub trait SharedInput {
+    type Output;
+    fn resolve(self) -> Option<Self::Output>;
+}
+
+impl SharedInput for &str {
+    type Output = PathBuf;
+    fn resolve(self) -> Option<PathBuf> {
+        shared_file(self)
+    }
+}
+
+impl SharedInput for &String {
+    type Output = PathBuf;
+    fn resolve(self) -> Option<PathBuf> {
+        shared_file(self)
+    }
+}
+
+impl SharedInput for String {
+    type Output = PathBuf;
+    fn resolve(self) -> Option<PathBuf> {
+        shared_file(&self)
+    }
+}
+
+impl<T> SharedInput for Option<T> {
+    type Output = T;
+    fn resolve(self) -> Option<T> {
+        self
+    }
+}
+
+/// The one way a test skips for want of `../shared`: evaluates to the shared path (or the helper's value), or
+/// skips — `return` by default, or the given statement (`continue` in a loop over cases, so the other cases still
+/// run). With `AHA_REQUIRE_SHARED=1` a missing input fails the test instead.
+///
+/// ```ignore
+/// let scene = shared_or_skip!("data/scenes/gshairlod_donut/fused.ply");
+/// let model = shared_or_skip!(tiny_model());           // a helper returning Option<_> via shared_file
+/// for case in CASES { let p = shared_or_skip!(&format!("golden/render/{case}.npz"), continue); }
+/// ```
 #[macro_export]
 macro_rules! shared_or_skip {
-    ($rel:expr) => {
-        match $crate::shared_file($rel) {
-            Some(p) => p,
-            None => return,
+    ($input:expr) => {
+        $crate::shared_or_skip!($input, return)
+    };
+    ($input:expr, $skip:expr) => {
+        match $crate::SharedInput::resolve($input) {
+            Some(v) => v,
+            None => $skip,
         }
     };
 }

@@ -4,35 +4,6 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use gs_core::GaussianCloud;
-use gs_core::cloud::logit;
-
-/// A `size × size` m floor of flat Gaussians on z = 0 (z up), centred on `centre`, with a two-tone checkerboard of
-/// 0.5 m tiles and thin darker grid lines every metre, so a sliding foot is visible against the pattern.
-pub fn floor_scene(size: f64, spacing: f64, centre: [f64; 2]) -> GaussianCloud {
-    let n = (size / spacing).round().max(1.0) as usize;
-    let mut cloud = GaussianCloud::with_capacity(n * n, 0);
-    let sh0 = 0.282_094_8f64;
-    let (s_xy, s_z) = ((spacing * 0.6).ln() as f32, (0.004f64).ln() as f32);
-    for i in 0..n {
-        for j in 0..n {
-            let x = centre[0] - size / 2.0 + (i as f64 + 0.5) * spacing;
-            let y = centre[1] - size / 2.0 + (j as f64 + 0.5) * spacing;
-            let tile = ((x / 0.5).floor() as i64 + (y / 0.5).floor() as i64).rem_euclid(2) == 0;
-            let line = (x - x.round()).abs() < spacing * 0.6 || (y - y.round()).abs() < spacing * 0.6;
-            let rgb: [f64; 3] = if line {
-                [0.18, 0.2, 0.24]
-            } else if tile {
-                [0.82, 0.8, 0.74]
-            } else {
-                [0.52, 0.56, 0.62]
-            };
-            let sh: Vec<f32> = rgb.iter().map(|c| ((c - 0.5) / sh0) as f32).collect();
-            cloud.push([x as f32, y as f32, 0.0], [1.0, 0.0, 0.0, 0.0], [s_xy, s_xy, s_z], logit(0.98, 1e-6), &sh);
-        }
-    }
-    cloud
-}
 
 fn words(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
@@ -60,7 +31,7 @@ pub fn run(out: &Path, size: String, seconds: f64, seed: u64, run: impl Fn(&[Str
     let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
     let extent = ((hi[0] - lo[0]).max(hi[1] - lo[1]) + 14.0).clamp(14.0, 60.0);
     eprintln!("aha demo: 2/5 floor: a {extent:.0} x {extent:.0} m checkerboard of Gaussians");
-    let floor = floor_scene(extent, 0.05, centre);
+    let floor = gs_core::procedural::checker_floor(extent, 0.05, centre);
     gs_core::write_scene(&out.join("floor.ply"), &floor)?;
     eprintln!("aha demo: 3/5 avatar: the default avatar");
     run(&words(&["avatar", "--default", "--out", &p("avatar.bin")]))?;
@@ -95,16 +66,4 @@ pub fn run(out: &Path, size: String, seconds: f64, seed: u64, run: impl Fn(&[Str
     run(&render)?;
     eprintln!("aha demo: done; see {}", if ffmpeg { p("demo.mp4") } else { p("frames") });
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn floor_is_flat_textured_and_where_asked() {
-        let f = super::floor_scene(2.0, 0.05, [1.0, -3.0]);
-        assert_eq!(f.len(), 1600);
-        assert!(f.positions.iter().all(|p| p[2] == 0.0 && (0.0..=2.0).contains(&p[0]) && (-4.0..=-2.0).contains(&p[1])));
-        let colours: std::collections::BTreeSet<i32> = (0..f.len()).map(|i| (f.sh_of(i)[0] * 100.0) as i32).collect();
-        assert_eq!(colours.len(), 3, "two tiles and the grid lines");
-    }
 }

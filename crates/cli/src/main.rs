@@ -1,16 +1,15 @@
 //! `aha`: animate Gaussian-splat humans in 3DGS scenes. A thin command line over the library crates: each
 //! subcommand reads files and writes one file.
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
-use gs_core::artifact::Artifact;
-use gs_core::stats::CloudSummary;
-use gs_core::{ReadOptions, Track, read_scene, write_scene};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-mod default_model;
+mod args;
+mod avatar_cmd;
 mod demo;
+mod inspect_cmd;
 mod motion_cmd;
 mod nav_cmd;
 mod pose_cmd;
@@ -95,42 +94,7 @@ Gaussian, renormalised weights).\n\n\
 to --body (an SMPL/SMPL-H/SMPL-X .npz or an aha body .npz; `default` for the shipped body) by --binding: `face` \
 interpolates the weights at the nearest point of the nearest triangle, `vertex` copies the nearest vertex's.")]
     #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
-    Avatar {
-        #[command(subcommand)]
-        action: Option<AvatarAction>,
-        /// Output avatar.bin
-        #[arg(long, value_name = "FILE", required = true)]
-        out: Option<PathBuf>,
-        /// Build the shipped default avatar
-        #[arg(long, conflicts_with = "gaussians")]
-        default: bool,
-        /// Number of Gaussians of the default avatar
-        #[arg(long, default_value_t = 45_000)]
-        count: usize,
-        /// Seed of the default avatar's surface sampling
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Canonical Gaussians to bind (a 3DGS scene file in the body's rest pose and frame)
-        #[arg(long, value_name = "FILE", requires = "body", conflicts_with = "habitat")]
-        gaussians: Option<PathBuf>,
-        /// Import a Habitat-GS canonical avatar (canonical_gs.npz, with its own weights and inverse bind matrices);
-        /// --body gives the skeleton (joint names, parents, rest joints)
-        #[arg(long, value_name = "FILE", requires = "body", conflicts_with = "default")]
-        habitat: Option<PathBuf>,
-        /// Shape coefficients of the body (comma-separated; SMPL-family bodies): the canonical Gaussians are bound
-        /// to the shaped body, and posing uses its shaped joints
-        #[arg(long, value_name = "B1,B2,...", value_delimiter = ',', allow_hyphen_values = true)]
-        betas: Vec<f64>,
-        /// Body to bind to: a body .npz, or `default`
-        #[arg(long, value_name = "FILE|default")]
-        body: Option<String>,
-        /// How weights are transferred: `face` (barycentric on the nearest triangle) or `vertex` (nearest vertex)
-        #[arg(long, default_value = "face", value_parser = ["face", "vertex"])]
-        binding: String,
-        /// Skip Gaussians with non-finite values instead of failing
-        #[arg(long)]
-        drop_invalid: bool,
-    },
+    Avatar(Box<avatar_cmd::AvatarArgs>),
     /// Find the floor, up axis and walkable space of a scene (navmap.bin)
     #[command(long_about = "Build a navigation map from the scene's Gaussians alone.\n\n\
 Alignment: the up axis and floor come from the centres of Gaussians at least --min-opacity opaque (principal axes, \
@@ -200,246 +164,7 @@ navmap's scene (inverse of scene_to_nav), so `aha render` draws it with the scen
     Pose(pose_cmd::PoseArgs),
     /// Body models: build the default body from MakeHuman files, or summarise a body file
     #[command(subcommand)]
-    Body(BodyCommand),
-}
-
-#[derive(Subcommand)]
-enum AvatarAction {
-    /// Fit a linear pose-dependent correction from training frames and store it in the avatar
-    #[command(long_about = "Fit the pose-dependent correction: PCA of the training poses' features vec(R_j - I) to \
---components components (10-20), coefficients clipped to ±2σ at test time, and a ridge-regularised linear map from \
-the coefficients to canonical per-Gaussian centre offsets, fitted to the offsets that bring each training frame's \
-posed Gaussians back through the inverse of their blended LBS map. --frames holds the posed Gaussians of each frame \
-of --motion, in the avatar's Gaussian order: a Gaussian track, or a folder of per-frame PLYs. `aha pose` applies the \
-correction before skinning.")]
-    FitPoseCorrection(pose_cmd::FitArgs),
-}
-
-#[derive(Subcommand)]
-enum BodyCommand {
-    /// Convert a MakeHuman base mesh with its CMU-MotionBuilder rig into an SMPL-topology body (.npz)
-    #[command(long_about = "Convert the MakeHuman base mesh (base.obj, Y-up decimetres) with its CMU-MotionBuilder rig \
-(rig.cmu_mb.json) and skin weights (weights.cmu_mb.json) into a body with SMPL's 24 joints, in metres, z up, feet on \
-z = 0, written as an .npz (v_template, f, weights, kintree_table, J, joint_names). This is how the default body in \
-data/body/ is made; the joint mapping is documented in gs-avatar's makehuman module.")]
-    ImportMakehuman {
-        #[arg(long, value_name = "FILE")]
-        obj: PathBuf,
-        #[arg(long, value_name = "FILE")]
-        rig: PathBuf,
-        #[arg(long, value_name = "FILE")]
-        weights: PathBuf,
-        /// Output .npz
-        #[arg(long, value_name = "FILE")]
-        out: PathBuf,
-    },
-    /// Summarise a body model file (SMPL/SMPL-H/SMPL-X .npz or an aha body .npz)
-    Inspect {
-        /// The body file
-        file: PathBuf,
-    },
-}
-
-/// A `--body` argument: `default` for the shipped body, else a body `.npz`.
-fn load_body(arg: &str) -> Result<gs_avatar::BodyModel> {
-    Ok(if arg == "default" { gs_avatar::BodyModel::default_body() } else { gs_avatar::BodyModel::load_npz(Path::new(arg))? })
-}
-
-fn import_habitat(out: &Path, file: &Path, body: &str) -> Result<()> {
-    let body_model =
-        if body == "default" { gs_avatar::BodyModel::default_body() } else { gs_avatar::BodyModel::load_npz(Path::new(body))? };
-    let a = gs_avatar::avatar::import_habitat_npz(file, &body_model)?;
-    let mut inputs = vec![file];
-    if body != "default" {
-        inputs.push(Path::new(body));
-    }
-    a.write(out, &inputs)?;
-    eprintln!("aha: wrote {} ({} Gaussians from {}, {} joints)", out.display(), a.len(), file.display(), a.parents.len());
-    Ok(())
-}
-
-#[allow(clippy::too_many_arguments)]
-fn avatar(
-    out: &Path,
-    default: bool,
-    count: usize,
-    seed: u64,
-    gaussians: Option<&Path>,
-    body: Option<&str>,
-    binding: &str,
-    drop_invalid: bool,
-    betas: &[f64],
-) -> Result<()> {
-    let mut inputs: Vec<&Path> = Vec::new();
-    let avatar = if default {
-        if count == 0 || count > 10_000_000 {
-            bail!("--count {count} must be between 1 and 10,000,000");
-        }
-        gs_avatar::avatar::default_avatar(&gs_avatar::BodyModel::default_body(), count, seed)?
-    } else if let Some(g) = gaussians {
-        let b = body.context("--gaussians needs --body")?;
-        let mut body_model = load_body(b)?;
-        if !betas.is_empty() {
-            // Bind to the shaped body: its vertices for the weights, its joints for posing.
-            let shaped = body_model.shaped_vertices(betas)?;
-            body_model.rest_joints = body_model.shaped_joints(betas)?;
-            body_model.v_template = shaped;
-        }
-        let scene = read_scene(g, &ReadOptions { drop_invalid })?;
-        if scene.dropped > 0 {
-            eprintln!("aha: dropped {} Gaussians with invalid values from {}", scene.dropped, g.display());
-        }
-        if scene.cloud.is_empty() {
-            bail!("{} holds no Gaussians", g.display());
-        }
-        inputs.push(g);
-        if b != "default" {
-            inputs.push(Path::new(b));
-        }
-        let rule =
-            if binding == "vertex" { gs_avatar::avatar::BindingRule::NearestVertex } else { gs_avatar::avatar::BindingRule::NearestFace };
-        gs_avatar::avatar::Avatar::bind(scene.cloud, &body_model, rule)?
-    } else {
-        bail!("give --default, or --gaussians FILE --body BODY");
-    };
-    avatar.write(out, &inputs)?;
-    eprintln!("aha: wrote {} ({} Gaussians, {} joints)", out.display(), avatar.len(), avatar.parents.len());
-    Ok(())
-}
-
-fn body(cmd: BodyCommand) -> Result<()> {
-    match cmd {
-        BodyCommand::ImportMakehuman { obj, rig, weights, out } => {
-            let b = gs_avatar::makehuman::body_from_makehuman(&obj, &rig, &weights)?;
-            gs_core::write_atomically(&out, |w| b.write_npz(w)).with_context(|| format!("cannot write {}", out.display()))?;
-            eprintln!("aha: wrote {} ({} vertices, {} faces, {} joints)", out.display(), b.vertex_count(), b.faces.len(), b.joint_count());
-            Ok(())
-        }
-        BodyCommand::Inspect { file } => {
-            let b = gs_avatar::BodyModel::load_npz(&file)?;
-            let (lo, hi) = b
-                .v_template
-                .iter()
-                .fold((glam::DVec3::splat(f64::INFINITY), glam::DVec3::splat(f64::NEG_INFINITY)), |(l, h), p| (l.min(*p), h.max(*p)));
-            println!("file:          {}", file.display());
-            println!("kind:          {:?}", b.kind);
-            println!("vertices:      {}   faces: {}", b.vertex_count(), b.faces.len());
-            println!("bounds:        {lo:.4} .. {hi:.4}");
-            println!("shape dirs:    {}", b.shapedirs.as_ref().map_or(0, |s| s.1));
-            println!("pose dirs:     {}", if b.posedirs.is_some() { "yes" } else { "no" });
-            println!("joints:        {}", b.joint_count());
-            for (i, n) in b.joint_names.iter().enumerate() {
-                let p = b.rest_joints[i];
-                println!("  {i:>2} {n:<20} parent {:>3}  rest ({:.4}, {:.4}, {:.4})", b.parents[i], p.x, p.y, p.z);
-            }
-            Ok(())
-        }
-    }
-}
-
-fn is_artifact(path: &Path) -> Result<bool> {
-    use std::io::Read;
-    let mut head = [0u8; 16];
-    let mut f = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    let n = f.read(&mut head).with_context(|| format!("cannot read {}", path.display()))?;
-    Ok(gs_core::artifact::looks_like_safetensors(&head[..n]))
-}
-
-fn inspect(file: &Path, json: bool, drop_invalid: bool) -> Result<()> {
-    if is_artifact(file)? {
-        let a = Artifact::open(file)?;
-        let track = if a.format() == Some(gs_core::track::TRACK_FORMAT) { Some(Track::open(file)?) } else { None };
-        let frame0 = match &track {
-            Some(t) if t.frame_count > 0 => Some(CloudSummary::of(&t.frame_cloud(0)?)),
-            _ => None,
-        };
-        if json {
-            let tensors: serde_json::Map<String, serde_json::Value> = a
-                .order
-                .iter()
-                .map(|n| {
-                    let t = &a.tensors[n];
-                    (n.clone(), serde_json::json!({"dtype": t.dtype.name(), "shape": t.shape}))
-                })
-                .collect();
-            let v = serde_json::json!({"file": file, "kind": "artifact", "metadata": a.metadata, "tensors": tensors, "frame0": frame0});
-            println!("{}", serde_json::to_string_pretty(&v)?);
-            return Ok(());
-        }
-        println!("file:          {}", file.display());
-        println!(
-            "format:        {} (version {})",
-            a.format().unwrap_or("(none: plain safetensors)"),
-            a.metadata.get("format_version").map_or("?", String::as_str)
-        );
-        for (k, v) in &a.metadata {
-            if k != "format" && k != "format_version" {
-                println!("{:<14} {v}", format!("{k}:"));
-            }
-        }
-        println!("tensors:");
-        for n in &a.order {
-            let t = &a.tensors[n];
-            println!("  {n:<24} {} {:?}", t.dtype.name(), t.shape);
-        }
-        if let Some(s) = frame0 {
-            println!("frame 0:");
-            for line in s.to_string().lines() {
-                println!("  {line}");
-            }
-        }
-        return Ok(());
-    }
-    let scene = read_scene(file, &ReadOptions { drop_invalid })?;
-    let summary = CloudSummary::of(&scene.cloud);
-    if json {
-        let v = serde_json::json!({"file": file, "kind": "scene", "format": scene.format.to_string(), "dropped_invalid": scene.dropped, "summary": summary});
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        println!("file:          {}", file.display());
-        println!("format:        {}", scene.format);
-        if scene.dropped > 0 {
-            println!("dropped:       {} Gaussians with invalid values", scene.dropped);
-        }
-        print!("{summary}");
-    }
-    Ok(())
-}
-
-fn convert(input: &Path, output: &Path, drop_invalid: bool, frame: Option<usize>, sh_degree: Option<u8>) -> Result<()> {
-    let mut cloud = if is_artifact(input)? {
-        let format = Artifact::open(input)?.format().map(str::to_string);
-        if format.as_deref() == Some(gs_avatar::avatar::AVATAR_FORMAT) {
-            if frame.is_some() {
-                bail!("{} is an avatar (canonical Gaussians); --frame applies to Gaussian tracks", input.display());
-            }
-            gs_avatar::avatar::Avatar::read(input)?.gaussians
-        } else {
-            let Some(t) = frame else {
-                bail!("{} is an artifact; give --frame T to export one frame of a Gaussian track", input.display());
-            };
-            Track::open(input)?.frame_cloud(t)?
-        }
-    } else {
-        if frame.is_some() {
-            bail!("--frame applies to Gaussian tracks, and {} is a scene file", input.display());
-        }
-        let scene = read_scene(input, &ReadOptions { drop_invalid })?;
-        if scene.dropped > 0 {
-            eprintln!("aha: dropped {} Gaussians with invalid values from {}", scene.dropped, input.display());
-        }
-        scene.cloud
-    };
-    if let Some(d) = sh_degree {
-        cloud.set_sh_degree(d);
-    }
-    let format = gs_core::WriteFormat::from_path(output)?;
-    if format == gs_core::WriteFormat::Splat && cloud.sh_degree > 0 {
-        eprintln!("aha: .splat keeps only the base colour; SH degree {} bands are dropped", cloud.sh_degree);
-    }
-    write_scene(output, &cloud)?;
-    eprintln!("aha: wrote {} Gaussians to {}", cloud.len(), output.display());
-    Ok(())
+    Body(avatar_cmd::BodyCommand),
 }
 
 fn main() -> ExitCode {
@@ -461,24 +186,19 @@ fn run_words(words: &[String]) -> Result<()> {
 
 fn dispatch(command: Command) -> Result<()> {
     match command {
-        Command::Inspect { file, json, drop_invalid } => inspect(&file, json, drop_invalid),
-        Command::Convert { input, output, drop_invalid, frame, sh_degree } => convert(&input, &output, drop_invalid, frame, sh_degree),
+        Command::Inspect { file, json, drop_invalid } => inspect_cmd::inspect(&file, json, drop_invalid),
+        Command::Convert { input, output, drop_invalid, frame, sh_degree } => {
+            inspect_cmd::convert(&input, &output, drop_invalid, frame, sh_degree)
+        }
         Command::Render(args) => render_cmd::run(&args),
-        Command::Body(cmd) => body(cmd),
+        Command::Body(cmd) => avatar_cmd::body(cmd),
         Command::Pose(args) => pose_cmd::run(&args),
         Command::Navmap(args) => nav_cmd::navmap(&args),
         Command::Motion(args) => motion_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
         Command::Evaluate(args) => train_cmd::evaluate(&args),
         Command::Path(args) => nav_cmd::path(&args),
-        Command::Avatar { action: Some(AvatarAction::FitPoseCorrection(args)), .. } => pose_cmd::fit(&args),
-        Command::Avatar { action: None, out, default, count, seed, gaussians, habitat, body, binding, drop_invalid, betas } => match out {
-            Some(out) => match habitat {
-                Some(h) => import_habitat(&out, &h, body.as_deref().unwrap_or("default")),
-                None => avatar(&out, default, count, seed, gaussians.as_deref(), body.as_deref(), &binding, drop_invalid, &betas),
-            },
-            None => Err(anyhow::anyhow!("--out is required")),
-        },
+        Command::Avatar(args) => avatar_cmd::run(&args),
         Command::Demo { out, size, seconds, seed } => demo::run(&out, size, seconds, seed, run_words),
     }
 }

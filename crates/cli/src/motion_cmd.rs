@@ -4,12 +4,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
-use gs_avatar::body::SMPL_JOINTS;
-use gs_avatar::makehuman::SMPL_PARENTS;
-use gs_core::motion::Motion;
-use motion_latent::geometry::{BodyFrame, features_from_frames};
 use motion_latent::prompts::{PromptTable, expand_script};
-use motion_latent::rollout::{FloorTracking, MotionModel, RolloutRequest, Sampler, frames_to_motion};
+use motion_latent::rollout::{GenerateOptions, Sampler, read_seed};
 use motion_latent::store::ModelFiles;
 
 #[derive(clap::Args)]
@@ -71,52 +67,15 @@ pub struct MotionArgs {
     #[arg(long)]
     pub no_floor_tracking: bool,
     /// ddim (deterministic given the noise) or ddpm
-    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
-    pub sampler: String,
+    #[arg(long, value_enum, default_value_t = Sampler::Ddim)]
+    pub sampler: Sampler,
     /// Rest-pose pelvis of the body a DART model was trained on (SMPL-X male, betas 0); a model folder has its own
-    #[arg(long, default_value = "0.0031,-0.3514,0.012", value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = crate::render_cmd::parse_vec3)]
+    #[arg(long, default_value = "0.0031,-0.3514,0.012", value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = crate::args::parse_vec3)]
     pub pelvis_delta: DVec3,
     /// Frame rate of a DART model (a model folder has its own); with --from-bvh, the capture's true frame rate
     /// (overrides the header's frame time)
     #[arg(long)]
     pub fps: Option<f64>,
-}
-
-/// Roll `model` out from the seed frames, one text embedding per primitive, into a 22-joint motion.
-pub fn generate(
-    model: &MotionModel,
-    texts: &[Vec<f32>],
-    seed: &[BodyFrame],
-    rng_seed: u64,
-    guidance: f32,
-    sampler: Sampler,
-    floor_tracking: bool,
-) -> Result<Motion> {
-    let (seed_features, start) = features_from_frames(seed, model.layout, model.pelvis_delta).map_err(anyhow::Error::msg)?;
-    let floor = floor_tracking.then(|| FloorTracking::for_seed(seed, model.fps));
-    let req = RolloutRequest { texts, guidance, sampler, seed: rng_seed, noises: None, floor };
-    let result = model.rollout(&seed_features, start, &req).map_err(anyhow::Error::msg)?;
-    let names: Vec<String> = SMPL_JOINTS[..22].iter().map(|s| s.to_string()).collect();
-    Ok(frames_to_motion(&result.frames, names, SMPL_PARENTS[..22].to_vec(), model.fps, "male"))
-}
-
-/// The first 3 frames of a 22-joint motion with world joints, as a model's seed history.
-pub fn seed_frames(path: &Path) -> Result<Vec<BodyFrame>> {
-    let m = Motion::read(path, |_| None)?;
-    let j = m.joint_count();
-    if j != 22 {
-        bail!("{}: the seed motion has {j} joints; a DART seed needs the 22 SMPL-X body joints", path.display());
-    }
-    if m.joints.is_none() {
-        bail!("{}: the seed motion has no `joints` array", path.display());
-    }
-    if m.frame_count() < 3 {
-        bail!("{}: the seed motion has {} frames; 3 are needed", path.display(), m.frame_count());
-    }
-    let mut frames = motion_latent::geometry::frames_from_motion(&m, motion_latent::geometry::Layout::DART)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    frames.truncate(3);
-    Ok(frames)
 }
 
 /// `--from-bvh`: read, retarget onto the default body, write.
@@ -129,7 +88,7 @@ fn run_from_bvh(args: &MotionArgs, path: &Path) -> Result<()> {
     let opts = RetargetOptions { source_fps: args.fps, target_fps: args.out_fps, metres_per_unit: args.bvh_scale, joints: 22 };
     let body = gs_avatar::BodyModel::default_body();
     let motion = retarget_cmu(&bvh, &body, &opts).with_context(|| format!("{}", path.display()))?;
-    gs_core::write_atomically(&args.out, |w| motion.write(w)).with_context(|| format!("{}", args.out.display()))?;
+    gs_core::write_atomically(&args.out, |w| motion.write(w))?;
     eprintln!(
         "aha: retargeted {} frames at {:.4} fps to {} frames at {} fps on the default body; wrote {}",
         bvh.frame_count(),
@@ -157,7 +116,7 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     let model_dir: Option<&Path> = match (&args.model, &args.dart_vae) {
         (Some(dir), _) => Some(dir),
         (None, None) => {
-            default_dir = crate::default_model::dir()?;
+            default_dir = motion_latent::default_model::dir()?;
             Some(&default_dir)
         }
         _ => None,
@@ -171,19 +130,18 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         (Some(dir), ..) => ModelFiles::read(dir),
         (None, Some(v), Some(d), Some(ms)) => ModelFiles::from_dart(v, d, ms, args.pelvis_delta.to_array(), args.fps.unwrap_or(30.0)),
         _ => bail!("give --model DIR, or --dart-vae, --dart-denoiser and --mean-std"),
-    }
-    .map_err(anyhow::Error::msg)?;
+    }?;
     if let Some(dir) = &args.export_model {
-        files.write(dir).map_err(anyhow::Error::msg)?;
+        files.write(dir)?;
         eprintln!("aha: saved the model to {}", dir.display());
     }
-    let model = files.build().map_err(anyhow::Error::msg)?;
+    let model = files.build()?;
     let layout = model.layout;
     if layout.joints != 22 {
         bail!("the model has {} joints; motion.npz output is written for the 22 SMPL-X body joints", layout.joints);
     }
     let den_cfg = model.denoiser.cfg;
-    let table = PromptTable::read(&prompts).map_err(anyhow::Error::msg)?;
+    let table = PromptTable::read(&prompts)?;
     if table.dim != den_cfg.clip_dim {
         bail!("{}: embeddings have {} values; the denoiser expects {}", prompts.display(), table.dim, den_cfg.clip_dim);
     }
@@ -199,16 +157,11 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         }
         (None, None) => bail!("give --label (with --seconds) or --text"),
     };
-    let texts: Vec<Vec<f32>> = expand_script(&script)
-        .map_err(anyhow::Error::msg)?
-        .iter()
-        .map(|t| table.embedding(t))
-        .collect::<Result<_, _>>()
-        .map_err(anyhow::Error::msg)?;
-    let frames = seed_frames(&seed_motion)?;
-    let sampler = if args.sampler == "ddpm" { Sampler::Ddpm } else { Sampler::Ddim };
-    let motion = generate(&model, &texts, &frames, args.seed, args.guidance, sampler, !args.no_floor_tracking)?;
-    gs_core::write_atomically(&args.out, |w| motion.write(w)).with_context(|| format!("{}", args.out.display()))?;
+    let texts: Vec<Vec<f32>> = expand_script(&script)?.iter().map(|t| table.embedding(t)).collect::<Result<_, _>>()?;
+    let frames = read_seed(&seed_motion)?;
+    let how = GenerateOptions { seed: args.seed, guidance: args.guidance, sampler: args.sampler, floor_tracking: !args.no_floor_tracking };
+    let motion = model.generate(&texts, &frames, &how)?;
+    gs_core::write_atomically(&args.out, |w| motion.write(w))?;
     eprintln!(
         "aha: {} primitives, {} frames ({:.2} s at {} fps); wrote {}",
         texts.len(),

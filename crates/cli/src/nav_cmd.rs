@@ -6,6 +6,8 @@ use anyhow::{Context, Result, bail};
 use gs_core::{ReadOptions, read_scene};
 use navmap::{NavMap, NavParams, RouteOptions, UpChoice};
 
+use crate::args::parse_pair;
+
 #[derive(clap::Args)]
 pub struct NavmapArgs {
     /// The scene (any format aha reads)
@@ -39,8 +41,8 @@ pub struct NavmapArgs {
     #[arg(long, default_value_t = 0.05, value_name = "M")]
     pub cell: f64,
     /// The body's height band above the floor that obstacles occupy, metres: LOW,HIGH
-    #[arg(long, default_value = "0.10,1.80", value_name = "LOW,HIGH")]
-    pub band: String,
+    #[arg(long, default_value = "0.10,1.80", value_name = "LOW,HIGH", value_parser = parse_pair)]
+    pub band: [f64; 2],
     /// Half-height of the floor band around the floor, metres
     #[arg(long, default_value_t = 0.10, value_name = "M")]
     pub floor_band: f64,
@@ -70,11 +72,11 @@ pub struct PathArgs {
     #[arg(long)]
     pub navmap: PathBuf,
     /// Start, nav metres
-    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
-    pub from: String,
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true, value_parser = parse_pair)]
+    pub from: [f64; 2],
     /// Goal, nav metres
-    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
-    pub to: String,
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true, value_parser = parse_pair)]
+    pub to: [f64; 2],
     /// Write the route as JSON ({"waypoints": [[x, y], ...], "length_m": L, "min_clearance_m": c}); default: stdout
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -89,12 +91,8 @@ pub struct PathArgs {
     pub comfort: f64,
 }
 
-fn parse_pair(s: &str, what: &str) -> Result<[f64; 2]> {
-    crate::render_cmd::parse_numbers::<2>(s).map_err(|e| anyhow::anyhow!("{what}: {e}"))
-}
-
 pub fn navmap(args: &NavmapArgs) -> Result<()> {
-    let band = parse_pair(&args.band, "--band")?;
+    let band = args.band;
     let params = NavParams {
         up: args.up,
         metres_per_unit: args.metres_per_unit,
@@ -157,8 +155,7 @@ pub fn navmap(args: &NavmapArgs) -> Result<()> {
 }
 
 pub fn path(args: &PathArgs) -> Result<()> {
-    let from = parse_pair(&args.from, "--from")?;
-    let to = parse_pair(&args.to, "--to")?;
+    let (from, to) = (args.from, args.to);
     let map = NavMap::read(&args.navmap)?;
     let opts = RouteOptions { clearance_weight: args.clearance_weight, comfort_m: args.comfort };
     if !(opts.clearance_weight.is_finite() && opts.clearance_weight >= 0.0 && opts.comfort_m.is_finite() && opts.comfort_m > 0.0) {
@@ -168,7 +165,7 @@ pub fn path(args: &PathArgs) -> Result<()> {
     let json = serde_json::to_string_pretty(&route.to_json())?;
     match &args.out {
         Some(p) => {
-            gs_core::write_atomically(p, |w| std::io::Write::write_all(w, json.as_bytes())).with_context(|| format!("{}", p.display()))?;
+            gs_core::write_text_atomically(p, &json)?;
             eprintln!(
                 "aha: route of {:.2} m with {} waypoints, clearance >= {:.2} m; wrote {}",
                 route.length_m,

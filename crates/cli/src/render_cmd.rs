@@ -1,14 +1,14 @@
 //! `aha render`: a scene plus Gaussian tracks along a camera path, to PNG/EXR frames and optionally a video.
 
-use anyhow::{Context, Result, bail};
+use crate::args::{parse_axis, parse_range, parse_size, parse_vec3};
+use anyhow::{Result, bail};
 use glam::DVec3;
-use gs_core::{GaussianCloud, ReadOptions, Track, read_scene};
-use splat_render::output::{encode_video, write_exr, write_png};
-use splat_render::paths::{Follow, Orbit, cameras_to_json, follow, load_camera_file, orbit};
-use splat_render::{Camera, GaussianView, Intrinsics, RenderOptions, Renderer};
+use gs_core::{ReadOptions, Track, read_scene};
+use splat_render::RenderOptions;
+use splat_render::output::encode_video;
+use splat_render::sequence::{CameraPath, Sequence, render_sequence};
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct RenderArgs {
@@ -84,64 +84,9 @@ pub struct RenderArgs {
     pub drop_invalid: bool,
 }
 
-fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or("expected WxH, e.g. 1280x720")?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("bad width `{w}`"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("bad height `{h}`"))?;
-    if w == 0 || h == 0 || w > splat_render::camera::MAX_SIDE || h > splat_render::camera::MAX_SIDE {
-        return Err(format!("{w}x{h}: each side must be 1..={}", splat_render::camera::MAX_SIDE));
-    }
-    Ok((w, h))
-}
-
-fn parse_range(s: &str) -> Result<(usize, usize), String> {
-    let (a, b) = s.split_once("..").ok_or("expected A..B")?;
-    let a: usize = a.parse().map_err(|_| format!("bad start `{a}`"))?;
-    let b: usize = b.parse().map_err(|_| format!("bad end `{b}`"))?;
-    if b <= a {
-        return Err(format!("empty range {a}..{b}"));
-    }
-    Ok((a, b))
-}
-
-/// `N` finite numbers separated by commas, e.g. `1.5,-2,0`.
-pub fn parse_numbers<const N: usize>(s: &str) -> Result<[f64; N], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("expected {N} numbers separated by commas, got `{s}`"))?;
-    let arr: [f64; N] = v.try_into().map_err(|_| format!("expected {N} numbers separated by commas, got `{s}`"))?;
-    if !arr.iter().all(|x| x.is_finite()) {
-        return Err(format!("expected {N} finite numbers, got `{s}`"));
-    }
-    Ok(arr)
-}
-
-pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
-    parse_numbers::<3>(s).map(DVec3::from_array)
-}
-
-pub fn parse_axis(s: &str) -> Result<DVec3, String> {
-    gs_core::transform::parse_signed_axis(s).ok_or_else(|| format!("`{s}` is not one of x, -x, y, -y, z, -z"))
-}
-
-/// Centre and a radius that frames the robust box of `cloud` with the given vertical field of view.
-fn framing(cloud: &GaussianCloud, fov_deg: f64, aspect: f64) -> Option<(DVec3, f64)> {
-    let (lo, hi) = cloud.quantile_bounds(0.02, 0.98)?;
-    let lo = DVec3::from(lo.map(f64::from));
-    let hi = DVec3::from(hi.map(f64::from));
-    let half_diag = ((hi - lo).length() * 0.5).max(1e-6);
-    let half_fov = 0.5 * fov_deg.to_radians() * aspect.min(1.0);
-    Some(((lo + hi) * 0.5, half_diag / half_fov.sin() * 1.05))
-}
-
 pub fn run(args: &RenderArgs) -> Result<()> {
     if args.scene.is_none() && args.tracks.is_empty() {
         bail!("nothing to render: give --scene and/or --track");
-    }
-    if !(args.fov > 1.0 && args.fov < 179.0) {
-        bail!("--fov {} must be between 1 and 179 degrees", args.fov);
     }
     let scene = match &args.scene {
         Some(p) => {
@@ -154,125 +99,62 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         None => None,
     };
     let tracks: Vec<Track> = args.tracks.iter().map(|p| Track::open(p)).collect::<Result<_, _>>()?;
-    let track_frames = tracks.iter().map(|t| t.frame_count).max();
     let fps = args.fps.or(tracks.first().map(|t| t.fps)).unwrap_or(30.0);
     if !(fps.is_finite() && fps > 0.0) {
         bail!("--fps {fps} must be positive");
     }
-    let (w, h) = args.size.unwrap_or((1280, 720));
-    let k = Intrinsics::from_fov_y(w, h, args.fov);
-    let reference_cloud = match (&scene, tracks.first()) {
-        (Some(s), _) => s.clone(),
-        (None, Some(t)) => t.frame_cloud(0)?,
-        (None, None) => unreachable!("checked above"),
+    let path = match args.camera.as_str() {
+        "orbit" => CameraPath::Orbit {
+            target: args.target,
+            radius: args.radius,
+            elevation_deg: args.elevation,
+            turns: args.turns,
+            frames: args.orbit_frames,
+            up: args.up,
+        },
+        "follow" => CameraPath::Follow {
+            distance: args.follow_distance,
+            height: args.follow_height,
+            side_deg: args.follow_side,
+            smoothing_s: args.follow_smoothing,
+            up: args.up,
+        },
+        file => CameraPath::File(PathBuf::from(file)),
     };
-    let cameras: Vec<Camera> = match args.camera.as_str() {
-        "orbit" => {
-            let (centre, radius) = framing(&reference_cloud, args.fov, w as f64 / h as f64).context("the scene is empty")?;
-            let frames = args.orbit_frames.or(track_frames).unwrap_or(120);
-            let o = Orbit {
-                target: args.target.unwrap_or(centre),
-                radius: args.radius.unwrap_or(radius),
-                elevation_deg: args.elevation,
-                start_azimuth_deg: 0.0,
-                turns: args.turns,
-                frames,
-                up: args.up,
-            };
-            orbit(&o, k)?
-        }
-        "follow" => {
-            if tracks.is_empty() {
-                bail!("--camera follow needs a --track to follow");
-            }
-            let n = track_frames.unwrap_or(0);
-            let mut centres = Vec::with_capacity(n);
-            for t in 0..n {
-                let mut sum = DVec3::ZERO;
-                let mut count = 0usize;
-                for tr in &tracks {
-                    let f = tr.frame(t.min(tr.frame_count.saturating_sub(1)))?;
-                    for m in &f.means {
-                        sum += DVec3::from(m.map(f64::from));
-                    }
-                    count += f.means.len();
-                }
-                centres.push(sum / count.max(1) as f64);
-            }
-            let f = Follow {
-                distance: args.follow_distance,
-                height: args.follow_height,
-                side_deg: args.follow_side,
-                smoothing_s: args.follow_smoothing,
-                fps,
-                up: args.up,
-            };
-            follow(&f, &centres, k)?
-        }
-        file => {
-            let loaded = load_camera_file(Path::new(file))?;
-            for n in &loaded.notes {
-                eprintln!("aha: {file}: {n}");
-            }
-            match args.size {
-                Some((w, h)) => loaded.cameras.iter().map(|c| Camera { intrinsics: c.intrinsics.resized(w, h), ..*c }).collect(),
-                None => loaded.cameras,
-            }
-        }
-    };
-    let (first, last) = match args.frames {
-        Some((a, b)) => {
-            if a >= cameras.len() {
-                bail!("--frames {a}..{b} starts past the path's {} frames", cameras.len());
-            }
-            (a, b.min(cameras.len()))
-        }
-        None => (0, cameras.len()),
-    };
-    let frames_dir = args.out.join("frames");
-    std::fs::create_dir_all(&frames_dir).with_context(|| format!("cannot create {}", frames_dir.display()))?;
-    let cams_json = args.out.join("cameras.json");
-    gs_core::write_atomically(&cams_json, |w| serde_json::to_writer_pretty(w, &cameras_to_json(&cameras)).map_err(std::io::Error::other))
-        .with_context(|| format!("cannot write {}", cams_json.display()))?;
-
-    let opts = RenderOptions { background: args.background.as_vec3().to_array(), ..Default::default() };
-    let mut renderer = Renderer::new();
-    let mut frame = splat_render::Frame { width: 0, height: 0, rgb: Vec::new(), alpha: Vec::new(), depth: Vec::new() };
-    let tty = std::io::stderr().is_terminal();
-    let start = Instant::now();
-    for (i, t) in (first..last).enumerate() {
-        let frames: Vec<GaussianCloud> =
-            tracks.iter().map(|tr| tr.frame_cloud(t.min(tr.frame_count.saturating_sub(1)))).collect::<Result<_, _>>()?;
-        let mut views: Vec<GaussianView> = Vec::with_capacity(1 + frames.len());
-        if let Some(s) = &scene {
-            views.push(GaussianView::from(s));
-        }
-        views.extend(frames.iter().map(GaussianView::from));
-        renderer.render_into(&cameras[t], &views, &opts, &mut frame)?;
-        write_png(&frame, &frames_dir.join(format!("{t:06}.png")), args.png_alpha)?;
-        if args.exr {
-            write_exr(&frame, &frames_dir.join(format!("{t:06}.exr")))?;
-        }
-        if tty {
-            let done = i + 1;
-            let per = start.elapsed().as_secs_f64() / done as f64;
-            let left = per * (last - first - done) as f64;
-            eprint!("\raha: rendered {done}/{} frames ({:.0} ms/frame, {left:.0} s left)   ", last - first, per * 1e3);
-        }
+    let cameras = path.cameras(scene.as_ref(), &tracks, args.size, args.fov, fps)?;
+    for n in &cameras.notes {
+        eprintln!("aha: {}: {n}", args.camera);
     }
+    let seq = Sequence {
+        scene: scene.as_ref(),
+        tracks: &tracks,
+        cameras: &cameras.cameras,
+        frames: args.frames,
+        opts: RenderOptions { background: args.background.as_vec3().to_array(), ..Default::default() },
+        out: &args.out,
+        png_alpha: args.png_alpha,
+        exr: args.exr,
+    };
+    let tty = std::io::stderr().is_terminal();
+    let done = render_sequence(&seq, &mut |done, total, seconds| {
+        if tty {
+            let per = seconds / done as f64;
+            eprint!("\raha: rendered {done}/{total} frames ({:.0} ms/frame, {:.0} s left)   ", per * 1e3, per * (total - done) as f64);
+        }
+    })?;
     if tty {
         eprintln!();
     }
     eprintln!(
         "aha: wrote {} frames ({}x{}) to {} in {:.1} s",
-        last - first,
-        cameras[first].intrinsics.width,
-        cameras[first].intrinsics.height,
-        frames_dir.display(),
-        start.elapsed().as_secs_f64()
+        done.last - done.first,
+        done.width,
+        done.height,
+        done.frames_dir.display(),
+        done.seconds
     );
     if let Some(video) = &args.video {
-        encode_video(&frames_dir, first, fps, video)?;
+        encode_video(&done.frames_dir, done.first, fps, video)?;
         eprintln!("aha: wrote {}", video.display());
     }
     Ok(())

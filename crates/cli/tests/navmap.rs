@@ -10,7 +10,7 @@ use common::{aha, p, text};
 /// The procedural room placed with -y up, shifted, at 3.7 scene units per metre; returns the scene file and the
 /// room-to-scene transform.
 fn room_scene(dir: &std::path::Path) -> (std::path::PathBuf, Similarity) {
-    let (mut cloud, _) = navmap::synthetic::room(200, 5);
+    let (mut cloud, _) = gs_core::procedural::room(200, 5);
     let s = Similarity::new(DQuat::from_rotation_x(std::f64::consts::FRAC_PI_2), 3.7, DVec3::new(-2.0, 0.5, 1.0));
     s.apply_to_cloud(&mut cloud);
     let path = dir.join("room.ply");

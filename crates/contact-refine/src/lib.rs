@@ -3,3 +3,5 @@
 //! Gaussians) without penetration, with temporal smoothness (the AHA! contact refinement).
 //!
 //! Status: not implemented yet. This crate exposes nothing yet.
+
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]

@@ -20,9 +20,15 @@ use std::path::Path;
 pub const AVATAR_FORMAT: &str = "aha.avatar";
 pub const AVATAR_VERSION: u32 = 1;
 
+/// How a canonical Gaussian gets its skin weights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum BindingRule {
+    /// Barycentric interpolation at the nearest point of the nearest triangle.
+    #[cfg_attr(feature = "clap", value(name = "face"))]
     NearestFace,
+    /// The nearest vertex's weights.
+    #[cfg_attr(feature = "clap", value(name = "vertex"))]
     NearestVertex,
 }
 
@@ -289,15 +295,15 @@ impl Avatar {
             .filter(|v: &Vec<String>| v.len() == j)
             .ok_or_else(|| bad(format!("joint_names must list {j} names")))?;
         let k = sh::coeff_count(degree);
-        a.expect("sh", DType::F32, &[Some(n), Some(k), Some(3)])?;
-        a.expect("skin_joints", DType::U32, &[Some(n), Some(4)])?;
-        a.expect("skin_weights", DType::F32, &[Some(n), Some(4)])?;
-        a.expect("parents", DType::I32, &[Some(j)])?;
-        a.expect("rest_joints", DType::F64, &[Some(j), Some(3)])?;
+        a.require("sh", DType::F32, &[Some(n), Some(k), Some(3)])?;
+        a.require("skin_joints", DType::U32, &[Some(n), Some(4)])?;
+        a.require("skin_weights", DType::F32, &[Some(n), Some(4)])?;
+        a.require("parents", DType::I32, &[Some(j)])?;
+        a.require("rest_joints", DType::F64, &[Some(j), Some(3)])?;
         let triples = |v: Vec<f32>| v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>();
-        a.expect("means", DType::F32, &[Some(n), Some(3)])?;
-        a.expect("rotations", DType::F32, &[Some(n), Some(4)])?;
-        a.expect("log_scales", DType::F32, &[Some(n), Some(3)])?;
+        a.require("means", DType::F32, &[Some(n), Some(3)])?;
+        a.require("rotations", DType::F32, &[Some(n), Some(4)])?;
+        a.require("log_scales", DType::F32, &[Some(n), Some(3)])?;
         let gaussians = GaussianCloud {
             positions: triples(a.read_f32("means")?),
             rotations: a.read_f32("rotations")?.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect(),
@@ -331,11 +337,11 @@ impl Avatar {
         let correction = if a.tensors.contains_key("pc_mean") {
             let k: usize = a.meta_parse("pose_correction_components")?;
             let d = 9 * (j - 1);
-            a.expect("pc_mean", DType::F64, &[Some(d)])?;
-            a.expect("pc_components", DType::F64, &[Some(k), Some(d)])?;
-            a.expect("pc_sigma", DType::F64, &[Some(k)])?;
-            a.expect("pc_bias", DType::F64, &[Some(n), Some(3)])?;
-            a.expect("pc_offsets", DType::F64, &[Some(k), Some(n), Some(3)])?;
+            a.require("pc_mean", DType::F64, &[Some(d)])?;
+            a.require("pc_components", DType::F64, &[Some(k), Some(d)])?;
+            a.require("pc_sigma", DType::F64, &[Some(k)])?;
+            a.require("pc_bias", DType::F64, &[Some(n), Some(3)])?;
+            a.require("pc_offsets", DType::F64, &[Some(k), Some(n), Some(3)])?;
             let c = PoseCorrection {
                 mean: a.read_f64("pc_mean")?,
                 components: a.read_f64("pc_components")?,
@@ -352,7 +358,7 @@ impl Avatar {
             None
         };
         let inverse_bind = if a.tensors.contains_key("inverse_bind") {
-            a.expect("inverse_bind", DType::F64, &[Some(j), Some(4), Some(4)])?;
+            a.require("inverse_bind", DType::F64, &[Some(j), Some(4), Some(4)])?;
             let m = a.read_f64("inverse_bind")?;
             if m.iter().any(|v| !v.is_finite()) {
                 return Err(bad("inverse_bind holds non-finite values".into()));
@@ -483,7 +489,7 @@ pub fn default_avatar(body: &BodyModel, count: usize, seed: u64) -> Result<Avata
 }
 
 /// Row-major 4x4 matrices `[J, 4, 4]` as affine transforms.
-fn matrices_to_transforms(m: &[f64], j: usize) -> Vec<(DMat3, DVec3)> {
+pub(crate) fn matrices_to_transforms(m: &[f64], j: usize) -> Vec<(DMat3, DVec3)> {
     (0..j)
         .map(|b| {
             let m = &m[b * 16..(b + 1) * 16];
@@ -491,66 +497,4 @@ fn matrices_to_transforms(m: &[f64], j: usize) -> Vec<(DMat3, DVec3)> {
             (r, DVec3::new(m[3], m[7], m[11]))
         })
         .collect()
-}
-
-/// Import a Habitat-GS canonical avatar (`canonical_gs.npz`: `means` `[N,3]`, `shs` `[N,3]` or `[N,K,3]`, linear
-/// `scales` `[N,3]`, w-first `quats` `[N,4]`, linear `opacities` `[N]` or `[N,1]`, `lbs_weights` `[N,J]`,
-/// `joints_inv_bind_matrix` `[J,4,4]` = `inv(A_cano)`). The canonical pose may differ from the rest pose (e.g. SMPL's "da-pose"); the Gaussians
-/// are kept as they are and the inverse bind matrices are stored, so posing computes Habitat-GS's own
-/// `x' = Σ_j w_j (M_j · invBind_j) x` exactly. The skeleton (names, parents, rest joints) comes from `body`, whose
-/// joint count must match the weights.
-pub fn import_habitat_npz(path: &Path, body: &BodyModel) -> Result<Avatar, BodyError> {
-    use gs_core::npz::Npz;
-    let mut z = Npz::open(path)?;
-    let bad = |why: String| BodyError::Invalid { path: path.display().to_string(), why };
-    let (_, means) = z.f64_array("means", &[None, Some(3)])?;
-    let n = means.len() / 3;
-    if n == 0 {
-        return Err(bad("holds no Gaussians".into()));
-    }
-    let (_, scales) = z.f64_array("scales", &[Some(n), Some(3)])?;
-    let (_, quats) = z.f64_array("quats", &[Some(n), Some(4)])?;
-    let op = z.array("opacities")?;
-    if op.len() != n {
-        return Err(bad(format!("opacities has {} values for {n} Gaussians", op.len())));
-    }
-    let opac = op.to_f64().ok_or_else(|| bad("opacities are not numeric".into()))?;
-    let shs = z.array("shs")?;
-    let k = match shs.shape.as_slice() {
-        [m, 3] if *m == n => 1,
-        [m, kk, 3] if *m == n => *kk,
-        s => return Err(bad(format!("shs has shape {s:?}, expected [{n}, 3] or [{n}, K, 3]"))),
-    };
-    let degree = sh::degree_for_count(k).ok_or_else(|| bad(format!("{k} SH coefficients per channel is not a 3DGS degree")))?;
-    let sh_vals: Vec<f32> = shs.to_f64().ok_or_else(|| bad("shs are not numeric".into()))?.iter().map(|&v| v as f32).collect();
-    let j = body.joint_count();
-    let (_, weights) = z.f64_array("lbs_weights", &[Some(n), Some(j)]).map_err(|e| bad(format!("{e} (the body has {j} joints)")))?;
-    let (_, inv_bind) = z.f64_array("joints_inv_bind_matrix", &[Some(j), Some(4), Some(4)])?;
-    let mut cloud = GaussianCloud::with_capacity(n, degree);
-    let mut skin = Vec::with_capacity(n);
-    for i in 0..n {
-        let q = [quats[i * 4] as f32, quats[i * 4 + 1] as f32, quats[i * 4 + 2] as f32, quats[i * 4 + 3] as f32];
-        let s = [0, 1, 2].map(|c| (scales[i * 3 + c].max(1e-30)).ln() as f32);
-        let m = [means[i * 3] as f32, means[i * 3 + 1] as f32, means[i * 3 + 2] as f32];
-        cloud.push(
-            m,
-            gs_core::cloud::normalised_quat(q),
-            s,
-            gs_core::cloud::logit(opac[i] as f32, 1e-6),
-            &sh_vals[i * k * 3..(i + 1) * k * 3],
-        );
-        skin.push(SkinBinding::from_dense(&weights[i * j..(i + 1) * j]));
-    }
-    if !cloud.invalid_entries().is_empty() {
-        return Err(bad(format!("{} Gaussians have non-finite or degenerate values", cloud.invalid_entries().len())));
-    }
-    Ok(Avatar {
-        gaussians: cloud,
-        skin,
-        joint_names: body.joint_names.clone(),
-        parents: body.parents.clone(),
-        rest_joints: body.rest_joints.clone(),
-        correction: None,
-        inverse_bind: Some(matrices_to_transforms(&inv_bind, j)),
-    })
 }

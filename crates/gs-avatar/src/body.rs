@@ -12,33 +12,7 @@ use glam::{DMat3, DVec3};
 use gs_core::npz::{Npz, NpzError};
 use std::path::Path;
 
-/// SMPL joint names (`smplx/joint_names.py` `SMPL_JOINT_NAMES`).
-pub const SMPL_JOINTS: [&str; 24] = [
-    "pelvis",
-    "left_hip",
-    "right_hip",
-    "spine1",
-    "left_knee",
-    "right_knee",
-    "spine2",
-    "left_ankle",
-    "right_ankle",
-    "spine3",
-    "left_foot",
-    "right_foot",
-    "neck",
-    "left_collar",
-    "right_collar",
-    "head",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hand",
-    "right_hand",
-];
+pub use gs_core::motion::SMPL_JOINTS;
 
 const HAND_FINGERS: [&str; 15] = [
     "index1", "index2", "index3", "middle1", "middle2", "middle3", "pinky1", "pinky2", "pinky3", "ring1", "ring2", "ring3", "thumb1",
@@ -404,6 +378,7 @@ impl BodyModel {
     pub fn default_body() -> BodyModel {
         static BYTES: &[u8] = include_bytes!("../../../data/body/default_body.npz");
         // The file is part of the program and tested; failing to read it is a build defect, not a user error.
+        #[allow(clippy::expect_used)]
         BodyModel::from_npz_bytes(Path::new("<embedded default body>"), BYTES.to_vec()).expect("the embedded default body is valid")
     }
 

@@ -209,7 +209,7 @@ pub fn pose_gaussians(
 ) {
     const CHUNK: usize = 1024;
     #[cfg(target_arch = "x86_64")]
-    let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+    let avx2 = gs_core::cpu::isa() >= gs_core::cpu::Isa::Avx2;
     out_means
         .par_chunks_mut(CHUNK)
         .zip(out_rotations.par_chunks_mut(CHUNK))
@@ -220,7 +220,7 @@ pub fn pose_gaussians(
             let (mi, ri, si, sk) = (&means[range.clone()], &rotations[range.clone()], &log_scales[range.clone()], &skin[range]);
             #[cfg(target_arch = "x86_64")]
             if avx2 {
-                // SAFETY: the CPU supports AVX2 and FMA (checked above).
+                // SAFETY: `gs_core::cpu::isa` found AVX2 and FMA (checked above).
                 unsafe { pose_run_avx2(mi, ri, si, sk, transforms, m, r, s) };
                 return;
             }

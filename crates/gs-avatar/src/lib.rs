@@ -3,16 +3,28 @@
 //! affine map), re-factored into a rotation and scales by a symmetric eigendecomposition (Animatable Gaussians,
 //! 3DGS-Avatar, GART all pose means and frames this way; see `shared/reference/avatars_and_navigation.md`).
 //!
-//! Also: the shipped CC0 default body ([`makehuman`]: MakeHuman base mesh in SMPL topology), avatars stored as
-//! `avatar.bin` with nearest-face / nearest-vertex binding and importers ([`avatar`]), the default avatar, and a
-//! linear pose-dependent correction (PCA of `vec(R − I)`, ridge regression to canonical offsets; [`correction`]).
+//! - [`body`]: SMPL-family body models read from their `.npz`, shape blend shapes, forward kinematics and skinning
+//!   transforms; [`makehuman`]: the shipped CC0 default body (MakeHuman base mesh in SMPL topology).
+//! - [`avatar`]: canonical Gaussians bound to a skeleton (`avatar.bin`), nearest-face / nearest-vertex binding,
+//!   the default avatar; [`import`]: Habitat-GS avatars and posed-PLY sequences from other tools.
+//! - [`lbs`]: skinning of means and covariances (f64 reference and the parallel driver); [`lbs_lanes`]: the same in
+//!   f32 structure-of-arrays lanes (8 Gaussians at a time, compiled for AVX2 + FMA when `gs_core::cpu` allows).
+//! - [`pose`]: a motion driving an avatar — joints matched by name ([`pose::JointMap`]) and every frame written as a
+//!   Gaussian track ([`pose::pose_motion`]), and fitting the correction from posed frames.
+//! - [`correction`]: a linear pose-dependent correction (PCA of `vec(R − I)`, ridge regression to canonical offsets).
+//! - [`retarget`]: CMU-skeleton BVH motion capture onto the default body (rest-pose correction, leg-length scale,
+//!   z-up metres, resampling).
+
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
 pub mod avatar;
 pub mod body;
 pub mod correction;
+pub mod import;
 pub mod lbs;
 pub mod lbs_lanes;
 pub mod makehuman;
+pub mod pose;
 pub mod retarget;
 
 pub use body::{BodyKind, BodyModel, BodyPose, PosedBody, axis_angle_to_matrix};

@@ -48,8 +48,7 @@ pub const SMPL_FROM_CMU: [(&str, &str, &[&str]); 24] = [
     ("right_hand", "RightHandFinger1", &["RightHandFinger1", "RThumb"]),
 ];
 
-/// SMPL parents (`kintree_table[0]`).
-pub const SMPL_PARENTS: [i32; 24] = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+pub use gs_core::motion::SMPL_PARENTS;
 
 fn bad(path: &Path, why: impl Into<String>) -> BodyError {
     BodyError::Invalid { path: path.display().to_string(), why: why.into() }

@@ -48,7 +48,7 @@ fn cov(q: [f32; 4], ls: [f32; 3]) -> DMat3 {
 
 #[test]
 fn rest_pose_is_the_identity() {
-    let Some(f) = fixture() else { return };
+    let f = aha_testkit::shared_or_skip!(fixture());
     let rest = f.model.skinning_transforms(&f.model.rest_joints, &f.model.rest_rotations(), DVec3::ZERO);
     let (m, r, s) = pose(&f, &rest);
     for i in 0..f.means.len() {
@@ -63,7 +63,7 @@ fn rest_pose_is_the_identity() {
 
 #[test]
 fn a_root_rotation_rotates_every_covariance_exactly() {
-    let Some(f) = fixture() else { return };
+    let f = aha_testkit::shared_or_skip!(fixture());
     let root = axis_angle_to_matrix(DVec3::new(0.4, -1.1, 0.7));
     let mut rots = f.model.rest_rotations();
     rots[0] = root;
@@ -83,7 +83,7 @@ fn a_root_rotation_rotates_every_covariance_exactly() {
 
 #[test]
 fn gaussians_at_the_vertices_follow_mesh_lbs() {
-    let Some(f) = fixture() else { return };
+    let f = aha_testkit::shared_or_skip!(fixture());
     let mut rotations = f.model.rest_rotations();
     for (k, r) in rotations.iter_mut().enumerate() {
         *r = axis_angle_to_matrix(DVec3::new((k as f64 * 0.7).sin(), (k as f64 * 1.3).cos(), 0.3) * 0.4);

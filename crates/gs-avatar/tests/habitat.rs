@@ -2,7 +2,8 @@
 //! Habitat-GS's own LBS `Σ_j w_j (M_j · invBind_j) x`, and Gaussians bound to one bone land where the original did.
 
 use glam::{DMat3, DVec3};
-use gs_avatar::avatar::{default_avatar, import_habitat_npz};
+use gs_avatar::avatar::default_avatar;
+use gs_avatar::import::import_habitat_npz;
 use gs_avatar::{BodyModel, axis_angle_to_matrix};
 use gs_core::npz::{NpyArray, NpyData, write_npz};
 

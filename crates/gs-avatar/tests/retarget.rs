@@ -36,10 +36,7 @@ fn manifest() -> Option<(std::path::PathBuf, Vec<Clip>)> {
 
 #[test]
 fn every_cmu_clip_reads_with_the_manifest_frame_count() {
-    let Some((dir, clips)) = manifest() else {
-        eprintln!("skipping: ../shared is absent");
-        return;
-    };
+    let (dir, clips) = aha_testkit::shared_or_skip!(manifest());
     assert!(clips.len() > 200);
     for c in &clips {
         let b = Bvh::read(&dir.join(&c.file)).unwrap();
@@ -56,10 +53,7 @@ fn angle(a: DVec3, b: DVec3) -> f64 {
 
 #[test]
 fn retargeted_bones_follow_the_capture() {
-    let Some((dir, clips)) = manifest() else {
-        eprintln!("skipping: ../shared is absent");
-        return;
-    };
+    let (dir, clips) = aha_testkit::shared_or_skip!(manifest());
     let body = BodyModel::default_body();
     // A walk (MotionBuilder names, T-pose frame), a sit, and a clip with the other naming.
     let wanted: Vec<&Clip> = ["02_01.bvh.gz"]

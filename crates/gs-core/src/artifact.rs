@@ -10,7 +10,7 @@
 //! Readers check `format` and refuse a newer `format_version`. Writers go through a temporary file in the target
 //! folder that is renamed into place, so an interrupted stage never leaves a half-written artifact.
 
-use crate::fsutil::write_atomically;
+use crate::fsutil::write_unnamed;
 use serde_json::{Map, Value};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -269,7 +269,7 @@ impl ArtifactWriter {
     pub fn write(&self, path: &Path) -> Result<(), ArtifactError> {
         let specs: Vec<(&str, DType, &[usize])> = self.tensors.iter().map(|t| (t.name.as_str(), t.dtype, t.shape.as_slice())).collect();
         let plan = plan(&self.meta, &specs);
-        write_atomically(path, |w| {
+        write_unnamed(path, |w| {
             w.write_all(&plan.header)?;
             for t in &self.tensors {
                 w.write_all(&t.bytes)?;
@@ -462,7 +462,7 @@ impl Artifact {
     }
 
     /// The tensor `name`, which must have `dtype` and the given shape (`None` entries match any size).
-    pub fn expect(&self, name: &str, dtype: DType, shape: &[Option<usize>]) -> Result<&TensorInfo, ArtifactError> {
+    pub fn require(&self, name: &str, dtype: DType, shape: &[Option<usize>]) -> Result<&TensorInfo, ArtifactError> {
         let t = self.tensor(name)?;
         let ok = t.dtype == dtype && t.shape.len() == shape.len() && t.shape.iter().zip(shape).all(|(&a, b)| b.is_none_or(|b| a == b));
         if !ok {

@@ -99,7 +99,7 @@ impl<'a> Tokens<'a> {
         self.words.get(self.at).map(|w| w.1)
     }
 
-    fn expect(&mut self, word: &str) -> Result<(), BvhError> {
+    fn keyword(&mut self, word: &str) -> Result<(), BvhError> {
         let w = self.next(&format!("`{word}`"))?;
         if w.eq_ignore_ascii_case(word) {
             Ok(())
@@ -143,7 +143,7 @@ impl Bvh {
     /// Parse BVH text; `path` names the file in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Bvh, BvhError> {
         let mut t = Tokens::new(text, path);
-        t.expect("HIERARCHY")?;
+        t.keyword("HIERARCHY")?;
         let mut joints: Vec<BvhJoint> = Vec::new();
         let mut channel_count = 0usize;
         // Stack of open blocks: Some(joint) for joints, None for an End Site.
@@ -164,10 +164,10 @@ impl Bvh {
                     if joints.iter().any(|j| j.name == name) {
                         return Err(t.err(format!("joint `{name}` is defined twice")));
                     }
-                    t.expect("{")?;
-                    t.expect("OFFSET")?;
+                    t.keyword("{")?;
+                    t.keyword("OFFSET")?;
                     let offset = t.vec3("OFFSET")?;
-                    t.expect("CHANNELS")?;
+                    t.keyword("CHANNELS")?;
                     let n = t.number("the channel count")?;
                     if !((0.0..=6.0).contains(&n) && n.fract() == 0.0) {
                         return Err(t.err(format!("a joint has 0 to 6 channels, not {n}")));
@@ -186,12 +186,12 @@ impl Bvh {
                     stack.push(Some(joints.len() - 1));
                 }
                 "END" => {
-                    t.expect("Site")?;
+                    t.keyword("Site")?;
                     let owner = stack.last().copied().flatten().ok_or_else(|| t.err("End Site outside a joint"))?;
-                    t.expect("{")?;
-                    t.expect("OFFSET")?;
+                    t.keyword("{")?;
+                    t.keyword("OFFSET")?;
                     joints[owner].end_site = Some(t.vec3("End Site OFFSET")?);
-                    t.expect("}")?;
+                    t.keyword("}")?;
                 }
                 "}" => {
                     if stack.pop().is_none() {
@@ -210,14 +210,14 @@ impl Bvh {
         if joints.is_empty() {
             return Err(t.err("the hierarchy has no joints"));
         }
-        t.expect("Frames:")?;
+        t.keyword("Frames:")?;
         let frames = t.number("the frame count")?;
         if !(frames >= 0.0 && frames.fract() == 0.0) {
             return Err(t.err(format!("frame count {frames} is not a whole number")));
         }
         let frames = frames as usize;
-        t.expect("Frame")?;
-        t.expect("Time:")?;
+        t.keyword("Frame")?;
+        t.keyword("Time:")?;
         let frame_time = t.number("the frame time")?;
         if frame_time <= 0.0 {
             return Err(t.err(format!("frame time {frame_time} s is not positive")));

@@ -12,8 +12,13 @@ fn temporary_path(path: &Path) -> PathBuf {
 
 /// Write `path` through `fill`, so that readers only ever see the complete file: the bytes go to a temporary file in
 /// the same folder, which is flushed, synced and renamed into place. On any error the temporary file is removed and
-/// `path` is left as it was.
+/// `path` is left as it was. The error names `path` (callers need not add it).
 pub fn write_atomically(path: &Path, fill: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>) -> std::io::Result<()> {
+    write_unnamed(path, fill).map_err(|e| std::io::Error::new(e.kind(), format!("cannot write {}: {e}", path.display())))
+}
+
+/// [`write_atomically`] for writers whose own error type already carries the path (artifacts, scenes).
+pub(crate) fn write_unnamed(path: &Path, fill: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>) -> std::io::Result<()> {
     let tmp = temporary_path(path);
     let result = (|| {
         let mut w = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
@@ -27,4 +32,9 @@ pub fn write_atomically(path: &Path, fill: impl FnOnce(&mut BufWriter<File>) -> 
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Write `text` to `path` atomically (see [`write_atomically`]).
+pub fn write_text_atomically(path: &Path, text: &str) -> std::io::Result<()> {
+    write_atomically(path, |w| std::io::Write::write_all(w, text.as_bytes()))
 }

@@ -12,6 +12,40 @@ use std::path::{Path, PathBuf};
 pub const MOTION_FORMAT: &str = "aha.motion";
 pub const MOTION_VERSION: u32 = 1;
 
+/// SMPL joint names (`smplx/joint_names.py` `SMPL_JOINT_NAMES`).
+pub const SMPL_JOINTS: [&str; 24] = [
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hand",
+    "right_hand",
+];
+
+/// SMPL parents (`kintree_table[0]`).
+pub const SMPL_PARENTS: [i32; 24] = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+
+/// The body joints of SMPL-X (and the first 22 of SMPL), the skeleton of DART's motion representation.
+pub const BODY_JOINTS: usize = 22;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Motion {
     pub fps: f64,
@@ -48,6 +82,23 @@ impl Motion {
 
     pub fn joint_count(&self) -> usize {
         self.joint_names.len()
+    }
+
+    /// Frames `start..start + n` (clamped to the motion's length), contacts included.
+    pub fn slice(&self, start: usize, n: usize) -> Motion {
+        let (j, end) = (self.joint_count(), (start + n).min(self.frame_count()));
+        let start = start.min(end);
+        Motion {
+            fps: self.fps,
+            joint_names: self.joint_names.clone(),
+            parents: self.parents.clone(),
+            poses: self.poses[start * j..end * j].to_vec(),
+            trans: self.trans[start..end].to_vec(),
+            betas: self.betas.clone(),
+            gender: self.gender.clone(),
+            joints: self.joints.as_ref().map(|v| v[start * j..end * j].to_vec()),
+            contacts: self.contacts.as_ref().map(|(c, v)| (*c, v[start * c..end * c].to_vec())),
+        }
     }
 
     /// Axis-angle rotations of frame `t`.

@@ -167,15 +167,15 @@ impl Track {
             return Err(artifact.err(ArtifactProblem::Metadata(format!("sh_degree {degree} is above 3"))));
         }
         let k = sh::coeff_count(degree);
-        artifact.expect("sh", DType::F32, &[Some(g), Some(k), Some(3)])?;
-        artifact.expect("opacity_logits", DType::F32, &[Some(g)])?;
-        artifact.expect("means", DType::F32, &[Some(frames), Some(g), Some(3)])?;
-        artifact.expect("rotations", DType::F32, &[Some(frames), Some(g), Some(4)])?;
-        artifact.expect("log_scales", DType::F32, &[Some(frames), Some(g), Some(3)])?;
+        artifact.require("sh", DType::F32, &[Some(g), Some(k), Some(3)])?;
+        artifact.require("opacity_logits", DType::F32, &[Some(g)])?;
+        artifact.require("means", DType::F32, &[Some(frames), Some(g), Some(3)])?;
+        artifact.require("rotations", DType::F32, &[Some(frames), Some(g), Some(4)])?;
+        artifact.require("log_scales", DType::F32, &[Some(frames), Some(g), Some(3)])?;
         let sh = artifact.read_f32("sh")?;
         let opacity_logits = artifact.read_f32("opacity_logits")?;
         let sh_frame = if artifact.tensors.contains_key("sh_frame") {
-            artifact.expect("sh_frame", DType::F32, &[Some(g), Some(4)])?;
+            artifact.require("sh_frame", DType::F32, &[Some(g), Some(4)])?;
             Some(artifact.read_f32("sh_frame")?.chunks_exact(4).map(|c| crate::cloud::normalised_quat([c[0], c[1], c[2], c[3]])).collect())
         } else {
             None

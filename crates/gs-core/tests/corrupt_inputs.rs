@@ -207,7 +207,7 @@ fn empty_and_random_inputs_are_errors_that_name_the_file() {
 
 #[test]
 fn spz_versions_and_bad_streams_are_refused() {
-    let Some(p) = aha_testkit::shared_file("data/scenes/playcanvas_engine/biker.spz") else { return };
+    let p = aha_testkit::shared_or_skip!("data/scenes/playcanvas_engine/biker.spz");
     let good = std::fs::read(p).unwrap();
     let mut newer = good.clone();
     newer[4] = 5;

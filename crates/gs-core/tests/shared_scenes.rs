@@ -37,7 +37,7 @@ fn every_shared_scene_decodes_with_its_documented_count() {
         ("golden/render/basic_case_sh3.ply", SceneFormat::InriaPly, 16, 3),
     ];
     for &(rel, format, count, degree) in table {
-        let Some(scene) = load(rel) else { return };
+        let scene = aha_testkit::shared_or_skip!(load(rel), continue);
         assert_eq!(scene.format, format, "{rel}");
         assert_eq!(scene.cloud.len(), count, "{rel}");
         assert_eq!(scene.cloud.sh_degree, degree, "{rel}");
@@ -93,8 +93,8 @@ fn n_floats(c: &GaussianCloud) -> usize {
 #[test]
 fn golden_sh3_plys_round_trip_bit_exactly_and_match_their_safetensors() {
     for case in ["tiny_case", "basic_case"] {
-        let ply_path = shared_or_skip!(&format!("golden/render/{case}_sh3.ply"));
-        let st_path = shared_or_skip!(&format!("golden/render/{case}.safetensors"));
+        let ply_path = shared_or_skip!(format!("golden/render/{case}_sh3.ply"), continue);
+        let st_path = shared_or_skip!(format!("golden/render/{case}.safetensors"), continue);
         let original = std::fs::read(&ply_path).unwrap();
         let scene = decode_scene(&original, &ReadOptions::default()).unwrap();
         let mut written = Vec::new();
@@ -151,7 +151,7 @@ fn golden_sh3_plys_round_trip_bit_exactly_and_match_their_safetensors() {
 
 #[test]
 fn converting_real_scenes_to_ply_and_splat_keeps_them() {
-    let Some(scene) = load("data/scenes/loaders_gl/train-1000.ply") else { return };
+    let scene = aha_testkit::shared_or_skip!(load("data/scenes/loaders_gl/train-1000.ply"));
     let dir = aha_testkit::scratch_dir("convert-real");
     let ply = dir.join("train.ply");
     gs_core::write_scene(&ply, &scene.cloud).unwrap();

@@ -2,6 +2,7 @@
 //! with `!!python/tuple` tags) gives the architecture; the state dict must then hold exactly the keys and shapes
 //! DART's modules register ([`vae_keys`], [`denoiser_keys`], [`policy_keys`]).
 
+use crate::error::{MotionError, Result};
 use std::path::Path;
 
 use crate::model::{DenoiserConfig, VaeConfig};
@@ -63,7 +64,7 @@ fn scalar(raw: &str) -> Yaml {
 
 /// Parse the block-style subset: `key: value`, `key:` followed by a deeper block, `- item` sequences (also at the
 /// parent's indentation, as PyYAML writes them), comments and tags ignored.
-pub fn parse_yaml(text: &str) -> Result<Yaml, String> {
+pub fn parse_yaml(text: &str) -> Result<Yaml> {
     let lines: Vec<(usize, &str, usize)> = text
         .lines()
         .enumerate()
@@ -80,12 +81,12 @@ pub fn parse_yaml(text: &str) -> Result<Yaml, String> {
     let mut pos = 0;
     let doc = block(&lines, &mut pos, 0)?;
     if pos != lines.len() {
-        return Err(format!("line {}: unexpected indentation", lines[pos].2));
+        return Err(MotionError::Invalid(format!("line {}: unexpected indentation", lines[pos].2)));
     }
     Ok(doc)
 }
 
-fn block(lines: &[(usize, &str, usize)], pos: &mut usize, indent: usize) -> Result<Yaml, String> {
+fn block(lines: &[(usize, &str, usize)], pos: &mut usize, indent: usize) -> Result<Yaml> {
     let Some(&(ind, first, _)) = lines.get(*pos) else { return Ok(Yaml::Map(Vec::new())) };
     if ind < indent {
         return Ok(Yaml::Map(Vec::new()));
@@ -108,9 +109,9 @@ fn block(lines: &[(usize, &str, usize)], pos: &mut usize, indent: usize) -> Resu
             break;
         }
         if i > indent {
-            return Err(format!("line {n}: unexpected indentation"));
+            return Err(MotionError::Invalid(format!("line {n}: unexpected indentation")));
         }
-        let (key, rest) = l.split_once(':').ok_or_else(|| format!("line {n}: expected `key: value`"))?;
+        let (key, rest) = l.split_once(':').ok_or_else(|| MotionError::Invalid(format!("line {n}: expected `key: value`")))?;
         *pos += 1;
         let rest = rest.trim();
         let value = if rest.is_empty() || rest.starts_with("!!") {
@@ -126,22 +127,24 @@ fn block(lines: &[(usize, &str, usize)], pos: &mut usize, indent: usize) -> Resu
     Ok(Yaml::Map(map))
 }
 
-fn need<T>(v: Option<T>, file: &Path, what: &str) -> Result<T, String> {
-    v.ok_or_else(|| format!("{}: `{what}` is missing or not valid", file.display()))
+fn need<T>(v: Option<T>, file: &Path, what: &str) -> Result<T> {
+    v.ok_or_else(|| MotionError::file(file, format!("`{what}` is missing or not valid")))
 }
 
 /// The VAE architecture from `mvae/*/args_read.yaml`.
-pub fn vae_config(path: &Path) -> Result<VaeConfig, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let y = parse_yaml(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn vae_config(path: &Path) -> Result<VaeConfig> {
+    let text = std::fs::read_to_string(path).map_err(|e| MotionError::file(path, e))?;
+    let y = parse_yaml(&text).map_err(|e| e.in_file(path))?;
     let m = |k: &str| need(y.at(&["model_args", k]).and_then(Yaml::as_usize), path, &format!("model_args.{k}"));
     let d = |k: &str| need(y.at(&["data_args", k]).and_then(Yaml::as_usize), path, &format!("data_args.{k}"));
     let latent = need(y.at(&["model_args", "latent_dim"]).and_then(Yaml::as_usizes), path, "model_args.latent_dim")?;
-    let [latent_tokens, latent_width] = latent[..] else { return Err(format!("{}: latent_dim must have two entries", path.display())) };
+    let [latent_tokens, latent_width] = latent[..] else {
+        return Err(MotionError::file(path, "latent_dim must have two entries"));
+    };
     for (k, want) in [("arch", "all_encoder"), ("position_embedding", "learned"), ("activation", "gelu"), ("normalize_before", "false")] {
         let got = y.at(&["model_args", k]).and_then(Yaml::as_str).unwrap_or("");
         if !got.eq_ignore_ascii_case(want) {
-            return Err(format!("{}: model_args.{k} is `{got}`; only `{want}` (DART's released VAE) is supported", path.display()));
+            return Err(MotionError::file(path, format!("model_args.{k} is `{got}`; only `{want}` (DART's released VAE) is supported")));
         }
     }
     Ok(VaeConfig {
@@ -158,24 +161,24 @@ pub fn vae_config(path: &Path) -> Result<VaeConfig, String> {
 }
 
 /// The denoiser architecture from `mld_denoiser/*/args_read.yaml`, with the VAE's latent shape.
-pub fn denoiser_config(path: &Path) -> Result<DenoiserConfig, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let y = parse_yaml(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn denoiser_config(path: &Path) -> Result<DenoiserConfig> {
+    let text = std::fs::read_to_string(path).map_err(|e| MotionError::file(path, e))?;
+    let y = parse_yaml(&text).map_err(|e| e.in_file(path))?;
     let m =
         |k: &str| need(y.at(&["denoiser_args", "model_args", k]).and_then(Yaml::as_usize), path, &format!("denoiser_args.model_args.{k}"));
     let model_type = y.at(&["denoiser_args", "model_type"]).and_then(Yaml::as_str).unwrap_or("");
     if model_type != "transformer" {
-        return Err(format!("{}: denoiser_args.model_type is `{model_type}`; only `transformer` is supported", path.display()));
+        return Err(MotionError::file(path, format!("denoiser_args.model_type is `{model_type}`; only `transformer` is supported")));
     }
     let hist = need(y.at(&["denoiser_args", "model_args", "history_shape"]).and_then(Yaml::as_usizes), path, "history_shape")?;
     let noise = need(y.at(&["denoiser_args", "model_args", "noise_shape"]).and_then(Yaml::as_usizes), path, "noise_shape")?;
     let (&[history, nfeats], &[latent_tokens, latent_width]) = (hist.as_slice(), noise.as_slice()) else {
-        return Err(format!("{}: history_shape and noise_shape must have two entries", path.display()));
+        return Err(MotionError::file(path, "history_shape and noise_shape must have two entries"));
     };
     let steps = need(y.at(&["denoiser_args", "diffusion_args", "diffusion_steps"]).and_then(Yaml::as_usize), path, "diffusion_steps")?;
     let schedule = y.at(&["denoiser_args", "diffusion_args", "noise_schedule"]).and_then(Yaml::as_str).unwrap_or("");
     if steps != 10 || schedule != "cosine" {
-        return Err(format!("{}: {steps} `{schedule}` diffusion steps; DART's models use 10 cosine steps", path.display()));
+        return Err(MotionError::file(path, format!("{steps} `{schedule}` diffusion steps; DART's models use 10 cosine steps")));
     }
     Ok(DenoiserConfig {
         h_dim: m("h_dim")?,
@@ -296,7 +299,7 @@ pub fn policy_keys(history: usize, nfeats: usize, clip_dim: usize, h: usize, act
 
 /// Check a state dict against a spec like `load_state_dict(strict=True)`: every key present with its shape and
 /// nothing else. The error names the keys.
-pub fn check_keys(w: &Weights, spec: &Spec, what: &str) -> Result<(), String> {
+pub fn check_keys(w: &Weights, spec: &Spec, what: &str) -> Result<()> {
     let mut problems = Vec::new();
     for (k, shape) in spec {
         match w.get(k) {
@@ -314,11 +317,11 @@ pub fn check_keys(w: &Weights, spec: &Spec, what: &str) -> Result<(), String> {
         Ok(())
     } else {
         let shown: Vec<&str> = problems.iter().take(8).map(String::as_str).collect();
-        Err(format!(
+        Err(MotionError::Weights(format!(
             "{what}: {}{}",
             shown.join(", "),
             if problems.len() > 8 { format!(" and {} more", problems.len() - 8) } else { String::new() }
-        ))
+        )))
     }
 }
 

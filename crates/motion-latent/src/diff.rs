@@ -8,6 +8,7 @@
 //! one batch of 2B. The element type follows the device's default float unless [`Precision::F64`] is chosen
 //! (used by the finite-difference check).
 
+use crate::error::{MotionError, Result};
 use burn::tensor::{DType, Device, Tensor, TensorData, activation};
 use glam::DVec3;
 
@@ -115,14 +116,14 @@ struct Lin {
 }
 
 impl Lin {
-    fn load(m: &Maker, w: &Weights, prefix: &str, inputs: usize, outputs: usize) -> Result<Self, String> {
+    fn load(m: &Maker, w: &Weights, prefix: &str, inputs: usize, outputs: usize) -> Result<Self> {
         let (wn, bn) = (format!("{prefix}.weight"), format!("{prefix}.bias"));
         let weight = take(w, &wn, &[outputs, inputs])?;
         let bias = take(w, &bn, &[outputs])?;
         Ok(Lin { w: m.param(&wn, &weight, [outputs, inputs]).transpose(), b: m.param(&bn, &bias, [1, outputs]), outputs })
     }
 
-    fn packed(m: &Maker, w: &Weights, prefix: &str, dim: usize) -> Result<Self, String> {
+    fn packed(m: &Maker, w: &Weights, prefix: &str, dim: usize) -> Result<Self> {
         let (wn, bn) = (format!("{prefix}.in_proj_weight"), format!("{prefix}.in_proj_bias"));
         let weight = take(w, &wn, &[3 * dim, dim])?;
         let bias = take(w, &bn, &[3 * dim])?;
@@ -142,7 +143,7 @@ struct Norm {
 }
 
 impl Norm {
-    fn load(m: &Maker, w: &Weights, prefix: &str, dim: usize) -> Result<Self, String> {
+    fn load(m: &Maker, w: &Weights, prefix: &str, dim: usize) -> Result<Self> {
         let (gn, bn) = (format!("{prefix}.weight"), format!("{prefix}.bias"));
         Ok(Norm { g: m.param(&gn, &take(w, &gn, &[dim])?, [1, 1, dim]), b: m.param(&bn, &take(w, &bn, &[dim])?, [1, 1, dim]) })
     }
@@ -166,7 +167,7 @@ struct Layer {
 }
 
 impl Layer {
-    fn load(m: &Maker, w: &Weights, p: &str, d: usize, ff: usize, heads: usize) -> Result<Self, String> {
+    fn load(m: &Maker, w: &Weights, p: &str, d: usize, ff: usize, heads: usize) -> Result<Self> {
         Ok(Layer {
             qkv: Lin::packed(m, w, &format!("{p}.self_attn"), d)?,
             out: Lin::load(m, w, &format!("{p}.self_attn.out_proj"), d, d)?,
@@ -208,7 +209,7 @@ pub struct DiffDenoiser {
 }
 
 impl DiffDenoiser {
-    pub fn load(m: &Maker, w: &Weights, cfg: DenoiserConfig) -> Result<Self, String> {
+    pub fn load(m: &Maker, w: &Weights, cfg: DenoiserConfig) -> Result<Self> {
         let d = cfg.h_dim;
         let tokens = 2 + cfg.history + cfg.latent_tokens;
         let pos: Vec<f32> = (0..tokens).flat_map(|p| crate::nn::sinusoid_row(p, d)).collect();
@@ -268,7 +269,7 @@ struct Skip {
 }
 
 impl Skip {
-    fn load(m: &Maker, w: &Weights, prefix: &str, cfg: &VaeConfig) -> Result<Self, String> {
+    fn load(m: &Maker, w: &Weights, prefix: &str, cfg: &VaeConfig) -> Result<Self> {
         let d = cfg.h_dim;
         let blocks = (cfg.num_layers.max(1) - 1) / 2;
         let layer = |name: String| Layer::load(m, w, &name, d, cfg.ff_size, cfg.num_heads);
@@ -297,10 +298,10 @@ impl Skip {
 }
 
 /// A learned position table `prefix.pe` `[>= tokens, 1, d]` as `[1, tokens, d]`.
-fn learned_pos(m: &Maker, w: &Weights, name: &str, tokens: usize, d: usize) -> Result<Tensor<3>, String> {
-    let pe = w.get(name).ok_or_else(|| format!("missing weight `{name}`"))?;
+fn learned_pos(m: &Maker, w: &Weights, name: &str, tokens: usize, d: usize) -> Result<Tensor<3>> {
+    let pe = w.get(name).ok_or_else(|| MotionError::Weights(format!("missing weight `{name}`")))?;
     if pe.shape.len() != 3 || pe.shape[1] != 1 || pe.shape[2] != d || pe.shape[0] < tokens {
-        return Err(format!("weight `{name}` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape));
+        return Err(MotionError::Weights(format!("weight `{name}` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape)));
     }
     Ok(m.param(name, &pe.data[..tokens * d], [1, tokens, d]))
 }
@@ -318,12 +319,13 @@ pub struct DiffDecoder {
 }
 
 impl DiffDecoder {
-    pub fn load(m: &Maker, w: &Weights, cfg: VaeConfig) -> Result<Self, String> {
+    pub fn load(m: &Maker, w: &Weights, cfg: VaeConfig) -> Result<Self> {
         let d = cfg.h_dim;
         let tokens = cfg.latent_tokens + cfg.history + cfg.future;
         Ok(DiffDecoder {
             cfg,
-            latent_std: take(w, "latent_std", &[])?.first().copied().ok_or("latent_std is empty")? as f64,
+            latent_std: take(w, "latent_std", &[])?.first().copied().ok_or_else(|| MotionError::Weights("latent_std is empty".into()))?
+                as f64,
             latent_proj: Lin::load(m, w, "decoder_latent_proj", cfg.latent_width, d)?,
             skel: Lin::load(m, w, "skel_embedding", cfg.nfeats, d)?,
             pos: learned_pos(m, w, "query_pos_decoder.pe", tokens, d)?,
@@ -356,7 +358,7 @@ pub struct DiffEncoder {
 }
 
 impl DiffEncoder {
-    pub fn load(m: &Maker, w: &Weights, cfg: VaeConfig) -> Result<Self, String> {
+    pub fn load(m: &Maker, w: &Weights, cfg: VaeConfig) -> Result<Self> {
         let d = cfg.h_dim;
         let lt = cfg.latent_tokens;
         Ok(DiffEncoder {

@@ -10,6 +10,7 @@
 //! pelvis, so `transl + δ` is the pelvis): world from canonical is `G_w = R·G`, `transl_w = R(transl + δ) − δ + t`,
 //! `joints_w = R·joints + t`, deltas rotated by `R` (orientation deltas conjugated).
 
+use crate::error::{MotionError, Result};
 use glam::{DMat3, DVec3};
 
 /// Where each part of a frame's features lies, for `joints` joints.
@@ -167,12 +168,12 @@ pub fn recanonicalise(history: &[f64], layout: Layout, placement: &Placement) ->
 /// Features of world `frames` (`calc_features` after `canonicalize`): the frames are expressed in the canonical
 /// frame of the first frame's joints, and deltas are forward differences, so T frames give T − 1 feature rows.
 /// Returns the rows and the placement of that canonical frame.
-pub fn features_from_frames(frames: &[BodyFrame], layout: Layout, pelvis_delta: DVec3) -> Result<(Vec<f64>, Placement), String> {
+pub fn features_from_frames(frames: &[BodyFrame], layout: Layout, pelvis_delta: DVec3) -> Result<(Vec<f64>, Placement)> {
     if frames.len() < 2 {
-        return Err(format!("{} frames give no features; at least 2 are needed", frames.len()));
+        return Err(MotionError::Shape(format!("{} frames give no features; at least 2 are needed", frames.len())));
     }
     if let Some(bad) = frames.iter().position(|f| f.joints.len() != layout.joints || f.body_pose.len() + 1 != layout.joints) {
-        return Err(format!("frame {bad} does not have {} joints", layout.joints));
+        return Err(MotionError::Shape(format!("frame {bad} does not have {} joints", layout.joints)));
     }
     let (r, t) = canonical_frame(&frames[0].joints);
     let place = Placement { rotation: r, translation: t, pelvis_delta };
@@ -215,12 +216,12 @@ pub fn features_in_frame(frames: &[BodyFrame], layout: Layout, place: &Placement
 }
 
 /// The body frames of a 22-joint (or any `layout`) motion with world joints.
-pub fn frames_from_motion(m: &gs_core::motion::Motion, layout: Layout) -> Result<Vec<BodyFrame>, String> {
+pub fn frames_from_motion(m: &gs_core::motion::Motion, layout: Layout) -> Result<Vec<BodyFrame>> {
     let j = m.joint_count();
     if j != layout.joints {
-        return Err(format!("the motion has {j} joints; the model needs {}", layout.joints));
+        return Err(MotionError::Shape(format!("the motion has {j} joints; the model needs {}", layout.joints)));
     }
-    let joints = m.joints.as_ref().ok_or("the motion has no `joints` array")?;
+    let joints = m.joints.as_ref().ok_or_else(|| MotionError::Shape("the motion has no `joints` array".into()))?;
     let rot = |p: &[f64; 3]| {
         let v = DVec3::from_array(*p);
         DMat3::from_axis_angle(v.normalize_or(DVec3::X), v.length())

@@ -6,26 +6,40 @@
 //! - [`pt`]: PyTorch checkpoints (zip `torch.save` archives and the legacy stream format) read without Python,
 //!   building only tensors and dicts; [`config`]: `args_read.yaml`, strict key/shape checks, random weights.
 //! - [`nn`], [`model`]: the VAE encoder and decoder and the denoiser in f32 with PyTorch's exact layer semantics
-//!   (batched; weights packed in 32-output panels for an AVX-512 / AVX2 / portable micro-kernel, each panel read
-//!   once per pass); [`diffusion`]: cosine schedule, DDIM/DDPM, classifier-free guidance.
+//!   (batched; weights packed in 32-output panels, each panel read once per pass); [`kernels`]: the AVX-512 /
+//!   AVX2 / portable micro-kernels of those products, chosen by `gs_core::cpu`; [`diffusion`]: cosine schedule,
+//!   DDIM/DDPM, classifier-free guidance.
 //! - [`grad`]: hand-written reverse mode of that f32 chain with respect to the start noises (the fast path for
 //!   latent optimisation).
 //! - [`geometry`]: the 12 + 12J feature layout, pytorch3d 6D, canonical frames, world transform and
 //!   re-canonicalisation; [`rollout`]: primitives chained into world frames and `motion.npz`.
 //! - [`diff`]: the same chain on burn tensors with reverse-mode autodiff, for optimising the start noises.
-//! - [`prompts`]: text-embedding tables and DART's prompt scripts; [`store`]: the project's model folder.
+//! - [`prompts`]: text-embedding tables and DART's prompt scripts; [`store`]: the project's model folder;
+//!   [`default_model`]: the embedded default model, unpacked to a cache folder.
 //!
-//! - [`train`]: datasets of canonical primitives, the VAE and denoiser training steps (burn with trainable leaves,
-//!   AdamW), DART's scheduled rollout training and MDM's foot-contact loss; [`quality`]: skating, penetration,
-//!   floating, jerk and speed of motions.
+//! - [`labels`]: the labels file of a training set and the per-frame labelling rules; [`train`]: datasets of
+//!   canonical primitives, the VAE and denoiser training steps (burn with trainable leaves, AdamW), DART's scheduled
+//!   rollout training and MDM's foot-contact loss; [`trainer`]: a whole run (stages, standing seed, model folder)
+//!   with progress events; [`checkpoint`]: the resumable training state.
+//! - [`quality`]: skating, penetration, floating, jerk and speed of motions; [`evaluate`]: a model against
+//!   held-out real clips (`aha evaluate-model`).
+//! - [`error`]: [`MotionError`], the one error type of the crate.
 //!
 //! Not implemented: the `use_predicted_joints = False` branch (needs SMPL-X).
 
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+
+pub mod checkpoint;
 pub mod config;
+pub mod default_model;
 pub mod diff;
 pub mod diffusion;
+pub mod error;
+pub mod evaluate;
 pub mod geometry;
 pub mod grad;
+pub mod kernels;
+pub mod labels;
 pub mod model;
 pub mod nn;
 pub mod prompts;
@@ -34,3 +48,6 @@ pub mod quality;
 pub mod rollout;
 pub mod store;
 pub mod train;
+pub mod trainer;
+
+pub use error::{MotionError, Result};

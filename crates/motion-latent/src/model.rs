@@ -8,6 +8,7 @@
 //!   SiLU → Linear), plus the sinusoid table, through post-norm encoder layers; the last token → `output_process`
 //!   predicts the scaled clean latent x0.
 
+use crate::error::{MotionError, Result};
 use crate::nn::{EncoderLayer, LayerNorm, LayerTape, Linear, NormTape, Weights, silu, sinusoid_row, take};
 
 /// Sizes of the primitive VAE (`mvae/*/args_read.yaml` `model_args`).
@@ -80,9 +81,9 @@ struct SkipEncoder {
 }
 
 impl SkipEncoder {
-    fn load(w: &Weights, prefix: &str, cfg: &VaeConfig) -> Result<Self, String> {
+    fn load(w: &Weights, prefix: &str, cfg: &VaeConfig) -> Result<Self> {
         if cfg.num_layers % 2 != 1 {
-            return Err(format!("the skip transformer needs an odd layer count, not {}", cfg.num_layers));
+            return Err(MotionError::Weights(format!("the skip transformer needs an odd layer count, not {}", cfg.num_layers)));
         }
         let blocks = (cfg.num_layers - 1) / 2;
         let (d, ff, h) = (cfg.h_dim, cfg.ff_size, cfg.num_heads);
@@ -183,13 +184,13 @@ pub struct VaeDecoder {
 
 impl VaeDecoder {
     /// From a VAE state dict (keys without a prefix, as in the checkpoint).
-    pub fn load(w: &Weights, cfg: VaeConfig) -> Result<Self, String> {
+    pub fn load(w: &Weights, cfg: VaeConfig) -> Result<Self> {
         let d = cfg.h_dim;
-        let latent_std = take(w, "latent_std", &[])?.first().copied().ok_or("latent_std is empty")?;
-        let pe = w.get("query_pos_decoder.pe").ok_or("missing weight `query_pos_decoder.pe`")?;
+        let latent_std = take(w, "latent_std", &[])?.first().copied().ok_or_else(|| MotionError::Weights("latent_std is empty".into()))?;
+        let pe = w.get("query_pos_decoder.pe").ok_or_else(|| MotionError::Weights("missing weight `query_pos_decoder.pe`".into()))?;
         let tokens = cfg.latent_tokens + cfg.history + cfg.future;
         if pe.shape.len() != 3 || pe.shape[1] != 1 || pe.shape[2] != d || pe.shape[0] < tokens {
-            return Err(format!("weight `query_pos_decoder.pe` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape));
+            return Err(MotionError::Weights(format!("weight `query_pos_decoder.pe` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape)));
         }
         Ok(VaeDecoder {
             cfg,
@@ -280,12 +281,12 @@ pub struct VaeEncoder {
 
 impl VaeEncoder {
     /// From a VAE state dict (keys without a prefix, as in the checkpoint).
-    pub fn load(w: &Weights, cfg: VaeConfig) -> Result<Self, String> {
+    pub fn load(w: &Weights, cfg: VaeConfig) -> Result<Self> {
         let d = cfg.h_dim;
         let tokens = 2 * cfg.latent_tokens + cfg.history + cfg.future;
-        let pe = w.get("query_pos_encoder.pe").ok_or("missing weight `query_pos_encoder.pe`")?;
+        let pe = w.get("query_pos_encoder.pe").ok_or_else(|| MotionError::Weights("missing weight `query_pos_encoder.pe`".into()))?;
         if pe.shape.len() != 3 || pe.shape[1] != 1 || pe.shape[2] != d || pe.shape[0] < tokens {
-            return Err(format!("weight `query_pos_encoder.pe` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape));
+            return Err(MotionError::Weights(format!("weight `query_pos_encoder.pe` is {:?}, expected [>= {tokens}, 1, {d}]", pe.shape)));
         }
         Ok(VaeEncoder {
             cfg,
@@ -354,7 +355,7 @@ pub struct Denoiser {
 }
 
 impl Denoiser {
-    pub fn load(w: &Weights, cfg: DenoiserConfig) -> Result<Self, String> {
+    pub fn load(w: &Weights, cfg: DenoiserConfig) -> Result<Self> {
         let d = cfg.h_dim;
         Ok(Denoiser {
             cfg,

@@ -3,6 +3,7 @@
 //! as `tools/make_prompt_table.py` writes it. The empty prompt is always the zero vector (DART's
 //! `force_empty_zero`), which also serves as the unconditional input of classifier-free guidance.
 
+use crate::error::{MotionError, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -13,8 +14,8 @@ pub struct PromptTable {
 }
 
 impl PromptTable {
-    pub fn read(path: &Path) -> Result<PromptTable, String> {
-        let fail = |why: String| format!("{}: {why}", path.display());
+    pub fn read(path: &Path) -> Result<PromptTable> {
+        let fail = |why: String| MotionError::file(path, why);
         let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
         let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| fail(format!("not JSON: {e}")))?;
         if v["format"] != "aha.prompts" {
@@ -39,26 +40,26 @@ impl PromptTable {
     }
 
     /// Write the table as JSON (atomically).
-    pub fn write(&self, path: &Path) -> Result<(), String> {
+    pub fn write(&self, path: &Path) -> Result<()> {
         let v = serde_json::json!({"format": "aha.prompts", "format_version": 1, "dim": self.dim, "prompts": self.prompts});
-        let text = serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?;
-        gs_core::write_atomically(path, |w| std::io::Write::write_all(w, text.as_bytes())).map_err(|e| format!("{}: {e}", path.display()))
+        let text = serde_json::to_string_pretty(&v).map_err(|e| MotionError::file(path, e))?;
+        Ok(gs_core::write_text_atomically(path, &text)?)
     }
 
     /// The embedding of `prompt`; an unknown prompt is an error that lists the known ones.
-    pub fn embedding(&self, prompt: &str) -> Result<Vec<f32>, String> {
+    pub fn embedding(&self, prompt: &str) -> Result<Vec<f32>> {
         if prompt.is_empty() {
             return Ok(vec![0.0; self.dim]);
         }
         self.prompts.get(prompt).cloned().ok_or_else(|| {
             let known: Vec<String> = self.prompts.keys().map(|k| format!("`{k}`")).collect();
-            format!("unknown prompt `{prompt}`; the table knows {}", known.join(", "))
+            MotionError::Invalid(format!("unknown prompt `{prompt}`; the table knows {}", known.join(", ")))
         })
     }
 }
 
 /// DART's rollout prompt syntax, `"walk*3,turn left*2"`: one text per primitive.
-pub fn expand_script(script: &str) -> Result<Vec<String>, String> {
+pub fn expand_script(script: &str) -> Result<Vec<String>> {
     let mut out = Vec::new();
     for part in script.split(',') {
         let part = part.trim();
@@ -66,16 +67,19 @@ pub fn expand_script(script: &str) -> Result<Vec<String>, String> {
             continue;
         }
         let (text, count) = match part.rsplit_once('*') {
-            Some((t, n)) => (t.trim(), n.trim().parse::<usize>().map_err(|_| format!("`{part}`: the count after * is not a number"))?),
+            Some((t, n)) => (
+                t.trim(),
+                n.trim().parse::<usize>().map_err(|_| MotionError::Invalid(format!("`{part}`: the count after * is not a number")))?,
+            ),
             None => (part, 1),
         };
         if count == 0 || count > 10_000 {
-            return Err(format!("`{part}`: between 1 and 10000 primitives"));
+            return Err(MotionError::Invalid(format!("`{part}`: between 1 and 10000 primitives")));
         }
         out.extend(std::iter::repeat_n(text.to_string(), count));
     }
     if out.is_empty() {
-        return Err("the script names no primitives".into());
+        return Err(MotionError::Invalid("the script names no primitives".into()));
     }
     Ok(out)
 }
@@ -100,11 +104,11 @@ mod tests {
         let t = PromptTable::read(&p).unwrap();
         assert_eq!(t.embedding("walk").unwrap(), vec![1.0, 2.0]);
         assert_eq!(t.embedding("").unwrap(), vec![0.0, 0.0]);
-        let e = t.embedding("jump").unwrap_err();
+        let e = t.embedding("jump").unwrap_err().to_string();
         assert!(e.contains("`jump`") && e.contains("`run`") && e.contains("`walk`"), "{e}");
         std::fs::write(&p, r#"{"format":"aha.prompts","format_version":1,"dim":3,"prompts":{"walk":[1,2]}}"#).unwrap();
-        assert!(PromptTable::read(&p).unwrap_err().contains("not 3 finite numbers"));
+        assert!(PromptTable::read(&p).unwrap_err().to_string().contains("not 3 finite numbers"));
         std::fs::write(&p, r#"{"format":"aha.prompts","format_version":2,"dim":2,"prompts":{}}"#).unwrap();
-        assert!(PromptTable::read(&p).unwrap_err().contains("version 2"));
+        assert!(PromptTable::read(&p).unwrap_err().to_string().contains("version 2"));
     }
 }

@@ -20,6 +20,9 @@ pub struct PtTensor {
     pub dtype: &'static str,
 }
 
+/// Inside the readers a failure is just its reason; [`PtError`] adds the file at the public boundary.
+type Why<T> = std::result::Result<T, String>;
+
 /// What went wrong reading a checkpoint; names the file.
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {why}", path.display())]
@@ -147,44 +150,44 @@ impl<'a> Machine<'a> {
         Machine { data, pos: 0, stack: Vec::new(), memo: BTreeMap::new(), storages: Vec::new(), deferred: Vec::new(), source }
     }
 
-    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+    fn take(&mut self, n: usize) -> Why<&'a [u8]> {
         let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len()).ok_or("the pickle ends early")?;
         let s = &self.data[self.pos..end];
         self.pos = end;
         Ok(s)
     }
 
-    fn u8(&mut self) -> Result<u8, String> {
+    fn u8(&mut self) -> Why<u8> {
         Ok(self.take(1)?[0])
     }
 
-    fn u16(&mut self) -> Result<u16, String> {
+    fn u16(&mut self) -> Why<u16> {
         let b = self.take(2)?;
         Ok(u16::from_le_bytes([b[0], b[1]]))
     }
 
-    fn u32(&mut self) -> Result<u32, String> {
+    fn u32(&mut self) -> Why<u32> {
         let b = self.take(4)?;
         Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
 
-    fn pop(&mut self) -> Result<Value, String> {
+    fn pop(&mut self) -> Why<Value> {
         self.stack.pop().ok_or_else(|| "pickle stack underflow".to_string())
     }
 
-    fn pop_mark(&mut self) -> Result<Vec<Value>, String> {
+    fn pop_mark(&mut self) -> Why<Vec<Value>> {
         let at = self.stack.iter().rposition(|v| matches!(v, Value::Mark)).ok_or("pickle MARK missing")?;
         let items = self.stack.split_off(at + 1);
         self.stack.pop();
         Ok(items)
     }
 
-    fn text(&mut self, n: usize) -> Result<String, String> {
+    fn text(&mut self, n: usize) -> Why<String> {
         let b = self.take(n)?;
         String::from_utf8(b.to_vec()).map_err(|_| "a pickle string is not UTF-8".to_string())
     }
 
-    fn persistent_load(&mut self, pid: Value) -> Result<Value, String> {
+    fn persistent_load(&mut self, pid: Value) -> Why<Value> {
         let Value::Tuple(t) = pid else { return Err("a persistent id is not a tuple".into()) };
         match t.as_slice() {
             [Value::Str(tag), Value::Global(module, class), Value::Str(key), _location, Value::Int(numel), ..] if tag == "storage" => {
@@ -222,11 +225,11 @@ impl<'a> Machine<'a> {
         }
     }
 
-    fn rebuild_tensor(&self, args: &[Value]) -> Result<Value, String> {
+    fn rebuild_tensor(&self, args: &[Value]) -> Why<Value> {
         let [Value::Storage(s), Value::Int(offset), Value::Tuple(size), Value::Tuple(stride), ..] = args else {
             return Err("_rebuild_tensor_v2 with unexpected arguments".into());
         };
-        let dims = |v: &[Value]| -> Result<Vec<usize>, String> {
+        let dims = |v: &[Value]| -> Why<Vec<usize>> {
             v.iter()
                 .map(|x| match x {
                     Value::Int(i) if *i >= 0 => Ok(*i as usize),
@@ -257,7 +260,7 @@ impl<'a> Machine<'a> {
         ]))
     }
 
-    fn call(&mut self, callable: Value, args: Value) -> Result<Value, String> {
+    fn call(&mut self, callable: Value, args: Value) -> Why<Value> {
         let Value::Global(module, name) = &callable else { return Err("REDUCE on something that is not a global".into()) };
         let Value::Tuple(args) = args else { return Err("REDUCE arguments are not a tuple".into()) };
         match (module.as_str(), name.as_str()) {
@@ -283,7 +286,7 @@ impl<'a> Machine<'a> {
     }
 
     /// Run until STOP; returns the top of the stack.
-    fn run(&mut self) -> Result<Value, String> {
+    fn run(&mut self) -> Why<Value> {
         loop {
             let op = self.u8()?;
             match op {
@@ -359,7 +362,7 @@ impl<'a> Machine<'a> {
                     self.stack.push(Value::Bytes(b))
                 }
                 b'c' => {
-                    let line = |m: &mut Self| -> Result<String, String> {
+                    let line = |m: &mut Self| -> Why<String> {
                         let start = m.pos;
                         while m.u8()? != b'\n' {}
                         String::from_utf8(m.data[start..m.pos - 1].to_vec()).map_err(|_| "GLOBAL name is not UTF-8".to_string())
@@ -477,7 +480,7 @@ impl<'a> Machine<'a> {
 }
 
 /// Turn tensor views into tensors, recursively, now that every storage is filled.
-fn resolve(v: Value, storages: &[Storage]) -> Result<Value, String> {
+fn resolve(v: Value, storages: &[Storage]) -> Why<Value> {
     Ok(match v {
         Value::Tuple(t) if matches!(t.first(), Some(Value::Str(s)) if s == "__tensor_view__") => {
             let (Some(Value::Storage(s)), Some(Value::Int(offset)), Some(Value::List(shape)), Some(Value::List(stride))) =
@@ -506,15 +509,15 @@ fn resolve(v: Value, storages: &[Storage]) -> Result<Value, String> {
         }
         Value::Tuple(t) => Value::Tuple(t.into_iter().map(|x| resolve(x, storages)).collect::<Result<_, _>>()?),
         Value::List(t) => Value::List(t.into_iter().map(|x| resolve(x, storages)).collect::<Result<_, _>>()?),
-        Value::Dict(d) => Value::Dict(d.into_iter().map(|(k, x)| Ok((k, resolve(x, storages)?))).collect::<Result<_, String>>()?),
+        Value::Dict(d) => Value::Dict(d.into_iter().map(|(k, x)| Ok((k, resolve(x, storages)?))).collect::<Why<_>>()?),
         other => other,
     })
 }
 
 /// The legacy `torch.save` stream: returns the storages and the (unresolved) object.
-fn load_legacy(bytes: &[u8]) -> Result<(Vec<Storage>, Value), String> {
+fn load_legacy(bytes: &[u8]) -> Why<(Vec<Storage>, Value)> {
     let mut pos = 0;
-    let next_pickle = |pos: &mut usize| -> Result<Value, String> {
+    let next_pickle = |pos: &mut usize| -> Why<Value> {
         let mut m = Machine::new(&bytes[*pos..], StorageSource::Deferred);
         let v = m.run()?;
         *pos += m.pos;
@@ -552,12 +555,16 @@ fn load_legacy(bytes: &[u8]) -> Result<(Vec<Storage>, Value), String> {
 
 /// Read a `torch.save` zip checkpoint; returns the unpickled object with tensors resolved.
 pub fn read_pt(path: &Path) -> Result<Value, PtError> {
-    let err = |why: String| PtError { path: path.into(), why };
-    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-    read_pt_bytes(bytes).map_err(err)
+    let bytes = std::fs::read(path).map_err(|e| PtError { path: path.into(), why: e.to_string() })?;
+    read_pt_bytes(path, bytes)
 }
 
-pub fn read_pt_bytes(bytes: Vec<u8>) -> Result<Value, String> {
+/// [`read_pt`] on bytes already in memory; `name` is the path errors report.
+pub fn read_pt_bytes(name: &Path, bytes: Vec<u8>) -> Result<Value, PtError> {
+    decode_pt(bytes).map_err(|why| PtError { path: name.into(), why })
+}
+
+fn decode_pt(bytes: Vec<u8>) -> Why<Value> {
     if !bytes.starts_with(b"PK") {
         // A legacy (pre-1.6) torch.save file.
         let (storages, v) = load_legacy(&bytes)?;
@@ -589,16 +596,17 @@ pub fn read_pickle(path: &Path) -> Result<Value, PtError> {
 }
 
 /// A state dict: parameter name -> tensor. `value` is the dict itself or a checkpoint holding `model_state_dict`.
-pub fn state_dict(value: &Value) -> Result<BTreeMap<String, PtTensor>, String> {
+pub fn state_dict(value: &Value) -> crate::error::Result<BTreeMap<String, PtTensor>> {
+    use crate::error::MotionError;
     let dict = value.get("model_state_dict").unwrap_or(value);
-    let entries = dict.as_dict().ok_or("the checkpoint is not a dict")?;
+    let entries = dict.as_dict().ok_or_else(|| MotionError::Weights("the checkpoint is not a dict".into()))?;
     let mut out = BTreeMap::new();
     for (k, v) in entries {
         let (Value::Str(k), Value::Tensor(t)) = (k, v) else { continue };
         out.insert(k.clone(), (**t).clone());
     }
     if out.is_empty() {
-        return Err("the checkpoint holds no tensors".into());
+        return Err(MotionError::Weights("the checkpoint holds no tensors".into()));
     }
     Ok(out)
 }

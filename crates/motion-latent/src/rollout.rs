@@ -3,6 +3,7 @@
 //! last H frames are re-canonicalised (the predicted-joints path) to condition the next. The first primitive also
 //! emits its H seed frames, so N primitives give H + F·N frames.
 
+use crate::error::{MotionError, Result};
 use glam::{DQuat, DVec3};
 use gs_core::linalg::SplitMix64;
 use gs_core::motion::Motion;
@@ -19,12 +20,12 @@ pub struct Normalizer {
 }
 
 impl Normalizer {
-    pub fn new(mean: Vec<f32>, std: Vec<f32>) -> Result<Self, String> {
+    pub fn new(mean: Vec<f32>, std: Vec<f32>) -> Result<Self> {
         if mean.len() != std.len() || mean.is_empty() {
-            return Err(format!("mean has {} values and std {}", mean.len(), std.len()));
+            return Err(MotionError::Shape(format!("mean has {} values and std {}", mean.len(), std.len())));
         }
         if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(format!("std[{i}] = {} is not a positive number", std[i]));
+            return Err(MotionError::Invalid(format!("std[{i}] = {} is not a positive number", std[i])));
         }
         Ok(Normalizer { mean, std })
     }
@@ -54,6 +55,7 @@ pub struct MotionModel {
 
 /// How each primitive's latent is sampled.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Sampler {
     /// Deterministic given the start noise.
     Ddim,
@@ -126,16 +128,16 @@ pub struct RolloutResult {
 
 impl MotionModel {
     /// Roll out from `seed_history` (H denormalised canonical frames) placed at `start`.
-    pub fn rollout(&self, seed_history: &[f64], start: Placement, req: &RolloutRequest) -> Result<RolloutResult, String> {
+    pub fn rollout(&self, seed_history: &[f64], start: Placement, req: &RolloutRequest) -> Result<RolloutResult> {
         let (w, h, f) = (self.layout.width(), self.vae.cfg.history, self.vae.cfg.future);
         if seed_history.len() != h * w {
-            return Err(format!("the seed history has {} values, {h} frames of {w} are needed", seed_history.len()));
+            return Err(MotionError::Shape(format!("the seed history has {} values, {h} frames of {w} are needed", seed_history.len())));
         }
         let latent = self.vae.cfg.latent_tokens * self.vae.cfg.latent_width;
         if let Some(n) = req.noises
             && (n.len() != req.texts.len() || n.iter().any(|v| v.len() != latent))
         {
-            return Err(format!("need {} start noises of {latent} values", req.texts.len()));
+            return Err(MotionError::Shape(format!("need {} start noises of {latent} values", req.texts.len())));
         }
         let mut rng = SplitMix64::new(req.seed);
         let mut placement = start;
@@ -169,6 +171,54 @@ impl MotionModel {
         }
         Ok(RolloutResult { frames, placement, history })
     }
+}
+
+/// How [`MotionModel::generate`] samples a motion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GenerateOptions {
+    /// Seed of the start noises (and of DDPM).
+    pub seed: u64,
+    pub guidance: f32,
+    pub sampler: Sampler,
+    /// Keep the figure on the seed's floor height ([`FloorTracking::for_seed`]).
+    pub floor_tracking: bool,
+}
+
+impl MotionModel {
+    /// Roll the model out from the seed frames, one text embedding per primitive, into a motion of the 22 SMPL-X
+    /// body joints (SMPL names and parents, gender `male` as DART's body).
+    pub fn generate(&self, texts: &[Vec<f32>], seed: &[BodyFrame], opts: &GenerateOptions) -> Result<Motion> {
+        let (seed_features, start) = crate::geometry::features_from_frames(seed, self.layout, self.pelvis_delta)?;
+        let floor = opts.floor_tracking.then(|| FloorTracking::for_seed(seed, self.fps));
+        let req = RolloutRequest { texts, guidance: opts.guidance, sampler: opts.sampler, seed: opts.seed, noises: None, floor };
+        let result = self.rollout(&seed_features, start, &req)?;
+        Ok(body_motion(&result.frames, self.fps))
+    }
+}
+
+/// World frames of the 22 body joints as a motion with SMPL's joint names and parents.
+pub fn body_motion(frames: &[BodyFrame], fps: f64) -> Motion {
+    use gs_core::motion::{BODY_JOINTS, SMPL_JOINTS, SMPL_PARENTS};
+    let names = SMPL_JOINTS[..BODY_JOINTS].iter().map(|s| s.to_string()).collect();
+    frames_to_motion(frames, names, SMPL_PARENTS[..BODY_JOINTS].to_vec(), fps, "male")
+}
+
+/// The first 3 frames of the 22-joint motion with world joints at `path`, as a model's seed history.
+pub fn read_seed(path: &std::path::Path) -> Result<Vec<BodyFrame>> {
+    let m = Motion::read(path, |_| None)?;
+    let j = m.joint_count();
+    if j != gs_core::motion::BODY_JOINTS {
+        return Err(MotionError::file(path, format!("the seed motion has {j} joints; a DART seed needs the 22 SMPL-X body joints")));
+    }
+    if m.joints.is_none() {
+        return Err(MotionError::file(path, "the seed motion has no `joints` array"));
+    }
+    if m.frame_count() < 3 {
+        return Err(MotionError::file(path, format!("the seed motion has {} frames; 3 are needed", m.frame_count())));
+    }
+    let mut frames = crate::geometry::frames_from_motion(&m, Layout::DART).map_err(|e| e.in_file(path))?;
+    frames.truncate(3);
+    Ok(frames)
 }
 
 /// World frames as `motion.npz` (axis-angle poses, root first; `trans` = the body model's translation parameter;

@@ -3,6 +3,7 @@
 //! rate). The tensor names are DART's, so a converted DART model and `golden/dart/dart_tiny_golden.safetensors`
 //! share a layout.
 
+use crate::error::{MotionError, Result};
 use std::path::Path;
 
 use gs_core::{Artifact, ArtifactMeta, ArtifactWriter};
@@ -35,7 +36,7 @@ pub struct ModelFiles {
 }
 
 impl ModelFiles {
-    pub fn build(&self) -> Result<MotionModel, String> {
+    pub fn build(&self) -> Result<MotionModel> {
         Ok(MotionModel {
             vae: VaeDecoder::load(&self.vae, self.vae_cfg)?,
             denoiser: Denoiser::load(&self.denoiser, self.den_cfg)?,
@@ -61,8 +62,8 @@ impl ModelFiles {
     }
 
     /// Write `dir/model.safetensors` and `dir/config.json` (atomically each).
-    pub fn write(&self, dir: &Path) -> Result<(), String> {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|e| MotionError::file(dir, e))?;
         let mut w = ArtifactWriter::with_meta(ArtifactMeta::new(MODEL_FORMAT, MODEL_VERSION));
         for (prefix, weights) in [("vae.", &self.vae), ("den.", &self.denoiser)] {
             for (k, t) in weights {
@@ -75,16 +76,16 @@ impl ModelFiles {
         }
         let f = self.normalizer.mean.len();
         w.f32("norm.mean", &[f], &self.normalizer.mean).f32("norm.std", &[f], &self.normalizer.std);
-        w.write(&dir.join("model.safetensors")).map_err(|e| e.to_string())?;
-        let text = serde_json::to_string_pretty(&self.config_json()).map_err(|e| e.to_string())?;
+        w.write(&dir.join("model.safetensors"))?;
         let path = dir.join("config.json");
-        gs_core::write_atomically(&path, |w| std::io::Write::write_all(w, text.as_bytes())).map_err(|e| format!("{}: {e}", path.display()))
+        let text = serde_json::to_string_pretty(&self.config_json()).map_err(|e| MotionError::file(&path, e))?;
+        Ok(gs_core::write_text_atomically(&path, &text)?)
     }
 
     /// Read a model folder; every key is checked against the architecture of `config.json`.
-    pub fn read(dir: &Path) -> Result<ModelFiles, String> {
+    pub fn read(dir: &Path) -> Result<ModelFiles> {
         let cfg_path = dir.join("config.json");
-        let fail = |why: String| format!("{}: {why}", cfg_path.display());
+        let fail = |why: String| MotionError::file(&cfg_path, why);
         let text = std::fs::read_to_string(&cfg_path).map_err(|e| fail(e.to_string()))?;
         let c: serde_json::Value = serde_json::from_str(&text).map_err(|e| fail(format!("not JSON: {e}")))?;
         if c["format"] != MODEL_FORMAT || c["format_version"].as_u64() != Some(MODEL_VERSION as u64) {
@@ -125,11 +126,11 @@ impl ModelFiles {
         let [px, py, pz] = pd[..] else { return Err(fail("`pelvis_delta` needs three numbers".into())) };
         let fps = c["fps"].as_f64().filter(|f| f.is_finite() && *f > 0.0).ok_or_else(|| fail("`fps` is missing".into()))?;
         let st = dir.join("model.safetensors");
-        let a = Artifact::open_as(&st, MODEL_FORMAT, MODEL_VERSION).map_err(|e| e.to_string())?;
+        let a = Artifact::open_as(&st, MODEL_FORMAT, MODEL_VERSION)?;
         let mut vae = Weights::new();
         let mut den = Weights::new();
         for (name, info) in &a.tensors {
-            let t = PtTensor { shape: info.shape.clone(), data: a.read_f32(name).map_err(|e| e.to_string())?, dtype: "Float" };
+            let t = PtTensor { shape: info.shape.clone(), data: a.read_f32(name)?, dtype: "Float" };
             if let Some(k) = name.strip_prefix("vae.") {
                 vae.insert(k.to_string(), t);
             } else if let Some(k) = name.strip_prefix("den.") {
@@ -145,54 +146,52 @@ impl ModelFiles {
         }
         check_keys(&vae, &vae_keys(&vae_cfg), &format!("{} (vae)", st.display()))?;
         check_keys(&den, &denoiser_keys(&den_cfg), &format!("{} (denoiser)", st.display()))?;
-        let normalizer =
-            Normalizer::new(a.read_f32("norm.mean").map_err(|e| e.to_string())?, a.read_f32("norm.std").map_err(|e| e.to_string())?)
-                .map_err(|e| format!("{}: {e}", st.display()))?;
+        let normalizer = Normalizer::new(a.read_f32("norm.mean")?, a.read_f32("norm.std")?).map_err(|e| e.in_file(&st))?;
         Ok(ModelFiles { vae, denoiser: den, vae_cfg, den_cfg, normalizer, joints, pelvis_delta: [px, py, pz], fps })
     }
 }
 
 /// The newest `checkpoint_*.pt` in a DART checkpoint folder.
-pub fn dart_checkpoint(dir: &Path) -> Result<std::path::PathBuf, String> {
+pub fn dart_checkpoint(dir: &Path) -> Result<std::path::PathBuf> {
     let mut found: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .map_err(|e| MotionError::file(dir, e))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("checkpoint_") && n.ends_with(".pt")))
         .collect();
     found.sort();
-    found.pop().ok_or_else(|| format!("{}: no checkpoint_*.pt", dir.display()))
+    found.pop().ok_or_else(|| MotionError::file(dir, "no checkpoint_*.pt"))
 }
 
 impl ModelFiles {
     /// DART's released folders: the VAE and denoiser checkpoint folders (`args_read.yaml` + `checkpoint_*.pt`) and
     /// the `mean_std_h2_f8.pkl` normalisation; `pelvis_delta` is the rest pelvis of the training body.
-    pub fn from_dart(vae_dir: &Path, den_dir: &Path, mean_std: &Path, pelvis_delta: [f64; 3], fps: f64) -> Result<ModelFiles, String> {
+    pub fn from_dart(vae_dir: &Path, den_dir: &Path, mean_std: &Path, pelvis_delta: [f64; 3], fps: f64) -> Result<ModelFiles> {
         let vae_cfg = crate::config::vae_config(&vae_dir.join("args_read.yaml"))?;
         let den_cfg = crate::config::denoiser_config(&den_dir.join("args_read.yaml"))?;
         if (den_cfg.latent_tokens, den_cfg.latent_width, den_cfg.history, den_cfg.nfeats)
             != (vae_cfg.latent_tokens, vae_cfg.latent_width, vae_cfg.history, vae_cfg.nfeats)
         {
-            return Err(format!("{} and {} disagree on the latent or history shape", vae_dir.display(), den_dir.display()));
+            return Err(MotionError::Shape(format!(
+                "{} and {} disagree on the latent or history shape",
+                vae_dir.display(),
+                den_dir.display()
+            )));
         }
         let (vae_pt, den_pt) = (dart_checkpoint(vae_dir)?, dart_checkpoint(den_dir)?);
-        let read = |p: &Path| {
-            crate::pt::read_pt(p)
-                .map_err(|e| e.to_string())
-                .and_then(|v| crate::pt::state_dict(&v).map_err(|e| format!("{}: {e}", p.display())))
-        };
+        let read = |p: &Path| crate::pt::state_dict(&crate::pt::read_pt(p)?).map_err(|e| e.in_file(p));
         let (vae, denoiser) = (read(&vae_pt)?, read(&den_pt)?);
         check_keys(&vae, &vae_keys(&vae_cfg), &vae_pt.display().to_string())?;
         check_keys(&denoiser, &denoiser_keys(&den_cfg), &den_pt.display().to_string())?;
-        let crate::pt::Value::Tuple(ms) = crate::pt::read_pickle(mean_std).map_err(|e| e.to_string())? else {
-            return Err(format!("{}: not a (mean, std) pair", mean_std.display()));
+        let crate::pt::Value::Tuple(ms) = crate::pt::read_pickle(mean_std)? else {
+            return Err(MotionError::file(mean_std, "not a (mean, std) pair"));
         };
         let (Some(crate::pt::Value::Tensor(mean)), Some(crate::pt::Value::Tensor(std))) = (ms.first(), ms.get(1)) else {
-            return Err(format!("{}: not a (mean, std) pair of tensors", mean_std.display()));
+            return Err(MotionError::file(mean_std, "not a (mean, std) pair of tensors"));
         };
         if mean.data.len() != vae_cfg.nfeats || (vae_cfg.nfeats < 12 || (vae_cfg.nfeats - 12) % 12 != 0) {
-            return Err(format!("{}: {} values for a model of {} features", mean_std.display(), mean.data.len(), vae_cfg.nfeats));
+            return Err(MotionError::file(mean_std, format!("{} values for a model of {} features", mean.data.len(), vae_cfg.nfeats)));
         }
-        let normalizer = Normalizer::new(mean.data.clone(), std.data.clone()).map_err(|e| format!("{}: {e}", mean_std.display()))?;
+        let normalizer = Normalizer::new(mean.data.clone(), std.data.clone()).map_err(|e| e.in_file(mean_std))?;
         Ok(ModelFiles { vae, denoiser, vae_cfg, den_cfg, normalizer, joints: (vae_cfg.nfeats - 12) / 12, pelvis_delta, fps })
     }
 }

@@ -19,6 +19,7 @@
 //!   linear decay of the learning rate; every step's randomness comes from `(seed, stage, step)`, so a resumed run
 //!   continues exactly as an uninterrupted one.
 
+use crate::error::{MotionError, Result};
 use std::collections::BTreeMap;
 
 use burn::tensor::Tensor;
@@ -75,21 +76,21 @@ pub fn primitives(
     history: usize,
     future: usize,
     stride: usize,
-) -> Result<Dataset, String> {
+) -> Result<Dataset> {
     let n = history + future;
     let mut ds = Dataset { nfeats: layout.width(), frames: n, ..Dataset::default() };
     for (k, (m, labels)) in clips.iter().enumerate() {
-        let frames = frames_from_motion(m, layout).map_err(|e| format!("clip {k}: {e}"))?;
+        let frames = frames_from_motion(m, layout).map_err(|e| MotionError::Data(format!("clip {k}: {e}")))?;
         if labels.len() != frames.len() {
-            return Err(format!("clip {k}: {} labels for {} frames", labels.len(), frames.len()));
+            return Err(MotionError::Data(format!("clip {k}: {} labels for {} frames", labels.len(), frames.len())));
         }
         let mut start = 0;
         // Features of n frames need n + 1 (the deltas look one frame ahead).
         while start + n < frames.len() {
-            let (f, place) =
-                features_from_frames(&frames[start..start + n + 1], layout, pelvis_delta).map_err(|e| format!("clip {k}: {e}"))?;
+            let (f, place) = features_from_frames(&frames[start..start + n + 1], layout, pelvis_delta)
+                .map_err(|e| MotionError::Data(format!("clip {k}: {e}")))?;
             if f.len() != n * ds.nfeats {
-                return Err(format!("clip {k}: {} features for {n} frames", f.len()));
+                return Err(MotionError::Data(format!("clip {k}: {} features for {n} frames", f.len())));
             }
             if f.iter().all(|v| v.is_finite()) {
                 ds.features.extend(f.iter().map(|&v| v as f32));
@@ -110,11 +111,11 @@ pub fn primitives(
 }
 
 /// Per-dimension mean and standard deviation over every frame of every primitive (std floored at 1e-3).
-pub fn fit_normalizer(ds: &Dataset) -> Result<Normalizer, String> {
+pub fn fit_normalizer(ds: &Dataset) -> Result<Normalizer> {
     let f = ds.nfeats;
     let rows = ds.features.len() / f;
     if rows < 2 {
-        return Err("too little data to normalise".into());
+        return Err(MotionError::Data("too little data to normalise".into()));
     }
     let mut mean = vec![0.0f64; f];
     for row in ds.features.chunks_exact(f) {
@@ -255,10 +256,10 @@ fn finish_step(
     weights: &mut Weights,
     adam: &mut Adam,
     lr: f32,
-) -> Result<StepLoss, String> {
+) -> Result<StepLoss> {
     let out = StepLoss { total: values(loss.clone())[0], reconstruction: values(reconstruction)[0], other: values(other)[0] };
     if !out.total.is_finite() {
-        return Err(format!("{stage} step {step}: the loss is not finite"));
+        return Err(MotionError::NotFinite(format!("{stage} step {step}: the loss is not finite")));
     }
     let grads = gradients(params, &loss.backward());
     adam.step(weights, &grads, lr, 1.0);
@@ -278,49 +279,51 @@ pub fn is_decoder_weight(name: &str) -> bool {
     ["decoder.", "decoder_latent_proj.", "final_layer.", "query_pos_decoder."].iter().any(|p| name.starts_with(p))
 }
 
-/// One VAE training step: returns the losses; `weights` are updated in place.
-#[allow(clippy::too_many_arguments)]
-pub fn vae_step(
-    weights: &mut Weights,
-    adam: &mut Adam,
-    cfg: VaeConfig,
-    ds: &Dataset,
-    norm: &Normalizer,
-    layout: Layout,
-    seed: u64,
-    step: usize,
-    batch: usize,
-    lr: f32,
-    how: &VaeTraining,
-) -> Result<StepLoss, String> {
-    let (idx, mut rng) = batch_indices(seed, 1, step, ds.len(), batch);
-    let (h, f) = normalised_batch(ds, norm, &idx, cfg.history);
-    let m = Maker::cpu_training(Precision::F32);
-    let enc = DiffEncoder::load(&m, weights, cfg)?;
-    let dec = DiffDecoder::load(&m, weights, cfg)?;
-    let params = m.take_params();
-    let (b, nf) = (idx.len(), cfg.nfeats);
-    let hist = m.tensor(&h, [b, cfg.history, nf]);
-    let fut = m.tensor(&f, [b, cfg.future, nf]);
-    let (mu, logvar) = enc.encode(hist.clone(), fut.clone());
-    let eps = m.tensor(&normal(&mut rng, b * cfg.latent_tokens * cfg.latent_width), [b, cfg.latent_tokens, cfg.latent_width]);
-    let z = mu.clone().add(logvar.clone().mul_scalar(0.5).exp().mul(eps));
-    let rec = dec.decode(z, hist);
-    let rec_loss = huber(rec.clone().sub(fut));
-    let kl = logvar.clone().add_scalar(1.0).sub(mu.powi_scalar(2)).sub(logvar.exp()).mean().mul_scalar(-0.5);
-    let rec_world = denormalised(&m, rec, norm);
-    let delta = delta_consistency(rec_world.clone(), layout);
-    let mut loss = rec_loss.clone().add(kl.mul_scalar(1e-6)).add(delta.clone().mul_scalar(100.0));
-    if let Some(foot) = &how.foot_contact {
-        loss = loss.add(foot.term(&m, rec_world, &f, norm));
+/// What the steps of the VAE stage train on and how (fixed for the stage).
+pub struct VaeStage<'a> {
+    pub cfg: VaeConfig,
+    pub ds: &'a Dataset,
+    pub norm: &'a Normalizer,
+    pub layout: Layout,
+    pub seed: u64,
+    pub batch: usize,
+    pub how: VaeTraining,
+}
+
+impl VaeStage<'_> {
+    /// One VAE training step at `step` with learning rate `lr`: returns the losses; `weights` and `adam` are
+    /// updated in place.
+    pub fn step(&self, weights: &mut Weights, adam: &mut Adam, step: usize, lr: f32) -> Result<StepLoss> {
+        let VaeStage { cfg, ds, norm, layout, seed, batch, ref how } = *self;
+        let (idx, mut rng) = batch_indices(seed, 1, step, ds.len(), batch);
+        let (h, f) = normalised_batch(ds, norm, &idx, cfg.history);
+        let m = Maker::cpu_training(Precision::F32);
+        let enc = DiffEncoder::load(&m, weights, cfg)?;
+        let dec = DiffDecoder::load(&m, weights, cfg)?;
+        let params = m.take_params();
+        let (b, nf) = (idx.len(), cfg.nfeats);
+        let hist = m.tensor(&h, [b, cfg.history, nf]);
+        let fut = m.tensor(&f, [b, cfg.future, nf]);
+        let (mu, logvar) = enc.encode(hist.clone(), fut.clone());
+        let eps = m.tensor(&normal(&mut rng, b * cfg.latent_tokens * cfg.latent_width), [b, cfg.latent_tokens, cfg.latent_width]);
+        let z = mu.clone().add(logvar.clone().mul_scalar(0.5).exp().mul(eps));
+        let rec = dec.decode(z, hist);
+        let rec_loss = huber(rec.clone().sub(fut));
+        let kl = logvar.clone().add_scalar(1.0).sub(mu.powi_scalar(2)).sub(logvar.exp()).mean().mul_scalar(-0.5);
+        let rec_world = denormalised(&m, rec, norm);
+        let delta = delta_consistency(rec_world.clone(), layout);
+        let mut loss = rec_loss.clone().add(kl.mul_scalar(1e-6)).add(delta.clone().mul_scalar(100.0));
+        if let Some(foot) = &how.foot_contact {
+            loss = loss.add(foot.term(&m, rec_world, &f, norm));
+        }
+        let params = if how.decoder_only { params.into_iter().filter(|p| is_decoder_weight(&p.name)).collect() } else { params };
+        finish_step("VAE", step, (loss, rec_loss, delta), params, weights, adam, lr)
     }
-    let params = if how.decoder_only { params.into_iter().filter(|p| is_decoder_weight(&p.name)).collect() } else { params };
-    finish_step("VAE", step, (loss, rec_loss, delta), params, weights, adam, lr)
 }
 
 /// `latent_std` of DART's `get_latent_scale`: the standard deviation of all elements of the encoded means of the
 /// training primitives (plain f32 encoder, batches of 256).
-pub fn latent_scale(weights: &Weights, cfg: VaeConfig, ds: &Dataset, norm: &Normalizer) -> Result<(f32, Vec<Vec<f32>>), String> {
+pub fn latent_scale(weights: &Weights, cfg: VaeConfig, ds: &Dataset, norm: &Normalizer) -> Result<(f32, Vec<Vec<f32>>)> {
     let enc = VaeEncoder::load(weights, cfg)?;
     let idx: Vec<usize> = (0..ds.len()).collect();
     let mut mus = Vec::with_capacity(ds.len());
@@ -334,7 +337,7 @@ pub fn latent_scale(weights: &Weights, cfg: VaeConfig, ds: &Dataset, norm: &Norm
     let mean = all.iter().sum::<f64>() / all.len().max(1) as f64;
     let std = (all.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / all.len().max(1) as f64).sqrt();
     if !(std.is_finite() && std > 0.0) {
-        return Err(format!("the latents have standard deviation {std}"));
+        return Err(MotionError::NotFinite(format!("the latents have standard deviation {std}")));
     }
     Ok((std as f32, mus))
 }
@@ -480,19 +483,31 @@ pub fn real_future_in_frame(ds: &Dataset, target: usize, history: usize, layout:
     features_in_frame(&ds.clip_frames[clip][start + history..start + history + future + 1], layout, place)
 }
 
+/// What the steps of the denoiser stage train on and how (fixed for the stage).
+pub struct DenoiserStage<'a> {
+    pub cfg: DenoiserConfig,
+    /// The frozen VAE the decoded-feature loss runs through.
+    pub vae: &'a Weights,
+    pub vae_cfg: VaeConfig,
+    pub data: DenoiserData<'a>,
+    pub schedule: &'a Schedule,
+    pub seed: u64,
+    /// The stage's length (the rollout probability ramps over it).
+    pub steps: usize,
+    pub batch: usize,
+}
+
 /// Replace the samples of the `chains` (`(batch slot, chain length)`) by scheduled-rollout ones: each target
 /// primitive's history is the current denoiser's own rollout from the real history `length` primitives earlier.
-#[allow(clippy::too_many_arguments)]
 fn rollout_samples(
     den: &Denoiser,
-    schedule: &Schedule,
-    data: &DenoiserData,
+    stage: &DenoiserStage,
     r: &RolloutTraining,
-    idx: &[usize],
-    chains: &[(usize, usize)],
+    (idx, chains): (&[usize], &[(usize, usize)]),
     rng: &mut SplitMix64,
     samples: &mut [DenoiserSample],
-) -> Result<(), String> {
+) -> Result<()> {
+    let (data, schedule) = (&stage.data, stage.schedule);
     let ds = data.ds;
     let (h, fut) = (den.cfg.history, ds.frames - den.cfg.history);
     let w = ds.nfeats;
@@ -526,9 +541,9 @@ fn rollout_samples(
             window.extend(data.norm.denormalize(&future));
             let (next_hist, _, _, next_place) = recanonicalise(&window[window.len() - h * w..], r.layout, place);
             let (clip, start) = ds.origin[*current];
-            let next = *ds.by_origin.get(&(clip, start + fut)).ok_or("a rollout chain left its clip")?;
+            let next = *ds.by_origin.get(&(clip, start + fut)).ok_or_else(|| MotionError::Data("a rollout chain left its clip".into()))?;
             if next_hist.iter().any(|v| !v.is_finite()) {
-                return Err("a training rollout produced a non-finite history".into());
+                return Err(MotionError::NotFinite("a training rollout produced a non-finite history".into()));
             }
             state[c] = (next_hist, next_place, next);
         }
@@ -547,21 +562,16 @@ fn rollout_samples(
     Ok(())
 }
 
-/// One denoiser training step through the frozen decoder `vae`.
-#[allow(clippy::too_many_arguments)]
-pub fn denoiser_step(
-    weights: &mut Weights,
-    adam: &mut Adam,
-    cfg: DenoiserConfig,
-    vae: &Weights,
-    vae_cfg: VaeConfig,
-    data: &DenoiserData,
-    schedule: &Schedule,
-    seed: u64,
-    (step, steps): (usize, usize),
-    batch: usize,
-    lr: f32,
-) -> Result<StepLoss, String> {
+impl DenoiserStage<'_> {
+    /// One denoiser training step at `step` with learning rate `lr`, through the frozen decoder: returns the
+    /// losses; `weights` and `adam` are updated in place.
+    pub fn step(&self, weights: &mut Weights, adam: &mut Adam, step: usize, lr: f32) -> Result<StepLoss> {
+        denoiser_step(self, weights, adam, step, lr)
+    }
+}
+
+fn denoiser_step(stage: &DenoiserStage, weights: &mut Weights, adam: &mut Adam, step: usize, lr: f32) -> Result<StepLoss> {
+    let DenoiserStage { cfg, vae, vae_cfg, ref data, schedule, seed, steps, batch } = *stage;
     let ds = data.ds;
     let (mut idx, mut rng) = batch_indices(seed, 2, step, ds.len(), batch);
     if let Some(groups) = &data.by_label {
@@ -600,7 +610,7 @@ pub fn denoiser_step(
         }
         if !chains.is_empty() {
             let den = Denoiser::load(weights, cfg)?;
-            rollout_samples(&den, schedule, data, r, &idx, &chains, &mut rng, &mut samples)?;
+            rollout_samples(&den, stage, r, (&idx, &chains), &mut rng, &mut samples)?;
         }
     }
     let mut h: Vec<f32> = samples.iter().flat_map(|s| s.history.iter().copied()).collect();
@@ -667,11 +677,11 @@ pub fn one_hot_table(labels: &[String]) -> crate::prompts::PromptTable {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A 22-joint toy clip: the pelvis walks along a curve at about 1 m/s, the other joints sway around it.
-    fn toy_clip(frames: usize) -> Motion {
+    pub(crate) fn toy_clip(frames: usize) -> Motion {
         let j = 22;
         let mut poses = Vec::new();
         let mut joints = Vec::new();

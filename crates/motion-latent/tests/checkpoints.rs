@@ -11,7 +11,7 @@ fn tiny_checkpoints_match_the_golden_weights() {
         ("golden/dart/tiny_checkpoints/mvae/tiny_vae/checkpoint_000001.pt", "vae."),
         ("golden/dart/tiny_checkpoints/mld_denoiser/tiny_den/checkpoint_000001.pt", "den."),
     ] {
-        let path = aha_testkit::shared_or_skip!(file);
+        let path = aha_testkit::shared_or_skip!(file, continue);
         let ckpt = pt::read_pt(&path).unwrap();
         assert!(matches!(ckpt.get("num_steps"), Some(pt::Value::Int(1))), "{file}: num_steps");
         let sd = pt::state_dict(&ckpt).unwrap();
@@ -48,8 +48,8 @@ fn damaged_checkpoints_are_errors() {
     let path = aha_testkit::shared_or_skip!("golden/dart/tiny_checkpoints/mvae/tiny_vae/checkpoint_000001.pt");
     let bytes = std::fs::read(&path).unwrap();
     for cut in [10, bytes.len() / 2, bytes.len() - 30] {
-        let e = pt::read_pt_bytes(bytes[..cut].to_vec());
-        assert!(e.is_err(), "cut at {cut}");
+        let e = pt::read_pt_bytes(&path, bytes[..cut].to_vec()).unwrap_err().to_string();
+        assert!(e.starts_with(&path.display().to_string()), "cut at {cut}: {e}");
     }
     let e = pt::read_pt(std::path::Path::new("/nonexistent/ckpt.pt")).unwrap_err().to_string();
     assert!(e.contains("/nonexistent/ckpt.pt"), "{e}");
@@ -114,6 +114,6 @@ fn tiny_checkpoint_folders_load_strictly() {
     let mut broken = vae_w.clone();
     broken.remove("final_layer.bias");
     broken.insert("extra.weight".into(), broken["latent_std"].clone());
-    let e = check_keys(&broken, &vae_keys(&vc), "vae").unwrap_err();
+    let e = check_keys(&broken, &vae_keys(&vc), "vae").unwrap_err().to_string();
     assert!(e.contains("missing `final_layer.bias`") && e.contains("unexpected `extra.weight`"), "{e}");
 }

@@ -35,10 +35,7 @@ fn primitive(t: &Tiny, m: &Maker) -> DiffPrimitive {
 
 #[test]
 fn burn_path_matches_dart() {
-    let Some(t) = tiny() else {
-        eprintln!("skipping: ../shared is absent");
-        return;
-    };
+    let t = aha_testkit::shared_or_skip!(tiny());
     let m = Maker::cpu(Precision::F32);
     let p = primitive(&t, &m);
     let g = &t.golden;
@@ -59,10 +56,7 @@ fn burn_path_matches_dart() {
 
 #[test]
 fn gradient_wrt_start_noise_matches_finite_differences() {
-    let Some(t) = tiny() else {
-        eprintln!("skipping: ../shared is absent");
-        return;
-    };
+    let t = aha_testkit::shared_or_skip!(tiny());
     let m = Maker::cpu(Precision::F64);
     let p = primitive(&t, &m);
     let g = &t.golden;
@@ -108,10 +102,7 @@ fn hand_written_gradient_matches_autodiff_and_finite_differences() {
     use motion_latent::diffusion::Condition;
     use motion_latent::grad::{PrimitiveGrad, world_joints, world_joints_backward};
     use motion_latent::model::{Denoiser, VaeDecoder};
-    let Some(t) = tiny() else {
-        eprintln!("skipping: ../shared is absent");
-        return;
-    };
+    let t = aha_testkit::shared_or_skip!(tiny());
     let f = &t.files;
     let g = &t.golden;
     let den = Denoiser::load(&f.denoiser, f.den_cfg).unwrap();
@@ -196,10 +187,7 @@ fn hand_written_gradient_matches_autodiff_and_finite_differences() {
 fn vae_encoder_plain_and_burn_agree() {
     use motion_latent::diff::DiffEncoder;
     use motion_latent::model::VaeEncoder;
-    let Some(t) = tiny() else {
-        eprintln!("skipping: ../shared is absent");
-        return;
-    };
+    let t = aha_testkit::shared_or_skip!(tiny());
     let f = &t.files;
     let g = &t.golden;
     let hist = g.read_f32("in.history_normalized").unwrap();

@@ -101,10 +101,7 @@ fn tiny_model() -> Option<motion_latent::rollout::MotionModel> {
 fn rollout_chains_primitives_deterministically() {
     use motion_latent::geometry::Placement;
     use motion_latent::rollout::{RolloutRequest, Sampler};
-    let Some(model) = tiny_model() else {
-        eprintln!("skipping: ../shared is absent");
-        return;
-    };
+    let model = aha_testkit::shared_or_skip!(tiny_model());
     let golden = Artifact::open(&aha_testkit::shared_or_skip!("golden/dart/dart_tiny_golden.safetensors")).unwrap();
     let hist_norm = golden.read_f32("in.history_normalized").unwrap();
     let seed = model.normalizer.denormalize(&hist_norm[..2 * 276]);
@@ -142,10 +139,7 @@ fn rollout_chains_primitives_deterministically() {
 #[test]
 fn dart_model_converts_to_the_project_format() {
     use motion_latent::store::ModelFiles;
-    let Some(files) = tiny_files() else {
-        eprintln!("skipping: ../shared is absent");
-        return;
-    };
+    let files = aha_testkit::shared_or_skip!(tiny_files());
     let dir = aha_testkit::scratch_dir("model-store");
     files.write(&dir).unwrap();
     let back = ModelFiles::read(&dir).unwrap();

@@ -1,7 +1,7 @@
 //! Navmap benchmark: `cargo bench -p navmap --bench navmap`.
 //!
 //! A seeded procedural field of 1,000,000 Gaussians over 20 x 20 m (half tile the floor, half 60 boxes and pillars;
-//! `navmap::synthetic::field`) at the default 5 cm cells (a 420 x 420 grid with the margin): the whole build
+//! `gs_core::procedural::field`) at the default 5 cm cells (a 420 x 420 grid with the margin): the whole build
 //! (filters, alignment, footprints, distance transform, d(u)), an A* route corner to corner, and 10,000 egocentric
 //! 16 x 16 grids. Prints best and median of the runs. Set `AHA_NAVMAP_PROFILE=1` for per-stage timings.
 
@@ -16,7 +16,7 @@ fn stats(mut v: Vec<f64>) -> (f64, f64) {
 }
 
 fn main() {
-    let cloud = navmap::synthetic::field(1_000_000, 20.0, 7);
+    let cloud = gs_core::procedural::field(1_000_000, 20.0, 7);
     let threads = rayon::current_num_threads();
     println!("navmap benchmark: {} Gaussians over 20 x 20 m, {threads} rayon threads", cloud.len());
     println!("{:<44} {:>10} {:>10}", "case", "best ms", "median ms");

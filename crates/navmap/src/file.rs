@@ -45,27 +45,31 @@ impl NavMap {
         Ok(())
     }
 
+    /// The nav-to-scene similarity of the navmap at `path` (the inverse of its `scene_to_nav`), without reading the
+    /// grids: what `aha pose` needs to place a track in the navmap's scene.
+    pub fn read_nav_to_scene(path: &Path) -> Result<Similarity, NavError> {
+        Ok(read_scene_to_nav(&Artifact::open_as(path, NAVMAP_FORMAT, NAVMAP_VERSION)?, path)?.inverse())
+    }
+
     /// Read a map written by [`NavMap::write`]; any inconsistency is an error naming the file.
     pub fn read(path: &Path) -> Result<NavMap, NavError> {
         let a = Artifact::open_as(path, NAVMAP_FORMAT, NAVMAP_VERSION)?;
         let bad = |why: String| NavError::File { path: path.into(), why };
-        let m: [f64; 16] = a.read_f64("scene_to_nav")?.try_into().map_err(|_| bad("scene_to_nav must be 4 x 4".into()))?;
-        a.expect("scene_to_nav", DType::F64, &[Some(4), Some(4)])?;
-        let scene_to_nav = Similarity::from_row_major(&m).map_err(|e| bad(format!("scene_to_nav: {e}")))?;
-        a.expect("origin", DType::F64, &[Some(2)])?;
+        let scene_to_nav = read_scene_to_nav(&a, path)?;
+        a.require("origin", DType::F64, &[Some(2)])?;
         let origin = a.read_f64("origin")?;
-        let floor_info = a.expect("floor", DType::U8, &[None, None])?;
+        let floor_info = a.require("floor", DType::U8, &[None, None])?;
         let (h, w) = (floor_info.shape[0], floor_info.shape[1]);
         if h == 0 || w == 0 {
             return Err(bad(format!("the grid is {w} x {h} cells")));
         }
         for name in ["blocked", "walkable"] {
-            a.expect(name, DType::U8, &[Some(h), Some(w)])?;
+            a.require(name, DType::U8, &[Some(h), Some(w)])?;
         }
         for name in ["clearance", "body_distance"] {
-            a.expect(name, DType::F32, &[Some(h), Some(w)])?;
+            a.require(name, DType::F32, &[Some(h), Some(w)])?;
         }
-        a.expect("floaters_xy", DType::F32, &[None, Some(2)])?;
+        a.require("floaters_xy", DType::F32, &[None, Some(2)])?;
         let cell: f64 = a.meta_parse("cell_size_m")?;
         if !(cell.is_finite() && cell > 0.0 && origin.iter().all(|o| o.is_finite())) {
             return Err(bad(format!("cell size {cell} or origin {origin:?} is not valid")));
@@ -96,4 +100,12 @@ impl NavMap {
             report,
         })
     }
+}
+
+/// The `scene_to_nav` similarity of an opened navmap artifact.
+fn read_scene_to_nav(a: &Artifact, path: &Path) -> Result<Similarity, NavError> {
+    let bad = |why: String| NavError::File { path: path.into(), why };
+    a.require("scene_to_nav", DType::F64, &[Some(4), Some(4)])?;
+    let m: [f64; 16] = a.read_f64("scene_to_nav")?.try_into().map_err(|_| bad("scene_to_nav must be 4 x 4".into()))?;
+    Similarity::from_row_major(&m).map_err(|e| bad(format!("scene_to_nav: {e}")))
 }

@@ -105,5 +105,5 @@ pub fn write_png(map: &NavMap, route: Option<&[[f64; 2]]>, path: &Path) -> Resul
     let err = |e: String| NavError::File { path: path.into(), why: e };
     let mut bytes = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| err(e.to_string()))?;
-    gs_core::write_atomically(path, |w| std::io::Write::write_all(w, &bytes)).map_err(|e| err(e.to_string()))
+    gs_core::write_atomically(path, |w| std::io::Write::write_all(w, &bytes)).map_err(NavError::Write)
 }

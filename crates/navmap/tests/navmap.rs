@@ -1,8 +1,8 @@
 //! navmap against procedural rooms with known geometry, the real scenes in ../shared, and bad input.
 
 use glam::{DQuat, DVec3};
+use gs_core::procedural::{RoomTruth, room};
 use gs_core::{GaussianCloud, Similarity};
-use navmap::synthetic::{RoomTruth, room};
 use navmap::{NavError, NavMap, NavParams, RouteOptions, UpChoice};
 
 /// The room test's placement: up becomes scene -y (after a yaw of 0.6 rad), scene units are 3.7 per metre, and the
@@ -293,7 +293,7 @@ fn load(rel: &str) -> Option<GaussianCloud> {
 
 #[test]
 fn bonsai_room() {
-    let Some(cloud) = load("data/scenes/test_only/bonsai-7k-mini.splat") else { return };
+    let cloud = aha_testkit::shared_or_skip!(load("data/scenes/test_only/bonsai-7k-mini.splat"));
     let map = navmap::build(&cloud, &NavParams::default()).unwrap();
     let r = &map.report;
     let up = DVec3::from_array(r.up_scene);
@@ -333,7 +333,7 @@ fn bonsai_room() {
 
 #[test]
 fn garden_sfm_points() {
-    let Some(path) = aha_testkit::shared_file("data/scenes/gsplat_test_garden.npz") else { return };
+    let path = aha_testkit::shared_or_skip!("data/scenes/gsplat_test_garden.npz");
     let npz = aha_testkit::read_npz(&path);
     let m = &npz["means3d"];
     let points: Vec<[f32; 3]> = m.data.chunks_exact(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect();
@@ -380,7 +380,7 @@ fn object_captures_get_plausible_up_axes() {
         ("data/scenes/gshairlod_donut/fused.ply", DVec3::Z, false),
     ];
     for (rel, expected, signed) in cases {
-        let Some(cloud) = load(rel) else { return };
+        let cloud = aha_testkit::shared_or_skip!(load(rel), continue);
         let map = navmap::build(&cloud, &NavParams::default()).unwrap();
         let up = DVec3::from_array(map.report.up_scene);
         let angle = if signed { up.angle_between(expected) } else { up.angle_between(expected).min(up.angle_between(-expected)) };

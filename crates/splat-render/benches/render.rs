@@ -124,7 +124,7 @@ fn main() {
         bench("(a) room 1M SH3 1920x1080", &room, &cam, 5);
     }
     drop(room);
-    let Some(path) = aha_testkit::shared_file("data/scenes/playcanvas_engine/biker.compressed.ply") else { return };
+    let path = aha_testkit::shared_or_skip!("data/scenes/playcanvas_engine/biker.compressed.ply");
     let biker = read_scene(&path, &ReadOptions::default()).expect("biker").cloud;
     // The biker golden's first camera, at the benchmark resolutions.
     for (label, w, h) in [("(b) biker 1280x720", 1280, 720), ("(c) biker 640x360", 640, 360)] {

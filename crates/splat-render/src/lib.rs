@@ -3,11 +3,25 @@
 //! low-pass, opacity-aware 3.33σ extent, 16x16 tiles, per-tile depth order, `α = min(0.99, o·exp(-½dᵀΣ⁻¹d))`,
 //! skip `α < 1/255`, stop at `T ≤ 1e-4`, pixel centres at +0.5, SH colour +0.5 clamped at 0), plus image, EXR and
 //! video output. Any number of Gaussian sets (a scene and track frames) are sorted and blended together.
+//!
+//! - [`camera`]: pinhole cameras (OpenCV convention, world-to-camera), intrinsics from a field of view;
+//!   [`paths`]: orbit and follow paths and camera files (aha JSON, nerfstudio `transforms.json`, COLMAP models).
+//! - [`raster`]: the rasteriser's constants (gsplat's, each named), public types and the [`Renderer`], which runs
+//!   [`project`] (EWA projection, SH colour), [`binning`] (depth sort, per-tile lists) and [`blend`] (front-to-back
+//!   blending in SIMD pixel groups; AVX-512 / AVX2 / portable kernels chosen by `gs_core::cpu`).
+//! - [`output`]: PNG, EXR (RGBA + depth) and video (ffmpeg) output; [`sequence`]: camera paths from a description
+//!   and a whole rendered sequence of a scene with tracks (what `aha render` runs).
 
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+
+pub mod binning;
+pub mod blend;
 pub mod camera;
 pub mod output;
 pub mod paths;
+pub mod project;
 pub mod raster;
+pub mod sequence;
 
 pub use camera::{Camera, Intrinsics};
 pub use raster::{Frame, GaussianView, RenderOptions, RenderStats, Renderer, render_cloud};
@@ -29,6 +43,12 @@ pub enum RenderError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{}: {why}", path.display())]
     Image { path: PathBuf, why: String },
+    /// An output could not be written; the message names the file.
+    #[error("{0}")]
+    Write(std::io::Error),
+    /// A Gaussian track could not be read.
+    #[error(transparent)]
+    Track(#[from] gs_core::ArtifactError),
     #[error("video: {0}")]
     Video(String),
 }

@@ -10,10 +10,6 @@ fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
-fn image_err(path: &Path, e: impl std::fmt::Display) -> RenderError {
-    RenderError::Image { path: path.to_path_buf(), why: e.to_string() }
-}
-
 /// Write the frame's colour as an 8-bit PNG (RGBA when `with_alpha`, the alpha being `1 - T`).
 pub fn write_png(frame: &Frame, path: &Path, with_alpha: bool) -> Result<(), RenderError> {
     let (w, h) = (frame.width, frame.height);
@@ -31,7 +27,7 @@ pub fn write_png(frame: &Frame, path: &Path, with_alpha: bool) -> Result<(), Ren
         let enc = image::codecs::png::PngEncoder::new(out);
         image::ImageEncoder::write_image(enc, &buf, w, h, color).map_err(std::io::Error::other)
     })
-    .map_err(|e| image_err(path, e))
+    .map_err(RenderError::Write)
 }
 
 /// Write an OpenEXR file with channels R, G, B, A and Z (expected depth), all f32.
@@ -51,7 +47,7 @@ pub fn write_exr(frame: &Frame, path: &Path) -> Result<(), RenderError> {
     );
     let layer = Layer::new((w, h), LayerAttributes::named("rgba"), Encoding::SMALL_LOSSLESS, channels);
     let image = Image::from_layer(layer);
-    gs_core::write_atomically(path, |out| image.write().to_buffered(out).map_err(std::io::Error::other)).map_err(|e| image_err(path, e))
+    gs_core::write_atomically(path, |out| image.write().to_buffered(out).map_err(std::io::Error::other)).map_err(RenderError::Write)
 }
 
 /// The `ffmpeg` executable, if one is on the PATH.

@@ -86,7 +86,8 @@ fn real_scenes_match_the_numpy_reference() {
     ];
     for (scene, name) in cases {
         for cam in 0..2 {
-            let Some((psnr, alpha_err)) = compare_with_npz(scene, &format!("golden/render/{name}_cam{cam}.npz")) else { return };
+            let (psnr, alpha_err) =
+                aha_testkit::shared_or_skip!(compare_with_npz(scene, &format!("golden/render/{name}_cam{cam}.npz")), continue);
             eprintln!("{name} cam{cam}: PSNR {psnr:.2} dB, mean abs alpha error {alpha_err:.2e}");
             assert!(psnr >= 45.0, "{name} cam{cam}: PSNR {psnr}");
             assert!(alpha_err <= 1e-3, "{name} cam{cam}: alpha error {alpha_err}");

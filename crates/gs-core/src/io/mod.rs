@@ -9,7 +9,7 @@ mod spz;
 pub use error::{FormatError, SceneError};
 
 use crate::cloud::GaussianCloud;
-use crate::fsutil::write_atomically;
+use crate::fsutil::write_unnamed;
 use error::FResult;
 use std::fmt;
 use std::path::Path;
@@ -164,6 +164,6 @@ pub fn encode_scene(cloud: &GaussianCloud, format: WriteFormat, out: &mut impl s
 pub fn write_scene(path: &Path, cloud: &GaussianCloud) -> Result<WriteFormat, SceneError> {
     let format = WriteFormat::from_path(path)?;
     cloud.check().map_err(|e| SceneError::new(path, FormatError::Invalid(e)))?;
-    write_atomically(path, |w| encode_scene(cloud, format, w)).map_err(|e| SceneError::new(path, e.into()))?;
+    write_unnamed(path, |w| encode_scene(cloud, format, w)).map_err(|e| SceneError::new(path, e.into()))?;
     Ok(format)
 }

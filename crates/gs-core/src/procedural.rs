@@ -1,11 +1,17 @@
-//! Procedural scenes with known geometry, for tests, benchmarks and trying the tool without a capture.
+//! Procedural scenes with known geometry — the one place they are built, for tests, benchmarks, the demo and
+//! trying the tool without a capture. Every generator is seeded and returns its ground truth beside the Gaussians.
+//!
+//! - [`room`]: a walled room with a door, a table, a chair and floaters ([`RoomTruth`]);
+//! - [`field`]: a large floor with scattered boxes and pillars (benchmarks);
+//! - [`checker_floor`]: a flat textured floor (the demo).
 //!
 //! Surfaces are tiled with flat Gaussians (in-plane σ about 0.6 of the spacing, normal σ 5 mm) jittered by a seeded
 //! generator, in metres, z up, floor at z = 0; every Gaussian is opaque (opacity 0.9) unless it is a floater.
 
 use glam::{DQuat, DVec3};
-use gs_core::GaussianCloud;
-use gs_core::linalg::SplitMix64;
+
+use crate::GaussianCloud;
+use crate::linalg::SplitMix64;
 
 /// An axis-aligned box on the floor, metres: `min`/`max` corners.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,12 +68,12 @@ impl Builder {
 
     fn push(&mut self, p: DVec3, rot: DQuat, sigma: [f64; 3], opacity: f64, rgb: [f64; 3]) {
         let q = rot.normalize();
-        let sh: Vec<f32> = rgb.iter().map(|c| ((c - 0.5) / 0.282_094_791_773_878_1) as f32).collect();
+        let sh: Vec<f32> = rgb.iter().map(|c| ((c - 0.5) / crate::sh::C0) as f32).collect();
         self.cloud.push(
             p.as_vec3().to_array(),
             [q.w as f32, q.x as f32, q.y as f32, q.z as f32],
             sigma.map(|s| s.ln() as f32),
-            gs_core::cloud::logit(opacity as f32, 1e-6),
+            crate::cloud::logit(opacity as f32, 1e-6),
             &sh,
         );
     }
@@ -168,4 +174,42 @@ pub fn field(count: usize, side: f64, seed: u64) -> GaussianCloud {
         b.solid(bx, spacing, [0.6, 0.3, 0.2]);
     }
     b.cloud
+}
+
+/// A `size × size` m floor of flat Gaussians on z = 0 (z up), centred on `centre`, with a two-tone checkerboard of
+/// 0.5 m tiles and thin darker grid lines every metre, so a sliding foot is visible against the pattern.
+pub fn checker_floor(size: f64, spacing: f64, centre: [f64; 2]) -> GaussianCloud {
+    let n = (size / spacing).round().max(1.0) as usize;
+    let mut cloud = GaussianCloud::with_capacity(n * n, 0);
+    let (s_xy, s_z) = ((spacing * 0.6).ln() as f32, (0.004f64).ln() as f32);
+    for i in 0..n {
+        for j in 0..n {
+            let x = centre[0] - size / 2.0 + (i as f64 + 0.5) * spacing;
+            let y = centre[1] - size / 2.0 + (j as f64 + 0.5) * spacing;
+            let tile = ((x / 0.5).floor() as i64 + (y / 0.5).floor() as i64).rem_euclid(2) == 0;
+            let line = (x - x.round()).abs() < spacing * 0.6 || (y - y.round()).abs() < spacing * 0.6;
+            let rgb: [f64; 3] = if line {
+                [0.18, 0.2, 0.24]
+            } else if tile {
+                [0.82, 0.8, 0.74]
+            } else {
+                [0.52, 0.56, 0.62]
+            };
+            let sh: Vec<f32> = rgb.iter().map(|c| ((c - 0.5) / crate::sh::C0) as f32).collect();
+            cloud.push([x as f32, y as f32, 0.0], [1.0, 0.0, 0.0, 0.0], [s_xy, s_xy, s_z], crate::cloud::logit(0.98, 1e-6), &sh);
+        }
+    }
+    cloud
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_checker_floor_is_flat_textured_and_where_asked() {
+        let f = super::checker_floor(2.0, 0.05, [1.0, -3.0]);
+        assert_eq!(f.len(), 1600);
+        assert!(f.positions.iter().all(|p| p[2] == 0.0 && (0.0..=2.0).contains(&p[0]) && (-4.0..=-2.0).contains(&p[1])));
+        let colours: std::collections::BTreeSet<i32> = (0..f.len()).map(|i| (f.sh_of(i)[0] * 100.0) as i32).collect();
+        assert_eq!(colours.len(), 3, "two tiles and the grid lines");
+    }
 }

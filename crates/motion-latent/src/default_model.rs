@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use crate::error::{MotionError, Result};
 
 const FILES: [(&str, &[u8]); 4] = [
     ("model.safetensors", include_bytes!("../../../data/models/default/model.safetensors")),
@@ -24,7 +24,8 @@ fn content_hash() -> u64 {
     h
 }
 
-/// The folder holding the unpacked default model.
+/// The folder holding the unpacked default model (`AHA_CACHE_DIR`, else `$XDG_CACHE_HOME/aha`, else
+/// `~/.cache/aha`, else the temporary folder).
 pub fn dir() -> Result<PathBuf> {
     let base = std::env::var_os("AHA_CACHE_DIR")
         .map(PathBuf::from)
@@ -37,9 +38,8 @@ pub fn dir() -> Result<PathBuf> {
         if std::fs::metadata(&path).map(|m| m.len() == bytes.len() as u64).unwrap_or(false) {
             continue;
         }
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create the model cache {}", dir.display()))?;
-        gs_core::write_atomically(&path, |w| std::io::Write::write_all(w, bytes))
-            .with_context(|| format!("cannot unpack the default model to {}", path.display()))?;
+        std::fs::create_dir_all(&dir).map_err(|e| MotionError::file(&dir, format!("cannot create the model cache: {e}")))?;
+        gs_core::write_atomically(&path, |w| std::io::Write::write_all(w, bytes))?;
     }
     Ok(dir)
 }

@@ -1,0 +1,430 @@
+//! The SIMD kernels of [`crate::nn::Linear`]: products of activation rows with weights packed in panels of
+//! [`PANEL`] output columns (forward, with bias and an optional fused GELU) and the products that carry gradients
+//! back to the inputs, in an AVX-512 micro-kernel (12 rows × 2 vectors of accumulators), an AVX2 + FMA build of the
+//! portable kernel, and the portable kernel (no FMA), chosen once per process by [`gs_core::cpu::isa`]. Every
+//! variant computes the same sums in the same order per output, so results differ only by FMA rounding.
+
+use gs_core::cpu::Isa;
+
+use crate::nn::gelu_fast;
+
+/// Output columns per packed panel: two 16-lane vectors.
+pub const PANEL: usize = 32;
+
+/// Input rows per register block of the AVX-512 kernel: 12 rows × 2 vectors = 24 accumulators of the 32 registers.
+const ROWS_AVX512: usize = 12;
+/// The portable kernel's row block (4 rows × 32 lanes fit AVX2's 16 registers).
+const ROWS_PORTABLE: usize = 4;
+
+#[inline(always)]
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
+    // 32 independent partial sums: four 8-wide vectors, so the loop is not bound by one add chain.
+    let mut acc = [0.0f32; 32];
+    let (ca, cb) = (a.chunks_exact(32), b.chunks_exact(32));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..32 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+/// Where a panel's results go: row `r`, column `j` at `ptr + r·stride + j` for `j < cols`, plus `bias[j]`.
+#[derive(Clone, Copy)]
+pub(crate) struct PanelOut<'a> {
+    pub(crate) ptr: *mut f32,
+    pub(crate) stride: usize,
+    pub(crate) cols: usize,
+    pub(crate) bias: &'a [f32; PANEL],
+    /// Apply [`gelu_fast`] after the bias.
+    pub(crate) gelu: bool,
+}
+
+impl PanelOut<'_> {
+    /// # Safety
+    /// `ptr + r·stride + j` must be writable for the rows and columns this panel owns.
+    #[inline(always)]
+    unsafe fn store(&self, r: usize, acc: &[f32; PANEL]) {
+        let mut v = [0.0f32; PANEL];
+        for j in 0..PANEL {
+            v[j] = acc[j] + self.bias[j];
+            if self.gelu {
+                v[j] = gelu_fast(v[j]);
+            }
+        }
+        for (j, v) in v.iter().enumerate().take(self.cols) {
+            // SAFETY: caller's contract.
+            unsafe { *self.ptr.add(r * self.stride + j) = *v };
+        }
+    }
+
+    fn rows_from(&self, r: usize) -> Self {
+        // SAFETY-free: wrapping arithmetic only; dereferenced under `store`'s contract.
+        PanelOut { ptr: self.ptr.wrapping_add(r * self.stride), ..*self }
+    }
+}
+
+/// `out[r][j] = Σ_k x[r, k] · panel[k][j]` for `R` rows, portable (vectorised by the compiler over the 32 lanes).
+#[inline(always)]
+fn panel_rows_portable<const R: usize, const FUSED: bool>(x: &[f32], n: usize, panel: &[f32], out: PanelOut) {
+    let mut acc = [[0.0f32; PANEL]; R];
+    for (k, w) in panel.chunks_exact(PANEL).enumerate() {
+        for r in 0..R {
+            let a = x[r * n + k];
+            for j in 0..PANEL {
+                acc[r][j] = if FUSED { a.mul_add(w[j], acc[r][j]) } else { acc[r][j] + a * w[j] };
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        // SAFETY: the panel owns these R rows (see `Linear::forward`).
+        unsafe { out.store(r, a) };
+    }
+}
+
+/// One panel for all `rows` rows of `x` (`[rows, n]`), into `out` `[rows, PANEL]`, in row blocks.
+#[inline(always)]
+pub(crate) fn panel_portable<const FUSED: bool>(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    let mut r = 0;
+    while r < rows {
+        let (xs, o) = (&x[r * n..], out.rows_from(r));
+        match rows - r {
+            1 => panel_rows_portable::<1, FUSED>(xs, n, panel, o),
+            2 => panel_rows_portable::<2, FUSED>(xs, n, panel, o),
+            3 => panel_rows_portable::<3, FUSED>(xs, n, panel, o),
+            _ => panel_rows_portable::<ROWS_PORTABLE, FUSED>(xs, n, panel, o),
+        }
+        r += ROWS_PORTABLE.min(rows - r);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn panel_avx2(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    panel_portable::<true>(x, n, rows, panel, out)
+}
+
+/// The AVX-512 micro-kernel: `R` rows × 32 outputs in 2R registers, one broadcast and two FMAs per row and input.
+///
+/// # Safety
+/// The CPU must have AVX-512F; `x` must hold `R` rows of `n`, `panel` `n · PANEL` values, `out` must own `R` rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn panel_rows_avx512<const R: usize>(x: &[f32], n: usize, panel: &[f32], out: PanelOut) {
+    use std::arch::x86_64::*;
+    debug_assert!(x.len() >= (R - 1) * n + n && panel.len() >= n * PANEL);
+    let mut acc = [[_mm512_setzero_ps(); 2]; R];
+    let (xp, wp) = (x.as_ptr(), panel.as_ptr());
+    for k in 0..n {
+        // SAFETY: k < n, so every read is inside `panel` and inside row r of `x` (lengths checked above).
+        unsafe {
+            let w0 = _mm512_loadu_ps(wp.add(k * PANEL));
+            let w1 = _mm512_loadu_ps(wp.add(k * PANEL + 16));
+            for (r, a) in acc.iter_mut().enumerate() {
+                let v = _mm512_set1_ps(*xp.add(r * n + k));
+                a[0] = _mm512_fmadd_ps(v, w0, a[0]);
+                a[1] = _mm512_fmadd_ps(v, w1, a[1]);
+            }
+        }
+    }
+    // SAFETY: the bias holds PANEL values; `out` owns R rows of `cols` columns (caller).
+    unsafe {
+        let (b0, b1) = (_mm512_loadu_ps(out.bias.as_ptr()), _mm512_loadu_ps(out.bias.as_ptr().add(16)));
+        let m0 = if out.cols >= 16 { 0xffff } else { (1u32 << out.cols) as u16 - 1 };
+        let m1 = if out.cols >= 32 {
+            0xffff
+        } else if out.cols <= 16 {
+            0
+        } else {
+            (1u32 << (out.cols - 16)) as u16 - 1
+        };
+        for (r, a) in acc.iter().enumerate() {
+            let p = out.ptr.add(r * out.stride);
+            let (mut v0, mut v1) = (_mm512_add_ps(a[0], b0), _mm512_add_ps(a[1], b1));
+            if out.gelu {
+                let mut lanes = [0.0f32; PANEL];
+                _mm512_storeu_ps(lanes.as_mut_ptr(), v0);
+                _mm512_storeu_ps(lanes.as_mut_ptr().add(16), v1);
+                for v in lanes.iter_mut() {
+                    *v = gelu_fast(*v);
+                }
+                v0 = _mm512_loadu_ps(lanes.as_ptr());
+                v1 = _mm512_loadu_ps(lanes.as_ptr().add(16));
+            }
+            _mm512_mask_storeu_ps(p, m0, v0);
+            _mm512_mask_storeu_ps(p.add(16), m1, v1);
+        }
+    }
+}
+
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn panel_avx512(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    let mut r = 0;
+    while r < rows {
+        let (xs, o) = (&x[r * n..], out.rows_from(r));
+        let left = rows - r;
+        // SAFETY: AVX-512F is present (caller); each call gets `take` whole rows.
+        let take = unsafe {
+            match left {
+                1 => panel_rows_avx512::<1>(xs, n, panel, o),
+                2 => panel_rows_avx512::<2>(xs, n, panel, o),
+                3 => panel_rows_avx512::<3>(xs, n, panel, o),
+                4 => panel_rows_avx512::<4>(xs, n, panel, o),
+                5 => panel_rows_avx512::<5>(xs, n, panel, o),
+                6 => panel_rows_avx512::<6>(xs, n, panel, o),
+                7 => panel_rows_avx512::<7>(xs, n, panel, o),
+                8 => panel_rows_avx512::<8>(xs, n, panel, o),
+                9 => panel_rows_avx512::<9>(xs, n, panel, o),
+                10 => panel_rows_avx512::<10>(xs, n, panel, o),
+                11 => panel_rows_avx512::<11>(xs, n, panel, o),
+                _ => panel_rows_avx512::<ROWS_AVX512>(xs, n, panel, o),
+            }
+            left.min(ROWS_AVX512)
+        };
+        r += take;
+    }
+}
+
+/// The instruction set the kernels run with: the workspace's one dispatch ([`gs_core::cpu::isa`], overridden by
+/// `AHA_KERNEL`, or by the older `AHA_NO_AVX512`).
+fn isa() -> Isa {
+    gs_core::cpu::isa()
+}
+
+/// Input rows per block of the backward kernels (two inputs × this many rows of accumulators).
+const BACK_ROWS: usize = 10;
+
+/// `dx[r, k..k+KK] = Σ_o dy[r, o]·W[o, k..k+KK]` for `R` rows, reading `W` in its forward panel layout: the
+/// reduction runs over the 32 outputs of each panel in two 16-lane vectors, and each accumulator is summed across
+/// lanes once at the end. `dy` rows are padded to whole panels (`stride = panels·PANEL`).
+///
+/// # Safety
+/// AVX-512F must be present; `dy` must hold `R` rows of `stride`, `packed` the whole weight, and `out` must own
+/// columns `k..k+KK` of `R` rows with row stride `out_stride`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn back_rows_avx512<const R: usize, const KK: usize>(
+    dy: &[f32],
+    stride: usize,
+    packed: &[f32],
+    n: usize,
+    k: usize,
+    out: *mut f32,
+    out_stride: usize,
+) {
+    use std::arch::x86_64::*;
+    let panels = stride / PANEL;
+    debug_assert!(dy.len() >= R * stride && packed.len() >= panels * n * PANEL && k + KK <= n);
+    let mut acc = [[_mm512_setzero_ps(); KK]; R];
+    let (dp, wp) = (dy.as_ptr(), packed.as_ptr());
+    for p in 0..panels {
+        // SAFETY: p < panels and k + KK <= n keep every read inside `packed`; rows r < R inside `dy`.
+        unsafe {
+            let base = wp.add((p * n + k) * PANEL);
+            let w: [[__m512; 2]; KK] =
+                std::array::from_fn(|kk| [_mm512_loadu_ps(base.add(kk * PANEL)), _mm512_loadu_ps(base.add(kk * PANEL + 16))]);
+            for (r, a) in acc.iter_mut().enumerate() {
+                let d0 = _mm512_loadu_ps(dp.add(r * stride + p * PANEL));
+                let d1 = _mm512_loadu_ps(dp.add(r * stride + p * PANEL + 16));
+                for kk in 0..KK {
+                    a[kk] = _mm512_fmadd_ps(d1, w[kk][1], _mm512_fmadd_ps(d0, w[kk][0], a[kk]));
+                }
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        for (kk, v) in a.iter().enumerate() {
+            // SAFETY: `out` owns these columns (caller).
+            unsafe { *out.add(r * out_stride + k + kk) = _mm512_reduce_add_ps(*v) };
+        }
+    }
+}
+
+/// Columns `k0..k1` of `dx = dy · W` for all rows, in blocks of [`BACK_ROWS`] rows and pairs of columns.
+///
+/// # Safety
+/// AVX-512F must be present; as [`back_rows_avx512`] for every block.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn back_columns_avx512(
+    dy: &[f32],
+    stride: usize,
+    rows: usize,
+    packed: &[f32],
+    n: usize,
+    cols: std::ops::Range<usize>,
+    out: *mut f32,
+) {
+    macro_rules! rows_block {
+        ($kk:literal, $left:expr, $dy:expr, $k:expr, $o:expr) => {
+            // SAFETY: forwarded from the caller.
+            unsafe {
+                match $left {
+                    1 => back_rows_avx512::<1, $kk>($dy, stride, packed, n, $k, $o, n),
+                    2 => back_rows_avx512::<2, $kk>($dy, stride, packed, n, $k, $o, n),
+                    3 => back_rows_avx512::<3, $kk>($dy, stride, packed, n, $k, $o, n),
+                    4 => back_rows_avx512::<4, $kk>($dy, stride, packed, n, $k, $o, n),
+                    5 => back_rows_avx512::<5, $kk>($dy, stride, packed, n, $k, $o, n),
+                    6 => back_rows_avx512::<6, $kk>($dy, stride, packed, n, $k, $o, n),
+                    7 => back_rows_avx512::<7, $kk>($dy, stride, packed, n, $k, $o, n),
+                    8 => back_rows_avx512::<8, $kk>($dy, stride, packed, n, $k, $o, n),
+                    9 => back_rows_avx512::<9, $kk>($dy, stride, packed, n, $k, $o, n),
+                    _ => back_rows_avx512::<BACK_ROWS, $kk>($dy, stride, packed, n, $k, $o, n),
+                }
+            }
+        };
+    }
+    let mut r = 0;
+    while r < rows {
+        let left = (rows - r).min(BACK_ROWS);
+        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
+        let mut k = cols.start;
+        while k + 2 <= cols.end {
+            rows_block!(2, left, d, k, o);
+            k += 2;
+        }
+        if k < cols.end {
+            rows_block!(1, left, d, k, o);
+        }
+        r += left;
+    }
+}
+
+/// The portable form of [`back_rows_avx512`]: `R` rows × `KK` columns of 8-lane accumulators (vectorised by the
+/// compiler; one column of 10 rows keeps 10 accumulators and a panel row in AVX2's 16 registers, and each weight is
+/// streamed once for all ten rows).
+#[inline(always)]
+fn back_rows_portable<const R: usize, const KK: usize, const FUSED: bool>(
+    dy: &[f32],
+    stride: usize,
+    packed: &[f32],
+    n: usize,
+    k: usize,
+    out: *mut f32,
+) {
+    let panels = stride / PANEL;
+    let mut acc = [[[0.0f32; 8]; KK]; R];
+    for p in 0..panels {
+        let base = (p * n + k) * PANEL;
+        let w: [&[f32]; KK] = std::array::from_fn(|kk| &packed[base + kk * PANEL..base + (kk + 1) * PANEL]);
+        for (r, a) in acc.iter_mut().enumerate() {
+            let d = &dy[r * stride + p * PANEL..r * stride + (p + 1) * PANEL];
+            for kk in 0..KK {
+                for c in 0..PANEL / 8 {
+                    for l in 0..8 {
+                        let (x, y) = (d[c * 8 + l], w[kk][c * 8 + l]);
+                        a[kk][l] = if FUSED { x.mul_add(y, a[kk][l]) } else { a[kk][l] + x * y };
+                    }
+                }
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        for (kk, v) in a.iter().enumerate() {
+            // SAFETY: `out` owns columns k..k+KK of these rows (see `Linear::backward_input`).
+            unsafe { *out.add(r * n + k + kk) = ((v[0] + v[4]) + (v[1] + v[5])) + ((v[2] + v[6]) + (v[3] + v[7])) };
+        }
+    }
+}
+
+/// Columns `cols` of `dx = dy · W` for all rows on the portable kernel (`out` points at the whole `dx`,
+/// `[rows, n]`, of which only these columns are written, so parallel callers write disjoint elements).
+#[inline(always)]
+fn back_columns_portable<const FUSED: bool>(
+    dy: &[f32],
+    stride: usize,
+    rows: usize,
+    packed: &[f32],
+    n: usize,
+    cols: std::ops::Range<usize>,
+    out: *mut f32,
+) {
+    let mut r = 0;
+    while r < rows {
+        let left = (rows - r).min(BACK_ROWS);
+        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
+        for k in cols.clone() {
+            match left {
+                1 => back_rows_portable::<1, 1, FUSED>(d, stride, packed, n, k, o),
+                2 => back_rows_portable::<2, 1, FUSED>(d, stride, packed, n, k, o),
+                3 => back_rows_portable::<3, 1, FUSED>(d, stride, packed, n, k, o),
+                4 => back_rows_portable::<4, 1, FUSED>(d, stride, packed, n, k, o),
+                5 => back_rows_portable::<5, 1, FUSED>(d, stride, packed, n, k, o),
+                6 => back_rows_portable::<6, 1, FUSED>(d, stride, packed, n, k, o),
+                7 => back_rows_portable::<7, 1, FUSED>(d, stride, packed, n, k, o),
+                8 => back_rows_portable::<8, 1, FUSED>(d, stride, packed, n, k, o),
+                9 => back_rows_portable::<9, 1, FUSED>(d, stride, packed, n, k, o),
+                _ => back_rows_portable::<BACK_ROWS, 1, FUSED>(d, stride, packed, n, k, o),
+            }
+        }
+        r += left;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn back_columns_avx2(dy: &[f32], stride: usize, rows: usize, packed: &[f32], n: usize, cols: std::ops::Range<usize>, out: *mut f32) {
+    back_columns_portable::<true>(dy, stride, rows, packed, n, cols, out)
+}
+
+/// `out [rows, ..cols] = x [rows, n] · panel + bias`, on the best kernel this CPU has.
+pub(crate) fn panel_product(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    match isa() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `isa` found AVX-512F.
+        Isa::Avx512 => unsafe { panel_avx512(x, n, rows, panel, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `isa` found AVX2 and FMA.
+        Isa::Avx2 => unsafe { panel_avx2(x, n, rows, panel, out) },
+        _ => panel_portable::<false>(x, n, rows, panel, out),
+    }
+}
+
+/// `out[r, k] = Σ_o dy[r, o]·W[o, k]` for the input columns `cols`, on the best kernel this CPU has.
+///
+/// # Safety
+/// `out` must point to a writable `[rows, n]` matrix whose columns `cols` no other thread writes meanwhile.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn back_columns(
+    dy: &[f32],
+    stride: usize,
+    rows: usize,
+    packed: &[f32],
+    n: usize,
+    cols: std::ops::Range<usize>,
+    out: *mut f32,
+) {
+    match isa() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `isa` found AVX-512F; the caller's contract covers `out`.
+        Isa::Avx512 => unsafe { back_columns_avx512(dy, stride, rows, packed, n, cols, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `isa` found AVX2 and FMA; the caller's contract covers `out`.
+        Isa::Avx2 => unsafe { back_columns_avx2(dy, stride, rows, packed, n, cols, out) },
+        _ => back_columns_portable::<false>(dy, stride, rows, packed, n, cols, out),
+    }
+}
+
+/// The output matrix shared by the panel tasks of one product; each task writes only its own columns.
+#[derive(Clone, Copy)]
+pub(crate) struct SharedOut(pub(crate) *mut f32);
+
+impl SharedOut {
+    pub(crate) fn at(&self, offset: usize) -> *mut f32 {
+        self.0.wrapping_add(offset)
+    }
+}
+// SAFETY: tasks write disjoint columns of the matrix (one panel each) and the matrix outlives them.
+unsafe impl Send for SharedOut {}
+// SAFETY: as above.
+unsafe impl Sync for SharedOut {}

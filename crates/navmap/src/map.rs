@@ -1,0 +1,98 @@
+//! [`NavMap`], the built map, and its queries: walkability, the signed clearance and its gradient, the nearest
+//! walkable point. [`NavReport`] is what the build found.
+
+use gs_core::Similarity;
+
+use crate::{FilterCounts, GridSpec, NavParams, grid};
+
+/// A built navigation map. Grids are row-major `[spec.height, spec.width]`.
+#[derive(Clone, Debug)]
+pub struct NavMap {
+    pub scene_to_nav: Similarity,
+    pub spec: GridSpec,
+    /// Floor support after closing (1 = floor).
+    pub floor: Vec<u8>,
+    /// 1 where Gaussians occupy the body band.
+    pub blocked: Vec<u8>,
+    /// 1 where a body of radius τ can stand.
+    pub walkable: Vec<u8>,
+    /// Signed distance to the blocked cells (metres; negative inside).
+    pub clearance: Vec<f32>,
+    /// d(u): distance from the cell's body axis to the nearest kept Gaussian centre (metres), capped at
+    /// [`NavParams::body_distance_cap`] (τ + one cell: beyond it the value only says "farther than the cap").
+    pub body_distance: Vec<f32>,
+    /// Walkable component label per cell (0 = not walkable), 4-connected (the same reachability as 8-connected
+    /// moves without corner cutting).
+    pub components: Vec<u32>,
+    /// Nav xy of the Gaussians the filters removed (at most [`MAX_FLOATERS_KEPT`]), for previews.
+    pub floaters_xy: Vec<[f32; 2]>,
+    pub params: NavParams,
+    pub report: NavReport,
+}
+
+/// At most this many removed floaters are kept for the preview.
+pub const MAX_FLOATERS_KEPT: usize = 200_000;
+
+/// What the build found, for people and scripts.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NavReport {
+    pub counts: FilterCounts,
+    /// `+y`, `-z`, or the vector.
+    pub up_axis: String,
+    pub up_scene: [f64; 3],
+    pub up_method: String,
+    pub floor_found: bool,
+    pub floor_inlier_share: f64,
+    /// The floor plane `up · p = floor_offset_scene` in scene units.
+    pub floor_offset_scene: f64,
+    pub height_m: f64,
+    /// Isolation threshold (mean kNN distance, scene units).
+    pub isolation_threshold: f64,
+    pub floor_cells: usize,
+    pub blocked_cells: usize,
+    pub walkable_cells: usize,
+    pub warnings: Vec<String>,
+}
+
+impl NavMap {
+    /// The scene's signed-distance proxy at nav `(x, y)`: the bilinearly interpolated clearance to obstacles
+    /// (metres, negative inside) and its gradient. For the motion collision loss and contact refinement.
+    pub fn sdf(&self, x: f64, y: f64) -> (f64, [f64; 2]) {
+        grid::bilinear(&self.spec, &self.clearance, x, y)
+    }
+
+    /// Whether a body centred at nav `(x, y)` can stand there.
+    pub fn is_walkable(&self, x: f64, y: f64) -> bool {
+        self.spec.cell_of(x, y).is_some_and(|(ix, iy)| self.walkable[iy * self.spec.width + ix] != 0)
+    }
+
+    /// Why the cell `i` is not walkable, in words.
+    pub fn why_not_walkable(&self, i: usize) -> &'static str {
+        if self.blocked[i] != 0 {
+            "inside an obstacle"
+        } else if self.floor[i] == 0 {
+            "no captured floor there"
+        } else {
+            "closer than the body radius to an obstacle"
+        }
+    }
+
+    /// The centre of the walkable cell nearest to nav `(x, y)`, if any.
+    pub fn nearest_walkable(&self, x: f64, y: f64) -> Option<[f64; 2]> {
+        let s = &self.spec;
+        let mut best: Option<(f64, [f64; 2])> = None;
+        for iy in 0..s.height {
+            for ix in 0..s.width {
+                if self.walkable[iy * s.width + ix] == 0 {
+                    continue;
+                }
+                let c = s.centre(ix, iy);
+                let d = (c[0] - x).powi(2) + (c[1] - y).powi(2);
+                if best.is_none_or(|b| d < b.0) {
+                    best = Some((d, c));
+                }
+            }
+        }
+        best.map(|b| b.1)
+    }
+}

@@ -1,0 +1,294 @@
+//! [`build`]: the navmap pipeline, from a scene's Gaussians to a [`NavMap`] — opacity filter, isolation test,
+//! alignment (up axis, floor, scale), huge-Gaussian filter, the grid (footprints of the 2σ ellipsoids in the body
+//! and floor bands, floor closing, signed clearance by the exact distance transform), d(u) to the nearest centre,
+//! walkability and its connected components. `AHA_NAVMAP_PROFILE=1` prints the time of each stage.
+
+use glam::{DQuat, DVec3};
+use gs_core::{GaussianCloud, Similarity};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+
+use crate::{FilterCounts, GridSpec, MAX_FLOATERS_KEPT, MAX_GRID_SIDE, NavError, NavMap, NavParams, NavReport, align, filter, grid};
+
+/// Scene Gaussians mapped into the nav frame (centres, covariances, metres).
+fn to_nav(cloud: &GaussianCloud, keep: &[u32], s: &Similarity) -> grid::NavGaussians {
+    let rot = s.rotation;
+    let scale = s.scale;
+    let (centres, covariances): (Vec<[f32; 3]>, Vec<[f32; 6]>) = keep
+        .par_iter()
+        .map(|&i| {
+            let i = i as usize;
+            let p = cloud.positions[i];
+            let c = s.apply_point(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            let [w, x, y, z] = cloud.rotations[i];
+            let q = rot * DQuat::from_xyzw(x as f64, y as f64, z as f64, w as f64).normalize();
+            let m = glam::DMat3::from_quat(q);
+            let sd = cloud.log_scales[i].map(|l| ((l as f64).exp() * scale).max(1e-4));
+            let a = [m.x_axis * sd[0], m.y_axis * sd[1], m.z_axis * sd[2]];
+            let cov = |r: usize, col: usize| a.iter().map(|v| v[r] * v[col]).sum::<f64>() as f32;
+            (c.as_vec3().to_array(), [cov(0, 0), cov(0, 1), cov(0, 2), cov(1, 1), cov(1, 2), cov(2, 2)])
+        })
+        .unzip();
+    grid::NavGaussians { centres, covariances }
+}
+
+/// Label 4-connected components of `mask` (labels from 1; 0 = not in the mask).
+pub fn label_components(mask: &[u8], width: usize, height: usize) -> Vec<u32> {
+    let mut label = vec![0u32; mask.len()];
+    let mut next = 0u32;
+    let mut stack = Vec::new();
+    for start in 0..mask.len() {
+        if mask[start] == 0 || label[start] != 0 {
+            continue;
+        }
+        next += 1;
+        label[start] = next;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % width, i / width);
+            let mut visit = |j: usize| {
+                if mask[j] != 0 && label[j] == 0 {
+                    label[j] = next;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < width {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - width);
+            }
+            if y + 1 < height {
+                visit(i + width);
+            }
+        }
+    }
+    label
+}
+
+/// d(u) for every cell, capped at `cap`: the distance from the vertical segment `z ∈ [lo, hi]` above the cell
+/// centre to the nearest centre. Centres within the height range are searched in 2-D (horizontal distance), those
+/// below and above in 3-D from the segment's end points; the minimum of the three is exact below `cap`. Only
+/// centres within `cap` of the segment's height range can matter, so only those are indexed, and every search is
+/// bounded by `cap`, which keeps empty floor cheap.
+fn body_distances(spec: &GridSpec, centres: &[[f32; 3]], lo: f64, hi: f64, cap: f64) -> Result<Vec<f32>, NavError> {
+    let mut mid: Vec<[f32; 2]> = Vec::new();
+    let mut below: Vec<[f32; 3]> = Vec::new();
+    let mut above: Vec<[f32; 3]> = Vec::new();
+    for c in centres {
+        let z = c[2] as f64;
+        if z < lo - cap || z > hi + cap {
+            continue;
+        }
+        if z < lo {
+            below.push(*c);
+        } else if z > hi {
+            above.push(*c);
+        } else {
+            mid.push([c[0], c[1]]);
+        }
+    }
+    let index_err = |e| NavError::Degenerate(format!("cannot index the Gaussian centres: {e}"));
+    let t_mid: Option<ImmutableKdTree<f32, 2>> =
+        if mid.is_empty() { None } else { Some(ImmutableKdTree::new_from_slice(&mid).map_err(index_err)?) };
+    let t_below: Option<ImmutableKdTree<f32, 3>> =
+        if below.is_empty() { None } else { Some(ImmutableKdTree::new_from_slice(&below).map_err(index_err)?) };
+    let t_above: Option<ImmutableKdTree<f32, 3>> =
+        if above.is_empty() { None } else { Some(ImmutableKdTree::new_from_slice(&above).map_err(index_err)?) };
+    // Cells farther than `cap` (horizontally) from every indexed centre keep the cap without a search: the
+    // distance from a cell centre to a centre in cell c is at least the distance between the cell centres minus
+    // half a cell diagonal.
+    let mut occupied = vec![false; spec.len()];
+    for c in mid.iter().map(|m| [m[0], m[1]]).chain(below.iter().chain(&above).map(|c| [c[0], c[1]])) {
+        if let Some((ix, iy)) = spec.cell_of(c[0] as f64, c[1] as f64) {
+            occupied[iy * spec.width + ix] = true;
+        }
+    }
+    let near = grid::squared_distance_to(&occupied, spec.width, spec.height);
+    let reach = ((cap / spec.cell + std::f64::consts::FRAC_1_SQRT_2).powi(2)) as f32;
+    let cap2 = (cap * cap) as f32;
+    let one = std::num::NonZero::<usize>::MIN;
+    let mut out = vec![cap as f32; spec.len()];
+    out.par_chunks_mut(spec.width).enumerate().for_each(|(iy, row)| {
+        for (ix, o) in row.iter_mut().enumerate() {
+            if near[iy * spec.width + ix] > reach {
+                continue;
+            }
+            let [x, y] = spec.centre(ix, iy);
+            let (x, y) = (x as f32, y as f32);
+            let mut best = cap2;
+            if let Some(t) = &t_mid
+                && let Some(h) = t.query(&[x, y]).nearest_n::<SquaredEuclidean<f32>>(one).within(best).execute().first()
+            {
+                best = best.min(h.distance);
+            }
+            if let Some(t) = &t_below
+                && let Some(h) = t.query(&[x, y, lo as f32]).nearest_n::<SquaredEuclidean<f32>>(one).within(best).execute().first()
+            {
+                best = best.min(h.distance);
+            }
+            if let Some(t) = &t_above
+                && let Some(h) = t.query(&[x, y, hi as f32]).nearest_n::<SquaredEuclidean<f32>>(one).within(best).execute().first()
+            {
+                best = best.min(h.distance);
+            }
+            *o = best.sqrt();
+        }
+    });
+    Ok(out)
+}
+
+/// Stage timings printed to stderr when `AHA_NAVMAP_PROFILE` is set.
+struct Profile {
+    on: bool,
+    last: std::time::Instant,
+    stages: Vec<(&'static str, f64)>,
+}
+
+impl Profile {
+    fn new() -> Self {
+        Profile { on: std::env::var_os("AHA_NAVMAP_PROFILE").is_some(), last: std::time::Instant::now(), stages: Vec::new() }
+    }
+
+    fn mark(&mut self, stage: &'static str) {
+        if self.on {
+            let now = std::time::Instant::now();
+            self.stages.push((stage, (now - self.last).as_secs_f64() * 1e3));
+            self.last = now;
+        }
+    }
+
+    fn print(&self) {
+        if self.on {
+            let parts: Vec<String> = self.stages.iter().map(|(n, t)| format!("{n} {t:.1}")).collect();
+            eprintln!("navmap profile (ms): {}", parts.join(", "));
+        }
+    }
+}
+
+/// Build a navmap from a scene.
+pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavError> {
+    params.validate()?;
+    let mut profile = Profile::new();
+    let input = cloud.len();
+    if input < 3 {
+        return Err(NavError::TooFewGaussians { count: input });
+    }
+    let min_logit = gs_core::cloud::logit(params.min_opacity, 1e-7);
+    let (opaque, mut removed): (Vec<u32>, Vec<u32>) =
+        (0..input as u32).partition(|&i| params.min_opacity <= 0.0 || cloud.opacity_logits[i as usize] >= min_logit);
+    let low_opacity = removed.len();
+    let opaque_centres: Vec<[f32; 3]> = opaque.iter().map(|&i| cloud.positions[i as usize]).collect();
+    profile.mark("opacity");
+    let (isolated, isolation_threshold) = filter::isolated(&opaque_centres, params.outlier_k, params.outlier_sigma)?;
+    profile.mark("isolation");
+    let mut keep: Vec<u32> = Vec::with_capacity(opaque.len());
+    for (k, &i) in opaque.iter().enumerate() {
+        if isolated[k] { removed.push(i) } else { keep.push(i) }
+    }
+    let isolated_count = opaque.len() - keep.len();
+    let floaters_error =
+        |huge| NavError::OnlyFloaters { input, low_opacity, isolated: isolated_count, huge, min_opacity: params.min_opacity };
+    if keep.len() < 3 {
+        return Err(floaters_error(0));
+    }
+    let kept_centres: Vec<[f32; 3]> = keep.iter().map(|&i| cloud.positions[i as usize]).collect();
+    let alignment = align(&kept_centres, params.up, params.metres_per_unit, params.seed)?;
+    let s = alignment.scene_to_nav;
+    profile.mark("align");
+
+    // Huge Gaussians, measured in metres.
+    let max_log = (params.max_sigma_m / params.metres_per_unit).ln() as f32;
+    let before_huge = keep.len();
+    keep.retain(|&i| {
+        let big = cloud.log_scales[i as usize].iter().any(|&l| l > max_log);
+        if big {
+            removed.push(i);
+        }
+        !big
+    });
+    let huge = before_huge - keep.len();
+    if keep.len() < 3 {
+        return Err(floaters_error(huge));
+    }
+    let g = to_nav(cloud, &keep, &s);
+    profile.mark("to_nav");
+
+    // Grid over the 0.1-99.9% horizontal extent of the kept centres plus a margin.
+    let q = |axis: usize, p: f64| {
+        let mut v: Vec<f32> = g.centres.iter().map(|c| c[axis]).collect();
+        gs_core::cloud::quantile(&mut v, p) as f64
+    };
+    let (x0, x1, y0, y1) = (q(0, 0.001), q(0, 0.999), q(1, 0.001), q(1, 0.999));
+    let cell = params.cell_m;
+    let origin = [((x0 - params.margin_m) / cell).floor() * cell, ((y0 - params.margin_m) / cell).floor() * cell];
+    let width = (((x1 + params.margin_m - origin[0]) / cell).ceil() as usize).max(1);
+    let height = (((y1 + params.margin_m - origin[1]) / cell).ceil() as usize).max(1);
+    if width > MAX_GRID_SIDE || height > MAX_GRID_SIDE {
+        return Err(NavError::GridTooLarge { width, height, extent_x: x1 - x0, extent_y: y1 - y0, cell, limit: MAX_GRID_SIDE });
+    }
+    let spec = GridSpec { origin, cell, width, height };
+    let (hits, floor_hits) =
+        grid::footprints(&spec, &g, (params.band_low_m, params.band_high_m), (-params.floor_band_m, params.floor_band_m));
+    profile.mark("footprints");
+    let blocked_mask: Vec<bool> = hits.iter().map(|&h| h > 0).collect();
+    let floor_mask: Vec<bool> = if params.assume_floor {
+        vec![true; spec.len()]
+    } else {
+        let raw: Vec<bool> = floor_hits.iter().map(|&h| h > 0).collect();
+        grid::close(&raw, width, height, params.floor_close_m / cell)
+    };
+    let clearance = grid::signed_clearance(&blocked_mask, width, height, cell);
+    profile.mark("floor+edt");
+    let seg_lo = params.band_low_m + params.radius_m;
+    let seg_hi = (params.band_high_m - params.radius_m).max(seg_lo);
+    let body_distance = body_distances(&spec, &g.centres, seg_lo, seg_hi, params.body_distance_cap())?;
+    profile.mark("d(u)");
+    let tau = params.radius_m as f32;
+    let walkable: Vec<u8> =
+        (0..spec.len()).map(|i| (floor_mask[i] && !blocked_mask[i] && clearance[i] > tau && body_distance[i] > tau) as u8).collect();
+    let components = label_components(&walkable, width, height);
+
+    let mut floaters_xy: Vec<[f32; 2]> = Vec::new();
+    let step = removed.len().div_ceil(MAX_FLOATERS_KEPT).max(1);
+    removed.sort_unstable();
+    for &i in removed.iter().step_by(step) {
+        let p = cloud.positions[i as usize];
+        let c = s.apply_point(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        floaters_xy.push([c.x as f32, c.y as f32]);
+    }
+    profile.mark("walkable+labels");
+    profile.print();
+    let counts = FilterCounts { input, low_opacity, isolated: isolated_count, huge, kept: keep.len() };
+    let report = NavReport {
+        counts,
+        up_axis: align::axis_name(alignment.up_scene),
+        up_scene: alignment.up_scene.to_array(),
+        up_method: alignment.method.clone(),
+        floor_found: alignment.floor_found,
+        floor_inlier_share: alignment.floor_inlier_share,
+        floor_offset_scene: alignment.floor_offset_scene,
+        height_m: alignment.height_m,
+        isolation_threshold,
+        floor_cells: floor_mask.iter().filter(|&&f| f).count(),
+        blocked_cells: blocked_mask.iter().filter(|&&b| b).count(),
+        walkable_cells: walkable.iter().filter(|&&w| w != 0).count(),
+        warnings: alignment.warnings.clone(),
+    };
+    Ok(NavMap {
+        scene_to_nav: s,
+        spec,
+        floor: floor_mask.iter().map(|&b| b as u8).collect(),
+        blocked: blocked_mask.iter().map(|&b| b as u8).collect(),
+        walkable,
+        clearance,
+        body_distance,
+        components,
+        floaters_xy,
+        params: params.clone(),
+        report,
+    })
+}
