@@ -154,10 +154,7 @@ pub fn body(cmd: BodyCommand) -> Result<()> {
         }
         BodyCommand::Inspect { file } => {
             let b = gs_avatar::BodyModel::load_npz(&file)?;
-            let (lo, hi) = b
-                .v_template
-                .iter()
-                .fold((glam::DVec3::splat(f64::INFINITY), glam::DVec3::splat(f64::NEG_INFINITY)), |(l, h), p| (l.min(*p), h.max(*p)));
+            let (lo, hi) = b.bounds();
             println!("file:          {}", file.display());
             println!("kind:          {:?}", b.kind);
             println!("vertices:      {}   faces: {}", b.vertex_count(), b.faces.len());

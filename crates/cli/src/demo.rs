@@ -21,13 +21,7 @@ pub fn run(out: &Path, size: String, seconds: f64, seed: u64, run: impl Fn(&[Str
     run(&words(&["motion", "--label", "walk", "--seconds", &secs, "--seed", &seed, "--out", &p("motion.npz")]))?;
     // The floor is laid under the whole walk.
     let motion = gs_core::motion::Motion::read(&out.join("motion.npz"), |_| None)?;
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for t in &motion.trans {
-        for k in 0..2 {
-            lo[k] = lo[k].min(t[k]);
-            hi[k] = hi[k].max(t[k]);
-        }
-    }
+    let (lo, hi) = motion.root_bounds_xy().context("the demo motion has no frames")?;
     let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
     let extent = ((hi[0] - lo[0]).max(hi[1] - lo[1]) + 14.0).clamp(14.0, 60.0);
     eprintln!("aha demo: 2/5 floor: a {extent:.0} x {extent:.0} m checkerboard of Gaussians");

@@ -1,21 +1,13 @@
 //! `aha inspect` and `aha convert`: summaries of scenes and artifacts, and conversion between scene formats.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use gs_core::artifact::Artifact;
 use gs_core::stats::CloudSummary;
 use gs_core::{ReadOptions, Track, read_scene, write_scene};
 use std::path::Path;
 
-fn is_artifact(path: &Path) -> Result<bool> {
-    use std::io::Read;
-    let mut head = [0u8; 16];
-    let mut f = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    let n = f.read(&mut head).with_context(|| format!("cannot read {}", path.display()))?;
-    Ok(gs_core::artifact::looks_like_safetensors(&head[..n]))
-}
-
 pub fn inspect(file: &Path, json: bool, drop_invalid: bool) -> Result<()> {
-    if is_artifact(file)? {
+    if gs_core::artifact::is_artifact_file(file)? {
         let a = Artifact::open(file)?;
         let track = if a.format() == Some(gs_core::track::TRACK_FORMAT) { Some(Track::open(file)?) } else { None };
         let frame0 = match &track {
@@ -76,7 +68,7 @@ pub fn inspect(file: &Path, json: bool, drop_invalid: bool) -> Result<()> {
 }
 
 pub fn convert(input: &Path, output: &Path, drop_invalid: bool, frame: Option<usize>, sh_degree: Option<u8>) -> Result<()> {
-    let mut cloud = if is_artifact(input)? {
+    let mut cloud = if gs_core::artifact::is_artifact_file(input)? {
         let format = Artifact::open(input)?.format().map(str::to_string);
         if format.as_deref() == Some(gs_avatar::avatar::AVATAR_FORMAT) {
             if frame.is_some() {

@@ -54,6 +54,8 @@ pub enum BodyError {
     Invalid { path: String, why: String },
     #[error("pose: {0}")]
     Pose(String),
+    #[error("the pose correction cannot be fitted: {0}")]
+    Correction(String),
 }
 
 /// A skinned body.
@@ -133,6 +135,11 @@ fn invalid(path: &Path, why: impl Into<String>) -> BodyError {
 impl BodyModel {
     pub fn joint_count(&self) -> usize {
         self.parents.len()
+    }
+
+    /// The axis-aligned bounds of the template vertices, `(min, max)`.
+    pub fn bounds(&self) -> (DVec3, DVec3) {
+        self.v_template.iter().fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(l, h), p| (l.min(*p), h.max(*p)))
     }
 
     pub fn vertex_count(&self) -> usize {

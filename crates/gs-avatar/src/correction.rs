@@ -8,6 +8,7 @@
 //! that carry each training frame's posed Gaussians back to the canonical space through the inverse of their
 //! blended LBS map (`δ = A⁻¹(x_posed − t) − x_canonical`).
 
+use crate::body::BodyError;
 use glam::{DMat3, DVec3};
 pub use gs_core::linalg::symmetric_eigen;
 
@@ -96,15 +97,15 @@ impl PoseCorrection {
     }
 
     /// Fit `k` components with ridge weight `lambda` to `frames` of Gaussians whose canonical centres are `canonical`.
-    pub fn fit(canonical: &[DVec3], frames: &[TrainingFrame], k: usize, lambda: f64) -> Result<PoseCorrection, String> {
+    pub fn fit(canonical: &[DVec3], frames: &[TrainingFrame], k: usize, lambda: f64) -> Result<PoseCorrection, BodyError> {
         let f = frames.len();
         if f < 2 {
-            return Err(format!("{f} training frames: at least two are needed"));
+            return Err(BodyError::Correction(format!("{f} training frames: at least two are needed")));
         }
         let feats: Vec<Vec<f64>> = frames.iter().map(|fr| pose_feature(&fr.rotations)).collect();
         let d = feats[0].len();
         if d == 0 || feats.iter().any(|x| x.len() != d) {
-            return Err("training frames must all have the same joints".into());
+            return Err(BodyError::Correction("training frames must all have the same joints".into()));
         }
         let k = k.min(d).min(f - 1).max(1);
         let mean: Vec<f64> = (0..d).map(|i| feats.iter().map(|x| x[i]).sum::<f64>() / f as f64).collect();
@@ -127,7 +128,7 @@ impl PoseCorrection {
         let mut targets = vec![0.0; f * g * 3];
         for (t, fr) in frames.iter().enumerate() {
             if fr.posed_means.len() != g || fr.blended.len() != g {
-                return Err(format!("training frame {t} has {} Gaussians, the avatar {g}", fr.posed_means.len()));
+                return Err(BodyError::Correction(format!("training frame {t} has {} Gaussians, the avatar {g}", fr.posed_means.len())));
             }
             for i in 0..g {
                 let (a, tr) = fr.blended[i];

@@ -28,8 +28,8 @@ pub enum PoseError {
     FrameCounts { motion: usize, posed: usize },
     #[error("frame {frame} has {got} Gaussians, the avatar {avatar}")]
     GaussianCount { frame: usize, got: usize, avatar: usize },
-    #[error("the pose correction cannot be fitted: {0}")]
-    Correction(String),
+    #[error(transparent)]
+    Body(#[from] crate::body::BodyError),
     #[error(transparent)]
     Artifact(#[from] ArtifactError),
 }
@@ -185,7 +185,7 @@ impl Avatar {
                 posed_means: means.iter().map(|m| DVec3::from(m.map(f64::from))).collect(),
             });
         }
-        let c = crate::correction::PoseCorrection::fit(&canonical, &frames, components, ridge).map_err(PoseError::Correction)?;
+        let c = crate::correction::PoseCorrection::fit(&canonical, &frames, components, ridge)?;
         self.correction = Some(c);
         Ok(())
     }

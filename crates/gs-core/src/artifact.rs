@@ -121,6 +121,14 @@ pub fn looks_like_safetensors(bytes: &[u8]) -> bool {
     bytes.len() > 9 && bytes[8] == b'{' && u64::from_le_bytes(bytes[..8].try_into().unwrap_or([0xff; 8])) < MAX_HEADER
 }
 
+/// Whether the file at `path` starts like an artifact (a safetensors container) rather than a scene file.
+pub fn is_artifact_file(path: &Path) -> Result<bool, ArtifactError> {
+    let mut head = [0u8; 16];
+    let mut f = File::open(path).map_err(|e| ArtifactError::new(path, e))?;
+    let n = f.read(&mut head).map_err(|e| ArtifactError::new(path, e))?;
+    Ok(looks_like_safetensors(&head[..n]))
+}
+
 /// `sha256:<hex>` of a file's content.
 pub fn hash_file(path: &Path) -> std::io::Result<String> {
     let mut f = File::open(path)?;

@@ -101,6 +101,20 @@ impl Motion {
         }
     }
 
+    /// The horizontal (x, y) bounding box of the root translations, `(min, max)`; `None` without frames.
+    pub fn root_bounds_xy(&self) -> Option<([f64; 2], [f64; 2])> {
+        let first = self.trans.first()?;
+        let mut lo = [first[0], first[1]];
+        let mut hi = lo;
+        for t in &self.trans {
+            for k in 0..2 {
+                lo[k] = lo[k].min(t[k]);
+                hi[k] = hi[k].max(t[k]);
+            }
+        }
+        Some((lo, hi))
+    }
+
     /// Axis-angle rotations of frame `t`.
     pub fn frame_poses(&self, t: usize) -> &[[f64; 3]] {
         let j = self.joint_count();
