@@ -13,6 +13,7 @@ mod inspect_cmd;
 mod motion_cmd;
 mod nav_cmd;
 mod pose_cmd;
+mod refine_cmd;
 mod render_cmd;
 mod train_cmd;
 
@@ -162,6 +163,16 @@ with the motion's joint rotations (axis-angle) and root translation, then linear
 motion lacks, or a different parent, is an error naming the joints. With --navmap the track is placed in that \
 navmap's scene (inverse of scene_to_nav), so `aha render` draws it with the scene.")]
     Pose(pose_cmd::PoseArgs),
+    /// Contact refinement: move contact Gaussians so feet, seat and palms touch the scene and nothing penetrates it
+    #[command(long_about = "AHA's contact refinement (Sec. 3.3) of a posed track (refined_gaussians.bin, the same track \
+format, in the scene frame). Contacts of each sole, the seat and each palm come from the motion's `contacts` or are \
+detected from its joints (|v_z| < --tau-v, a_z < --tau-a, within --gate of touching). Per frame, small translations \
+of the parts' Gaussians minimise the paper's energy: a snap to the nearest scene centre and the soft distance d_β² at \
+contact, max(0, r - d_β)² elsewhere, ‖T‖², temporal smoothness, plus a penetration term on the navmap's φ. \
+--mode spread (default) solves one translation per part and spreads it to the part's neighbours with a smooth falloff \
+(--spread-radius); --mode paper moves each contact Gaussian on its own. --off copies the track unchanged. --report \
+writes penetration, contact distance, sliding, tearing and timings of the input and output.")]
+    Refine(Box<refine_cmd::RefineArgs>),
     /// Body models: build the default body from MakeHuman files, or summarise a body file
     #[command(subcommand)]
     Body(avatar_cmd::BodyCommand),
@@ -193,6 +204,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Render(args) => render_cmd::run(&args),
         Command::Body(cmd) => avatar_cmd::body(cmd),
         Command::Pose(args) => pose_cmd::run(&args),
+        Command::Refine(args) => refine_cmd::run(&args),
         Command::Navmap(args) => nav_cmd::navmap(&args),
         Command::Motion(args) => motion_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),

@@ -58,6 +58,12 @@ pub struct NavmapArgs {
     /// Border around the scene's extent, metres
     #[arg(long, default_value_t = 0.5, value_name = "M")]
     pub margin: f64,
+    /// Voxel size of the 3D signed distance φ (collisions of motion and refinement), metres; 0 builds none
+    #[arg(long, default_value_t = 0.04, value_name = "M")]
+    pub sdf_voxel: f64,
+    /// Height of the top of the φ volume above the floor, metres
+    #[arg(long, default_value_t = 2.2, value_name = "M")]
+    pub sdf_top: f64,
     /// Seed of the RANSAC fits
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -109,6 +115,8 @@ pub fn navmap(args: &NavmapArgs) -> Result<()> {
         assume_floor: args.assume_floor,
         margin_m: args.margin,
         seed: args.seed,
+        sdf_voxel_m: args.sdf_voxel,
+        sdf_top_m: args.sdf_top,
     };
     params.validate()?;
     let scene = read_scene(&args.scene, &ReadOptions { drop_invalid: args.drop_invalid })?;
@@ -147,6 +155,19 @@ pub fn navmap(args: &NavmapArgs) -> Result<()> {
         r.walkable_cells as f64 * cell_area,
         map.components.iter().max().copied().unwrap_or(0)
     );
+    if let Some(v) = &map.sdf {
+        let s = v.spec;
+        let inside = v.values.iter().filter(|&&d| d < 0.0).count();
+        eprintln!(
+            "aha: φ volume {} x {} x {} voxels of {} m up to {:.2} m; {:.1}% inside the scene",
+            s.nx,
+            s.ny,
+            s.nz,
+            s.voxel,
+            s.origin[2] + s.nz as f64 * s.voxel,
+            100.0 * inside as f64 / v.values.len().max(1) as f64
+        );
+    }
     for w in &r.warnings {
         eprintln!("aha: warning: {w}");
     }

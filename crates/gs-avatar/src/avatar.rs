@@ -9,6 +9,7 @@ use crate::body::skinning_transforms;
 use crate::body::{BodyError, BodyModel};
 use crate::correction::PoseCorrection;
 use crate::lbs::{SkinBinding, pose_gaussians};
+use crate::parts::ContactPart;
 use glam::{DMat3, DQuat, DVec3};
 use gs_core::artifact::{Artifact, ArtifactError, ArtifactMeta, ArtifactProblem, ArtifactWriter, DType};
 use gs_core::track::TrackFrame;
@@ -18,7 +19,8 @@ use std::num::NonZero;
 use std::path::Path;
 
 pub const AVATAR_FORMAT: &str = "aha.avatar";
-pub const AVATAR_VERSION: u32 = 1;
+/// Version 2 adds the per-Gaussian contact parts (`contact_parts`); version 1 files still read (without them).
+pub const AVATAR_VERSION: u32 = 2;
 
 /// How a canonical Gaussian gets its skin weights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -45,6 +47,10 @@ pub struct Avatar {
     /// When the canonical Gaussians are not in the rest pose (e.g. an imported "da-pose" avatar): per joint, the
     /// transform from the canonical pose back to the rest pose, applied before the joint's rest-to-posed transform.
     pub inverse_bind: Option<Vec<(DMat3, DVec3)>>,
+    /// The contact part of each Gaussian ([`crate::parts`]), chosen on the body and lifted to the Gaussians when
+    /// the avatar was built; `None` for avatars without a body mesh or read from version 1 files (see
+    /// [`Avatar::contact_parts`]).
+    pub parts: Option<Vec<Option<ContactPart>>>,
 }
 
 /// Closest point on triangle `abc` to `p` (Ericson, Real-Time Collision Detection §5.1.5): barycentric weights.
@@ -138,6 +144,7 @@ impl Avatar {
     pub fn bind(gaussians: GaussianCloud, body: &BodyModel, rule: BindingRule) -> Result<Avatar, BodyError> {
         let pts: Vec<DVec3> = gaussians.positions.iter().map(|p| DVec3::from(p.map(f64::from))).collect();
         let skin = weights_at(body, &pts, rule)?.iter().map(|w| SkinBinding::from_dense(w)).collect();
+        let parts = crate::parts::lift_parts(body, &gaussians.positions);
         Ok(Avatar {
             gaussians,
             skin,
@@ -146,6 +153,7 @@ impl Avatar {
             rest_joints: body.rest_joints.clone(),
             correction: None,
             inverse_bind: None,
+            parts,
         })
     }
 
@@ -155,6 +163,24 @@ impl Avatar {
 
     pub fn is_empty(&self) -> bool {
         self.gaussians.is_empty()
+    }
+
+    /// The contact part of each Gaussian: the stored parts, or — for avatars without them — the rules of
+    /// [`crate::parts`] applied to the canonical Gaussians themselves (outward from the nearest bone, weights from
+    /// the skin binding). `None` when the skeleton lacks the joints the rules need.
+    pub fn contact_parts(&self) -> Option<Vec<Option<ContactPart>>> {
+        if let Some(p) = &self.parts {
+            return Some(p.clone());
+        }
+        let j = self.parents.len();
+        let mut dense = vec![0.0f64; self.len() * j];
+        for (i, s) in self.skin.iter().enumerate() {
+            for (k, w) in s.joints.iter().zip(s.weights) {
+                dense[i * j + *k as usize] += w as f64;
+            }
+        }
+        let positions: Vec<DVec3> = self.gaussians.positions.iter().map(|p| DVec3::from(p.map(f64::from))).collect();
+        crate::parts::gaussian_parts(&self.joint_names, &self.parents, &self.rest_joints, &positions, &dense)
     }
 
     /// Pose from local joint rotations and a root translation: the pose-dependent correction (if any) moves the
@@ -266,6 +292,9 @@ impl Avatar {
                 .collect();
             w.f64("inverse_bind", &[j, 4, 4], &flat);
         }
+        if let Some(parts) = &self.parts {
+            w.u8("contact_parts", &[n], &parts.iter().map(|p| p.map_or(0, ContactPart::code)).collect::<Vec<_>>());
+        }
         if let Some(c) = &self.correction {
             let (k, d) = (c.components(), c.mean.len());
             w.meta.set("pose_correction_components", k);
@@ -367,7 +396,17 @@ impl Avatar {
         } else {
             None
         };
-        Ok(Avatar { gaussians, skin, joint_names: names, parents, rest_joints, correction, inverse_bind })
+        let parts = if a.tensors.contains_key("contact_parts") {
+            a.require("contact_parts", DType::U8, &[Some(n)])?;
+            let codes = a.read_u8("contact_parts")?;
+            if let Some(c) = codes.iter().find(|&&c| c as usize > crate::parts::PARTS.len()) {
+                return Err(bad(format!("contact_parts holds the code {c}; the parts are 0 (none) to {}", crate::parts::PARTS.len())));
+            }
+            Some(codes.into_iter().map(ContactPart::from_code).collect())
+        } else {
+            None
+        };
+        Ok(Avatar { gaussians, skin, joint_names: names, parents, rest_joints, correction, inverse_bind, parts })
     }
 }
 
@@ -477,6 +516,7 @@ pub fn default_avatar(body: &BodyModel, count: usize, seed: u64) -> Result<Avata
         );
         skin.push(SkinBinding::from_dense(&w));
     }
+    let parts = crate::parts::lift_parts(body, &cloud.positions);
     Ok(Avatar {
         gaussians: cloud,
         skin,
@@ -485,6 +525,7 @@ pub fn default_avatar(body: &BodyModel, count: usize, seed: u64) -> Result<Avata
         rest_joints: body.rest_joints.clone(),
         correction: None,
         inverse_bind: None,
+        parts,
     })
 }
 

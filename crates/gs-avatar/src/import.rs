@@ -74,6 +74,9 @@ pub fn import_habitat_npz(path: &Path, body: &BodyModel) -> Result<Avatar, BodyE
         rest_joints: body.rest_joints.clone(),
         correction: None,
         inverse_bind: Some(crate::avatar::matrices_to_transforms(&inv_bind, j)),
+        // The canonical pose is not the body's rest pose, so the body's parts cannot be lifted; they are computed
+        // from the Gaussians when needed (`Avatar::contact_parts`).
+        parts: None,
     })
 }
 

@@ -11,6 +11,7 @@
 //!   f32 structure-of-arrays lanes (8 Gaussians at a time, compiled for AVX2 + FMA when `gs_core::cpu` allows).
 //! - [`pose`]: a motion driving an avatar — joints matched by name ([`pose::JointMap`]) and every frame written as a
 //!   Gaussian track ([`pose::pose_motion`]), and fitting the correction from posed frames.
+//! - [`parts`]: the contact regions (soles, seat, palms) chosen on the body by rule and lifted to the Gaussians.
 //! - [`correction`]: a linear pose-dependent correction (PCA of `vec(R − I)`, ridge regression to canonical offsets).
 //! - [`retarget`]: CMU-skeleton BVH motion capture onto the default body (rest-pose correction, leg-length scale,
 //!   z-up metres, resampling).
@@ -24,6 +25,7 @@ pub mod import;
 pub mod lbs;
 pub mod lbs_lanes;
 pub mod makehuman;
+pub mod parts;
 pub mod pose;
 pub mod retarget;
 

@@ -129,6 +129,36 @@ pub fn is_artifact_file(path: &Path) -> Result<bool, ArtifactError> {
     Ok(looks_like_safetensors(&head[..n]))
 }
 
+/// Read `buf.len()` bytes at `offset` without moving a shared file position, so threads may read one artifact at
+/// once (a seek followed by a read would let two readers interleave and take each other's bytes).
+#[cfg(unix)]
+fn read_exact_at(file: &File, buf: &mut [u8], offset: u64) -> std::io::Result<()> {
+    std::os::unix::fs::FileExt::read_exact_at(file, buf, offset)
+}
+
+#[cfg(windows)]
+fn read_exact_at(file: &File, mut buf: &mut [u8], mut offset: u64) -> std::io::Result<()> {
+    while !buf.is_empty() {
+        match std::os::windows::fs::FileExt::seek_read(file, buf, offset)? {
+            0 => return Err(std::io::ErrorKind::UnexpectedEof.into()),
+            n => {
+                buf = &mut buf[n..];
+                offset += n as u64;
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(not(any(unix, windows)))]
+fn read_exact_at(file: &File, buf: &mut [u8], offset: u64) -> std::io::Result<()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let mut f = file;
+    f.seek(SeekFrom::Start(offset))?;
+    f.read_exact(buf)
+}
+
 /// `sha256:<hex>` of a file's content.
 pub fn hash_file(path: &Path) -> std::io::Result<String> {
     let mut f = File::open(path)?;
@@ -492,8 +522,7 @@ impl Artifact {
             );
         }
         let mut buf = vec![0u8; len as usize];
-        let mut f = &self.file;
-        f.seek(SeekFrom::Start(t.start + offset)).and_then(|_| f.read_exact(&mut buf)).map_err(|e| self.err(e.into()))?;
+        read_exact_at(&self.file, &mut buf, t.start + offset).map_err(|e| self.err(e.into()))?;
         Ok(buf)
     }
 

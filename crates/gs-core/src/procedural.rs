@@ -3,7 +3,8 @@
 //!
 //! - [`room`]: a walled room with a door, a table, a chair and floaters ([`RoomTruth`]);
 //! - [`field`]: a large floor with scattered boxes and pillars (benchmarks);
-//! - [`checker_floor`]: a flat textured floor (the demo).
+//! - [`checker_floor`]: a flat textured floor (the demo);
+//! - [`chair_on_floor`]: one chair with a known seat on a floor ([`ChairTruth`]), for contact tests.
 //!
 //! Surfaces are tiled with flat Gaussians (in-plane σ about 0.6 of the spacing, normal σ 5 mm) jittered by a seeded
 //! generator, in metres, z up, floor at z = 0; every Gaussian is opaque (opacity 0.9) unless it is a floater.
@@ -152,6 +153,35 @@ pub fn room(floater_count: usize, seed: u64) -> (GaussianCloud, RoomTruth) {
         b.push(p, DQuat::IDENTITY, [0.04, 0.04, 0.04], opacity, [0.9, 0.9, 0.9]);
     }
     (b.cloud, RoomTruth { interior: [xmin, xmax, ymin, ymax], door, table, chair, floaters })
+}
+
+/// What [`chair_on_floor`] built: the seat's top surface (`[x0, x1, y0, y1]` at height `seat_z`) and the chair's
+/// bounding box.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChairTruth {
+    pub seat: [f64; 4],
+    pub seat_z: f64,
+    pub bounds: Box3,
+}
+
+/// A chair whose seat top is the rectangle `seat` (`[x0, x1, y0, y1]`, metres) at height `seat_z`, on four legs,
+/// with a backrest along the `y1` edge up to `seat_z + 0.45` when `back`, standing on a `floor_size` m square floor
+/// of 5 cm flat Gaussians centred on the seat (metres, z up, floor at z = 0). Surfaces are 2 cm apart: denser
+/// than the room's, for contact tests.
+pub fn chair_on_floor(seat: [f64; 4], seat_z: f64, back: bool, floor_size: f64, seed: u64) -> (GaussianCloud, ChairTruth) {
+    let mut b = Builder::new(seed);
+    let [x0, x1, y0, y1] = seat;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let half = floor_size / 2.0;
+    b.surface(rect(DVec3::new(cx - half, cy - half, 0.0), DVec3::X, DVec3::Y, floor_size, floor_size), 0.05, [0.55, 0.45, 0.35]);
+    let rgb = [0.25, 0.3, 0.55];
+    let mut bounds = b.furniture(seat, seat_z, 0.02, rgb);
+    if back {
+        let top = seat_z + 0.45;
+        b.solid(Box3 { min: [x0, y1 - 0.04, seat_z], max: [x1, y1, top] }, 0.02, rgb);
+        bounds.max[2] = top;
+    }
+    (b.cloud, ChairTruth { seat, seat_z, bounds })
 }
 
 /// About `count` Gaussians over a `side` x `side` m floor with scattered boxes and pillars (metres, z up), for

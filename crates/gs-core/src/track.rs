@@ -263,4 +263,33 @@ mod tests {
             .collect();
         assert!(leftovers.is_empty());
     }
+
+    #[test]
+    fn threads_reading_one_track_get_their_own_frames() {
+        // One Track shared by many threads (as the refinement and the renderer read it): each frame read must be
+        // that frame, not bytes another reader's seek moved to.
+        use rayon::prelude::*;
+        let dir = std::env::temp_dir().join(format!("gs-core-track-par-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.bin");
+        let (g, frames) = (3000, 64);
+        let frame = |t: usize| TrackFrame {
+            means: (0..g).map(|i| [t as f32, i as f32, 0.5]).collect(),
+            rotations: (0..g).map(|_| [1.0, 0.0, 0.0, 0.0]).collect(),
+            log_scales: (0..g).map(|_| [-(t as f32), -1.0, -2.0]).collect(),
+        };
+        let mut w =
+            TrackWriter::create(&path, ArtifactMeta::new(TRACK_FORMAT, TRACK_VERSION), &vec![0.0; g * 3], 0, &vec![0.0; g], frames, 30.0)
+                .unwrap();
+        for t in 0..frames {
+            w.write_frame(&frame(t)).unwrap();
+        }
+        w.finish().unwrap();
+        let tr = Track::open(&path).unwrap();
+        for _ in 0..4 {
+            let wrong = (0..frames * 4).into_par_iter().filter(|k| tr.frame(k % frames).unwrap() != frame(k % frames)).count();
+            assert_eq!(wrong, 0);
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

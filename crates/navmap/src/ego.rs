@@ -115,6 +115,7 @@ mod tests {
             floaters_xy: Vec::new(),
             params: NavParams::default(),
             report: NavReport::default(),
+            sdf: None,
         }
     }
 

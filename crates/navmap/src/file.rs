@@ -1,19 +1,21 @@
-//! `navmap.bin`: the `aha.navmap` artifact (version 1).
+//! `navmap.bin`: the `aha.navmap` artifact (version 2; version 1 files, which lack φ, still read).
 //!
 //! Tensors: `scene_to_nav` F64 [4, 4] (row-major, `p_nav = M · [p_scene, 1]`), `origin` F64 [2] (nav xy of the
 //! grid's corner), `floor`, `blocked`, `walkable` U8 [H, W], `clearance` and `body_distance` F32 [H, W] (metres),
-//! `floaters_xy` F32 [M, 2]. Metadata: `cell_size_m`, `params` and `report` (JSON), `up_axis`,
-//! `metres_per_unit`, `floor_offset_scene`.
+//! `floaters_xy` F32 [M, 2]; since version 2, when built with a volume, `sdf` F32 [NZ, NY, NX] (φ in metres at
+//! voxel centres) with `sdf_origin` F64 [3] (nav corner of the volume). Metadata: `cell_size_m`, `params` and
+//! `report` (JSON), `up_axis`, `metres_per_unit`, `floor_offset_scene`, `sdf_voxel_m` when there is a volume.
 
 use std::path::Path;
 
 use gs_core::artifact::DType;
 use gs_core::{Artifact, ArtifactMeta, ArtifactWriter, Similarity};
 
+use crate::volume::{SdfVolume, VolumeSpec};
 use crate::{GridSpec, NavError, NavMap, NavParams, NavReport, label_components};
 
 pub const NAVMAP_FORMAT: &str = "aha.navmap";
-pub const NAVMAP_VERSION: u32 = 1;
+pub const NAVMAP_VERSION: u32 = 2;
 
 impl NavMap {
     /// Write the map to `path` atomically; `inputs` (e.g. the scene) are recorded by content hash.
@@ -41,6 +43,11 @@ impl NavMap {
             .f32("clearance", &[h, w], &self.clearance)
             .f32("body_distance", &[h, w], &self.body_distance)
             .f32("floaters_xy", &[self.floaters_xy.len(), 2], &floaters);
+        if let Some(v) = &self.sdf {
+            let s = v.spec;
+            writer.meta.set("sdf_voxel_m", s.voxel);
+            writer.f32("sdf", &[s.nz, s.ny, s.nx], &v.values).f64("sdf_origin", &[3], &s.origin);
+        }
         writer.write(path)?;
         Ok(())
     }
@@ -86,6 +93,23 @@ impl NavMap {
         let walkable: Vec<u8> = a.read_u8("walkable")?.into_iter().map(|v| (v != 0) as u8).collect();
         let components = label_components(&walkable, w, h);
         let floaters_xy = a.read_f32("floaters_xy")?.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        let sdf = if a.tensors.contains_key("sdf") {
+            let info = a.require("sdf", DType::F32, &[None, None, None])?;
+            let (nz, ny, nx) = (info.shape[0], info.shape[1], info.shape[2]);
+            a.require("sdf_origin", DType::F64, &[Some(3)])?;
+            let o = a.read_f64("sdf_origin")?;
+            let voxel: f64 = a.meta_parse("sdf_voxel_m")?;
+            if nx * ny * nz == 0 || !(voxel.is_finite() && voxel > 0.0) || o.iter().any(|v| !v.is_finite()) {
+                return Err(bad(format!("the φ volume is {nx} x {ny} x {nz} voxels of {voxel} m at {o:?}")));
+            }
+            let values = a.read_f32("sdf")?;
+            if values.iter().any(|v| v.is_nan()) {
+                return Err(bad("the φ volume holds NaN".into()));
+            }
+            Some(SdfVolume { spec: VolumeSpec { origin: [o[0], o[1], o[2]], voxel, nx, ny, nz }, values })
+        } else {
+            None
+        };
         Ok(NavMap {
             scene_to_nav,
             spec: GridSpec { origin: [origin[0], origin[1]], cell, width: w, height: h },
@@ -98,6 +122,7 @@ impl NavMap {
             floaters_xy,
             params,
             report,
+            sdf,
         })
     }
 }

@@ -159,7 +159,7 @@ const FAR: f64 = 1e20;
 
 /// 1-D squared distance transform of `f` into `d` (Felzenszwalb-Huttenlocher lower envelope); `v`/`z` are scratch
 /// of length `n` and `n + 1`.
-fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+pub(crate) fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
     let n = f.len();
     let mut k = 0usize;
     v[0] = 0;

@@ -14,6 +14,9 @@
 //! 4. [`route`]: A* (the `pathfinding` crate) on the walkable cells, 8-connected without corner cutting, octile
 //!    costs plus a clearance penalty, then shortened to the fewest waypoints with walkable straight segments.
 //! 5. [`ego`]: the DIMOS-style egocentric walkability grid (16 x 16 over ±0.8 m) in the agent's heading frame.
+//! 6. [`volume`]: φ, a 3D signed distance to the scene on 4 cm voxels from below the floor to 2.2 m (occupancy of
+//!    the 2σ ellipsoids, solid ground, enclosed interiors filled, exact 3D distance transform), trilinear with its
+//!    gradient: the collision proxy of motion synthesis and contact refinement.
 //!
 //! [`pipeline::build`] runs these steps on a scene with [`NavParams`] ([`params`]) into a [`NavMap`] ([`map`]: the
 //! grids and their queries); it is stored as the `aha.navmap` artifact ([`file`], which also reads a map's
@@ -32,6 +35,7 @@ pub mod params;
 pub mod pipeline;
 pub mod preview;
 pub mod route;
+pub mod volume;
 
 use std::path::PathBuf;
 
@@ -42,6 +46,7 @@ pub use map::{MAX_FLOATERS_KEPT, NavMap, NavReport};
 pub use params::{MAX_GRID_SIDE, NavParams};
 pub use pipeline::{build, label_components};
 pub use route::{Route, RouteOptions};
+pub use volume::{SdfVolume, VolumeSpec};
 
 /// Why a navmap could not be built or used.
 #[derive(Debug, thiserror::Error)]

@@ -3,6 +3,7 @@
 
 use gs_core::Similarity;
 
+use crate::volume::SdfVolume;
 use crate::{FilterCounts, GridSpec, NavParams, grid};
 
 /// A built navigation map. Grids are row-major `[spec.height, spec.width]`.
@@ -28,6 +29,9 @@ pub struct NavMap {
     pub floaters_xy: Vec<[f32; 2]>,
     pub params: NavParams,
     pub report: NavReport,
+    /// φ, the 3D signed distance to the scene ([`crate::volume`]); `None` for maps built without it (or written
+    /// before it existed).
+    pub sdf: Option<SdfVolume>,
 }
 
 /// At most this many removed floaters are kept for the preview.
@@ -59,6 +63,12 @@ impl NavMap {
     /// (metres, negative inside) and its gradient. For the motion collision loss and contact refinement.
     pub fn sdf(&self, x: f64, y: f64) -> (f64, [f64; 2]) {
         grid::bilinear(&self.spec, &self.clearance, x, y)
+    }
+
+    /// φ at nav point `p` (metres, negative inside the scene) and its gradient, trilinear in the volume; `None`
+    /// when the map has no volume.
+    pub fn phi(&self, p: [f64; 3]) -> Option<(f64, [f64; 3])> {
+        self.sdf.as_ref().map(|v| v.sample(p))
     }
 
     /// Whether a body centred at nav `(x, y)` can stand there.

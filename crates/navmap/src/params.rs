@@ -31,7 +31,21 @@ pub struct NavParams {
     /// Border added around the scene's extent.
     pub margin_m: f64,
     pub seed: u64,
+    /// Voxel size of the 3D signed distance φ ([`crate::volume`]); 0 builds no volume. Maps written before the
+    /// volume existed read as 0.
+    #[serde(default)]
+    pub sdf_voxel_m: f64,
+    /// Top of the φ volume above the floor (it starts 0.1 m below the floor).
+    #[serde(default = "default_sdf_top")]
+    pub sdf_top_m: f64,
 }
+
+fn default_sdf_top() -> f64 {
+    2.2
+}
+
+/// Voxels in the φ volume at most; a finer voxel over a larger scene is coarsened to fit (with a warning).
+pub const MAX_SDF_VOXELS: usize = 48_000_000;
 
 impl serde::Serialize for UpChoice {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
@@ -81,6 +95,8 @@ impl Default for NavParams {
             assume_floor: false,
             margin_m: 0.5,
             seed: 0,
+            sdf_voxel_m: 0.04,
+            sdf_top_m: default_sdf_top(),
         }
     }
 }
@@ -107,7 +123,12 @@ impl NavParams {
                 return Err(NavError::Parameter(format!("{name} must be a positive number, not {v}")));
             }
         }
-        for (name, v) in [("--floor-close", self.floor_close_m), ("--margin", self.margin_m), ("--outlier-sigma", self.outlier_sigma)] {
+        for (name, v) in [
+            ("--floor-close", self.floor_close_m),
+            ("--margin", self.margin_m),
+            ("--outlier-sigma", self.outlier_sigma),
+            ("--sdf-voxel", self.sdf_voxel_m),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(NavError::Parameter(format!("{name} must be zero or positive, not {v}")));
             }
@@ -120,6 +141,9 @@ impl NavParams {
                 "the body band must satisfy 0 <= low < high, not {}..{} m",
                 self.band_low_m, self.band_high_m
             )));
+        }
+        if self.sdf_voxel_m > 0.0 && !(self.sdf_top_m.is_finite() && self.sdf_top_m > 0.0) {
+            return Err(NavError::Parameter(format!("--sdf-top must be a positive height, not {}", self.sdf_top_m)));
         }
         Ok(())
     }

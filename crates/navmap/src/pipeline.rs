@@ -8,6 +8,8 @@ use gs_core::{GaussianCloud, Similarity};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
+use crate::params::MAX_SDF_VOXELS;
+use crate::volume::{SdfVolume, VolumeSpec};
 use crate::{FilterCounts, GridSpec, MAX_FLOATERS_KEPT, MAX_GRID_SIDE, NavError, NavMap, NavParams, NavReport, align, filter, grid};
 
 /// Scene Gaussians mapped into the nav frame (centres, covariances, metres).
@@ -169,10 +171,23 @@ impl Profile {
     }
 }
 
-/// Build a navmap from a scene.
-pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavError> {
-    params.validate()?;
-    let mut profile = Profile::new();
+/// What the floater filters kept and removed (indices into the scene cloud).
+pub struct FloaterFilter {
+    /// Kept by all three filters: the scene Gaussians every stage uses.
+    pub keep: Vec<u32>,
+    /// Kept by the opacity and isolation filters (what the alignment is fitted to).
+    pub before_huge: Vec<u32>,
+    pub removed: Vec<u32>,
+    pub low_opacity: usize,
+    pub isolated: usize,
+    pub huge: usize,
+    pub isolation_threshold: f64,
+}
+
+/// The floater filters of the navmap, in order: opacity below `min_opacity`, the isolation test on the opaque
+/// centres, then Gaussians larger than `max_sigma_m` (in metres through `metres_per_unit`). Contact refinement
+/// uses the same filters so it sees the scene the navmap saw.
+pub fn filter_floaters(cloud: &GaussianCloud, params: &NavParams) -> Result<FloaterFilter, NavError> {
     let input = cloud.len();
     if input < 3 {
         return Err(NavError::TooFewGaussians { count: input });
@@ -182,9 +197,7 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         (0..input as u32).partition(|&i| params.min_opacity <= 0.0 || cloud.opacity_logits[i as usize] >= min_logit);
     let low_opacity = removed.len();
     let opaque_centres: Vec<[f32; 3]> = opaque.iter().map(|&i| cloud.positions[i as usize]).collect();
-    profile.mark("opacity");
     let (isolated, isolation_threshold) = filter::isolated(&opaque_centres, params.outlier_k, params.outlier_sigma)?;
-    profile.mark("isolation");
     let mut keep: Vec<u32> = Vec::with_capacity(opaque.len());
     for (k, &i) in opaque.iter().enumerate() {
         if isolated[k] { removed.push(i) } else { keep.push(i) }
@@ -195,14 +208,9 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
     if keep.len() < 3 {
         return Err(floaters_error(0));
     }
-    let kept_centres: Vec<[f32; 3]> = keep.iter().map(|&i| cloud.positions[i as usize]).collect();
-    let alignment = align(&kept_centres, params.up, params.metres_per_unit, params.seed)?;
-    let s = alignment.scene_to_nav;
-    profile.mark("align");
-
+    let before_huge = keep.clone();
     // Huge Gaussians, measured in metres.
     let max_log = (params.max_sigma_m / params.metres_per_unit).ln() as f32;
-    let before_huge = keep.len();
     keep.retain(|&i| {
         let big = cloud.log_scales[i as usize].iter().any(|&l| l > max_log);
         if big {
@@ -210,10 +218,28 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         }
         !big
     });
-    let huge = before_huge - keep.len();
+    let huge = before_huge.len() - keep.len();
     if keep.len() < 3 {
         return Err(floaters_error(huge));
     }
+    Ok(FloaterFilter { keep, before_huge, removed, low_opacity, isolated: isolated_count, huge, isolation_threshold })
+}
+
+/// Build a navmap from a scene.
+pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavError> {
+    params.validate()?;
+    let mut profile = Profile::new();
+    let input = cloud.len();
+    if input < 3 {
+        return Err(NavError::TooFewGaussians { count: input });
+    }
+    let f = filter_floaters(cloud, params)?;
+    profile.mark("opacity+isolation");
+    let kept_centres: Vec<[f32; 3]> = f.before_huge.iter().map(|&i| cloud.positions[i as usize]).collect();
+    let alignment = align(&kept_centres, params.up, params.metres_per_unit, params.seed)?;
+    let s = alignment.scene_to_nav;
+    profile.mark("align");
+    let FloaterFilter { keep, mut removed, low_opacity, isolated: isolated_count, huge, isolation_threshold, .. } = f;
     let g = to_nav(cloud, &keep, &s);
     profile.mark("to_nav");
 
@@ -261,6 +287,26 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         floaters_xy.push([c.x as f32, c.y as f32]);
     }
     profile.mark("walkable+labels");
+    let mut warnings = alignment.warnings.clone();
+    let sdf = (params.sdf_voxel_m > 0.0).then(|| {
+        let (spec3, coarsened) = volume_spec(&spec, params);
+        if coarsened {
+            warnings.push(format!(
+                "the φ volume was coarsened to {:.3} m voxels (at most {MAX_SDF_VOXELS} voxels; --sdf-voxel asked {} m)",
+                spec3.voxel, params.sdf_voxel_m
+            ));
+        }
+        let floor_column = |ix: usize, iy: usize| {
+            let [x, y, _] = spec3.centre(ix, iy, 0);
+            spec.cell_of(x, y).is_some_and(|(cx, cy)| floor_mask[cy * spec.width + cx])
+        };
+        // Floor support (thin Gaussians lying in the floor band) is the exact plane z = 0, not voxels.
+        let is_floor =
+            |c: &[f32; 3], s: &[f32; 6]| (c[2] as f64).abs() <= params.floor_band_m && 2.0 * (s[5] as f64).sqrt() <= params.floor_band_m;
+        let (centres, covariances) = g.centres.iter().zip(&g.covariances).filter(|(c, s)| !is_floor(c, s)).map(|(c, s)| (*c, *s)).unzip();
+        SdfVolume::build(spec3, &grid::NavGaussians { centres, covariances }, &floor_column)
+    });
+    profile.mark("sdf");
     profile.print();
     let counts = FilterCounts { input, low_opacity, isolated: isolated_count, huge, kept: keep.len() };
     let report = NavReport {
@@ -276,7 +322,7 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         floor_cells: floor_mask.iter().filter(|&&f| f).count(),
         blocked_cells: blocked_mask.iter().filter(|&&b| b).count(),
         walkable_cells: walkable.iter().filter(|&&w| w != 0).count(),
-        warnings: alignment.warnings.clone(),
+        warnings,
     };
     Ok(NavMap {
         scene_to_nav: s,
@@ -290,5 +336,22 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         floaters_xy,
         params: params.clone(),
         report,
+        sdf,
     })
+}
+
+/// The φ volume over the grid's extent, from 0.1 m below the floor to `sdf_top_m`, at `sdf_voxel_m` (coarsened
+/// until it fits [`MAX_SDF_VOXELS`]; the flag says whether it was).
+fn volume_spec(grid: &GridSpec, params: &NavParams) -> (VolumeSpec, bool) {
+    let (lo, hi) = grid.bounds();
+    let z0 = -0.1;
+    let mut voxel = params.sdf_voxel_m;
+    loop {
+        let n = |a: f64, b: f64| (((b - a) / voxel).ceil() as usize).max(1);
+        let spec = VolumeSpec { origin: [lo[0], lo[1], z0], voxel, nx: n(lo[0], hi[0]), ny: n(lo[1], hi[1]), nz: n(z0, params.sdf_top_m) };
+        if spec.len() <= MAX_SDF_VOXELS {
+            return (spec, voxel != params.sdf_voxel_m);
+        }
+        voxel *= 1.25;
+    }
 }

@@ -1,0 +1,167 @@
+//! Scene proximity exactly as AHA writes it: the soft minimum distance to the scene Gaussian centres,
+//!
+//! `d_β(x) = −(1/β) log Σ_j exp(−β‖x − μ_j‖)`,  `∇d_β(x) = Σ_j w_j (x − μ_j)/‖x − μ_j‖`,  `w_j = softmax(−β‖x − μ_j‖)`,
+//!
+//! over the opacity-filtered, floater-free scene centres in the nav frame. The sum runs over the centres within
+//! `r₁ + Δ` of `x` (`r₁` the nearest distance, found in a k-d tree), with `Δ = (ln N − ln(β·tol))/β`: each of the
+//! at most `N` dropped terms is below `e^{−β(r₁+Δ)}` while the kept sum is at least `e^{−βr₁}`, so dropping them
+//! lowers the sum by a factor of at most `1 + N e^{−βΔ} = 1 + β·tol` and moves `d_β` up by at most
+//! `(1/β) ln(1 + β·tol) ≤ tol`. The bound of each query is returned with it.
+//!
+//! `β` sets how soft the minimum is: `d_β` lies `(1/β) ln n` below the nearest-centre distance when `n` centres are
+//! about as near, e.g. 0.8 cm for 5 centres at β = 200 m⁻¹.
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+
+use crate::error::RefineError;
+
+/// The scene centres and the kernel's parameters.
+pub struct SceneProximity {
+    tree: ImmutableKdTree<f32, 3>,
+    centres: Vec<[f32; 3]>,
+    beta: f64,
+    /// The search margin `Δ` beyond the nearest centre.
+    margin: f64,
+}
+
+/// One query: `d_β`, its gradient, the nearest centre and the bound on what the dropped terms could change.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Proximity {
+    pub value: f64,
+    pub gradient: [f64; 3],
+    /// Index of the nearest centre and its distance.
+    pub nearest: usize,
+    pub nearest_distance: f64,
+    /// `d_β` with every dropped term added lies in `[value − bound, value]`.
+    pub bound: f64,
+    /// How many centres the sum ran over.
+    pub terms: usize,
+}
+
+impl SceneProximity {
+    /// Index the nav-frame `centres` for the kernel `β` (1/m) with truncation tolerance `tol` (m).
+    pub fn new(centres: Vec<[f32; 3]>, beta: f64, tol: f64) -> Result<SceneProximity, RefineError> {
+        if !(beta.is_finite() && beta > 0.0 && tol.is_finite() && tol > 0.0) {
+            return Err(RefineError::Parameter(format!("β {beta} and the tolerance {tol} must be positive")));
+        }
+        if centres.is_empty() {
+            return Err(RefineError::Parameter("the scene has no Gaussians left after the floater filters".into()));
+        }
+        let tree = ImmutableKdTree::new_from_slice(&centres).map_err(|e| RefineError::Parameter(format!("cannot index the scene: {e}")))?;
+        let n = centres.len() as f64;
+        let margin = ((n.ln() - (beta * tol).min(1.0).ln()) / beta).max(0.0);
+        Ok(SceneProximity { tree, centres, beta, margin })
+    }
+
+    pub fn len(&self) -> usize {
+        self.centres.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.centres.is_empty()
+    }
+
+    pub fn beta(&self) -> f64 {
+        self.beta
+    }
+
+    /// The centre of scene Gaussian `j` (nav frame).
+    pub fn centre(&self, j: usize) -> [f64; 3] {
+        self.centres[j].map(f64::from)
+    }
+
+    /// The nearest centre to `x` and its distance.
+    pub fn nearest(&self, x: [f64; 3]) -> (usize, f64) {
+        let q = x.map(|v| v as f32);
+        let hit = self.tree.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute();
+        (hit.item as usize, (hit.distance as f64).sqrt())
+    }
+
+    /// `d_β` at `x` with its gradient (see the module notes).
+    pub fn query(&self, x: [f64; 3]) -> Proximity {
+        let (nearest, r1) = self.nearest(x);
+        let reach = r1 + self.margin;
+        let q = x.map(|v| v as f32);
+        let hits = self.tree.query(&q).within::<SquaredEuclidean<f32>>((reach * reach) as f32).unsorted().execute();
+        let beta = self.beta;
+        let (mut sum, mut grad) = (0.0f64, [0.0f64; 3]);
+        let mut terms = 0usize;
+        for h in &hits {
+            let c = self.centres[h.item as usize];
+            let d = [x[0] - c[0] as f64, x[1] - c[1] as f64, x[2] - c[2] as f64];
+            let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            let w = (-beta * (r - r1)).exp();
+            sum += w;
+            if r > 1e-12 {
+                for a in 0..3 {
+                    grad[a] += w * d[a] / r;
+                }
+            }
+            terms += 1;
+        }
+        if terms == 0 {
+            // The nearest centre itself (rounding kept it out of the f32 radius search).
+            let c = self.centre(nearest);
+            let d = [x[0] - c[0], x[1] - c[1], x[2] - c[2]];
+            let r = r1.max(1e-12);
+            return Proximity { value: r1, gradient: d.map(|v| v / r), nearest, nearest_distance: r1, bound: 0.0, terms: 1 };
+        }
+        let dropped = (self.centres.len() - terms) as f64;
+        let bound = (dropped * (-beta * self.margin).exp() / sum).ln_1p() / beta;
+        Proximity { value: r1 - sum.ln() / beta, gradient: grad.map(|g| g / sum), nearest, nearest_distance: r1, bound, terms }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn exact(centres: &[[f32; 3]], beta: f64, x: [f64; 3]) -> f64 {
+        let s: f64 = centres
+            .iter()
+            .map(|c| {
+                let r = ((x[0] - c[0] as f64).powi(2) + (x[1] - c[1] as f64).powi(2) + (x[2] - c[2] as f64).powi(2)).sqrt();
+                (-beta * r).exp()
+            })
+            .sum();
+        -s.ln() / beta
+    }
+
+    #[test]
+    fn the_truncated_sum_is_within_its_bound_of_the_full_sum_and_the_gradient_is_exact() {
+        let mut rng = gs_core::linalg::SplitMix64::new(3);
+        // A floor of 2 cm spaced centres with jitter, and some clutter above it.
+        let mut centres = Vec::new();
+        for i in 0..60 {
+            for j in 0..60 {
+                centres.push([i as f32 * 0.02 + 0.004 * rng.unit() as f32, j as f32 * 0.02, 0.002 * rng.unit() as f32]);
+            }
+        }
+        for _ in 0..500 {
+            centres.push([rng.unit() as f32 * 1.2, rng.unit() as f32 * 1.2, rng.unit() as f32 * 0.8]);
+        }
+        for beta in [50.0, 200.0] {
+            let p = SceneProximity::new(centres.clone(), beta, 1e-4).unwrap();
+            for x in [[0.5, 0.5, 0.03], [0.31, 0.77, 0.0], [0.6, 0.2, 0.4], [2.0, 2.0, 1.0]] {
+                let q = p.query(x);
+                let full = exact(&centres, beta, x);
+                assert!(
+                    q.value >= full - 1e-9 && q.value - full <= q.bound + 1e-9,
+                    "β {beta} at {x:?}: {} vs {full}, bound {}",
+                    q.value,
+                    q.bound
+                );
+                assert!(q.bound <= 1e-4 && q.terms < centres.len(), "{q:?}");
+                assert!(q.value <= q.nearest_distance + 1e-12);
+                for a in 0..3 {
+                    let mut y = x;
+                    y[a] += 1e-6;
+                    let fd = (p.query(y).value - q.value) / 1e-6;
+                    assert!((fd - q.gradient[a]).abs() < 1e-3, "β {beta} axis {a}: {fd} vs {}", q.gradient[a]);
+                }
+            }
+        }
+        assert!(SceneProximity::new(vec![], 200.0, 1e-4).is_err());
+        assert!(SceneProximity::new(centres, -1.0, 1e-4).is_err());
+    }
+}

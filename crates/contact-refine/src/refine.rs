@@ -1,0 +1,691 @@
+//! The refinement itself (AHA Sec. 3.3): per contact part and frame, small translations of human Gaussians so
+//! contacts touch the scene and nothing penetrates it, never touching the body mesh. For a Gaussian `k` of a part
+//! at frame `t`, with `x` its posed centre in the nav frame and `T` its translation, the paper's energy is
+//!
+//! `λ_s δ ‖x + T − μ_j(k,t)‖² + λ_d ψ(x + T, δ) + λ_r ‖T‖²,   ψ = d_β² at contact (δ = 1), max(0, r − d_β)² elsewhere`
+//!
+//! plus `λ_t Σ_t ‖T_t − T_{t−1}‖²`. `μ_j(k,t)` is the scene centre nearest to the Gaussian's posed centre at frame
+//! `t`; the snap applies at contact frames only (elsewhere it would pull a swinging foot down). (Holding `μ_j` for a
+//! whole contact would also counter sliding, but pins a skating foot to where it was: tried, it tore the default
+//! model's walks by pulling feet 15 cm back.) Added here: a penetration
+//! term `λ_p max(0, −φ)²` on the navmap's φ (exact floor, voxelised objects) for every Gaussian that moves, so a
+//! sunk part comes out whole.
+//!
+//! Two modes:
+//! - [`Mode::Paper`]: every contact Gaussian has its own `T_{k,t}`; nothing else moves (a foot's sole can tear
+//!   from the rest of the shoe).
+//! - [`Mode::Spread`] (the default): each part has one `T_{p,t}`, solved on a sample of its Gaussians, and spreads
+//!   to its neighbours with a smooth falloff in canonical space, `w = 1 − smoothstep(d/R)` within the part's limb
+//!   (e.g. the left sole's zone is the left leg within `R` of the sole), so the foot moves as a whole.
+//!
+//! Both solve with [`crate::solve::gauss_newton`] (block-tridiagonal over frames) to a step tolerance.
+
+use std::path::Path;
+use std::time::Instant;
+
+use glam::DVec3;
+use gs_avatar::avatar::Avatar;
+use gs_avatar::parts::{ContactPart, PARTS};
+use gs_core::motion::Motion;
+use gs_core::{GaussianCloud, Similarity, Track};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use navmap::NavMap;
+use rayon::prelude::*;
+
+use crate::apply::{Moves, measure_frames, write_and_measure};
+use crate::detect::{Contacts, DetectParams, PartJoints, detect};
+use crate::error::RefineError;
+use crate::metrics::TrackMetrics;
+use crate::proximity::SceneProximity;
+use crate::solve::{FrameTerms, SolveOptions, gauss_newton};
+
+/// How translations are shared (see the module notes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// One translation per part, spread to its neighbours with a smooth falloff.
+    Spread,
+    /// One translation per contact Gaussian, as the paper.
+    Paper,
+}
+
+/// Every parameter, with its default; recorded in the output's metadata.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RefineParams {
+    pub mode: Mode,
+    /// β of `d_β`, 1/m.
+    pub beta: f64,
+    /// Truncation tolerance of the `d_β` sum, metres.
+    pub proximity_tol_m: f64,
+    /// r: the clearance non-contact Gaussians keep from the scene centres, metres.
+    pub clearance_m: f64,
+    pub lambda_snap: f64,
+    pub lambda_dist: f64,
+    /// λ_p of the penetration term on φ.
+    pub lambda_pen: f64,
+    pub solve: SolveOptions,
+    pub detect: DetectParams,
+    /// R, the spread falloff radius in canonical space, metres.
+    pub spread_radius_m: f64,
+    /// Gaussians per part the spread solve evaluates (a deterministic stride).
+    pub samples_per_part: usize,
+    /// Metrics: Gaussians deeper than this inside the scene penetrate, metres.
+    pub penetration_tol_m: f64,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        RefineParams {
+            mode: Mode::Spread,
+            beta: 200.0,
+            proximity_tol_m: 1e-4,
+            clearance_m: 0.01,
+            lambda_snap: 1.0,
+            lambda_dist: 1.0,
+            lambda_pen: 100.0,
+            solve: SolveOptions::default(),
+            detect: DetectParams::default(),
+            spread_radius_m: 0.4,
+            samples_per_part: 64,
+            penetration_tol_m: 0.01,
+        }
+    }
+}
+
+impl RefineParams {
+    pub fn validate(&self) -> Result<(), RefineError> {
+        let positive = [
+            ("--beta", self.beta),
+            ("--spread-radius", self.spread_radius_m),
+            ("--step-tol", self.solve.step_tol),
+            ("--lambda-reg", self.solve.lambda_reg),
+            ("proximity tolerance", self.proximity_tol_m),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(RefineError::Parameter(format!("{name} must be a positive number, not {v}")));
+            }
+        }
+        let non_negative = [
+            ("--clearance", self.clearance_m),
+            ("--lambda-snap", self.lambda_snap),
+            ("--lambda-dist", self.lambda_dist),
+            ("--lambda-pen", self.lambda_pen),
+            ("--lambda-smooth", self.solve.lambda_smooth),
+            ("--tau-v", self.detect.tau_v),
+            ("--gate", self.detect.gate_m),
+            ("--max-contact-height", self.detect.max_height_m),
+            ("--penetration-tol", self.penetration_tol_m),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(RefineError::Parameter(format!("{name} must be zero or positive, not {v}")));
+            }
+        }
+        if !self.detect.tau_a.is_finite() {
+            return Err(RefineError::Parameter(format!("--tau-a must be a number, not {}", self.detect.tau_a)));
+        }
+        if self.samples_per_part == 0 || self.solve.max_iterations == 0 {
+            return Err(RefineError::Parameter("--samples and --max-iterations must be positive".into()));
+        }
+        Ok(())
+    }
+}
+
+/// The files a refinement reads, for messages and the output's recorded inputs.
+#[derive(Clone, Copy, Debug)]
+pub struct InputPaths<'a> {
+    pub track: &'a Path,
+    pub motion: &'a Path,
+    pub avatar: &'a Path,
+    pub scene: &'a Path,
+    pub navmap: &'a Path,
+}
+
+/// Everything a refinement reads, loaded.
+pub struct Inputs<'a> {
+    pub track: &'a Track,
+    pub avatar: &'a Avatar,
+    pub motion: &'a Motion,
+    pub scene: &'a GaussianCloud,
+    pub navmap: &'a NavMap,
+    pub paths: InputPaths<'a>,
+}
+
+/// How one solve went.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PartSolve {
+    pub part: String,
+    /// The Gaussians solved for (spread: the part's samples; paper: each member, summed).
+    pub gaussians: usize,
+    pub iterations: usize,
+    pub converged: bool,
+    pub energy_start: f64,
+    pub energy_end: f64,
+    /// The largest translation of the part over frames, metres.
+    pub max_translation_m: f64,
+}
+
+/// Time of each phase, seconds.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Timings {
+    pub scene_filter_s: f64,
+    pub kd_tree_s: f64,
+    pub contacts_s: f64,
+    pub read_s: f64,
+    pub solve_s: f64,
+    pub write_and_metrics_s: f64,
+    pub total_s: f64,
+}
+
+/// What a refinement did, and the metrics of its input and output.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Report {
+    pub params: RefineParams,
+    pub mode: Mode,
+    /// Whether the contacts were detected (`false`: taken from the motion's `contacts`).
+    pub contacts_detected: bool,
+    pub contact_frames: std::collections::BTreeMap<String, usize>,
+    pub part_gaussians: std::collections::BTreeMap<String, usize>,
+    pub scene_gaussians: usize,
+    pub solves: Vec<PartSolve>,
+    pub before: TrackMetrics,
+    pub after: TrackMetrics,
+    pub timings: Timings,
+}
+
+/// The scene as refinement sees it: its proximity kernel, φ, and the frame conversions.
+pub(crate) struct SceneView<'a> {
+    pub(crate) prox: SceneProximity,
+    pub(crate) navmap: &'a NavMap,
+    pub(crate) to_nav: Similarity,
+}
+
+impl SceneView<'_> {
+    /// φ and its gradient at nav `p`; the floor height `z` where the navmap has no volume.
+    pub(crate) fn phi(&self, p: [f64; 3]) -> (f64, [f64; 3]) {
+        self.navmap.phi(p).unwrap_or((p[2], [0.0, 0.0, 1.0]))
+    }
+
+    /// A nav-frame displacement as a scene-frame one.
+    pub(crate) fn to_scene(&self, d: DVec3) -> DVec3 {
+        self.to_nav.rotation.inverse() * d / self.to_nav.scale
+    }
+}
+
+/// The navmap must have been built from this scene (when it records its inputs).
+fn check_navmap_scene(paths: &InputPaths) -> Result<(), RefineError> {
+    let a = gs_core::Artifact::open(paths.navmap)?;
+    let Some(inputs) = a.metadata.get("inputs").and_then(|s| serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(s).ok())
+    else {
+        return Ok(());
+    };
+    if inputs.is_empty() {
+        return Ok(());
+    }
+    let hash =
+        gs_core::artifact::hash_file(paths.scene).map_err(|e| RefineError::Mismatch { path: paths.scene.into(), why: e.to_string() })?;
+    if inputs.values().any(|v| v.as_str() == Some(hash.as_str())) {
+        return Ok(());
+    }
+    let built: Vec<String> = inputs.keys().cloned().collect();
+    Err(RefineError::Mismatch {
+        path: paths.navmap.into(),
+        why: format!(
+            "it was built from {} , not from {} (its content differs); build the navmap of this scene",
+            built.join(", "),
+            paths.scene.display()
+        ),
+    })
+}
+
+/// The checks that need no computation: counts, frames, frame rates, parameters, the navmap's scene.
+fn validate(inputs: &Inputs, params: &RefineParams) -> Result<(), RefineError> {
+    params.validate()?;
+    let (t, a, m) = (inputs.track, inputs.avatar, inputs.motion);
+    let mismatch = |path: &Path, why: String| Err(RefineError::Mismatch { path: path.into(), why });
+    if t.gaussian_count != a.len() {
+        return mismatch(
+            inputs.paths.track,
+            format!("the track has {} Gaussians, but the avatar {} has {}", t.gaussian_count, inputs.paths.avatar.display(), a.len()),
+        );
+    }
+    if t.frame_count == 0 {
+        return mismatch(inputs.paths.track, "the track has no frames".into());
+    }
+    if m.frame_count() < t.frame_count {
+        return mismatch(
+            inputs.paths.motion,
+            format!("the motion has {} frames, fewer than the track's {}", m.frame_count(), t.frame_count),
+        );
+    }
+    if (m.fps - t.fps).abs() > 1e-6 * t.fps {
+        return mismatch(inputs.paths.motion, format!("the motion runs at {} fps and the track at {}", m.fps, t.fps));
+    }
+    if m.joints.is_none() && m.contacts.is_none() {
+        return mismatch(inputs.paths.motion, "the motion has neither world `joints` (to detect contacts) nor `contacts`".into());
+    }
+    check_navmap_scene(&inputs.paths)
+}
+
+/// Per part, the avatar's Gaussians in it.
+fn members(parts: &[Option<ContactPart>]) -> [Vec<usize>; 5] {
+    let mut m: [Vec<usize>; 5] = Default::default();
+    for (i, p) in parts.iter().enumerate() {
+        if let Some(k) = p.and_then(|p| PARTS.iter().position(|&q| q == p)) {
+            m[k].push(i);
+        }
+    }
+    m
+}
+
+/// Every `len / n`-th index of `v` (at most `n`), deterministic.
+fn stride_sample(v: &[usize], n: usize) -> Vec<usize> {
+    if v.len() <= n {
+        return v.to_vec();
+    }
+    (0..n).map(|k| v[k * v.len() / n]).collect()
+}
+
+/// The contacts: the motion's own `contacts`, else detected from its joints.
+fn contacts(inputs: &Inputs, parts: &[Vec<usize>; 5], scene: &SceneView, params: &RefineParams) -> Result<(Contacts, bool), RefineError> {
+    let (m, a) = (inputs.motion, inputs.avatar);
+    if let Some((cols, values)) = &m.contacts {
+        let c = Contacts::from_columns(*cols, values).ok_or_else(|| RefineError::Mismatch {
+            path: inputs.paths.motion.into(),
+            why: format!("`contacts` has {cols} columns; 5 are expected (left_sole, right_sole, seat, left_palm, right_palm)"),
+        })?;
+        return Ok((c, false));
+    }
+    let joints = m.joints.as_deref().unwrap_or_default();
+    let canonical = |i: usize| DVec3::from(a.gaussians.positions[i].map(f64::from));
+    let part_joints: Vec<PartJoints> = PARTS
+        .iter()
+        .zip(parts)
+        .filter(|(_, ms)| !ms.is_empty())
+        .map(|(&part, ms)| {
+            let joints = part
+                .contact_joints()
+                .iter()
+                .filter_map(|name| {
+                    let mj = m.joint_names.iter().position(|n| n == name)?;
+                    let aj = a.joint_names.iter().position(|n| n == name)?;
+                    // The joint's height above the part: its distance to the nearest part Gaussian at rest.
+                    let rest = ms.iter().map(|&i| (canonical(i) - a.rest_joints[aj]).length()).fold(f64::INFINITY, f64::min);
+                    Some((mj, rest))
+                })
+                .collect();
+            PartJoints { part, joints }
+        })
+        .collect();
+    let height = |p: [f64; 3]| scene.phi(p).0;
+    Ok((detect(joints, m.joint_count(), m.fps, &part_joints, &height, &params.detect), true))
+}
+
+/// The Gaussians each part's translation moves and by how much (spread mode): within the part's limb and `R` of
+/// one of its members, `w = 1 − smoothstep(d/R)`, members 1, other parts' members 0.
+fn spread_weights(avatar: &Avatar, parts: &[Vec<usize>; 5], labels: &[Option<ContactPart>], radius: f64) -> [Vec<(usize, f64)>; 5] {
+    let limb = |part: ContactPart| -> &'static [&'static str] {
+        match part {
+            ContactPart::LeftSole => &["left_hip", "left_knee", "left_ankle", "left_foot", "left_toe"],
+            ContactPart::RightSole => &["right_hip", "right_knee", "right_ankle", "right_foot", "right_toe"],
+            ContactPart::Seat => &["pelvis", "spine1", "spine2", "left_hip", "right_hip", "left_knee", "right_knee"],
+            ContactPart::LeftPalm => &[
+                "left_collar",
+                "left_shoulder",
+                "left_elbow",
+                "left_wrist",
+                "left_hand",
+                "left_index",
+                "left_middle",
+                "left_pinky",
+                "left_ring",
+                "left_thumb",
+            ],
+            ContactPart::RightPalm => &[
+                "right_collar",
+                "right_shoulder",
+                "right_elbow",
+                "right_wrist",
+                "right_hand",
+                "right_index",
+                "right_middle",
+                "right_pinky",
+                "right_ring",
+                "right_thumb",
+            ],
+        }
+    };
+    let dominant: Vec<usize> = avatar
+        .skin
+        .iter()
+        .map(|s| s.joints[s.weights.iter().enumerate().fold(0, |b, (k, w)| if *w > s.weights[b] { k } else { b })] as usize)
+        .collect();
+    let mut out: [Vec<(usize, f64)>; 5] = Default::default();
+    for (k, part) in PARTS.iter().enumerate() {
+        if parts[k].is_empty() {
+            continue;
+        }
+        let pts: Vec<[f32; 3]> = parts[k].iter().map(|&i| avatar.gaussians.positions[i]).collect();
+        let Ok(tree) = ImmutableKdTree::<f32, 3>::new_from_slice(&pts) else { continue };
+        let in_limb: Vec<bool> = avatar.joint_names.iter().map(|n| limb(*part).iter().any(|p| n.starts_with(p))).collect();
+        out[k] = (0..avatar.len())
+            .into_par_iter()
+            .filter_map(|i| {
+                if labels[i] == Some(*part) {
+                    return Some((i, 1.0));
+                }
+                if labels[i].is_some() || !in_limb.get(dominant[i]).copied().unwrap_or(false) {
+                    return None;
+                }
+                let d =
+                    (tree.query(&avatar.gaussians.positions[i]).nearest_one::<SquaredEuclidean<f32>>().execute().distance as f64).sqrt();
+                let u = d / radius;
+                (u < 1.0).then_some((i, 1.0 - u * u * (3.0 - 2.0 * u)))
+            })
+            .collect();
+    }
+    out
+}
+
+/// Nav-frame centres of the given Gaussians at every frame, read once: `[frame][slot]`, with `slot_of[i]` the slot
+/// of Gaussian `i` (or `usize::MAX`).
+struct Positions {
+    slot_of: Vec<usize>,
+    frames: Vec<Vec<DVec3>>,
+}
+
+fn read_positions(track: &Track, to_nav: &Similarity, needed: &[usize], path: &Path) -> Result<Positions, RefineError> {
+    let mut slot_of = vec![usize::MAX; track.gaussian_count];
+    for (s, &i) in needed.iter().enumerate() {
+        slot_of[i] = s;
+    }
+    let frames = (0..track.frame_count)
+        .into_par_iter()
+        .map(|t| {
+            let f = track.frame(t)?;
+            needed
+                .iter()
+                .map(|&i| {
+                    let p = DVec3::from(f.means[i].map(f64::from));
+                    if p.is_finite() {
+                        Ok(to_nav.apply_point(p))
+                    } else {
+                        Err(RefineError::NotFinite(format!("{}: frame {t}, Gaussian {i} has a non-finite centre", path.display())))
+                    }
+                })
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Positions { slot_of, frames })
+}
+
+/// One translation track: Gaussian samples `(slot, weight)` of the contact terms and of the penetration term, and
+/// the snap targets per contact frame.
+struct Problem<'a> {
+    contact_samples: Vec<usize>,
+    pen_samples: Vec<(usize, f64)>,
+    /// Per frame: contact, and the snap target of each contact sample.
+    contact: Vec<bool>,
+    targets: Vec<Vec<DVec3>>,
+    /// Per frame and contact sample: whether the clearance term can be active (near the scene at rest).
+    near: Vec<Vec<bool>>,
+    pos: &'a Positions,
+}
+
+impl Problem<'_> {
+    fn terms(&self, t: usize, tr: DVec3, scene: &SceneView, p: &RefineParams) -> FrameTerms {
+        let mut f = FrameTerms::default();
+        let frame = &self.pos.frames[t];
+        let nc = self.contact_samples.len().max(1) as f64;
+        let (ws, wd) = ((p.lambda_snap / nc).sqrt(), (p.lambda_dist / nc).sqrt());
+        for (k, &slot) in self.contact_samples.iter().enumerate() {
+            let x = frame[slot] + tr;
+            if self.contact[t] {
+                if ws > 0.0 {
+                    f.add_vector((x - self.targets[t][k]) * ws, ws);
+                }
+                let q = scene.prox.query(x.to_array());
+                f.add(wd * q.value, DVec3::from(q.gradient) * wd);
+            } else if self.near[t][k] {
+                let q = scene.prox.query(x.to_array());
+                if q.value < p.clearance_m {
+                    f.add(wd * (p.clearance_m - q.value), -DVec3::from(q.gradient) * wd);
+                }
+            }
+        }
+        let np = self.pen_samples.len().max(1) as f64;
+        let wp = (p.lambda_pen / np).sqrt();
+        if wp > 0.0 {
+            for &(slot, w) in &self.pen_samples {
+                let x = frame[slot] + tr * w;
+                let (phi, g) = scene.phi(x.to_array());
+                if phi < 0.0 {
+                    f.add(-wp * phi, -DVec3::from(g) * (wp * w));
+                }
+            }
+        }
+        f
+    }
+}
+
+/// Build the problem of the contact samples `samples` (Gaussian indices) of part `k`.
+fn problem<'a>(
+    samples: &[usize],
+    pen: Vec<(usize, f64)>,
+    k: usize,
+    contacts: &Contacts,
+    pos: &'a Positions,
+    scene: &SceneView,
+    p: &RefineParams,
+) -> Problem<'a> {
+    let frames = pos.frames.len();
+    let contact_samples: Vec<usize> = samples.iter().map(|&i| pos.slot_of[i]).collect();
+    let contact: Vec<bool> = (0..frames).map(|t| contacts.frames[t][k]).collect();
+    // μ_j(k,t): the scene centre nearest to the Gaussian's posed centre at that frame.
+    let targets: Vec<Vec<DVec3>> = (0..frames)
+        .into_par_iter()
+        .map(|t| {
+            if !contact[t] {
+                return Vec::new();
+            }
+            contact_samples
+                .iter()
+                .map(|&slot| DVec3::from(scene.prox.centre(scene.prox.nearest(pos.frames[t][slot].to_array()).0)))
+                .collect()
+        })
+        .collect();
+    let reach = p.clearance_m + 0.05;
+    let near = (0..frames)
+        .map(|t| contact_samples.iter().map(|&slot| !contact[t] && scene.prox.nearest(pos.frames[t][slot].to_array()).1 < reach).collect())
+        .collect();
+    let pen_samples = pen.into_iter().map(|(i, w)| (pos.slot_of[i], w)).collect();
+    Problem { contact_samples, pen_samples, contact, targets, near, pos }
+}
+
+/// Refine `inputs` and write the refined track to `out`; returns the report with both tracks' metrics.
+pub fn refine(inputs: &Inputs, params: &RefineParams, out: &Path) -> Result<Report, RefineError> {
+    let start = Instant::now();
+    validate(inputs, params)?;
+    let mut timings = Timings::default();
+    let (avatar, track) = (inputs.avatar, inputs.track);
+    let labels = avatar.contact_parts().ok_or_else(|| RefineError::Mismatch {
+        path: inputs.paths.avatar.into(),
+        why: "the avatar's skeleton lacks the joints the contact-part rules need (ankles, hips, head or neck)".into(),
+    })?;
+    let parts = members(&labels);
+    let (scene, [filter_s, tree_s]) = scene_view(inputs, params)?;
+    timings.scene_filter_s = filter_s;
+    timings.kd_tree_s = tree_s;
+    let clock = Instant::now();
+    let (contacts, detected) = contacts(inputs, &parts, &scene, params)?;
+    timings.contacts_s = clock.elapsed().as_secs_f64();
+    let frames = track.frame_count;
+    // What to read, and what moves.
+    let clock = Instant::now();
+    let weights = match params.mode {
+        Mode::Spread => spread_weights(avatar, &parts, &labels, params.spread_radius_m),
+        Mode::Paper => parts.clone().map(|m| m.into_iter().map(|i| (i, 1.0)).collect()),
+    };
+    let contact_samples: [Vec<usize>; 5] = match params.mode {
+        Mode::Spread => parts.clone().map(|m| stride_sample(&m, params.samples_per_part)),
+        Mode::Paper => parts.clone(),
+    };
+    let pen_samples: [Vec<(usize, f64)>; 5] = weights.clone().map(|w| {
+        let idx: Vec<usize> = (0..w.len()).collect();
+        stride_sample(&idx, 8 * params.samples_per_part).into_iter().map(|k| w[k]).collect()
+    });
+    let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, 128));
+    let mut needed: Vec<usize> = contact_samples.iter().flatten().copied().chain(pen_samples.iter().flatten().map(|p| p.0)).collect();
+    needed.sort_unstable();
+    needed.dedup();
+    let pos = read_positions(track, &scene.to_nav, &needed, inputs.paths.track)?;
+    timings.read_s = clock.elapsed().as_secs_f64();
+    // Solve.
+    let clock = Instant::now();
+    let mut solves = Vec::new();
+    let mut moves = Moves { spread: Vec::new(), part_tracks: Default::default(), own: Vec::new() };
+    for (k, part) in PARTS.iter().enumerate() {
+        if parts[k].is_empty() {
+            continue;
+        }
+        match params.mode {
+            Mode::Spread => {
+                let pr = problem(&contact_samples[k], pen_samples[k].clone(), k, &contacts, &pos, &scene, params);
+                let eval = |t: usize, tr: DVec3| pr.terms(t, tr, &scene, params);
+                let s = gauss_newton(vec![DVec3::ZERO; frames], &eval, &params.solve, true);
+                check_finite(&s.translations, part)?;
+                solves.push(PartSolve {
+                    part: part.name().into(),
+                    gaussians: contact_samples[k].len(),
+                    iterations: s.iterations,
+                    converged: s.converged,
+                    energy_start: s.energy_start,
+                    energy_end: s.energy_end,
+                    max_translation_m: s.translations.iter().map(|v| v.length()).fold(0.0, f64::max),
+                });
+                moves.part_tracks[k] = s.translations;
+                moves.spread.extend(weights[k].iter().map(|&(i, w)| (i, w, k)));
+            }
+            Mode::Paper => {
+                let results: Vec<(usize, crate::solve::Solution)> = parts[k]
+                    .par_iter()
+                    .map(|&i| {
+                        let pr = problem(&[i], vec![(i, 1.0)], k, &contacts, &pos, &scene, params);
+                        let eval = |t: usize, tr: DVec3| pr.terms(t, tr, &scene, params);
+                        (i, gauss_newton(vec![DVec3::ZERO; frames], &eval, &params.solve, false))
+                    })
+                    .collect();
+                let mut summary = PartSolve {
+                    part: part.name().into(),
+                    gaussians: results.len(),
+                    iterations: 0,
+                    converged: true,
+                    energy_start: 0.0,
+                    energy_end: 0.0,
+                    max_translation_m: 0.0,
+                };
+                for (i, s) in results {
+                    check_finite(&s.translations, part)?;
+                    summary.iterations = summary.iterations.max(s.iterations);
+                    summary.converged &= s.converged;
+                    summary.energy_start += s.energy_start;
+                    summary.energy_end += s.energy_end;
+                    summary.max_translation_m = s.translations.iter().map(|v| v.length()).fold(summary.max_translation_m, f64::max);
+                    moves.own.push((i, s.translations));
+                }
+                solves.push(summary);
+            }
+        }
+    }
+    timings.solve_s = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let zone: Vec<bool> = {
+        let mut z = vec![false; avatar.len()];
+        for &(i, ..) in &moves.spread {
+            z[i] = true;
+        }
+        for (i, _) in &moves.own {
+            z[*i] = true;
+        }
+        z
+    };
+    let (before, after) = write_and_measure(inputs, &scene, &moves, &zone, &contacts, &parts, &metric_samples, params, out)?;
+    timings.write_and_metrics_s = clock.elapsed().as_secs_f64();
+    timings.total_s = start.elapsed().as_secs_f64();
+    let names = |v: [usize; 5]| PARTS.iter().zip(v).map(|(p, n)| (p.name().to_string(), n)).collect();
+    let counts = contacts.counts();
+    let frames_counted: [usize; 5] = [0, 1, 2, 3, 4].map(|k| counts[k].min(frames));
+    Ok(Report {
+        params: params.clone(),
+        mode: params.mode,
+        contacts_detected: detected,
+        contact_frames: names(frames_counted),
+        part_gaussians: names(parts.clone().map(|m| m.len())),
+        scene_gaussians: scene.prox.len(),
+        solves,
+        before,
+        after,
+        timings,
+    })
+}
+
+fn check_finite(tr: &[DVec3], part: &ContactPart) -> Result<(), RefineError> {
+    if tr.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(RefineError::NotFinite(format!("the {} solve produced non-finite translations", part.name())))
+    }
+}
+
+/// The scene as the navmap filtered it, in the nav frame, indexed for `d_β`; with the seconds the filters and the
+/// k-d tree took.
+fn scene_view<'a>(inputs: &Inputs<'a>, params: &RefineParams) -> Result<(SceneView<'a>, [f64; 2]), RefineError> {
+    let clock = Instant::now();
+    let kept = navmap::pipeline::filter_floaters(inputs.scene, &inputs.navmap.params)?;
+    let to_nav = inputs.navmap.scene_to_nav;
+    let centres: Vec<[f32; 3]> = kept
+        .keep
+        .par_iter()
+        .map(|&i| {
+            let p = inputs.scene.positions[i as usize];
+            to_nav.apply_point(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).as_vec3().to_array()
+        })
+        .collect();
+    let filter_s = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let prox = SceneProximity::new(centres, params.beta, params.proximity_tol_m)?;
+    Ok((SceneView { prox, navmap: inputs.navmap, to_nav }, [filter_s, clock.elapsed().as_secs_f64()]))
+}
+
+/// The contacts a refinement of `inputs` uses: the motion's own, or detected (see [`crate::detect`]).
+pub fn contacts_for(inputs: &Inputs, params: &RefineParams) -> Result<Contacts, RefineError> {
+    validate(inputs, params)?;
+    let labels = inputs.avatar.contact_parts().unwrap_or_else(|| vec![None; inputs.avatar.len()]);
+    let (scene, _) = scene_view(inputs, params)?;
+    Ok(contacts(inputs, &members(&labels), &scene, params)?.0)
+}
+
+/// The metrics of the posed track alone (refinement off).
+pub fn measure(inputs: &Inputs, params: &RefineParams) -> Result<TrackMetrics, RefineError> {
+    validate(inputs, params)?;
+    let labels = inputs.avatar.contact_parts().unwrap_or_else(|| vec![None; inputs.avatar.len()]);
+    let parts = members(&labels);
+    let (scene, _) = scene_view(inputs, params)?;
+    let (contacts, _) = contacts(inputs, &parts, &scene, params)?;
+    let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, 128));
+    let moves = Moves { spread: Vec::new(), part_tracks: Default::default(), own: Vec::new() };
+    let zone = vec![false; inputs.avatar.len()];
+    let (before, _) = measure_frames(inputs, &scene, &moves, &zone, &contacts, &parts, &metric_samples, params, None)?;
+    Ok(before)
+}
+
+impl RefineParams {
+    pub(crate) fn mode_name(&self) -> &'static str {
+        match self.mode {
+            Mode::Spread => "spread",
+            Mode::Paper => "paper",
+        }
+    }
+}

@@ -1,0 +1,244 @@
+//! Contact refinement end to end (issue 15): the default avatar walking on the demo floor with the motion floated
+//! and sunk by 3 cm, a CMU sit-stand clip on a procedural chair whose seat is 4 cm too high or too low, and the
+//! bonsai room; each through navmap → pose → refine, with the metrics before and after.
+
+use std::path::{Path, PathBuf};
+
+use contact_refine::{InputPaths, Inputs, Mode, RefineParams, Report, refine};
+use gs_avatar::avatar::{Avatar, default_avatar};
+use gs_avatar::pose::{JointMap, pose_motion};
+use gs_core::motion::Motion;
+use gs_core::{GaussianCloud, Track};
+use navmap::{NavMap, NavParams, UpChoice};
+
+/// A navmap of a floor alone: the up axis is given (a bare plane has no "above").
+fn floor_params() -> NavParams {
+    NavParams { up: UpChoice::Axis(glam::DVec3::Z), ..NavParams::default() }
+}
+
+/// A walk from the embedded default model: 4 s from its standing seed (its feet float a few centimetres).
+fn default_walk() -> Motion {
+    use motion_latent::rollout::{GenerateOptions, Sampler, read_seed};
+    let dir = motion_latent::default_model::dir().unwrap();
+    let files = motion_latent::store::ModelFiles::read(&dir).unwrap();
+    let model = files.build().unwrap();
+    let table = motion_latent::prompts::PromptTable::read(&dir.join("labels.json")).unwrap();
+    let seed = read_seed(&dir.join("seed.npz")).unwrap();
+    let texts = vec![table.embedding("walk").unwrap(); 15];
+    model.generate(&texts, &seed, &GenerateOptions { seed: 1, guidance: 5.0, sampler: Sampler::Ddim, floor_tracking: true }).unwrap()
+}
+
+/// The CMU walk 02_01 retargeted onto the default body (floor at its lowest foot contact, so its feet are planted).
+fn cmu_walk() -> Option<Motion> {
+    let path = aha_testkit::shared_file("data/mocap/cmu/02_01.bvh.gz")?;
+    let mut bvh = gs_core::bvh::Bvh::read(&path).unwrap();
+    bvh.drop_frames(1);
+    let opts = gs_avatar::retarget::RetargetOptions { source_fps: Some(120.0), ..Default::default() };
+    Some(gs_avatar::retarget::retarget_cmu(&bvh, &gs_avatar::BodyModel::default_body(), &opts).unwrap())
+}
+
+/// A floor of the demo's checkerboard under the whole motion.
+fn floor_under(m: &Motion) -> GaussianCloud {
+    let (lo, hi) = m.root_bounds_xy().unwrap();
+    gs_core::procedural::checker_floor(
+        ((hi[0] - lo[0]).max(hi[1] - lo[1]) + 4.0).max(6.0),
+        0.05,
+        [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0],
+    )
+}
+
+/// The motion moved up by `dz` metres (root and world joints).
+fn shifted(m: &Motion, dz: f64) -> Motion {
+    let mut m = m.clone();
+    m.trans.iter_mut().for_each(|t| t[2] += dz);
+    if let Some(j) = m.joints.as_mut() {
+        j.iter_mut().for_each(|p| p[2] += dz);
+    }
+    m
+}
+
+/// Everything a refinement reads, written to `dir` the way the pipeline writes it.
+struct Case {
+    dir: PathBuf,
+    scene: PathBuf,
+    navmap: PathBuf,
+    avatar: PathBuf,
+}
+
+impl Case {
+    fn new(name: &str, scene: &GaussianCloud, params: &NavParams, avatar: &Avatar) -> Case {
+        let dir = aha_testkit::scratch_dir(name);
+        let case = Case { scene: dir.join("scene.ply"), navmap: dir.join("navmap.bin"), avatar: dir.join("avatar.bin"), dir };
+        gs_core::write_scene(&case.scene, scene).unwrap();
+        let map = navmap::build(scene, params).unwrap();
+        map.write(&case.navmap, &[&case.scene]).unwrap();
+        avatar.write(&case.avatar, &[]).unwrap();
+        case
+    }
+
+    /// Pose `motion` into the navmap's scene and refine it; the report and the two track paths.
+    fn run(&self, tag: &str, motion: &Motion, params: &RefineParams) -> (Report, PathBuf, PathBuf) {
+        let avatar = Avatar::read(&self.avatar).unwrap();
+        let motion_path = self.dir.join(format!("{tag}.npz"));
+        gs_core::write_atomically(&motion_path, |w| motion.write(w)).unwrap();
+        let placement = NavMap::read_nav_to_scene(&self.navmap).unwrap();
+        let posed = self.dir.join(format!("{tag}_posed.bin"));
+        let map = JointMap::new(&avatar, motion).unwrap();
+        pose_motion(&avatar, motion, &map, Some(&placement), &[], &posed).unwrap();
+        let refined = self.dir.join(format!("{tag}_refined.bin"));
+        let report = refine_files(&posed, &motion_path, &self.avatar, &self.scene, &self.navmap, params, &refined).unwrap();
+        (report, posed, refined)
+    }
+}
+
+fn refine_files(
+    track: &Path,
+    motion: &Path,
+    avatar: &Path,
+    scene: &Path,
+    navmap: &Path,
+    params: &RefineParams,
+    out: &Path,
+) -> Result<Report, contact_refine::RefineError> {
+    let t = Track::open(track)?;
+    let a = Avatar::read(avatar)?;
+    let m = Motion::read(motion, gs_avatar::pose::names_by_count)?;
+    let s = gs_core::read_scene(scene, &Default::default())?.cloud;
+    let n = NavMap::read(navmap)?;
+    let paths = InputPaths { track, motion, avatar, scene, navmap };
+    refine(&Inputs { track: &t, avatar: &a, motion: &m, scene: &s, navmap: &n, paths }, params, out)
+}
+
+fn show(what: &str, r: &Report) {
+    let (b, a) = (&r.before, &r.after);
+    let sole = |m: &contact_refine::metrics::TrackMetrics| {
+        let (l, rr) = (&m.parts["left_sole"], &m.parts["right_sole"]);
+        0.5 * (l.contact_distance_median_m + rr.contact_distance_median_m)
+    };
+    eprintln!(
+        "{what}: contacts {:?}; soles' median contact distance {:.4} -> {:.4} m; penetration share {:.4} -> {:.4} (below floor {:.4} -> {:.4}); sliding {:.3} -> {:.3} m/s; tearing {:.3}; moved outside zones {:.2e} m; {:.2} s ({:?})",
+        r.contact_frames,
+        sole(b),
+        sole(a),
+        b.penetration_share,
+        a.penetration_share,
+        b.penetration_share_below_floor,
+        a.penetration_share_below_floor,
+        b.sliding_speed_mean_m_s,
+        a.sliding_speed_mean_m_s,
+        a.tearing_max_stretch,
+        a.displacement_max_outside_zones_m,
+        r.timings.total_s,
+        r.solves.iter().map(|s| (s.part.as_str(), s.iterations, s.converged, (s.max_translation_m * 1e3).round())).collect::<Vec<_>>()
+    );
+}
+
+fn sole_distance(m: &contact_refine::metrics::TrackMetrics, side: &str) -> f64 {
+    m.parts[side].contact_distance_median_m
+}
+
+/// The checks every floor case must pass after refinement.
+fn assert_on_the_floor(tag: &str, r: &Report) {
+    let a = &r.after;
+    assert!(r.contact_frames["left_sole"] > 20 && r.contact_frames["right_sole"] > 20, "{tag}: {:?}", r.contact_frames);
+    for side in ["left_sole", "right_sole"] {
+        assert!(sole_distance(a, side) <= 0.01, "{tag} {side}: {}", sole_distance(a, side));
+    }
+    assert!(a.penetration_share_below_floor < 1e-3, "{tag}: {}", a.penetration_share_below_floor);
+    assert!(a.displacement_max_outside_zones_m <= 1e-3, "{tag}: {}", a.displacement_max_outside_zones_m);
+    assert!(a.tearing_max_stretch < 1.5, "{tag}: tearing {}", a.tearing_max_stretch);
+    assert!(r.solves.iter().all(|s| s.converged), "{tag}: {:?}", r.solves);
+}
+
+#[test]
+fn a_floating_and_a_sinking_walk_are_brought_onto_the_floor() {
+    let walk = aha_testkit::shared_or_skip!(cmu_walk());
+    let body = gs_avatar::BodyModel::default_body();
+    let avatar = default_avatar(&body, 20_000, 0).unwrap();
+    let case = Case::new("refine-floor", &floor_under(&walk), &floor_params(), &avatar);
+    let params = RefineParams::default();
+    // The retargeted capture plants its soles a few centimetres above the floor (the retargeting puts the floor at
+    // the lowest foot joint): first ground it, so the soles' median height at contact is the rest pose's (5 mm).
+    let (r, _, _) = case.run("captured", &walk, &params);
+    show("as captured", &r);
+    let captured = 0.5 * (sole_distance(&r.before, "left_sole") + sole_distance(&r.before, "right_sole"));
+    let grounded = shifted(&walk, 0.005 - captured);
+    let (r, _, _) = case.run("grounded", &grounded, &params);
+    show("grounded", &r);
+    let planted = 0.5 * (sole_distance(&r.before, "left_sole") + sole_distance(&r.before, "right_sole"));
+    for (tag, dz) in [("floating", 0.03), ("sinking", -0.03)] {
+        let (r, _, _) = case.run(tag, &shifted(&grounded, dz), &params);
+        show(tag, &r);
+        for side in ["left_sole", "right_sole"] {
+            // |height| folds a sunk sole's depth with its parts still above the floor, so sinking shows less.
+            let margin = if dz > 0.0 { 0.015 } else { 0.005 };
+            assert!(sole_distance(&r.before, side) > planted + margin, "{tag} {side}: the shift must show before");
+        }
+        if dz < 0.0 {
+            assert!(
+                r.before.penetration_share_below_floor > 0.01,
+                "the sunk walk penetrates before: {}",
+                r.before.penetration_share_below_floor
+            );
+        }
+        assert_on_the_floor(tag, &r);
+    }
+    // The paper's per-Gaussian mode reaches the floor too, but tears the soles from the shoes.
+    let paper = RefineParams { mode: Mode::Paper, ..RefineParams::default() };
+    let (r, _, _) = case.run("sinking_paper", &shifted(&grounded, -0.03), &paper);
+    show("sinking, paper mode", &r);
+    assert!(sole_distance(&r.after, "left_sole") <= 0.01);
+    assert!(r.after.tearing_max_stretch > 1.5, "paper mode moves soles alone: {}", r.after.tearing_max_stretch);
+}
+
+#[test]
+fn the_default_models_floating_walk_is_brought_onto_the_floor() {
+    // The default model plants its feet a few centimetres above the floor (its walks float): refinement fixes it.
+    let walk = default_walk();
+    let avatar = default_avatar(&gs_avatar::BodyModel::default_body(), 20_000, 0).unwrap();
+    let case = Case::new("refine-model-walk", &floor_under(&walk), &floor_params(), &avatar);
+    let (r, _, _) = case.run("walk", &walk, &RefineParams::default());
+    show("default model walk", &r);
+    assert!(sole_distance(&r.before, "left_sole") > 0.02, "{}", sole_distance(&r.before, "left_sole"));
+    assert_on_the_floor("default model walk", &r);
+}
+
+#[test]
+fn bad_inputs_are_errors_that_name_the_file_and_write_nothing() {
+    let body = gs_avatar::BodyModel::default_body();
+    let avatar = default_avatar(&body, 3_000, 0).unwrap();
+    let walk = default_walk();
+    let case = Case::new("refine-errors", &floor_under(&walk), &floor_params(), &avatar);
+    let (_, posed, _) = case.run("walk", &walk, &RefineParams::default());
+    let motion = case.dir.join("walk.npz");
+    let out = case.dir.join("bad.bin");
+    let check = |r: Result<Report, contact_refine::RefineError>, needle: &str| {
+        let e = r.unwrap_err().to_string();
+        assert!(e.contains(needle), "{e}");
+        assert!(!out.exists());
+    };
+    // An avatar with another Gaussian count.
+    let other = case.dir.join("other_avatar.bin");
+    default_avatar(&body, 2_000, 0).unwrap().write(&other, &[]).unwrap();
+    check(refine_files(&posed, &motion, &other, &case.scene, &case.navmap, &RefineParams::default(), &out), "3000 Gaussians");
+    // A motion shorter than the track.
+    let short = case.dir.join("short.npz");
+    let m = walk.slice(0, 10);
+    gs_core::write_atomically(&short, |w| m.write(w)).unwrap();
+    check(refine_files(&posed, &short, &case.avatar, &case.scene, &case.navmap, &RefineParams::default(), &out), "short.npz");
+    // A NaN centre in the track (written into the file's bytes: the track writer itself refuses them).
+    let nan = case.dir.join("nan.bin");
+    let mut bytes = std::fs::read(&posed).unwrap();
+    let info = gs_core::Artifact::open(&posed).unwrap().tensors["means"].clone();
+    let at = info.start as usize + (7 * 3000 + 5) * 12 + 4;
+    bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&nan, bytes).unwrap();
+    check(refine_files(&nan, &motion, &case.avatar, &case.scene, &case.navmap, &RefineParams::default(), &out), "non-finite");
+    // The navmap of another scene.
+    let other_scene = case.dir.join("other_scene.ply");
+    gs_core::write_scene(&other_scene, &gs_core::procedural::checker_floor(7.0, 0.05, [0.0, 0.0])).unwrap();
+    check(refine_files(&posed, &motion, &case.avatar, &other_scene, &case.navmap, &RefineParams::default(), &out), "navmap.bin");
+    // A parameter out of range.
+    let bad = RefineParams { beta: -1.0, ..RefineParams::default() };
+    check(refine_files(&posed, &motion, &case.avatar, &case.scene, &case.navmap, &bad, &out), "--beta");
+}
