@@ -47,14 +47,20 @@ fn floor_under(m: &Motion) -> GaussianCloud {
     )
 }
 
-/// The motion moved up by `dz` metres (root and world joints).
-fn shifted(m: &Motion, dz: f64) -> Motion {
+/// The motion moved by `d` metres (root and world joints).
+fn translated(m: &Motion, d: [f64; 3]) -> Motion {
     let mut m = m.clone();
-    m.trans.iter_mut().for_each(|t| t[2] += dz);
+    let add = |p: &mut [f64; 3]| (0..3).for_each(|k| p[k] += d[k]);
+    m.trans.iter_mut().for_each(add);
     if let Some(j) = m.joints.as_mut() {
-        j.iter_mut().for_each(|p| p[2] += dz);
+        j.iter_mut().for_each(add);
     }
     m
+}
+
+/// The motion moved up by `dz` metres.
+fn shifted(m: &Motion, dz: f64) -> Motion {
+    translated(m, [0.0, 0.0, dz])
 }
 
 /// Everything a refinement reads, written to `dir` the way the pipeline writes it.
@@ -116,7 +122,7 @@ fn show(what: &str, r: &Report) {
         0.5 * (l.contact_distance_median_m + rr.contact_distance_median_m)
     };
     eprintln!(
-        "{what}: contacts {:?}; soles' median contact distance {:.4} -> {:.4} m; penetration share {:.4} -> {:.4} (below floor {:.4} -> {:.4}); sliding {:.3} -> {:.3} m/s; tearing {:.3}; moved outside zones {:.2e} m; {:.2} s ({:?})",
+        "{what}: contacts {:?}; soles' median contact distance {:.4} -> {:.4} m; penetration share {:.4} -> {:.4} (below floor {:.4} -> {:.4}); sliding {:.3} -> {:.3} m/s; tearing {:.3}; moved outside zones {:.2e} m; {:.2} s (phases {:.2?}; solves {:?})",
         r.contact_frames,
         sole(b),
         sole(a),
@@ -129,6 +135,14 @@ fn show(what: &str, r: &Report) {
         a.tearing_max_stretch,
         a.displacement_max_outside_zones_m,
         r.timings.total_s,
+        (
+            r.timings.scene_filter_s,
+            r.timings.kd_tree_s,
+            r.timings.contacts_s,
+            r.timings.read_s,
+            r.timings.solve_s,
+            r.timings.write_and_metrics_s
+        ),
         r.solves.iter().map(|s| (s.part.as_str(), s.iterations, s.converged, (s.max_translation_m * 1e3).round())).collect::<Vec<_>>()
     );
 }
@@ -241,4 +255,73 @@ fn bad_inputs_are_errors_that_name_the_file_and_write_nothing() {
     // A parameter out of range.
     let bad = RefineParams { beta: -1.0, ..RefineParams::default() };
     check(refine_files(&posed, &motion, &case.avatar, &case.scene, &case.navmap, &bad, &out), "--beta");
+}
+
+/// A CMU sit-stand clip retargeted onto the default body.
+fn cmu_clip(name: &str) -> Option<Motion> {
+    let path = aha_testkit::shared_file(&format!("data/mocap/cmu/{name}"))?;
+    let bvh = gs_core::bvh::Bvh::read(&path).unwrap();
+    let opts = gs_avatar::retarget::RetargetOptions { source_fps: Some(120.0), ..Default::default() };
+    Some(gs_avatar::retarget::retarget_cmu(&bvh, &gs_avatar::BodyModel::default_body(), &opts).unwrap())
+}
+
+#[test]
+fn a_sitter_too_high_or_too_low_is_brought_onto_the_seat() {
+    let clip = aha_testkit::shared_or_skip!(cmu_clip("14_31.bvh.gz"));
+    let avatar = default_avatar(&gs_avatar::BodyModel::default_body(), 20_000, 0).unwrap();
+    // Where the seat is: the seat part's Gaussians at the most seated frame (lowest pelvis).
+    let sit = (0..clip.frame_count()).min_by(|&a, &b| clip.trans[a][2].total_cmp(&clip.trans[b][2])).unwrap();
+    let map = JointMap::new(&avatar, &clip).unwrap();
+    let posed = avatar.pose_with(&map.rotations(&clip, sit), glam::DVec3::from(clip.trans[sit]));
+    let labels = avatar.contact_parts().unwrap();
+    let seat: Vec<[f32; 3]> =
+        posed.means.iter().zip(&labels).filter(|(_, p)| **p == Some(gs_avatar::parts::ContactPart::Seat)).map(|(m, _)| *m).collect();
+    let mut z: Vec<f64> = seat.iter().map(|p| p[2] as f64).collect();
+    z.sort_by(f64::total_cmp);
+    let natural = z[z.len() / 10];
+    let (lo, hi) = seat.iter().fold(([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]), |(l, h), p| {
+        ([l[0].min(p[0] as f64), l[1].min(p[1] as f64)], [h[0].max(p[0] as f64), h[1].max(p[1] as f64)])
+    });
+    let footprint = [lo[0] - 0.03, hi[0] + 0.03, lo[1] - 0.03, hi[1] + 0.03];
+    eprintln!("seated at frame {sit}: the buttocks rest at z = {natural:.3} over {footprint:?}");
+    for (tag, dz) in [("seat 4 cm too high (inside)", 0.04), ("seat 4 cm too low (above)", -0.04)] {
+        let (scene, truth) = gs_core::procedural::chair_on_floor(footprint, natural + dz, false, 4.0, 3);
+        // 2 cm voxels for φ: the seat is a 5 cm slab.
+        let params = NavParams { sdf_voxel_m: 0.02, ..floor_params() };
+        let case = Case::new(&format!("refine-seat-{}", if dz > 0.0 { "inside" } else { "above" }), &scene, &params, &avatar);
+        // The scene was built around the sitter in the motion's frame; the navmap's nav frame is centred on the
+        // scene instead, so move the motion to where the stool is in that frame.
+        let to_nav = NavMap::read(&case.navmap).unwrap().scene_to_nav;
+        let centre = glam::DVec3::new((footprint[0] + footprint[1]) / 2.0, (footprint[2] + footprint[3]) / 2.0, 0.0);
+        let d = to_nav.apply_point(centre) - centre;
+        let (r, _, _) = case.run("sit", &translated(&clip, d.to_array()), &RefineParams::default());
+        show(tag, &r);
+        let (b, a) = (&r.before.parts["seat"], &r.after.parts["seat"]);
+        eprintln!(
+            "{tag}: seat at {:.3} m, {} contact frames; seat |φ| median {:.4} -> {:.4} m, d_β median {:.4} -> {:.4} m, touch (10th percentile of d_β) {:.4} -> {:.4} m; penetration share {:.4} -> {:.4}",
+            truth.seat_z,
+            r.contact_frames["seat"],
+            b.contact_distance_median_m,
+            a.contact_distance_median_m,
+            b.contact_distance_dbeta_median_m,
+            a.contact_distance_dbeta_median_m,
+            b.touch_distance_dbeta_m,
+            a.touch_distance_dbeta_m,
+            r.before.penetration_share,
+            r.after.penetration_share
+        );
+        assert!(r.contact_frames["seat"] > 60, "{tag}: the sitting is detected: {:?}", r.contact_frames);
+        if dz < 0.0 {
+            // Floating: the touching portion (10th percentile of d_β) comes down onto the seat.
+            assert!(b.touch_distance_dbeta_m > 0.025, "{tag}: they float before: {}", b.touch_distance_dbeta_m);
+            assert!(a.touch_distance_dbeta_m < 0.01, "{tag}: the buttocks touch the seat after: {}", a.touch_distance_dbeta_m);
+        } else {
+            // Sunk into the seat (d_β, unsigned, cannot tell): the penetration and the distance to the seat's
+            // surface by φ fall.
+            assert!(r.after.penetration_share < 0.5 * r.before.penetration_share, "{tag}: the seat no longer swallows them");
+            assert!(a.contact_distance_median_m < 0.6 * b.contact_distance_median_m, "{tag}: |φ| falls");
+        }
+        assert!(r.after.displacement_max_outside_zones_m <= 1e-3);
+        assert!(r.after.tearing_max_stretch < 2.0, "{tag}: tearing {}", r.after.tearing_max_stretch);
+    }
 }

@@ -43,7 +43,7 @@ pub struct RefineArgs {
     #[arg(long, value_name = "FILE")]
     pub write_contacts: Option<PathBuf>,
     /// β of the soft distance d_β, 1/m
-    #[arg(long, default_value_t = 200.0)]
+    #[arg(long, default_value_t = 400.0)]
     pub beta: f64,
     /// r: clearance non-contact Gaussians keep from the scene, metres
     #[arg(long, default_value_t = 0.01)]
@@ -76,10 +76,10 @@ pub struct RefineArgs {
     /// Gaussians per part the spread solve evaluates
     #[arg(long, default_value_t = 64)]
     pub samples: usize,
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 60)]
     pub max_iterations: usize,
     /// Stop when no frame's translation changes by more than this, metres
-    #[arg(long, default_value_t = 1e-5)]
+    #[arg(long, default_value_t = 1e-4)]
     pub step_tol: f64,
 }
 

@@ -47,12 +47,13 @@ pub(crate) fn write_and_measure(
     parts: &[Vec<usize>; 5],
     samples: &[Vec<usize>; 5],
     params: &RefineParams,
+    hashes: &[(std::path::PathBuf, String)],
     out: &Path,
 ) -> Result<(TrackMetrics, TrackMetrics), RefineError> {
     let track = inputs.track;
     let mut meta = ArtifactMeta::new(TRACK_FORMAT, TRACK_VERSION);
-    for p in [inputs.paths.track, inputs.paths.motion, inputs.paths.avatar, inputs.paths.scene, inputs.paths.navmap] {
-        meta.input(p)?;
+    for (p, h) in hashes {
+        meta.input_hash(p, h.clone());
     }
     meta.set("refinement", params.mode_name())
         .set("refine_params", serde_json::to_string(params).map_err(|e| RefineError::Parameter(e.to_string()))?);
@@ -69,8 +70,9 @@ pub(crate) fn write_and_measure(
     measure_frames(inputs, scene, moves, zone, contacts, parts, samples, params, Some(writer))
 }
 
-/// Canonical neighbour pairs `(i, j)` touching the moved Gaussians: each moved Gaussian with its 4 nearest.
-fn neighbour_pairs(avatar: &Avatar, zone: &[bool]) -> Vec<(usize, usize)> {
+/// Canonical neighbour pairs `(i, j, rest distance)` touching the moved Gaussians: each moved Gaussian with its 4
+/// nearest.
+fn neighbour_pairs(avatar: &Avatar, zone: &[bool]) -> Vec<(usize, usize, f64)> {
     let pts = &avatar.gaussians.positions;
     let Ok(tree) = ImmutableKdTree::<f32, 3>::new_from_slice(pts) else { return Vec::new() };
     let Some(five) = std::num::NonZero::new(5) else { return Vec::new() };
@@ -90,7 +92,11 @@ fn neighbour_pairs(avatar: &Avatar, zone: &[bool]) -> Vec<(usize, usize)> {
         .collect();
     pairs.sort_unstable();
     pairs.dedup();
-    pairs
+    let d = |i: usize, j: usize| {
+        let (a, b) = (pts[i], pts[j]);
+        (((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)) as f64).sqrt()
+    };
+    pairs.into_iter().map(|(i, j)| (i, j, d(i, j))).filter(|p| p.2 > 1e-6).collect()
 }
 
 /// Read every frame, apply the moves, measure the input and the output, and write the output when a writer is
@@ -116,6 +122,15 @@ pub(crate) fn measure_frames(
     let pairs = neighbour_pairs(avatar, zone);
     let mut shift = vec![DVec3::ZERO; n];
     let mut prev: Option<(Vec<DVec3>, Vec<DVec3>)> = None;
+    let profile = std::env::var_os("AHA_REFINE_PROFILE").is_some();
+    let mut spent = [0.0f64; 6];
+    let mut clock = std::time::Instant::now();
+    let mut lap = |k: usize, spent: &mut [f64; 6]| {
+        if profile {
+            spent[k] += clock.elapsed().as_secs_f64();
+            clock = std::time::Instant::now();
+        }
+    };
     for t in 0..track.frame_count {
         let mut frame = track.frame(t)?;
         if frame.means.iter().any(|m| !m.iter().all(|v| v.is_finite())) {
@@ -124,10 +139,12 @@ pub(crate) fn measure_frames(
         let nav_in: Vec<DVec3> = frame.means.par_iter().map(|m| scene.to_nav.apply_point(DVec3::from(m.map(f64::from)))).collect();
         moves.at(t, &mut shift);
         let nav_out: Vec<DVec3> = nav_in.iter().zip(&shift).map(|(p, s)| *p + *s).collect();
+        lap(0, &mut spent);
         for (track_nav, acc) in [(&nav_in, &mut before), (&nav_out, &mut after)] {
             let (phi, z): (Vec<f64>, Vec<f64>) = track_nav.par_iter().map(|p| (scene.phi(p.to_array()).0, p.z)).unzip();
             acc.penetration(&phi, &z, &alpha);
         }
+        lap(1, &mut spent);
         for (k, part) in PARTS.iter().enumerate() {
             if !contacts.frames.get(t).is_some_and(|f| f[k]) || parts[k].is_empty() {
                 continue;
@@ -147,12 +164,15 @@ pub(crate) fn measure_frames(
                 acc.contact(*part, &d, &b, &sliding);
             }
         }
+        lap(2, &mut spent);
         if !pairs.is_empty() {
             let ratios: Vec<f64> = pairs
                 .par_iter()
-                .map(|&(i, j)| {
-                    let din = (nav_in[i] - nav_in[j]).length();
-                    if din > 1e-9 { (nav_out[i] - nav_out[j]).length() / din } else { 1.0 }
+                .map(|&(i, j, rest)| {
+                    // How much the refinement changed the pair's distance, relative to their distance at rest (the
+                    // posed distance can be near zero where skin folds, which would make a plain ratio explode).
+                    let (din, dout) = ((nav_in[i] - nav_in[j]).length(), (nav_out[i] - nav_out[j]).length());
+                    1.0 + (dout - din).abs() / rest
                 })
                 .collect();
             after.stretch(ratios);
@@ -162,6 +182,7 @@ pub(crate) fn measure_frames(
             (a.max(l), if z { b } else { b.max(l) })
         });
         after.displacement(largest, outside);
+        lap(3, &mut spent);
         if let Some(w) = writer.as_mut() {
             for (m, s) in frame.means.iter_mut().zip(&shift) {
                 if *s != DVec3::ZERO {
@@ -172,6 +193,13 @@ pub(crate) fn measure_frames(
             w.write_frame(&frame)?;
         }
         prev = Some((nav_in, nav_out));
+        lap(4, &mut spent);
+    }
+    if profile {
+        eprintln!(
+            "refine: frames read+moved {:.2} s, penetration {:.2} s, contacts {:.2} s, tearing {:.2} s, write {:.2} s",
+            spent[0], spent[1], spent[2], spent[3], spent[4]
+        );
     }
     if let Some(w) = writer {
         w.finish()?;

@@ -4,11 +4,14 @@
 //!   floor or inside an object by the navmap's φ (its floor is exact, objects are 4 cm voxels) — averaged over
 //!   frames, and the mean and largest depth of those that are;
 //! - **contact distance**: for the Gaussians of each contact part at its contact frames, `|φ|`, the distance to
-//!   the scene surface (exact on floors), median and mean; and the median of AHA's `d_β` to the scene centres;
+//!   the scene surface (exact on floors), median and mean; the median of AHA's `d_β` to the scene centres; and,
+//!   per part, the touch distance — each frame's 10th percentile of `d_β`, the part's touching portion (a seat
+//!   or a rolling sole touches with part of itself), median over frames;
 //! - **contact sliding**: the horizontal speed of those Gaussians between consecutive contact frames (m/s);
-//! - **tearing**: for pairs of canonical neighbours (4 nearest per Gaussian), the largest ratio of their distance
-//!   in the refined track to that in the posed track, over all frames (1 = nothing stretched), and the 99th
-//!   percentile over frames of each frame's largest;
+//! - **tearing**: for pairs of canonical neighbours (4 nearest per Gaussian), `1 + |d_refined − d_posed| / d_rest`
+//!   — how much refinement changed their distance, relative to their distance at rest (1 = unchanged; 2 = changed
+//!   by as much as they are apart) — the largest over all frames, and the 99th percentile over frames of each
+//!   frame's largest;
 //! - **displacement**: how far Gaussians moved, the largest of all and the largest among those outside every
 //!   contact part and spread zone.
 
@@ -24,6 +27,8 @@ pub struct PartFigures {
     pub contact_distance_median_m: f64,
     pub contact_distance_mean_m: f64,
     pub contact_distance_dbeta_median_m: f64,
+    /// Per contact frame, the 10th percentile of the part's `d_β` (its touching portion), median over frames.
+    pub touch_distance_dbeta_m: f64,
     pub sliding_speed_mean_m_s: f64,
     pub sliding_speed_median_m_s: f64,
 }
@@ -63,6 +68,7 @@ pub struct MetricsAccumulator {
     /// Per part: contact distances (|φ|), d_β samples, sliding speeds.
     distances: [Vec<f64>; 5],
     dbeta: [Vec<f64>; 5],
+    touch: [Vec<f64>; 5],
     sliding: [Vec<f64>; 5],
     contact_frames: [usize; 5],
     part_sizes: [usize; 5],
@@ -98,6 +104,7 @@ impl MetricsAccumulator {
             gaussians,
             distances: Default::default(),
             dbeta: Default::default(),
+            touch: Default::default(),
             sliding: Default::default(),
             contact_frames: [0; 5],
             part_sizes,
@@ -136,6 +143,11 @@ impl MetricsAccumulator {
         self.contact_frames[k] += 1;
         self.distances[k].extend(distances.iter().map(|d| d.abs()));
         self.dbeta[k].extend_from_slice(dbeta);
+        if !dbeta.is_empty() {
+            let mut d = dbeta.to_vec();
+            d.sort_by(f64::total_cmp);
+            self.touch[k].push(d[d.len() / 10]);
+        }
         self.sliding[k].extend_from_slice(sliding);
     }
 
@@ -163,6 +175,7 @@ impl MetricsAccumulator {
                 contact_distance_mean_m: mean(&self.distances[k]),
                 contact_distance_median_m: median(&mut self.distances[k]),
                 contact_distance_dbeta_median_m: median(&mut self.dbeta[k]),
+                touch_distance_dbeta_m: median(&mut self.touch[k]),
                 sliding_speed_mean_m_s: mean(&self.sliding[k]),
                 sliding_speed_median_m_s: median(&mut self.sliding[k]),
             };

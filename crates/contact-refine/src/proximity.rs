@@ -9,7 +9,8 @@
 //! `(1/β) ln(1 + β·tol) ≤ tol`. The bound of each query is returned with it.
 //!
 //! `β` sets how soft the minimum is: `d_β` lies `(1/β) ln n` below the nearest-centre distance when `n` centres are
-//! about as near, e.g. 0.8 cm for 5 centres at β = 200 m⁻¹.
+//! about as near, e.g. 0.4 cm for 5 centres at β = 400 m⁻¹ (the default: the search margin, and so the cost, shrinks
+//! as 1/β²).
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 

@@ -15,9 +15,13 @@
 //! - [`Mode::Paper`]: every contact Gaussian has its own `T_{k,t}`; nothing else moves (a foot's sole can tear
 //!   from the rest of the shoe).
 //! - [`Mode::Spread`] (the default): each part has one `T_{p,t}`, solved on a sample of its Gaussians, and spreads
-//!   to its neighbours with a smooth falloff in canonical space, `w = 1 − smoothstep(d/R)` within the part's limb
-//!   (e.g. the left sole's zone is the left leg within `R` of the sole), so the foot moves as a whole.
+//!   to its neighbours with a smooth falloff in canonical space, `w = 1 − smoothstep(d/R)`, off the limbs it must
+//!   not drag (a sole's zone leaves the other leg alone), so the foot moves as a whole.
 //!
+//! At a contact frame only the Gaussians whose posed centre has a scene centre within `g + 3 cm` (the detection
+//! gate plus a margin) and lies outside the scene (φ > −1 cm) are pulled to it: the touching part of a seat or of a
+//! tilted sole, not a hand resting on a thigh; a Gaussian inside the scene is the penetration term's, since `d_β`
+//! is unsigned (inside a seat's slab its nearest centres may be the slab's underside).
 //! Both solve with [`crate::solve::gauss_newton`] (block-tridiagonal over frames) to a step tolerance.
 
 use std::path::Path;
@@ -78,7 +82,7 @@ impl Default for RefineParams {
     fn default() -> Self {
         RefineParams {
             mode: Mode::Spread,
-            beta: 200.0,
+            beta: 400.0,
             proximity_tol_m: 1e-4,
             clearance_m: 0.01,
             lambda_snap: 1.0,
@@ -214,8 +218,9 @@ impl SceneView<'_> {
     }
 }
 
-/// The navmap must have been built from this scene (when it records its inputs).
-fn check_navmap_scene(paths: &InputPaths) -> Result<(), RefineError> {
+/// The navmap must have been built from this scene (when it records its inputs); `scene_hash` is the scene's
+/// [`gs_core::artifact::hash_file`].
+fn check_navmap_scene(paths: &InputPaths, scene_hash: &str) -> Result<(), RefineError> {
     let a = gs_core::Artifact::open(paths.navmap)?;
     let Some(inputs) = a.metadata.get("inputs").and_then(|s| serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(s).ok())
     else {
@@ -224,16 +229,14 @@ fn check_navmap_scene(paths: &InputPaths) -> Result<(), RefineError> {
     if inputs.is_empty() {
         return Ok(());
     }
-    let hash =
-        gs_core::artifact::hash_file(paths.scene).map_err(|e| RefineError::Mismatch { path: paths.scene.into(), why: e.to_string() })?;
-    if inputs.values().any(|v| v.as_str() == Some(hash.as_str())) {
+    if inputs.values().any(|v| v.as_str() == Some(scene_hash)) {
         return Ok(());
     }
     let built: Vec<String> = inputs.keys().cloned().collect();
     Err(RefineError::Mismatch {
         path: paths.navmap.into(),
         why: format!(
-            "it was built from {} , not from {} (its content differs); build the navmap of this scene",
+            "it was built from {}, not from {} (their contents differ); build the navmap of this scene",
             built.join(", "),
             paths.scene.display()
         ),
@@ -266,7 +269,20 @@ fn validate(inputs: &Inputs, params: &RefineParams) -> Result<(), RefineError> {
     if m.joints.is_none() && m.contacts.is_none() {
         return mismatch(inputs.paths.motion, "the motion has neither world `joints` (to detect contacts) nor `contacts`".into());
     }
-    check_navmap_scene(&inputs.paths)
+    Ok(())
+}
+
+/// The content hashes of the five inputs (track, motion, avatar, scene, navmap), in that order, computed in
+/// parallel: the output records them, and the scene's is checked against the navmap's.
+fn input_hashes(paths: &InputPaths) -> Result<Vec<(std::path::PathBuf, String)>, RefineError> {
+    let list = [paths.track, paths.motion, paths.avatar, paths.scene, paths.navmap];
+    list.par_iter()
+        .map(|p| {
+            gs_core::artifact::hash_file(p)
+                .map(|h| (p.to_path_buf(), h))
+                .map_err(|e| RefineError::Mismatch { path: p.to_path_buf(), why: format!("cannot read it: {e}") })
+        })
+        .collect()
 }
 
 /// Per part, the avatar's Gaussians in it.
@@ -279,6 +295,9 @@ fn members(parts: &[Option<ContactPart>]) -> [Vec<usize>; 5] {
     }
     m
 }
+
+/// Gaussians per part whose `d_β` the metrics sample at each contact frame.
+const METRIC_SAMPLES: usize = 48;
 
 /// Every `len / n`-th index of `v` (at most `n`), deterministic.
 fn stride_sample(v: &[usize], n: usize) -> Vec<usize> {
@@ -323,45 +342,50 @@ fn contacts(inputs: &Inputs, parts: &[Vec<usize>; 5], scene: &SceneView, params:
     Ok((detect(joints, m.joint_count(), m.fps, &part_joints, &height, &params.detect), true))
 }
 
-/// The Gaussians each part's translation moves and by how much (spread mode): within the part's limb and `R` of
-/// one of its members, `w = 1 − smoothstep(d/R)`, members 1, other parts' members 0.
+/// The Gaussians each part's translation moves and by how much (spread mode): within `R` of one of its members,
+/// `w = 1 − smoothstep(d/R)`, members 1, other parts' members 0, and nothing on the limbs the part must not drag
+/// along (the other leg for a sole, the arms for the seat, the legs and the other arm for a palm), which fade out
+/// by their skin weights: `w · (1 − Σ_{excluded j} skin_j)`. Both falloffs are smooth, so no neighbours are torn
+/// apart at a joint boundary (a hard cut by dominant joint tore the back at the spine and the armpit in the sitting
+/// test).
 fn spread_weights(avatar: &Avatar, parts: &[Vec<usize>; 5], labels: &[Option<ContactPart>], radius: f64) -> [Vec<(usize, f64)>; 5] {
-    let limb = |part: ContactPart| -> &'static [&'static str] {
+    const ARMS: [&str; 14] = [
+        "left_elbow",
+        "right_elbow",
+        "left_wrist",
+        "right_wrist",
+        "left_hand",
+        "right_hand",
+        "left_index",
+        "right_index",
+        "left_middle",
+        "right_middle",
+        "left_pinky",
+        "right_pinky",
+        "left_thumb",
+        "right_thumb",
+    ];
+    const LEGS: [&str; 10] = [
+        "left_hip",
+        "right_hip",
+        "left_knee",
+        "right_knee",
+        "left_ankle",
+        "right_ankle",
+        "left_foot",
+        "right_foot",
+        "left_toe",
+        "right_toe",
+    ];
+    let excluded = |part: ContactPart| -> Vec<&'static str> {
         match part {
-            ContactPart::LeftSole => &["left_hip", "left_knee", "left_ankle", "left_foot", "left_toe"],
-            ContactPart::RightSole => &["right_hip", "right_knee", "right_ankle", "right_foot", "right_toe"],
-            ContactPart::Seat => &["pelvis", "spine1", "spine2", "left_hip", "right_hip", "left_knee", "right_knee"],
-            ContactPart::LeftPalm => &[
-                "left_collar",
-                "left_shoulder",
-                "left_elbow",
-                "left_wrist",
-                "left_hand",
-                "left_index",
-                "left_middle",
-                "left_pinky",
-                "left_ring",
-                "left_thumb",
-            ],
-            ContactPart::RightPalm => &[
-                "right_collar",
-                "right_shoulder",
-                "right_elbow",
-                "right_wrist",
-                "right_hand",
-                "right_index",
-                "right_middle",
-                "right_pinky",
-                "right_ring",
-                "right_thumb",
-            ],
+            ContactPart::LeftSole => vec!["right_"],
+            ContactPart::RightSole => vec!["left_"],
+            ContactPart::Seat => ARMS.to_vec(),
+            ContactPart::LeftPalm => [&["right_", "pelvis"][..], &LEGS].concat(),
+            ContactPart::RightPalm => [&["left_", "pelvis"][..], &LEGS].concat(),
         }
     };
-    let dominant: Vec<usize> = avatar
-        .skin
-        .iter()
-        .map(|s| s.joints[s.weights.iter().enumerate().fold(0, |b, (k, w)| if *w > s.weights[b] { k } else { b })] as usize)
-        .collect();
     let mut out: [Vec<(usize, f64)>; 5] = Default::default();
     for (k, part) in PARTS.iter().enumerate() {
         if parts[k].is_empty() {
@@ -369,20 +393,34 @@ fn spread_weights(avatar: &Avatar, parts: &[Vec<usize>; 5], labels: &[Option<Con
         }
         let pts: Vec<[f32; 3]> = parts[k].iter().map(|&i| avatar.gaussians.positions[i]).collect();
         let Ok(tree) = ImmutableKdTree::<f32, 3>::new_from_slice(&pts) else { continue };
-        let in_limb: Vec<bool> = avatar.joint_names.iter().map(|n| limb(*part).iter().any(|p| n.starts_with(p))).collect();
+        let skip = excluded(*part);
+        let barred: Vec<bool> = avatar.joint_names.iter().map(|n| skip.iter().any(|p| n.starts_with(p))).collect();
         out[k] = (0..avatar.len())
             .into_par_iter()
             .filter_map(|i| {
                 if labels[i] == Some(*part) {
                     return Some((i, 1.0));
                 }
-                if labels[i].is_some() || !in_limb.get(dominant[i]).copied().unwrap_or(false) {
+                if labels[i].is_some() {
+                    return None;
+                }
+                // The excluded limbs fade out with their skin weights (smooth across a joint boundary).
+                let s = &avatar.skin[i];
+                let on_barred: f64 = s
+                    .joints
+                    .iter()
+                    .zip(s.weights)
+                    .filter(|(j, _)| barred.get(**j as usize).copied().unwrap_or(false))
+                    .map(|(_, w)| w as f64)
+                    .sum();
+                let keep = (1.0 - on_barred).clamp(0.0, 1.0);
+                if keep <= 0.0 {
                     return None;
                 }
                 let d =
                     (tree.query(&avatar.gaussians.positions[i]).nearest_one::<SquaredEuclidean<f32>>().execute().distance as f64).sqrt();
                 let u = d / radius;
-                (u < 1.0).then_some((i, 1.0 - u * u * (3.0 - 2.0 * u)))
+                (u < 1.0).then_some((i, keep * (1.0 - u * u * (3.0 - 2.0 * u))))
             })
             .collect();
     }
@@ -431,6 +469,9 @@ struct Problem<'a> {
     targets: Vec<Vec<DVec3>>,
     /// Per frame and contact sample: whether the clearance term can be active (near the scene at rest).
     near: Vec<Vec<bool>>,
+    /// Per contact frame and sample: whether the scene is within reach of the posed Gaussian (only those are pulled
+    /// to it: the part of a seat or a tilted sole that is touching, not a hand resting on a thigh 30 cm above a seat).
+    touching: Vec<Vec<bool>>,
     pos: &'a Positions,
 }
 
@@ -443,6 +484,9 @@ impl Problem<'_> {
         for (k, &slot) in self.contact_samples.iter().enumerate() {
             let x = frame[slot] + tr;
             if self.contact[t] {
+                if !self.touching[t][k] {
+                    continue;
+                }
                 if ws > 0.0 {
                     f.add_vector((x - self.targets[t][k]) * ws, ws);
                 }
@@ -483,29 +527,50 @@ fn problem<'a>(
     let frames = pos.frames.len();
     let contact_samples: Vec<usize> = samples.iter().map(|&i| pos.slot_of[i]).collect();
     let contact: Vec<bool> = (0..frames).map(|t| contacts.frames[t][k]).collect();
-    // μ_j(k,t): the scene centre nearest to the Gaussian's posed centre at that frame.
-    let targets: Vec<Vec<DVec3>> = (0..frames)
+    // μ_j(k,t): the scene centre nearest to the Gaussian's posed centre at that frame, and whether it is in reach.
+    let reach_contact = p.detect.gate_m + 0.03;
+    let (targets, touching): (Vec<Vec<DVec3>>, Vec<Vec<bool>>) = (0..frames)
         .into_par_iter()
         .map(|t| {
             if !contact[t] {
-                return Vec::new();
+                return (Vec::new(), Vec::new());
             }
             contact_samples
                 .iter()
-                .map(|&slot| DVec3::from(scene.prox.centre(scene.prox.nearest(pos.frames[t][slot].to_array()).0)))
-                .collect()
+                .map(|&slot| {
+                    let x = pos.frames[t][slot].to_array();
+                    let (j, d) = scene.prox.nearest(x);
+                    // A Gaussian inside the scene is left to the penetration term: d_β is unsigned, and inside a
+                    // slab its nearest centres may lie below it.
+                    (DVec3::from(scene.prox.centre(j)), d < reach_contact && scene.phi(x).0 > -0.01)
+                })
+                .unzip()
         })
-        .collect();
+        .unzip();
     let reach = p.clearance_m + 0.05;
     let near = (0..frames)
         .map(|t| contact_samples.iter().map(|&slot| !contact[t] && scene.prox.nearest(pos.frames[t][slot].to_array()).1 < reach).collect())
         .collect();
     let pen_samples = pen.into_iter().map(|(i, w)| (pos.slot_of[i], w)).collect();
-    Problem { contact_samples, pen_samples, contact, targets, near, pos }
+    Problem { contact_samples, pen_samples, contact, targets, near, touching, pos }
 }
 
 /// Refine `inputs` and write the refined track to `out`; returns the report with both tracks' metrics.
 pub fn refine(inputs: &Inputs, params: &RefineParams, out: &Path) -> Result<Report, RefineError> {
+    std::thread::scope(|scope| {
+        // Hashing the inputs (hundreds of MB for a long track) overlaps the solve.
+        let hashes = scope.spawn(|| input_hashes(&inputs.paths));
+        let join = move || hashes.join().unwrap_or_else(|_| Err(RefineError::Parameter("hashing the inputs failed".into())));
+        refine_with(inputs, params, out, join)
+    })
+}
+
+fn refine_with(
+    inputs: &Inputs,
+    params: &RefineParams,
+    out: &Path,
+    hashes: impl FnOnce() -> Result<Vec<(std::path::PathBuf, String)>, RefineError>,
+) -> Result<Report, RefineError> {
     let start = Instant::now();
     validate(inputs, params)?;
     let mut timings = Timings::default();
@@ -536,7 +601,7 @@ pub fn refine(inputs: &Inputs, params: &RefineParams, out: &Path) -> Result<Repo
         let idx: Vec<usize> = (0..w.len()).collect();
         stride_sample(&idx, 8 * params.samples_per_part).into_iter().map(|k| w[k]).collect()
     });
-    let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, 128));
+    let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, METRIC_SAMPLES));
     let mut needed: Vec<usize> = contact_samples.iter().flatten().copied().chain(pen_samples.iter().flatten().map(|p| p.0)).collect();
     needed.sort_unstable();
     needed.dedup();
@@ -611,7 +676,9 @@ pub fn refine(inputs: &Inputs, params: &RefineParams, out: &Path) -> Result<Repo
         }
         z
     };
-    let (before, after) = write_and_measure(inputs, &scene, &moves, &zone, &contacts, &parts, &metric_samples, params, out)?;
+    let hashes = hashes()?;
+    check_navmap_scene(&inputs.paths, &hashes[3].1)?;
+    let (before, after) = write_and_measure(inputs, &scene, &moves, &zone, &contacts, &parts, &metric_samples, params, &hashes, out)?;
     timings.write_and_metrics_s = clock.elapsed().as_secs_f64();
     timings.total_s = start.elapsed().as_secs_f64();
     let names = |v: [usize; 5]| PARTS.iter().zip(v).map(|(p, n)| (p.name().to_string(), n)).collect();
@@ -662,6 +729,7 @@ fn scene_view<'a>(inputs: &Inputs<'a>, params: &RefineParams) -> Result<(SceneVi
 /// The contacts a refinement of `inputs` uses: the motion's own, or detected (see [`crate::detect`]).
 pub fn contacts_for(inputs: &Inputs, params: &RefineParams) -> Result<Contacts, RefineError> {
     validate(inputs, params)?;
+    check_navmap_scene(&inputs.paths, &gs_core::artifact::hash_file(inputs.paths.scene).map_err(RefineError::Write)?)?;
     let labels = inputs.avatar.contact_parts().unwrap_or_else(|| vec![None; inputs.avatar.len()]);
     let (scene, _) = scene_view(inputs, params)?;
     Ok(contacts(inputs, &members(&labels), &scene, params)?.0)
@@ -670,11 +738,12 @@ pub fn contacts_for(inputs: &Inputs, params: &RefineParams) -> Result<Contacts, 
 /// The metrics of the posed track alone (refinement off).
 pub fn measure(inputs: &Inputs, params: &RefineParams) -> Result<TrackMetrics, RefineError> {
     validate(inputs, params)?;
+    check_navmap_scene(&inputs.paths, &gs_core::artifact::hash_file(inputs.paths.scene).map_err(RefineError::Write)?)?;
     let labels = inputs.avatar.contact_parts().unwrap_or_else(|| vec![None; inputs.avatar.len()]);
     let parts = members(&labels);
     let (scene, _) = scene_view(inputs, params)?;
     let (contacts, _) = contacts(inputs, &parts, &scene, params)?;
-    let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, 128));
+    let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, METRIC_SAMPLES));
     let moves = Moves { spread: Vec::new(), part_tracks: Default::default(), own: Vec::new() };
     let zone = vec![false; inputs.avatar.len()];
     let (before, _) = measure_frames(inputs, &scene, &moves, &zone, &contacts, &parts, &metric_samples, params, None)?;

@@ -7,7 +7,8 @@
 //! frame, from the caller's evaluator), adds the regulariser and the temporal coupling — a block-tridiagonal
 //! system of 3x3 blocks — and solves it exactly by block elimination (the block Thomas algorithm, O(n)). A step is
 //! kept only when it lowers E; otherwise the damping grows tenfold and the step is retried. The solve stops when
-//! the largest per-frame step is below `step_tol`, or after `max_iterations`.
+//! the largest per-frame step is below `step_tol`, or when E fell by less than `energy_tol` of itself twice in a
+//! row, or after `max_iterations`.
 
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
@@ -65,11 +66,18 @@ pub struct SolveOptions {
     pub max_iterations: usize,
     /// Stop when no frame's translation changes by more than this (metres).
     pub step_tol: f64,
+    /// Or when two steps in a row lower E by less than this fraction of it.
+    #[serde(default = "default_energy_tol")]
+    pub energy_tol: f64,
+}
+
+fn default_energy_tol() -> f64 {
+    1e-6
 }
 
 impl Default for SolveOptions {
     fn default() -> Self {
-        SolveOptions { lambda_reg: 0.01, lambda_smooth: 1.0, max_iterations: 40, step_tol: 1e-5 }
+        SolveOptions { lambda_reg: 0.01, lambda_smooth: 1.0, max_iterations: 60, step_tol: 1e-4, energy_tol: default_energy_tol() }
     }
 }
 
@@ -128,6 +136,7 @@ pub fn gauss_newton(start: Vec<DVec3>, eval: &(dyn Fn(usize, DVec3) -> FrameTerm
     let mut energy = total(&terms, &t, o);
     let energy_start = energy;
     let (mut damping, mut iterations, mut last_step, mut converged) = (0.0f64, 0usize, 0.0f64, n == 0);
+    let mut small_decreases = 0usize;
     while iterations < o.max_iterations && !converged {
         iterations += 1;
         let mut accepted = false;
@@ -161,12 +170,13 @@ pub fn gauss_newton(start: Vec<DVec3>, eval: &(dyn Fn(usize, DVec3) -> FrameTerm
             let trial_energy = total(&trial_terms, &trial, o);
             if trial_energy <= energy {
                 last_step = step.iter().map(|d| d.abs().max_element()).fold(0.0, f64::max);
+                small_decreases = if energy - trial_energy < o.energy_tol * energy { small_decreases + 1 } else { 0 };
                 t = trial;
                 terms = trial_terms;
                 energy = trial_energy;
                 damping *= 0.1;
                 accepted = true;
-                converged = last_step < o.step_tol;
+                converged = last_step < o.step_tol || small_decreases >= 2;
                 break;
             }
             damping = (damping * 10.0).max(1e-3);
@@ -221,7 +231,7 @@ mod tests {
             }
             f
         };
-        let o = SolveOptions { lambda_reg: 0.01, lambda_smooth: 0.5, max_iterations: 50, step_tol: 1e-10 };
+        let o = SolveOptions { lambda_reg: 0.01, lambda_smooth: 0.5, max_iterations: 50, step_tol: 1e-10, energy_tol: 1e-14 };
         let s = gauss_newton(vec![DVec3::ZERO; 30], &eval, &o, true);
         assert!(s.converged && s.energy_end < s.energy_start, "{s:?}");
         // The optimum, from an independent dense Newton solve of the same energy (numpy): 0.0299667024 in the

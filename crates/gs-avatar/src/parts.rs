@@ -39,7 +39,7 @@ pub const PARTS: [ContactPart; 5] =
     [ContactPart::LeftSole, ContactPart::RightSole, ContactPart::Seat, ContactPart::LeftPalm, ContactPart::RightPalm];
 
 /// A sole is the part of the foot within this height (metres) of its lowest point.
-pub const SOLE_HEIGHT: f64 = 0.02;
+pub const SOLE_HEIGHT: f64 = 0.015;
 /// A Gaussian farther than this from every body vertex gets no part when parts are lifted from the mesh.
 pub const LIFT_DISTANCE: f64 = 0.03;
 

@@ -211,8 +211,13 @@ impl ArtifactMeta {
     /// Record an input file by its content hash.
     pub fn input(&mut self, path: &Path) -> Result<&mut Self, ArtifactError> {
         let hash = hash_file(path).map_err(|e| ArtifactError::new(path, e))?;
+        Ok(self.input_hash(path, hash))
+    }
+
+    /// Record an input whose hash ([`hash_file`]) is already known (e.g. computed on another thread).
+    pub fn input_hash(&mut self, path: &Path, hash: String) -> &mut Self {
         self.inputs.insert(path.display().to_string(), hash);
-        Ok(self)
+        self
     }
 
     fn to_map(&self) -> Map<String, Value> {

@@ -164,21 +164,27 @@ pub struct ChairTruth {
     pub bounds: Box3,
 }
 
-/// A chair whose seat top is the rectangle `seat` (`[x0, x1, y0, y1]`, metres) at height `seat_z`, on four legs,
+/// A chair whose seat top is the rectangle `seat` (`[x0, x1, y0, y1]`, metres) at height `seat_z`, on four legs set
+/// in by a quarter of each side (under the seat's middle, clear of the sitter's calves),
 /// with a backrest along the `y1` edge up to `seat_z + 0.45` when `back`, standing on a `floor_size` m square floor
-/// of 5 cm flat Gaussians centred on the seat (metres, z up, floor at z = 0). Surfaces are 2 cm apart: denser
-/// than the room's, for contact tests.
+/// of 3 cm flat Gaussians centred on the seat (metres, z up, floor at z = 0). The chair's surfaces are 1 cm apart:
+/// as dense as a captured seat, for contact tests.
 pub fn chair_on_floor(seat: [f64; 4], seat_z: f64, back: bool, floor_size: f64, seed: u64) -> (GaussianCloud, ChairTruth) {
     let mut b = Builder::new(seed);
     let [x0, x1, y0, y1] = seat;
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
     let half = floor_size / 2.0;
-    b.surface(rect(DVec3::new(cx - half, cy - half, 0.0), DVec3::X, DVec3::Y, floor_size, floor_size), 0.05, [0.55, 0.45, 0.35]);
+    b.surface(rect(DVec3::new(cx - half, cy - half, 0.0), DVec3::X, DVec3::Y, floor_size, floor_size), 0.03, [0.55, 0.45, 0.35]);
     let rgb = [0.25, 0.3, 0.55];
-    let mut bounds = b.furniture(seat, seat_z, 0.02, rgb);
+    let (ix, iy) = ((x1 - x0) / 4.0, (y1 - y0) / 4.0);
+    b.furniture([x0 + ix, x1 - ix, y0 + iy, y1 - iy], seat_z, 0.01, rgb);
+    b.solid(Box3 { min: [x0, y0, seat_z - 0.05], max: [x1, y1, seat_z] }, 0.01, rgb);
+    let mut bounds = Box3 { min: [x0, y0, 0.0], max: [x1, y1, seat_z] };
+    // The seat's underside too: the slab is a closed solid (the room's furniture leaves it open).
+    b.surface(rect(DVec3::new(x0, y0, seat_z - 0.05), DVec3::X, DVec3::Y, x1 - x0, y1 - y0), 0.01, rgb);
     if back {
         let top = seat_z + 0.45;
-        b.solid(Box3 { min: [x0, y1 - 0.04, seat_z], max: [x1, y1, top] }, 0.02, rgb);
+        b.solid(Box3 { min: [x0, y1 - 0.04, seat_z], max: [x1, y1, top] }, 0.01, rgb);
         bounds.max[2] = top;
     }
     (b.cloud, ChairTruth { seat, seat_z, bounds })
