@@ -325,3 +325,51 @@ fn a_sitter_too_high_or_too_low_is_brought_onto_the_seat() {
         assert!(r.after.tearing_max_stretch < 2.0, "{tag}: tearing {}", r.after.tearing_max_stretch);
     }
 }
+
+/// The motion turned by `yaw` about the vertical through the origin (`pelvis` the avatar's rest pelvis: `trans` is
+/// added after the root rotation about it).
+fn turned(m: &Motion, yaw: f64, pelvis: glam::DVec3) -> Motion {
+    let r = glam::DMat3::from_rotation_z(yaw);
+    let mut m = m.clone();
+    let j = m.joint_count();
+    for t in 0..m.frame_count() {
+        let tr = glam::DVec3::from(m.trans[t]);
+        m.trans[t] = (r * (pelvis + tr) - pelvis).to_array();
+        let root = gs_avatar::axis_angle_to_matrix(glam::DVec3::from(m.poses[t * j]));
+        let (axis, angle) = glam::DQuat::from_mat3(&(r * root)).normalize().to_axis_angle();
+        m.poses[t * j] = (axis * angle).to_array();
+    }
+    if let Some(js) = m.joints.as_mut() {
+        js.iter_mut().for_each(|p| *p = (r * glam::DVec3::from(*p)).to_array());
+    }
+    m
+}
+
+#[test]
+fn a_walk_in_the_bonsai_room_is_refined_against_the_capture() {
+    // A real capture (tests only): no floor was reconstructed (the crop ends in the table cloth), so the floor is
+    // assumed; 0.4 m per unit puts the table top 0.76 m above it (it stands 1.9 units up).
+    let path = aha_testkit::shared_or_skip!("data/scenes/test_only/bonsai-7k-mini.splat");
+    let scene = gs_core::read_scene(&path, &Default::default()).unwrap().cloud;
+    let params = NavParams { up: UpChoice::Axis(-glam::DVec3::Y), metres_per_unit: 0.4, assume_floor: true, ..NavParams::default() };
+    let avatar = default_avatar(&gs_avatar::BodyModel::default_body(), 20_000, 0).unwrap();
+    let case = Case::new("refine-bonsai", &scene, &params, &avatar);
+    let map = NavMap::read(&case.navmap).unwrap();
+    // Two seconds of the default model's walk, along the west side of the table, starting on a walkable cell.
+    let walk = default_walk().slice(0, 60);
+    let d = glam::DVec3::from(walk.trans[59]) - glam::DVec3::from(walk.trans[0]);
+    let walk = turned(&walk, std::f64::consts::FRAC_PI_2 - d.y.atan2(d.x), avatar.rest_joints[0]);
+    let (lo, hi) = map.spec.bounds();
+    let start = map.nearest_walkable(lo[0] + 0.3, lo[1] + 0.3).unwrap();
+    let walk = translated(&walk, [start[0] - walk.trans[0][0], start[1] - walk.trans[0][1], 0.0]);
+    let (r, _, _) = case.run("walk", &walk, &RefineParams::default());
+    show("bonsai walk", &r);
+    eprintln!("bonsai map x {:.2}..{:.2}, y {:.2}..{:.2}; walk from {start:?}", lo[0], hi[0], lo[1], hi[1]);
+    assert!(r.contact_frames["left_sole"] + r.contact_frames["right_sole"] > 20, "{:?}", r.contact_frames);
+    for side in ["left_sole", "right_sole"] {
+        assert!(r.after.parts[side].contact_distance_median_m <= r.before.parts[side].contact_distance_median_m);
+        assert!(r.after.parts[side].contact_distance_median_m <= 0.015, "{side}: {}", r.after.parts[side].contact_distance_median_m);
+    }
+    assert!(r.after.penetration_share <= r.before.penetration_share + 1e-3);
+    assert!(r.after.displacement_max_outside_zones_m <= 1e-3);
+}

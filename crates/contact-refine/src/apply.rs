@@ -140,10 +140,14 @@ pub(crate) fn measure_frames(
         moves.at(t, &mut shift);
         let nav_out: Vec<DVec3> = nav_in.iter().zip(&shift).map(|(p, s)| *p + *s).collect();
         lap(0, &mut spent);
-        for (track_nav, acc) in [(&nav_in, &mut before), (&nav_out, &mut after)] {
-            let (phi, z): (Vec<f64>, Vec<f64>) = track_nav.par_iter().map(|p| (scene.phi(p.to_array()).0, p.z)).unzip();
-            acc.penetration(&phi, &z, &alpha);
-        }
+        // φ of the input; the output's differs only where something moved.
+        let (phi_in, z_in): (Vec<f64>, Vec<f64>) = nav_in.par_iter().map(|p| (scene.phi(p.to_array()).0, p.z)).unzip();
+        let (phi_out, z_out): (Vec<f64>, Vec<f64>) = (0..n)
+            .into_par_iter()
+            .map(|i| if shift[i] == DVec3::ZERO { (phi_in[i], z_in[i]) } else { (scene.phi(nav_out[i].to_array()).0, nav_out[i].z) })
+            .unzip();
+        before.penetration(&phi_in, &z_in, &alpha);
+        after.penetration(&phi_out, &z_out, &alpha);
         lap(1, &mut spent);
         for (k, part) in PARTS.iter().enumerate() {
             if !contacts.frames.get(t).is_some_and(|f| f[k]) || parts[k].is_empty() {

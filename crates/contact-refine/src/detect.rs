@@ -9,8 +9,9 @@
 //! (the ankle sits about 8 cm above the sole), so `e_t` is how far the part is from touching. Without a gate the
 //! apex of every swing — where the vertical velocity is zero too — and a hand held still in the air would count as
 //! contacts. The absolute gate `e_max` (15 cm) rules out parts nowhere near the scene (hands at the hips while
-//! walking); the relative gate keeps only frames within `g` (5 cm) of the lowest the part gets in this motion
-//! (`e_low`, the 5th percentile of `e_t`), which separates stance from swing whether the whole motion floats or
+//! walking); the relative gate keeps only frames within `g` (5 cm) of the lowest the part gets while still in this
+//! motion (`e_low`, the 20th percentile of `e_t` over the frames that pass the kinematic rule, so one close pass by
+//! an object does not set it), which separates stance from swing whether the whole motion floats or
 //! sinks by a few centimetres — what refinement is for — or, as the default model's walks do, plants its feet a
 //! few centimetres above the floor. A part is in contact when all of its joints are (a sole when both ankle and
 //! foot are down, not at heel strike or toe-off alone: one translation cannot set a tilted sole flat); runs shorter than
@@ -99,32 +100,46 @@ pub fn detect(
     let z = |t: usize, j: usize| joints[t * nj + j][2];
     for pj in parts {
         let Some(k) = PARTS.iter().position(|&p| p == pj.part) else { continue };
-        // How far from touching each joint is, per frame, and the lowest it gets (5th percentile).
+        // How far from touching each joint is, per frame; whether it passes the kinematic rule; and the lowest it
+        // gets while still (the 20th percentile over the frames that pass it, so one close pass by an object
+        // does not set the reference).
         let above: Vec<Vec<f64>> =
             pj.joints.iter().map(|&(j, rest)| (0..t_count).map(|t| height(joints[t * nj + j]) - rest).collect()).collect();
+        let still: Vec<Vec<bool>> = pj
+            .joints
+            .iter()
+            .map(|&(j, _)| {
+                (0..t_count)
+                    .map(|t| {
+                        if t_count < 3 {
+                            return false;
+                        }
+                        // Backward differences; the first frames use the first available ones.
+                        let t1 = t.max(1);
+                        let t2 = t.max(2);
+                        let v = (z(t1, j) - z(t1 - 1, j)) * fps;
+                        let v_prev = (z(t2 - 1, j) - z(t2 - 2, j)) * fps;
+                        let a = ((z(t2, j) - z(t2 - 1, j)) * fps - v_prev) * fps;
+                        v.abs() < params.tau_v && a < params.tau_a
+                    })
+                    .collect()
+            })
+            .collect();
         let low: Vec<f64> = above
             .iter()
-            .map(|e| {
-                let mut v = e.clone();
+            .zip(&still)
+            .map(|(e, s)| {
+                let mut v: Vec<f64> = e.iter().zip(s).filter(|(_, s)| **s).map(|(e, _)| *e).collect();
                 v.sort_by(f64::total_cmp);
-                v.get(v.len() / 20).copied().unwrap_or(0.0)
+                v.get(v.len() / 5).copied().unwrap_or(0.0)
             })
             .collect();
         let mut on = vec![false; t_count];
         for (t, slot) in on.iter_mut().enumerate() {
             *slot = !pj.joints.is_empty()
-                && pj.joints.iter().enumerate().all(|(c, &(j, _))| {
-                    // Backward differences; the first frames use the first available ones.
-                    let t1 = t.max(1).min(t_count.saturating_sub(1));
-                    let t2 = t.max(2).min(t_count.saturating_sub(1));
-                    if t_count < 3 {
-                        return false;
-                    }
-                    let v = (z(t1, j) - z(t1 - 1, j)) * fps;
-                    let v_prev = (z(t2 - 1, j) - z(t2 - 2, j)) * fps;
-                    let a = (((z(t2, j) - z(t2 - 1, j)) * fps) - v_prev) * fps;
+                && (0..pj.joints.len()).all(|c| {
                     let e = above[c][t];
-                    v.abs() < params.tau_v && a < params.tau_a && e < params.max_height_m && e - low[c] < params.gate_m
+                    still[c][t] && e < params.max_height_m && e - low[c] < params.gate_m
                 });
         }
         clean(&mut on, params.min_frames);

@@ -78,17 +78,38 @@ impl SceneProximity {
         (hit.item as usize, (hit.distance as f64).sqrt())
     }
 
-    /// `d_β` at `x` with its gradient (see the module notes).
+    /// `d_β` at `x` with its gradient (see the module notes). One traversal of the tree in the common case: the 16
+    /// nearest centres; a radius search only when they do not reach `r₁ + Δ`.
     pub fn query(&self, x: [f64; 3]) -> Proximity {
+        let q = x.map(|v| v as f32);
+        let Some(sixteen) = std::num::NonZero::new(16) else { return self.radius_query(x) };
+        let near = self.tree.query(&q).nearest_n::<SquaredEuclidean<f32>>(sixteen).execute();
+        let Some(first) = near.first() else { return self.radius_query(x) };
+        let r1 = (first.distance as f64).sqrt();
+        let reach = r1 + self.margin;
+        let complete = near.len() < 16 || near.last().is_some_and(|l| (l.distance as f64).sqrt() > reach);
+        if !complete {
+            return self.radius_query(x);
+        }
+        let items = near.iter().filter(|h| (h.distance as f64).sqrt() <= reach).map(|h| h.item as usize);
+        self.sum(x, first.item as usize, r1, items)
+    }
+
+    fn radius_query(&self, x: [f64; 3]) -> Proximity {
         let (nearest, r1) = self.nearest(x);
         let reach = r1 + self.margin;
         let q = x.map(|v| v as f32);
         let hits = self.tree.query(&q).within::<SquaredEuclidean<f32>>((reach * reach) as f32).unsorted().execute();
+        self.sum(x, nearest, r1, hits.iter().map(|h| h.item as usize))
+    }
+
+    /// The kernel over the centres `items` (all those within `r₁ + Δ`), `r₁` the nearest distance.
+    fn sum(&self, x: [f64; 3], nearest: usize, r1: f64, items: impl Iterator<Item = usize>) -> Proximity {
         let beta = self.beta;
         let (mut sum, mut grad) = (0.0f64, [0.0f64; 3]);
         let mut terms = 0usize;
-        for h in &hits {
-            let c = self.centres[h.item as usize];
+        for j in items {
+            let c = self.centres[j];
             let d = [x[0] - c[0] as f64, x[1] - c[1] as f64, x[2] - c[2] as f64];
             let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let w = (-beta * (r - r1)).exp();

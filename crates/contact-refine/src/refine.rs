@@ -21,7 +21,9 @@
 //! At a contact frame only the Gaussians whose posed centre has a scene centre within `g + 3 cm` (the detection
 //! gate plus a margin) and lies outside the scene (φ > −1 cm) are pulled to it: the touching part of a seat or of a
 //! tilted sole, not a hand resting on a thigh; a Gaussian inside the scene is the penetration term's, since `d_β`
-//! is unsigned (inside a seat's slab its nearest centres may be the slab's underside).
+//! is unsigned (inside a seat's slab its nearest centres may be the slab's underside). Where no centre is in reach
+//! but φ's surface is — a floor the capture did not reconstruct and the navmap assumes — `λ_d φ²` takes the place
+//! of `d_β²` (an addition to the paper, whose scenes have their floors).
 //! Both solve with [`crate::solve::gauss_newton`] (block-tridiagonal over frames) to a step tolerance.
 
 use std::path::Path;
@@ -459,6 +461,18 @@ fn read_positions(track: &Track, to_nav: &Similarity, needed: &[usize], path: &P
     Ok(Positions { slot_of, frames })
 }
 
+/// What a contact Gaussian touches at a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Touch {
+    /// Scene centres within reach: the paper's snap and `d_β` terms.
+    Centres,
+    /// No centre within reach, but φ's surface is (a floor the capture did not reconstruct, which the navmap
+    /// assumes): `φ²` pulls it there.
+    Surface,
+    /// Out of reach, or inside the scene (the penetration term's).
+    Nothing,
+}
+
 /// One translation track: Gaussian samples `(slot, weight)` of the contact terms and of the penetration term, and
 /// the snap targets per contact frame.
 struct Problem<'a> {
@@ -469,9 +483,8 @@ struct Problem<'a> {
     targets: Vec<Vec<DVec3>>,
     /// Per frame and contact sample: whether the clearance term can be active (near the scene at rest).
     near: Vec<Vec<bool>>,
-    /// Per contact frame and sample: whether the scene is within reach of the posed Gaussian (only those are pulled
-    /// to it: the part of a seat or a tilted sole that is touching, not a hand resting on a thigh 30 cm above a seat).
-    touching: Vec<Vec<bool>>,
+    /// Per contact frame and sample: what the posed Gaussian is pulled to (see [`Touch`]).
+    touching: Vec<Vec<Touch>>,
     pos: &'a Positions,
 }
 
@@ -484,14 +497,20 @@ impl Problem<'_> {
         for (k, &slot) in self.contact_samples.iter().enumerate() {
             let x = frame[slot] + tr;
             if self.contact[t] {
-                if !self.touching[t][k] {
-                    continue;
+                match self.touching[t][k] {
+                    Touch::Centres => {
+                        if ws > 0.0 {
+                            f.add_vector((x - self.targets[t][k]) * ws, ws);
+                        }
+                        let q = scene.prox.query(x.to_array());
+                        f.add(wd * q.value, DVec3::from(q.gradient) * wd);
+                    }
+                    Touch::Surface => {
+                        let (phi, g) = scene.phi(x.to_array());
+                        f.add(wd * phi, DVec3::from(g) * wd);
+                    }
+                    Touch::Nothing => {}
                 }
-                if ws > 0.0 {
-                    f.add_vector((x - self.targets[t][k]) * ws, ws);
-                }
-                let q = scene.prox.query(x.to_array());
-                f.add(wd * q.value, DVec3::from(q.gradient) * wd);
             } else if self.near[t][k] {
                 let q = scene.prox.query(x.to_array());
                 if q.value < p.clearance_m {
@@ -529,7 +548,7 @@ fn problem<'a>(
     let contact: Vec<bool> = (0..frames).map(|t| contacts.frames[t][k]).collect();
     // μ_j(k,t): the scene centre nearest to the Gaussian's posed centre at that frame, and whether it is in reach.
     let reach_contact = p.detect.gate_m + 0.03;
-    let (targets, touching): (Vec<Vec<DVec3>>, Vec<Vec<bool>>) = (0..frames)
+    let (targets, touching): (Vec<Vec<DVec3>>, Vec<Vec<Touch>>) = (0..frames)
         .into_par_iter()
         .map(|t| {
             if !contact[t] {
@@ -542,7 +561,17 @@ fn problem<'a>(
                     let (j, d) = scene.prox.nearest(x);
                     // A Gaussian inside the scene is left to the penetration term: d_β is unsigned, and inside a
                     // slab its nearest centres may lie below it.
-                    (DVec3::from(scene.prox.centre(j)), d < reach_contact && scene.phi(x).0 > -0.01)
+                    let phi = scene.phi(x).0;
+                    let touch = if phi <= -0.01 {
+                        Touch::Nothing
+                    } else if d < reach_contact {
+                        Touch::Centres
+                    } else if phi < reach_contact {
+                        Touch::Surface
+                    } else {
+                        Touch::Nothing
+                    };
+                    (DVec3::from(scene.prox.centre(j)), touch)
                 })
                 .unzip()
         })
@@ -599,7 +628,7 @@ fn refine_with(
     };
     let pen_samples: [Vec<(usize, f64)>; 5] = weights.clone().map(|w| {
         let idx: Vec<usize> = (0..w.len()).collect();
-        stride_sample(&idx, 8 * params.samples_per_part).into_iter().map(|k| w[k]).collect()
+        stride_sample(&idx, 4 * params.samples_per_part).into_iter().map(|k| w[k]).collect()
     });
     let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, METRIC_SAMPLES));
     let mut needed: Vec<usize> = contact_samples.iter().flatten().copied().chain(pen_samples.iter().flatten().map(|p| p.0)).collect();
