@@ -125,51 +125,8 @@ pub fn navmap(args: &NavmapArgs) -> Result<()> {
     if let Some(p) = &args.preview {
         navmap::preview::write_png(&map, None, p)?;
     }
-    let r = &map.report;
-    let c = &r.counts;
-    eprintln!(
-        "aha: up {} ({}); floor {} ({:.1}% of centres on it); scene {:.2} m tall",
-        r.up_axis,
-        r.up_method,
-        if r.floor_found { "plane fitted" } else { "not found" },
-        100.0 * r.floor_inlier_share,
-        r.height_m
-    );
-    eprintln!(
-        "aha: {} Gaussians: {} below opacity {}, {} isolated, {} huge removed; {} kept",
-        c.input, c.low_opacity, params.min_opacity, c.isolated, c.huge, c.kept
-    );
-    let (lo, hi) = map.spec.bounds();
-    let cell_area = map.spec.cell * map.spec.cell;
-    eprintln!(
-        "aha: grid {} x {} at {} m over x {:.2}..{:.2}, y {:.2}..{:.2}: floor {:.1} m², obstacles {:.1} m², walkable {:.1} m² in {} regions",
-        map.spec.width,
-        map.spec.height,
-        map.spec.cell,
-        lo[0],
-        hi[0],
-        lo[1],
-        hi[1],
-        r.floor_cells as f64 * cell_area,
-        r.blocked_cells as f64 * cell_area,
-        r.walkable_cells as f64 * cell_area,
-        map.components.iter().max().copied().unwrap_or(0)
-    );
-    if let Some(v) = &map.sdf {
-        let s = v.spec;
-        let inside = v.values.iter().filter(|&&d| d < 0.0).count();
-        eprintln!(
-            "aha: φ volume {} x {} x {} voxels of {} m up to {:.2} m; {:.1}% inside the scene",
-            s.nx,
-            s.ny,
-            s.nz,
-            s.voxel,
-            s.origin[2] + s.nz as f64 * s.voxel,
-            100.0 * inside as f64 / v.values.len().max(1) as f64
-        );
-    }
-    for w in &r.warnings {
-        eprintln!("aha: warning: {w}");
+    for line in map.summary().lines() {
+        eprintln!("aha: {line}");
     }
     eprintln!("aha: wrote {}", args.out.display());
     Ok(())

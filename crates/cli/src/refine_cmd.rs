@@ -125,7 +125,7 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         serde_json::json!({"refinement": "off", "before": metrics, "after": metrics})
     } else {
         let r = refine(&inputs, &params, &args.out)?;
-        print_summary(&r);
+        eprint!("{}", r.summary());
         eprintln!("aha: wrote {} in {:.1} s", args.out.display(), r.timings.total_s);
         serde_json::to_value(&r)?
     };
@@ -141,29 +141,4 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         eprintln!("aha: wrote {} with `contacts` (left_sole, right_sole, seat, left_palm, right_palm)", p.display());
     }
     Ok(())
-}
-
-fn print_summary(r: &contact_refine::Report) {
-    eprintln!(
-        "aha: contacts {} ({}); {} scene Gaussians",
-        if r.contacts_detected { "detected" } else { "from the motion" },
-        r.contact_frames.iter().map(|(p, n)| format!("{p} {n} frames")).collect::<Vec<_>>().join(", "),
-        r.scene_gaussians
-    );
-    for s in &r.solves {
-        eprintln!(
-            "aha: {}: {} Gaussians, {} iterations{}, largest translation {:.1} mm",
-            s.part,
-            s.gaussians,
-            s.iterations,
-            if s.converged { "" } else { " (not converged)" },
-            s.max_translation_m * 1e3
-        );
-    }
-    let (b, a) = (&r.before, &r.after);
-    eprintln!("aha:                      posed -> refined");
-    eprintln!("aha: penetration share    {:.4} -> {:.4}", b.penetration_share, a.penetration_share);
-    eprintln!("aha: contact distance     {:.4} -> {:.4} m (median)", b.contact_distance_median_m, a.contact_distance_median_m);
-    eprintln!("aha: contact sliding      {:.3} -> {:.3} m/s (mean)", b.sliding_speed_mean_m_s, a.sliding_speed_mean_m_s);
-    eprintln!("aha: tearing              {:.3} -> {:.3} (largest stretch)", b.tearing_max_stretch, a.tearing_max_stretch);
 }

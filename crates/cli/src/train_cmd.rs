@@ -6,9 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use gs_core::motion::Motion;
-use motion_latent::evaluate::{EvaluationOptions, FEET, ModelEvaluation, ReferenceClip, evaluate_model};
+use motion_latent::evaluate::{EvaluationOptions, FEET, ReferenceClip, evaluate_model};
 use motion_latent::labels::{ClipSpec, LabelsFile, frame_labels};
-use motion_latent::quality::PLANTED_SPEED;
 use motion_latent::store::ModelFiles;
 use motion_latent::trainer::{ModelSize, TrainEvent, TrainOptions, TrainOutcome, TrainingSet, train};
 
@@ -235,67 +234,10 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
         feet_rest_heights: FEET.map(|f| body.rest_joints[f].z),
     };
     let figures = evaluate_model(&files, &model, &table, &seed, &file.labels, &clips, &opts)?;
-    print_tables(&figures);
+    print!("{}", figures.markdown());
     if let Some(p) = &args.json {
         let text = serde_json::to_string_pretty(&figures.to_json())?;
         gs_core::write_text_atomically(p, &text)?;
     }
     Ok(())
-}
-
-/// The two tables of `aha evaluate-model`, in markdown.
-fn print_tables(e: &ModelEvaluation) {
-    println!(
-        "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | lowest joint gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) |"
-    );
-    println!("|---|---|---|---|---|---|---|---|");
-    for row in &e.rollouts {
-        let (g, r) = (&row.generated, row.real.as_ref());
-        let rr = |f: fn(&motion_latent::quality::Quality) -> f64, d: usize| r.map_or("–".to_string(), |r| format!("{:.d$}", f(r)));
-        println!(
-            "| {} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} |",
-            row.label,
-            g.skating_ratio,
-            rr(|q| q.skating_ratio, 3),
-            g.dart_skate,
-            rr(|q| q.dart_skate, 3),
-            g.penetration_mean,
-            rr(|q| q.penetration_mean, 4),
-            g.penetration_max,
-            rr(|q| q.penetration_max, 3),
-            g.lowest_mean,
-            rr(|q| q.lowest_mean, 3),
-            g.jerk,
-            rr(|q| q.jerk, 1),
-            g.speed,
-            rr(|q| q.speed, 2)
-        );
-    }
-    println!();
-    println!(
-        "One primitive from the held-out clips' real histories (feet {}, {}; planted = slower than {PLANTED_SPEED} m/s):",
-        FEET[0], FEET[1]
-    );
-    println!();
-    println!(
-        "| label | primitives | feet planted real / VAE / denoiser | foot speed real / VAE / denoiser (m/s) | pelvis speed real / VAE / denoiser (m/s) |"
-    );
-    println!("|---|---|---|---|---|");
-    for p in &e.primitives {
-        let (r, v, d) = (&p.real, &p.vae, &p.denoiser);
-        println!(
-            "| {} | {} | {:.3} / {:.3} / {:.3} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.2} |",
-            p.label,
-            p.primitives,
-            r.planted,
-            v.planted,
-            d.planted,
-            r.foot_speed,
-            v.foot_speed,
-            d.foot_speed,
-            r.pelvis_speed,
-            v.pelvis_speed,
-            d.pelvis_speed
-        );
-    }
 }

@@ -201,6 +201,40 @@ pub struct Report {
     pub timings: Timings,
 }
 
+impl Report {
+    /// A few lines for people: the contacts, the solves and the headline metrics before and after.
+    pub fn summary(&self) -> String {
+        use std::fmt::Write;
+        let r = self;
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "contacts {} ({}); {} scene Gaussians",
+            if r.contacts_detected { "detected" } else { "from the motion" },
+            r.contact_frames.iter().map(|(p, n)| format!("{p} {n} frames")).collect::<Vec<_>>().join(", "),
+            r.scene_gaussians
+        );
+        for s in &r.solves {
+            let _ = writeln!(
+                out,
+                "{}: {} Gaussians, {} iterations{}, largest translation {:.1} mm",
+                s.part,
+                s.gaussians,
+                s.iterations,
+                if s.converged { "" } else { " (not converged)" },
+                s.max_translation_m * 1e3
+            );
+        }
+        let (b, a) = (&r.before, &r.after);
+        let _ = writeln!(out, "                     posed -> refined");
+        let _ = writeln!(out, "penetration share    {:.4} -> {:.4}", b.penetration_share, a.penetration_share);
+        let _ = writeln!(out, "contact distance     {:.4} -> {:.4} m (median)", b.contact_distance_median_m, a.contact_distance_median_m);
+        let _ = writeln!(out, "contact sliding      {:.3} -> {:.3} m/s (mean)", b.sliding_speed_mean_m_s, a.sliding_speed_mean_m_s);
+        let _ = writeln!(out, "tearing              {:.3} -> {:.3} (largest stretch)", b.tearing_max_stretch, a.tearing_max_stretch);
+        out
+    }
+}
+
 /// The scene as refinement sees it: its proximity kernel, φ, and the frame conversions.
 pub(crate) struct SceneView<'a> {
     pub(crate) prox: SceneProximity,

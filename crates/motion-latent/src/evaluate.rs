@@ -17,7 +17,7 @@ use crate::error::Result;
 use crate::geometry::BodyFrame;
 use crate::model::VaeEncoder;
 use crate::prompts::PromptTable;
-use crate::quality::{PrimitiveFeet, Quality, mean, mean_feet, primitive_feet, quality};
+use crate::quality::{PLANTED_SPEED, PrimitiveFeet, Quality, mean, mean_feet, primitive_feet, quality};
 use crate::rollout::{GenerateOptions, MotionModel, Sampler};
 use crate::store::ModelFiles;
 use crate::trainer::{FUTURE, HISTORY};
@@ -197,6 +197,72 @@ fn primitive_figures(
 }
 
 impl ModelEvaluation {
+    /// The two tables of `aha evaluate-model`, in markdown.
+    pub fn markdown(&self) -> String {
+        use std::fmt::Write;
+        let e = self;
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | lowest joint gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) |"
+        );
+        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+        for row in &e.rollouts {
+            let (g, r) = (&row.generated, row.real.as_ref());
+            let rr = |f: fn(&Quality) -> f64, d: usize| r.map_or("–".to_string(), |r| format!("{:.d$}", f(r)));
+            let _ = writeln!(
+                out,
+                "| {} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} |",
+                row.label,
+                g.skating_ratio,
+                rr(|q| q.skating_ratio, 3),
+                g.dart_skate,
+                rr(|q| q.dart_skate, 3),
+                g.penetration_mean,
+                rr(|q| q.penetration_mean, 4),
+                g.penetration_max,
+                rr(|q| q.penetration_max, 3),
+                g.lowest_mean,
+                rr(|q| q.lowest_mean, 3),
+                g.jerk,
+                rr(|q| q.jerk, 1),
+                g.speed,
+                rr(|q| q.speed, 2)
+            );
+        }
+        out.push('\n');
+        let _ = writeln!(
+            out,
+            "One primitive from the held-out clips' real histories (feet {}, {}; planted = slower than {PLANTED_SPEED} m/s):",
+            FEET[0], FEET[1]
+        );
+        out.push('\n');
+        let _ = writeln!(
+            out,
+            "| label | primitives | feet planted real / VAE / denoiser | foot speed real / VAE / denoiser (m/s) | pelvis speed real / VAE / denoiser (m/s) |"
+        );
+        let _ = writeln!(out, "|---|---|---|---|---|");
+        for p in &e.primitives {
+            let (r, v, d) = (&p.real, &p.vae, &p.denoiser);
+            let _ = writeln!(
+                out,
+                "| {} | {} | {:.3} / {:.3} / {:.3} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.2} |",
+                p.label,
+                p.primitives,
+                r.planted,
+                v.planted,
+                d.planted,
+                r.foot_speed,
+                v.foot_speed,
+                d.foot_speed,
+                r.pelvis_speed,
+                v.pelvis_speed,
+                d.pelvis_speed
+            );
+        }
+        out
+    }
+
     /// The figures as JSON: per label `{"generated": {...}, "real": {...} | null}`, and under `primitives` per label
     /// `{"primitives": n, "real": {...}, "vae": {...}, "denoiser": {...}}`.
     pub fn to_json(&self) -> serde_json::Value {

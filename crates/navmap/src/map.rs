@@ -71,6 +71,64 @@ impl NavMap {
         self.sdf.as_ref().map(|v| v.sample(p))
     }
 
+    /// What the build found, in a few lines: the up axis and floor, the floater counts, the grid's areas, φ, and
+    /// the warnings.
+    pub fn summary(&self) -> String {
+        use std::fmt::Write;
+        let mut out = String::new();
+        let r = &self.report;
+        let c = &r.counts;
+        let _ = writeln!(
+            out,
+            "up {} ({}); floor {} ({:.1}% of centres on it); scene {:.2} m tall",
+            r.up_axis,
+            r.up_method,
+            if r.floor_found { "plane fitted" } else { "not found" },
+            100.0 * r.floor_inlier_share,
+            r.height_m
+        );
+        let _ = writeln!(
+            out,
+            "{} Gaussians: {} below opacity {}, {} isolated, {} huge removed; {} kept",
+            c.input, c.low_opacity, self.params.min_opacity, c.isolated, c.huge, c.kept
+        );
+        let (lo, hi) = self.spec.bounds();
+        let cell_area = self.spec.cell * self.spec.cell;
+        let _ = writeln!(
+            out,
+            "grid {} x {} at {} m over x {:.2}..{:.2}, y {:.2}..{:.2}: floor {:.1} m², obstacles {:.1} m², walkable {:.1} m² in {} regions",
+            self.spec.width,
+            self.spec.height,
+            self.spec.cell,
+            lo[0],
+            hi[0],
+            lo[1],
+            hi[1],
+            r.floor_cells as f64 * cell_area,
+            r.blocked_cells as f64 * cell_area,
+            r.walkable_cells as f64 * cell_area,
+            self.components.iter().max().copied().unwrap_or(0)
+        );
+        if let Some(v) = &self.sdf {
+            let s = v.spec;
+            let inside = v.values.iter().filter(|&&d| d < 0.0).count();
+            let _ = writeln!(
+                out,
+                "φ volume {} x {} x {} voxels of {} m up to {:.2} m; {:.1}% inside the scene",
+                s.nx,
+                s.ny,
+                s.nz,
+                s.voxel,
+                s.origin[2] + s.nz as f64 * s.voxel,
+                100.0 * inside as f64 / v.values.len().max(1) as f64
+            );
+        }
+        for w in &r.warnings {
+            let _ = writeln!(out, "warning: {w}");
+        }
+        out
+    }
+
     /// Whether a body centred at nav `(x, y)` can stand there.
     pub fn is_walkable(&self, x: f64, y: f64) -> bool {
         self.spec.cell_of(x, y).is_some_and(|(ix, iy)| self.walkable[iy * self.spec.width + ix] != 0)
