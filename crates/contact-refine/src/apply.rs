@@ -37,19 +37,26 @@ impl Moves {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What the output pass reads: the inputs, the scene, the solved moves and which Gaussians they touch, the
+/// contacts, the parts' members and the members whose `d_β` the metrics sample.
+pub(crate) struct Pass<'a> {
+    pub(crate) inputs: &'a Inputs<'a>,
+    pub(crate) scene: &'a SceneView<'a>,
+    pub(crate) moves: &'a Moves,
+    pub(crate) zone: &'a [bool],
+    pub(crate) contacts: &'a Contacts,
+    pub(crate) parts: &'a [Vec<usize>; 5],
+    pub(crate) samples: &'a [Vec<usize>; 5],
+    pub(crate) params: &'a RefineParams,
+}
+
+/// Write the refined track to `out` (recording the inputs' `hashes` and the parameters) and measure both tracks.
 pub(crate) fn write_and_measure(
-    inputs: &Inputs,
-    scene: &SceneView,
-    moves: &Moves,
-    zone: &[bool],
-    contacts: &Contacts,
-    parts: &[Vec<usize>; 5],
-    samples: &[Vec<usize>; 5],
-    params: &RefineParams,
+    pass: &Pass,
     hashes: &[(std::path::PathBuf, String)],
     out: &Path,
 ) -> Result<(TrackMetrics, TrackMetrics), RefineError> {
+    let (inputs, params) = (pass.inputs, pass.params);
     let track = inputs.track;
     let mut meta = ArtifactMeta::new(TRACK_FORMAT, TRACK_VERSION);
     for (p, h) in hashes {
@@ -67,7 +74,7 @@ pub(crate) fn write_and_measure(
         track.frame_count,
         track.fps,
     )?;
-    measure_frames(inputs, scene, moves, zone, contacts, parts, samples, params, Some(writer))
+    measure_frames(pass, Some(writer))
 }
 
 /// Canonical neighbour pairs `(i, j, rest distance)` touching the moved Gaussians: each moved Gaussian with its 4
@@ -101,18 +108,8 @@ fn neighbour_pairs(avatar: &Avatar, zone: &[bool]) -> Vec<(usize, usize, f64)> {
 
 /// Read every frame, apply the moves, measure the input and the output, and write the output when a writer is
 /// given.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn measure_frames(
-    inputs: &Inputs,
-    scene: &SceneView,
-    moves: &Moves,
-    zone: &[bool],
-    contacts: &Contacts,
-    parts: &[Vec<usize>; 5],
-    samples: &[Vec<usize>; 5],
-    params: &RefineParams,
-    mut writer: Option<TrackWriter>,
-) -> Result<(TrackMetrics, TrackMetrics), RefineError> {
+pub(crate) fn measure_frames(pass: &Pass, mut writer: Option<TrackWriter>) -> Result<(TrackMetrics, TrackMetrics), RefineError> {
+    let Pass { inputs, scene, moves, zone, contacts, parts, samples, params } = *pass;
     let (track, avatar) = (inputs.track, inputs.avatar);
     let n = track.gaussian_count;
     let sizes = parts.clone().map(|m| m.len());

@@ -38,7 +38,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use navmap::NavMap;
 use rayon::prelude::*;
 
-use crate::apply::{Moves, measure_frames, write_and_measure};
+use crate::apply::{Moves, Pass, measure_frames, write_and_measure};
 use crate::detect::{Contacts, DetectParams, PartJoints, detect};
 use crate::error::RefineError;
 use crate::metrics::TrackMetrics;
@@ -741,7 +741,9 @@ fn refine_with(
     };
     let hashes = hashes()?;
     check_navmap_scene(&inputs.paths, &hashes[3].1)?;
-    let (before, after) = write_and_measure(inputs, &scene, &moves, &zone, &contacts, &parts, &metric_samples, params, &hashes, out)?;
+    let pass =
+        Pass { inputs, scene: &scene, moves: &moves, zone: &zone, contacts: &contacts, parts: &parts, samples: &metric_samples, params };
+    let (before, after) = write_and_measure(&pass, &hashes, out)?;
     timings.write_and_metrics_s = clock.elapsed().as_secs_f64();
     timings.total_s = start.elapsed().as_secs_f64();
     let names = |v: [usize; 5]| PARTS.iter().zip(v).map(|(p, n)| (p.name().to_string(), n)).collect();
@@ -809,7 +811,9 @@ pub fn measure(inputs: &Inputs, params: &RefineParams) -> Result<TrackMetrics, R
     let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, METRIC_SAMPLES));
     let moves = Moves { spread: Vec::new(), part_tracks: Default::default(), own: Vec::new() };
     let zone = vec![false; inputs.avatar.len()];
-    let (before, _) = measure_frames(inputs, &scene, &moves, &zone, &contacts, &parts, &metric_samples, params, None)?;
+    let pass =
+        Pass { inputs, scene: &scene, moves: &moves, zone: &zone, contacts: &contacts, parts: &parts, samples: &metric_samples, params };
+    let (before, _) = measure_frames(&pass, None)?;
     Ok(before)
 }
 
