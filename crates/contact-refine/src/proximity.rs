@@ -78,6 +78,51 @@ impl SceneProximity {
         (hit.item as usize, (hit.distance as f64).sqrt())
     }
 
+    /// The nearest centre within `radius` of `x`, if there is one: a bounded search, much cheaper than
+    /// [`nearest`](Self::nearest) far from the scene.
+    pub fn nearest_within(&self, x: [f64; 3], radius: f64) -> Option<(usize, f64)> {
+        let q = x.map(|v| v as f32);
+        let one = std::num::NonZero::new(1)?;
+        let r2 = (radius * radius) as f32;
+        let hits = self.tree.query(&q).nearest_n::<SquaredEuclidean<f32>>(one).within(r2).execute();
+        hits.first().map(|h| (h.item as usize, (h.distance as f64).sqrt()))
+    }
+
+    /// The centres any query within `slack` of `x` sums over: all those within `r₁ + Δ + 2·slack` of `x` (a point
+    /// `y` with `‖y − x‖ ≤ slack` has its nearest distance `r₁(y) ≤ r₁ + slack`, and sums over centres within
+    /// `r₁(y) + Δ` of itself). Written to `out` in index order; `false` (and `out` empty) when there are more than
+    /// `cap` of them, so that a caller keeps the tree query.
+    pub fn neighbourhood(&self, x: [f64; 3], slack: f64, cap: usize, out: &mut Vec<u32>) -> bool {
+        out.clear();
+        let (_, r1) = self.nearest(x);
+        let reach = r1 + self.margin + 2.0 * slack;
+        let q = x.map(|v| v as f32);
+        let hits = self.tree.query(&q).within::<SquaredEuclidean<f32>>((reach * reach) as f32).unsorted().execute();
+        if hits.len() > cap || hits.is_empty() {
+            return false;
+        }
+        out.extend(hits.iter().map(|h| h.item as u32));
+        out.sort_unstable();
+        true
+    }
+
+    /// [`query`](Self::query) at `x` over the centres `items` only, which must hold every centre within `r₁ + Δ` of
+    /// `x` (a [`neighbourhood`](Self::neighbourhood) of a point within its slack of `x`): the same terms, so the same
+    /// value up to rounding, without a tree traversal.
+    pub fn query_among(&self, x: [f64; 3], items: &[u32]) -> Proximity {
+        let distance = |j: u32| {
+            let c = self.centres[j as usize];
+            let d = [x[0] - c[0] as f64, x[1] - c[1] as f64, x[2] - c[2] as f64];
+            d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        };
+        let Some((nearest, r1)) = items.iter().map(|&j| (j, distance(j))).min_by(|a, b| a.1.total_cmp(&b.1)) else {
+            return self.query(x);
+        };
+        let r1 = r1.sqrt();
+        let reach2 = (r1 + self.margin) * (r1 + self.margin);
+        self.sum(x, nearest as usize, r1, items.iter().filter(|&&j| distance(j) <= reach2).map(|&j| j as usize))
+    }
+
     /// `d_β` at `x` with its gradient (see the module notes). One traversal of the tree in the common case: the 16
     /// nearest centres; a radius search only when they do not reach `r₁ + Δ`.
     pub fn query(&self, x: [f64; 3]) -> Proximity {
@@ -183,6 +228,24 @@ mod tests {
                 }
             }
         }
+        // A neighbourhood with slack answers every query within the slack as the tree does.
+        let p = SceneProximity::new(centres.clone(), 200.0, 1e-4).unwrap();
+        let mut hood = Vec::new();
+        for x in [[0.5, 0.5, 0.03], [0.31, 0.77, 0.0], [0.6, 0.2, 0.4]] {
+            assert!(p.neighbourhood(x, 0.02, 100_000, &mut hood));
+            assert!(!hood.is_empty() && hood.windows(2).all(|w| w[0] < w[1]));
+            for _ in 0..20 {
+                let d = [rng.unit() - 0.5, rng.unit() - 0.5, rng.unit() - 0.5];
+                let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
+                let y = [x[0] + 0.02 * d[0] / n, x[1] + 0.02 * d[1] / n, x[2] + 0.02 * d[2] / n];
+                let (a, b) = (p.query(y), p.query_among(y, &hood));
+                assert_eq!((a.nearest, a.terms), (b.nearest, b.terms), "at {y:?}");
+                assert!((a.value - b.value).abs() < 1e-12 && (0..3).all(|k| (a.gradient[k] - b.gradient[k]).abs() < 1e-9));
+            }
+            assert!(!p.neighbourhood(x, 0.02, 3, &mut hood) && hood.is_empty());
+        }
+        assert_eq!(p.nearest_within([0.5, 0.5, 0.03], 0.5).map(|h| h.0), Some(p.nearest([0.5, 0.5, 0.03]).0));
+        assert_eq!(p.nearest_within([5.0, 5.0, 5.0], 0.5), None);
         assert!(SceneProximity::new(vec![], 200.0, 1e-4).is_err());
         assert!(SceneProximity::new(centres, -1.0, 1e-4).is_err());
     }

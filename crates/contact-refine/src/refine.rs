@@ -24,7 +24,10 @@
 //! is unsigned (inside a seat's slab its nearest centres may be the slab's underside). Where no centre is in reach
 //! but φ's surface is — a floor the capture did not reconstruct and the navmap assumes — `λ_d φ²` takes the place
 //! of `d_β²` (an addition to the paper, whose scenes have their floors).
-//! Both solve with [`crate::solve::gauss_newton`] (block-tridiagonal over frames) to a step tolerance.
+//! Both solve with [`crate::solve::gauss_newton`] (block-tridiagonal over frames) to a step tolerance. Each sample's
+//! d_β neighbourhood at each frame is gathered once before the solve (every centre within `r₁ + Δ + 2·3 cm`), so
+//! while a translation stays within 3 cm the solver's queries sum the same terms as the tree query without
+//! traversing the tree ([`crate::proximity::SceneProximity::neighbourhood`]); beyond that they use the tree.
 
 use std::path::Path;
 use std::time::Instant;
@@ -519,10 +522,41 @@ struct Problem<'a> {
     near: Vec<Vec<bool>>,
     /// Per contact frame and sample: what the posed Gaussian is pulled to (see [`Touch`]).
     touching: Vec<Vec<Touch>>,
+    /// Per frame: the scene centres each d_β query of a sample can sum over while its translation stays within
+    /// [`HOOD_SLACK`] (see [`SceneProximity::neighbourhood`]).
+    hoods: Vec<Hoods>,
     pos: &'a Positions,
 }
 
+/// How far (m) a translation may go from zero before d_β queries leave the cached neighbourhoods for the tree.
+const HOOD_SLACK: f64 = 0.03;
+/// Neighbourhoods with more centres than this are not cached (the tree query is as cheap).
+const HOOD_CAP: usize = 768;
+
+/// One frame's neighbourhoods: sample `k`'s centres are `items[start[k]..start[k + 1]]`, empty when not cached.
+#[derive(Default)]
+struct Hoods {
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Hoods {
+    fn of(&self, k: usize) -> Option<&[u32]> {
+        let (a, b) = (*self.start.get(k)? as usize, *self.start.get(k + 1)? as usize);
+        (b > a).then(|| &self.items[a..b])
+    }
+}
+
 impl Problem<'_> {
+    /// d_β at `x`, the posed sample `k` of frame `t` moved by `tr`: over its cached neighbourhood when `tr` is
+    /// within the slack, else through the tree. Both sum the same terms.
+    fn proximity(&self, t: usize, k: usize, x: DVec3, tr: DVec3, scene: &SceneView) -> crate::proximity::Proximity {
+        match self.hoods[t].of(k) {
+            Some(items) if tr.length() <= HOOD_SLACK => scene.prox.query_among(x.to_array(), items),
+            _ => scene.prox.query(x.to_array()),
+        }
+    }
+
     fn terms(&self, t: usize, tr: DVec3, scene: &SceneView, p: &RefineParams) -> FrameTerms {
         let mut f = FrameTerms::default();
         let frame = &self.pos.frames[t];
@@ -536,7 +570,7 @@ impl Problem<'_> {
                         if ws > 0.0 {
                             f.add_vector((x - self.targets[t][k]) * ws, ws);
                         }
-                        let q = scene.prox.query(x.to_array());
+                        let q = self.proximity(t, k, x, tr, scene);
                         f.add(wd * q.value, DVec3::from(q.gradient) * wd);
                     }
                     Touch::Surface => {
@@ -546,7 +580,7 @@ impl Problem<'_> {
                     Touch::Nothing => {}
                 }
             } else if self.near[t][k] {
-                let q = scene.prox.query(x.to_array());
+                let q = self.proximity(t, k, x, tr, scene);
                 if q.value < p.clearance_m {
                     f.add(wd * (p.clearance_m - q.value), -DVec3::from(q.gradient) * wd);
                 }
@@ -567,6 +601,15 @@ impl Problem<'_> {
     }
 }
 
+/// One frame of a [`Problem`]: snap targets, what each sample touches, where the clearance term can act, and the
+/// d_β neighbourhoods of the samples that will be queried.
+struct FrameProblem {
+    targets: Vec<DVec3>,
+    touching: Vec<Touch>,
+    near: Vec<bool>,
+    hoods: Hoods,
+}
+
 /// Build the problem of the contact samples `samples` (Gaussian indices) of part `k`.
 fn problem<'a>(
     samples: &[usize],
@@ -580,42 +623,57 @@ fn problem<'a>(
     let frames = pos.frames.len();
     let contact_samples: Vec<usize> = samples.iter().map(|&i| pos.slot_of[i]).collect();
     let contact: Vec<bool> = (0..frames).map(|t| contacts.frames[t][k]).collect();
-    // μ_j(k,t): the scene centre nearest to the Gaussian's posed centre at that frame, and whether it is in reach.
+    // μ_j(k,t): the scene centre nearest to the Gaussian's posed centre at that frame, and whether it is in reach
+    // (bounded searches: a sample far from the scene costs little).
     let reach_contact = p.detect.gate_m + 0.03;
-    let (targets, touching): (Vec<Vec<DVec3>>, Vec<Vec<Touch>>) = (0..frames)
+    let reach = p.clearance_m + 0.05;
+    let per_frame: Vec<FrameProblem> = (0..frames)
         .into_par_iter()
         .map(|t| {
-            if !contact[t] {
-                return (Vec::new(), Vec::new());
-            }
-            contact_samples
-                .iter()
-                .map(|&slot| {
-                    let x = pos.frames[t][slot].to_array();
-                    let (j, d) = scene.prox.nearest(x);
+            let mut fp = FrameProblem { targets: Vec::new(), touching: Vec::new(), near: Vec::new(), hoods: Hoods::default() };
+            let mut queried = Vec::with_capacity(contact_samples.len());
+            for &slot in &contact_samples {
+                let x = pos.frames[t][slot].to_array();
+                if contact[t] {
+                    let hit = scene.prox.nearest_within(x, reach_contact).filter(|h| h.1 < reach_contact);
                     // A Gaussian inside the scene is left to the penetration term: d_β is unsigned, and inside a
                     // slab its nearest centres may lie below it.
                     let phi = scene.phi(x).0;
-                    let touch = if phi <= -0.01 {
-                        Touch::Nothing
-                    } else if d < reach_contact {
-                        Touch::Centres
-                    } else if phi < reach_contact {
-                        Touch::Surface
-                    } else {
-                        Touch::Nothing
+                    let touch = match hit {
+                        _ if phi <= -0.01 => Touch::Nothing,
+                        Some(_) => Touch::Centres,
+                        None if phi < reach_contact => Touch::Surface,
+                        None => Touch::Nothing,
                     };
-                    (DVec3::from(scene.prox.centre(j)), touch)
-                })
-                .unzip()
+                    fp.targets.push(hit.map_or(DVec3::from(x), |h| DVec3::from(scene.prox.centre(h.0))));
+                    queried.push(touch == Touch::Centres);
+                    fp.touching.push(touch);
+                } else {
+                    let near = scene.prox.nearest_within(x, reach).is_some_and(|h| h.1 < reach);
+                    fp.near.push(near);
+                    queried.push(near);
+                }
+            }
+            let mut hood = Vec::new();
+            fp.hoods.start.push(0);
+            for (&slot, &q) in contact_samples.iter().zip(&queried) {
+                if q && scene.prox.neighbourhood(pos.frames[t][slot].to_array(), HOOD_SLACK, HOOD_CAP, &mut hood) {
+                    fp.hoods.items.extend_from_slice(&hood);
+                }
+                fp.hoods.start.push(fp.hoods.items.len() as u32);
+            }
+            fp
         })
-        .unzip();
-    let reach = p.clearance_m + 0.05;
-    let near = (0..frames)
-        .map(|t| contact_samples.iter().map(|&slot| !contact[t] && scene.prox.nearest(pos.frames[t][slot].to_array()).1 < reach).collect())
         .collect();
+    let (mut targets, mut touching, mut near, mut hoods) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for fp in per_frame {
+        targets.push(fp.targets);
+        touching.push(fp.touching);
+        near.push(fp.near);
+        hoods.push(fp.hoods);
+    }
     let pen_samples = pen.into_iter().map(|(i, w)| (pos.slot_of[i], w)).collect();
-    Problem { contact_samples, pen_samples, contact, targets, near, touching, pos }
+    Problem { contact_samples, pen_samples, contact, targets, near, touching, hoods, pos }
 }
 
 /// Refine `inputs` and write the refined track to `out`; returns the report with both tracks' metrics.
