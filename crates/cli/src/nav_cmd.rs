@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use gs_core::{ReadOptions, read_scene};
-use navmap::{NavMap, NavParams, RouteOptions, UpChoice};
+use navmap::{NavMap, NavParams, RouteOptions, SeatParams, UpChoice};
 
 use crate::args::parse_pair;
 
@@ -64,6 +64,12 @@ pub struct NavmapArgs {
     /// Height of the top of the φ volume above the floor, metres
     #[arg(long, default_value_t = 2.2, value_name = "M")]
     pub sdf_top: f64,
+    /// Heights of the seats to find above the floor, metres: LOW,HIGH
+    #[arg(long, default_value = "0.35,0.65", value_name = "LOW,HIGH", value_parser = parse_pair)]
+    pub seat_band: [f64; 2],
+    /// Heights of the table-like surfaces to find, metres: LOW,HIGH
+    #[arg(long, default_value = "0.6,1.1", value_name = "LOW,HIGH", value_parser = parse_pair)]
+    pub surface_band: [f64; 2],
     /// Seed of the RANSAC fits
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -117,6 +123,7 @@ pub fn navmap(args: &NavmapArgs) -> Result<()> {
         seed: args.seed,
         sdf_voxel_m: args.sdf_voxel,
         sdf_top_m: args.sdf_top,
+        seats: SeatParams { seat_band: args.seat_band, surface_band: args.surface_band, ..SeatParams::default() },
     };
     params.validate()?;
     let scene = read_scene(&args.scene, &ReadOptions { drop_invalid: args.drop_invalid })?;

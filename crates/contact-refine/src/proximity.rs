@@ -101,7 +101,7 @@ impl SceneProximity {
         if hits.len() > cap || hits.is_empty() {
             return false;
         }
-        out.extend(hits.iter().map(|h| h.item as u32));
+        out.extend(hits.iter().map(|h| h.item));
         out.sort_unstable();
         true
     }

@@ -116,6 +116,8 @@ mod tests {
             params: NavParams::default(),
             report: NavReport::default(),
             sdf: None,
+            seats: Vec::new(),
+            surfaces: Vec::new(),
         }
     }
 

@@ -1,9 +1,13 @@
-//! `navmap.bin`: the `aha.navmap` artifact (version 2; version 1 files, which lack φ, still read).
+//! `navmap.bin`: the `aha.navmap` artifact (version 3; version 1 files, which lack φ, and version 2 files, which
+//! lack seats, still read).
 //!
 //! Tensors: `scene_to_nav` F64 [4, 4] (row-major, `p_nav = M · [p_scene, 1]`), `origin` F64 [2] (nav xy of the
 //! grid's corner), `floor`, `blocked`, `walkable` U8 [H, W], `clearance` and `body_distance` F32 [H, W] (metres),
 //! `floaters_xy` F32 [M, 2]; since version 2, when built with a volume, `sdf` F32 [NZ, NY, NX] (φ in metres at
-//! voxel centres) with `sdf_origin` F64 [3] (nav corner of the volume). Metadata: `cell_size_m`, `params` and
+//! voxel centres) with `sdf_origin` F64 [3] (nav corner of the volume); since version 3, `seats` F64 [S, 11]
+//! (per seat: x, y, height, facing x, facing y, backrest 0/1, approach x, approach y, size along, size across,
+//! area m²) and `surfaces` F64 [T, 10] (centre x, y, height, axis x, axis y, half extents along and across,
+//! approach x, y, area m²), nav frame, metres. Metadata: `cell_size_m`, `params` and
 //! `report` (JSON), `up_axis`, `metres_per_unit`, `floor_offset_scene`, `sdf_voxel_m` when there is a volume.
 
 use std::path::Path;
@@ -12,10 +16,14 @@ use gs_core::artifact::DType;
 use gs_core::{Artifact, ArtifactMeta, ArtifactWriter, Similarity};
 
 use crate::volume::{SdfVolume, VolumeSpec};
-use crate::{GridSpec, NavError, NavMap, NavParams, NavReport, label_components};
+use crate::{GridSpec, NavError, NavMap, NavParams, NavReport, Seat, Surface, label_components};
 
 pub const NAVMAP_FORMAT: &str = "aha.navmap";
-pub const NAVMAP_VERSION: u32 = 2;
+pub const NAVMAP_VERSION: u32 = 3;
+
+/// Columns of the `seats` and `surfaces` tensors.
+const SEAT_COLUMNS: usize = 11;
+const SURFACE_COLUMNS: usize = 10;
 
 impl NavMap {
     /// Write the map to `path` atomically; `inputs` (e.g. the scene) are recorded by content hash.
@@ -48,6 +56,27 @@ impl NavMap {
             writer.meta.set("sdf_voxel_m", s.voxel);
             writer.f32("sdf", &[s.nz, s.ny, s.nx], &v.values).f64("sdf_origin", &[3], &s.origin);
         }
+        let seats: Vec<f64> = self
+            .seats
+            .iter()
+            .flat_map(|s| {
+                let [x, y] = s.point;
+                let [fx, fy] = s.facing;
+                let [ax, ay] = s.approach;
+                [x, y, s.height, fx, fy, s.backrest as u8 as f64, ax, ay, s.size[0], s.size[1], s.area_m2]
+            })
+            .collect();
+        let surfaces: Vec<f64> = self
+            .surfaces
+            .iter()
+            .flat_map(|t| {
+                let [x, y] = t.centre;
+                let [ux, uy] = t.axis;
+                let [ax, ay] = t.approach;
+                [x, y, t.height, ux, uy, t.half[0], t.half[1], ax, ay, t.area_m2]
+            })
+            .collect();
+        writer.f64("seats", &[self.seats.len(), SEAT_COLUMNS], &seats).f64("surfaces", &[self.surfaces.len(), SURFACE_COLUMNS], &surfaces);
         writer.write(path)?;
         Ok(())
     }
@@ -110,6 +139,7 @@ impl NavMap {
         } else {
             None
         };
+        let (seats, surfaces) = read_seats(&a, path)?;
         Ok(NavMap {
             scene_to_nav,
             spec: GridSpec { origin: [origin[0], origin[1]], cell, width: w, height: h },
@@ -123,8 +153,50 @@ impl NavMap {
             params,
             report,
             sdf,
+            seats,
+            surfaces,
         })
     }
+}
+
+/// The seats and surfaces of an opened navmap (none in files before version 3).
+fn read_seats(a: &Artifact, path: &Path) -> Result<(Vec<Seat>, Vec<Surface>), NavError> {
+    let bad = |why: String| NavError::File { path: path.into(), why };
+    let table = |name: &str, columns: usize| -> Result<Vec<f64>, NavError> {
+        if !a.tensors.contains_key(name) {
+            return Ok(Vec::new());
+        }
+        a.require(name, DType::F64, &[None, Some(columns)])?;
+        let v = a.read_f64(name)?;
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(bad(format!("`{name}` holds a value that is not finite")));
+        }
+        Ok(v)
+    };
+    let seats = table("seats", SEAT_COLUMNS)?
+        .chunks_exact(SEAT_COLUMNS)
+        .map(|r| Seat {
+            point: [r[0], r[1]],
+            height: r[2],
+            facing: [r[3], r[4]],
+            backrest: r[5] != 0.0,
+            approach: [r[6], r[7]],
+            size: [r[8], r[9]],
+            area_m2: r[10],
+        })
+        .collect();
+    let surfaces = table("surfaces", SURFACE_COLUMNS)?
+        .chunks_exact(SURFACE_COLUMNS)
+        .map(|r| Surface {
+            centre: [r[0], r[1]],
+            height: r[2],
+            axis: [r[3], r[4]],
+            half: [r[5], r[6]],
+            approach: [r[7], r[8]],
+            area_m2: r[9],
+        })
+        .collect();
+    Ok((seats, surfaces))
 }
 
 /// The `scene_to_nav` similarity of an opened navmap artifact.

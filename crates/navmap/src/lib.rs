@@ -17,6 +17,8 @@
 //! 6. [`volume`]: φ, a 3D signed distance to the scene on 4 cm voxels from below the floor to 2.2 m (occupancy of
 //!    the 2σ ellipsoids, solid ground, enclosed interiors filled, exact 3D distance transform), trilinear with its
 //!    gradient: the collision proxy of motion synthesis and contact refinement.
+//! 7. [`seats`]: seats (horizontal supports at 0.35-0.65 m, big enough, free above, reachable, facing away from a
+//!    backrest) and table-height surfaces, found from the Gaussians.
 //!
 //! [`pipeline::build`] runs these steps on a scene with [`NavParams`] ([`params`]) into a [`NavMap`] ([`map`]: the
 //! grids and their queries); it is stored as the `aha.navmap` artifact ([`file`], which also reads a map's
@@ -35,6 +37,7 @@ pub mod params;
 pub mod pipeline;
 pub mod preview;
 pub mod route;
+pub mod seats;
 pub mod volume;
 
 use std::path::PathBuf;
@@ -46,6 +49,7 @@ pub use map::{MAX_FLOATERS_KEPT, NavMap, NavReport};
 pub use params::{MAX_GRID_SIDE, NavParams};
 pub use pipeline::{build, label_components};
 pub use route::{Route, RouteOptions};
+pub use seats::{Seat, SeatParams, Surface};
 pub use volume::{SdfVolume, VolumeSpec};
 
 /// Why a navmap could not be built or used.

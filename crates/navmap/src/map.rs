@@ -4,7 +4,7 @@
 use gs_core::Similarity;
 
 use crate::volume::SdfVolume;
-use crate::{FilterCounts, GridSpec, NavParams, grid};
+use crate::{FilterCounts, GridSpec, NavParams, Seat, Surface, grid};
 
 /// A built navigation map. Grids are row-major `[spec.height, spec.width]`.
 #[derive(Clone, Debug)]
@@ -32,6 +32,9 @@ pub struct NavMap {
     /// φ, the 3D signed distance to the scene ([`crate::volume`]); `None` for maps built without it (or written
     /// before it existed).
     pub sdf: Option<SdfVolume>,
+    /// Seats and table-height surfaces found in the scene ([`crate::seats`]); empty for maps written before them.
+    pub seats: Vec<Seat>,
+    pub surfaces: Vec<Surface>,
 }
 
 /// At most this many removed floaters are kept for the preview.
@@ -121,6 +124,36 @@ impl NavMap {
                 s.voxel,
                 s.origin[2] + s.nz as f64 * s.voxel,
                 100.0 * inside as f64 / v.values.len().max(1) as f64
+            );
+        }
+        let _ = writeln!(out, "{} seats, {} surfaces", self.seats.len(), self.surfaces.len());
+        for (k, s) in self.seats.iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "  seat:{k} at ({:.2}, {:.2}), {:.2} m high, {:.2} x {:.2} m, facing ({:.2}, {:.2}){}, approach ({:.2}, {:.2})",
+                s.point[0],
+                s.point[1],
+                s.height,
+                s.size[0],
+                s.size[1],
+                s.facing[0],
+                s.facing[1],
+                if s.backrest { ", backrest" } else { "" },
+                s.approach[0],
+                s.approach[1]
+            );
+        }
+        for (k, t) in self.surfaces.iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "  surface:{k} at ({:.2}, {:.2}), {:.2} m high, {:.2} x {:.2} m, approach ({:.2}, {:.2})",
+                t.centre[0],
+                t.centre[1],
+                t.height,
+                2.0 * t.half[0],
+                2.0 * t.half[1],
+                t.approach[0],
+                t.approach[1]
             );
         }
         for w in &r.warnings {

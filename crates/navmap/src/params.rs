@@ -38,6 +38,9 @@ pub struct NavParams {
     /// Top of the φ volume above the floor (it starts 0.1 m below the floor).
     #[serde(default = "default_sdf_top")]
     pub sdf_top_m: f64,
+    /// What makes a seat or a surface ([`crate::seats`]); maps written before seats existed read the defaults.
+    #[serde(default)]
+    pub seats: crate::SeatParams,
 }
 
 fn default_sdf_top() -> f64 {
@@ -97,6 +100,7 @@ impl Default for NavParams {
             seed: 0,
             sdf_voxel_m: 0.04,
             sdf_top_m: default_sdf_top(),
+            seats: crate::SeatParams::default(),
         }
     }
 }
@@ -145,6 +149,7 @@ impl NavParams {
         if self.sdf_voxel_m > 0.0 && !(self.sdf_top_m.is_finite() && self.sdf_top_m > 0.0) {
             return Err(NavError::Parameter(format!("--sdf-top must be a positive height, not {}", self.sdf_top_m)));
         }
+        self.seats.validate().map_err(NavError::Parameter)?;
         Ok(())
     }
 }

@@ -277,6 +277,8 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
     let walkable: Vec<u8> =
         (0..spec.len()).map(|i| (floor_mask[i] && !blocked_mask[i] && clearance[i] > tau && body_distance[i] > tau) as u8).collect();
     let components = label_components(&walkable, width, height);
+    let (seats, surfaces) = crate::seats::find(&spec, &g.centres, &walkable, &params.seats);
+    profile.mark("seats");
 
     let mut floaters_xy: Vec<[f32; 2]> = Vec::new();
     let step = removed.len().div_ceil(MAX_FLOATERS_KEPT).max(1);
@@ -337,6 +339,8 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         params: params.clone(),
         report,
         sdf,
+        seats,
+        surfaces,
     })
 }
 

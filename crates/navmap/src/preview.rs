@@ -2,7 +2,9 @@
 //!
 //! Colours: dark grey, no captured floor; dark red, obstacle (body band occupied); tan, floor closer than τ to an
 //! obstacle; green to white, walkable floor shaded by clearance (white = 1.5 m or more beyond τ); magenta dots,
-//! removed floaters (those over obstacle cells are not drawn); blue line, the route, with a green start and a red goal disc.
+//! removed floaters (those over obstacle cells are not drawn); cyan outlines, table-height surfaces; orange discs,
+//! seats, with a line the way a sitter faces (0.3 m) and a small disc at the approach; blue line, the route, with a
+//! green start and a red goal disc.
 
 use std::path::Path;
 
@@ -15,6 +17,11 @@ const OBSTACLE: [u8; 3] = [128, 36, 28];
 const TOO_CLOSE: [u8; 3] = [222, 184, 120];
 const FLOATER: [u8; 3] = [230, 20, 230];
 const ROUTE: [u8; 3] = [20, 80, 230];
+const SEAT: [u8; 3] = [245, 140, 20];
+const SURFACE: [u8; 3] = [20, 200, 220];
+
+/// Puts one pixel, clipped to the picture.
+type Put<'a> = dyn FnMut(&mut RgbImage, i64, i64, [u8; 3]) + 'a;
 
 /// Pixels per cell: enough to make the picture about 800 pixels across, at most 8, and the picture at most 8192.
 fn pixels_per_cell(width: usize, height: usize) -> u32 {
@@ -66,6 +73,31 @@ pub fn draw(map: &NavMap, route: Option<&[[f64; 2]]>) -> RgbImage {
         }
         let (px, py) = to_px(f[0] as f64, f[1] as f64);
         put(&mut img, px as i64, py as i64, FLOATER);
+    }
+    let line = |img: &mut RgbImage, put: &mut Put, a: [f64; 2], b: [f64; 2], c: [u8; 3]| {
+        let (pa, pb) = (to_px(a[0], a[1]), to_px(b[0], b[1]));
+        let n = ((pb.0 - pa.0).hypot(pb.1 - pa.1).ceil() as usize).max(1);
+        for t in 0..=n {
+            let f = t as f64 / n as f64;
+            put(img, (pa.0 + f * (pb.0 - pa.0)) as i64, (pa.1 + f * (pb.1 - pa.1)) as i64, c);
+        }
+    };
+    for t in &map.surfaces {
+        let (u, v) = (t.axis, [-t.axis[1], t.axis[0]]);
+        let corner = |a: f64, b: f64| {
+            [t.centre[0] + a * t.half[0] * u[0] + b * t.half[1] * v[0], t.centre[1] + a * t.half[0] * u[1] + b * t.half[1] * v[1]]
+        };
+        let corners = [corner(-1.0, -1.0), corner(1.0, -1.0), corner(1.0, 1.0), corner(-1.0, 1.0)];
+        for k in 0..4 {
+            line(&mut img, &mut put, corners[k], corners[(k + 1) % 4], SURFACE);
+        }
+    }
+    for s in &map.seats {
+        let (px, py) = to_px(s.point[0], s.point[1]);
+        disc(&mut img, &mut put, px, py, (0.08 / map.spec.cell * k as f64).max(2.0), SEAT);
+        line(&mut img, &mut put, s.point, [s.point[0] + 0.3 * s.facing[0], s.point[1] + 0.3 * s.facing[1]], SEAT);
+        let (ax, ay) = to_px(s.approach[0], s.approach[1]);
+        disc(&mut img, &mut put, ax, ay, (k as f64).max(2.0) * 0.75, SEAT);
     }
     if let Some(points) = route {
         let r = (k as f64).max(2.0);

@@ -4,10 +4,17 @@
 //! - [`room`]: a walled room with a door, a table, a chair and floaters ([`RoomTruth`]);
 //! - [`field`]: a large floor with scattered boxes and pillars (benchmarks);
 //! - [`checker_floor`]: a flat textured floor (the demo);
-//! - [`chair_on_floor`]: one chair with a known seat on a floor ([`ChairTruth`]), for contact tests.
+//! - [`chair_on_floor`]: one chair with a known seat on a floor ([`ChairTruth`]), for contact tests;
+//! - [`furnished::furnished_room`]: seeded random furnished rooms (door, tables with chairs, a sofa, stools) with
+//!   every seat's point, height and facing and every table top ([`furnished::FurnishedTruth`]), for seat finding and
+//!   motion in a scene.
 //!
 //! Surfaces are tiled with flat Gaussians (in-plane σ about 0.6 of the spacing, normal σ 5 mm) jittered by a seeded
 //! generator, in metres, z up, floor at z = 0; every Gaussian is opaque (opacity 0.9) unless it is a floater.
+
+pub mod furnished;
+
+pub use furnished::{FurnishedTruth, SeatKind, SeatTruth, SurfaceTruth, furnished_room};
 
 use glam::{DQuat, DVec3};
 
@@ -45,7 +52,7 @@ pub struct RoomTruth {
 
 /// A rectangle `origin + u·[0, lu] + v·[0, lv]` with orthonormal `u`, `v`.
 #[derive(Clone, Copy)]
-struct Rect {
+pub(crate) struct Rect {
     origin: DVec3,
     u: DVec3,
     v: DVec3,
@@ -53,21 +60,21 @@ struct Rect {
     lv: f64,
 }
 
-fn rect(origin: DVec3, u: DVec3, v: DVec3, lu: f64, lv: f64) -> Rect {
+pub(crate) fn rect(origin: DVec3, u: DVec3, v: DVec3, lu: f64, lv: f64) -> Rect {
     Rect { origin, u, v, lu, lv }
 }
 
-struct Builder {
-    cloud: GaussianCloud,
-    rng: SplitMix64,
+pub(crate) struct Builder {
+    pub(crate) cloud: GaussianCloud,
+    pub(crate) rng: SplitMix64,
 }
 
 impl Builder {
-    fn new(seed: u64) -> Self {
+    pub(crate) fn new(seed: u64) -> Self {
         Builder { cloud: GaussianCloud::with_capacity(0, 0), rng: SplitMix64::new(seed) }
     }
 
-    fn push(&mut self, p: DVec3, rot: DQuat, sigma: [f64; 3], opacity: f64, rgb: [f64; 3]) {
+    pub(crate) fn push(&mut self, p: DVec3, rot: DQuat, sigma: [f64; 3], opacity: f64, rgb: [f64; 3]) {
         let q = rot.normalize();
         let sh: Vec<f32> = rgb.iter().map(|c| ((c - 0.5) / crate::sh::C0) as f32).collect();
         self.cloud.push(
@@ -80,7 +87,7 @@ impl Builder {
     }
 
     /// Tile the rectangle `origin + u·[0, lu] + v·[0, lv]` (u, v orthonormal) at `spacing`.
-    fn surface(&mut self, rect: Rect, spacing: f64, rgb: [f64; 3]) {
+    pub(crate) fn surface(&mut self, rect: Rect, spacing: f64, rgb: [f64; 3]) {
         let Rect { origin, u, v, lu, lv } = rect;
         let n = u.cross(v).normalize();
         let rot = DQuat::from_mat3(&glam::DMat3::from_cols(u, v, n));
@@ -96,7 +103,7 @@ impl Builder {
     }
 
     /// The five visible faces of a box (all but the bottom).
-    fn solid(&mut self, b: Box3, spacing: f64, rgb: [f64; 3]) {
+    pub(crate) fn solid(&mut self, b: Box3, spacing: f64, rgb: [f64; 3]) {
         let [x0, y0, z0] = b.min;
         let [x1, y1, z1] = b.max;
         let (dx, dy, dz) = (x1 - x0, y1 - y0, z1 - z0);
@@ -108,7 +115,7 @@ impl Builder {
     }
 
     /// A table-like piece: a slab top at `top_z` (5 cm thick) on four square legs.
-    fn furniture(&mut self, footprint: [f64; 4], top_z: f64, spacing: f64, rgb: [f64; 3]) -> Box3 {
+    pub(crate) fn furniture(&mut self, footprint: [f64; 4], top_z: f64, spacing: f64, rgb: [f64; 3]) -> Box3 {
         let [x0, x1, y0, y1] = footprint;
         self.solid(Box3 { min: [x0, y0, top_z - 0.05], max: [x1, y1, top_z] }, spacing, rgb);
         let leg = 0.05;
