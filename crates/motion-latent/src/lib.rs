@@ -23,6 +23,8 @@
 //!   with progress events; [`checkpoint`]: the resumable training state.
 //! - [`quality`]: skating, penetration, floating, jerk and speed of motions; [`evaluate`]: a model against
 //!   held-out real clips (`aha evaluate-model`).
+//! - [`script`]: motion scripts (`script.toml`: walk, sit, stay, stand, reach, turn, idle, stop) resolved against a
+//!   navmap (`navmap.bin`, read through the `navmap` crate) into a checked plan of routes and action points.
 //! - [`error`]: [`MotionError`], the one error type of the crate.
 //!
 //! Not implemented: the `use_predicted_joints = False` branch (needs SMPL-X).
@@ -46,6 +48,7 @@ pub mod prompts;
 pub mod pt;
 pub mod quality;
 pub mod rollout;
+pub mod script;
 pub mod store;
 pub mod train;
 pub mod trainer;
