@@ -20,6 +20,14 @@ pub const LABELS_VERSION: u64 = 1;
 /// The labels that move the body across the floor.
 pub const LOCOMOTION: [&str; 3] = ["walk", "run", "turn"];
 
+/// The labels a `sit-stand` clip's frames are split into when the labels file lists them: going down, seated, and
+/// getting up (see [`frame_labels`]). They are appended to a labels list so a model trained before keeps its
+/// label indices.
+pub const SIT_SPLIT: [&str; 3] = ["sit down", "seated", "stand up"];
+
+/// The label the [`SIT_SPLIT`] labels are split from.
+pub const SIT_PARENT: &str = "sit-stand";
+
 /// Root speed below which a frame counts as standing still (m/s).
 pub const STILL_SPEED: f64 = 0.15;
 
@@ -132,6 +140,7 @@ pub fn root_speed(m: &Motion) -> Vec<f64> {
 /// — in locomotion clips — idle where the root stands still for half a second or more (or until the clip ends),
 /// together with the slowing-down that leads into it. A stop thus teaches `idle` (come to rest), and the slow
 /// frames of a locomotion label are only ever starts, so from a standing history `walk` means "set off".
+/// When `labels` lists [`SIT_SPLIT`], the `sit-stand` frames are split by the pelvis ([`split_sitting`]).
 pub fn frame_labels(m: &Motion, spec: &ClipSpec, labels: &[String]) -> Vec<usize> {
     let index = |l: &str| labels.iter().position(|x| x == l).unwrap_or(0);
     let n = m.frame_count();
@@ -167,12 +176,90 @@ pub fn frame_labels(m: &Motion, spec: &ClipSpec, labels: &[String]) -> Vec<usize
             }
         }
     }
+    split_sitting(m, labels, &mut out);
     out
+}
+
+/// Split the `sit-stand` frames of `labels` (per-frame indices into `labels`) by the pelvis height `z` (the root,
+/// smoothed over ±5 frames): with `z_up` the clip's 90th percentile and `z_low` its 5th, `u = (z − z_low)/(z_up −
+/// z_low)`; `seated` where `u < 0.3`, and between that and `u < 0.9` `sit down` where the pelvis goes down and `stand
+/// up` where it goes up (or holds). Frames above stay `sit-stand` (standing about). A clip whose pelvis moves less
+/// than 15 cm has no sitting to split. Does nothing unless `labels` lists all of [`SIT_SPLIT`].
+pub fn split_sitting(m: &Motion, labels: &[String], out: &mut [usize]) {
+    let index = |l: &str| labels.iter().position(|x| x == l);
+    let (Some(parent), Some(down), Some(seated), Some(up)) =
+        (index(SIT_PARENT), index(SIT_SPLIT[0]), index(SIT_SPLIT[1]), index(SIT_SPLIT[2]))
+    else {
+        return;
+    };
+    let n = m.frame_count().min(out.len());
+    if n < 3 || !out[..n].contains(&parent) {
+        return;
+    }
+    let z: Vec<f64> = (0..n)
+        .map(|t| {
+            let (a, b) = (t.saturating_sub(5), (t + 6).min(n));
+            m.trans[a..b].iter().map(|p| p[2]).sum::<f64>() / (b - a) as f64
+        })
+        .collect();
+    let mut sorted = z.clone();
+    sorted.sort_unstable_by(f64::total_cmp);
+    let (z_low, z_up) = (sorted[n / 20], sorted[(n * 9) / 10]);
+    if z_up - z_low < 0.15 {
+        return;
+    }
+    for t in 0..n {
+        if out[t] != parent {
+            continue;
+        }
+        let u = (z[t] - z_low) / (z_up - z_low);
+        let vz = z[(t + 1).min(n - 1)] - z[t.saturating_sub(1)];
+        if u < 0.3 {
+            out[t] = seated;
+        } else if u < 0.9 {
+            out[t] = if vz < 0.0 { down } else { up };
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sit_stand_clip_splits_into_going_down_seated_and_getting_up() {
+        // 1 s standing at 0.9 m, 1 s down to 0.5 m, 2 s seated, 1 s up, 1 s standing; 30 fps.
+        let fps = 30.0;
+        let z = |t: f64| match t {
+            t if t < 1.0 => 0.9,
+            t if t < 2.0 => 0.9 - 0.4 * (t - 1.0),
+            t if t < 4.0 => 0.5,
+            t if t < 5.0 => 0.5 + 0.4 * (t - 4.0),
+            _ => 0.9,
+        };
+        let n = 180;
+        let m = Motion {
+            fps,
+            joint_names: vec!["pelvis".into()],
+            parents: None,
+            poses: vec![[0.0; 3]; n],
+            trans: (0..n).map(|t| [0.0, 0.0, z(t as f64 / fps)]).collect(),
+            betas: vec![],
+            gender: "neutral".into(),
+            joints: None,
+            contacts: None,
+        };
+        let mut labels: Vec<String> = ["walk", "sit-stand", "idle"].iter().map(|s| s.to_string()).collect();
+        let spec = ClipSpec { file: "x".into(), label: "sit-stand".into(), fps, drop_first_frame: false, segments: vec![], heldout: false };
+        assert!(frame_labels(&m, &spec, &labels).iter().all(|&l| l == 1), "no split without the split labels");
+        labels.extend(SIT_SPLIT.iter().map(|s| s.to_string()));
+        let out = frame_labels(&m, &spec, &labels);
+        let name = |t: usize| labels[out[t]].as_str();
+        assert_eq!((name(15), name(50), name(90), name(140), name(170)), ("sit-stand", "sit down", "seated", "stand up", "sit-stand"));
+        // Seated covers the low plateau and a little of the ramps around it.
+        let seated = (0..n).filter(|&t| name(t) == "seated").count();
+        assert!((60..=80).contains(&seated), "{seated}");
+    }
 
     fn labels_json(clips: &str) -> String {
         format!(r#"{{"format": "aha.motion_labels", "format_version": 1, "labels": ["walk", "idle", "other"], {clips}}}"#)

@@ -126,13 +126,63 @@ pub struct RolloutResult {
     pub history: Vec<f64>,
 }
 
+/// A rollout in progress: the current history (H denormalised canonical frames), its placement in the world, and
+/// the world frames so far (empty before the first primitive, which also emits its H history frames).
+#[derive(Clone, Debug)]
+pub struct RolloutState {
+    pub history: Vec<f64>,
+    pub placement: Placement,
+    pub frames: Vec<BodyFrame>,
+}
+
 impl MotionModel {
-    /// Roll out from `seed_history` (H denormalised canonical frames) placed at `start`.
-    pub fn rollout(&self, seed_history: &[f64], start: Placement, req: &RolloutRequest) -> Result<RolloutResult> {
-        let (w, h, f) = (self.layout.width(), self.vae.cfg.history, self.vae.cfg.future);
+    /// The state before the first primitive, from `seed_history` placed at `start`.
+    pub fn start_state(&self, seed_history: &[f64], start: Placement) -> Result<RolloutState> {
+        let (w, h) = (self.layout.width(), self.vae.cfg.history);
         if seed_history.len() != h * w {
             return Err(MotionError::Shape(format!("the seed history has {} values, {h} frames of {w} are needed", seed_history.len())));
         }
+        Ok(RolloutState { history: seed_history.to_vec(), placement: start, frames: Vec::new() })
+    }
+
+    /// One primitive from `state`: sample from `noise` (DDIM, or DDPM drawing from `rng`), decode, place, track the
+    /// floor, re-canonicalise. Returns the denormalised future features.
+    pub fn step(
+        &self,
+        state: &mut RolloutState,
+        text: &[f32],
+        noise: &[f32],
+        guidance: f32,
+        ddpm_rng: Option<&mut SplitMix64>,
+        floor: Option<&FloorTracking>,
+    ) -> Vec<f64> {
+        let (w, h, f) = (self.layout.width(), self.vae.cfg.history, self.vae.cfg.future);
+        let history_norm = self.normalizer.normalize(&state.history);
+        let c = Condition { history: &history_norm, text, guidance };
+        let x0 = match ddpm_rng {
+            None => ddim(&self.denoiser, &self.schedule, noise, &c).0,
+            Some(rng) => ddpm(&self.denoiser, &self.schedule, noise, &c, rng),
+        };
+        let future = self.normalizer.denormalize(&self.vae.decode(&x0, &history_norm));
+        let mut window = std::mem::take(&mut state.history);
+        window.extend_from_slice(&future);
+        let emit = if state.frames.is_empty() { &window[..] } else { &future[..] };
+        for fr in emit.chunks_exact(w) {
+            state.frames.push(state.placement.to_world(&frame_from_features(fr, self.layout)));
+        }
+        if let Some(floor) = floor {
+            state.placement.translation.z += floor.apply(&mut state.frames, f);
+        }
+        let last = &window[window.len() - h * w..];
+        let (next, _, _, next_place) = recanonicalise(last, self.layout, &state.placement);
+        state.history = next;
+        state.placement = next_place;
+        future
+    }
+
+    /// Roll out from `seed_history` (H denormalised canonical frames) placed at `start`.
+    pub fn rollout(&self, seed_history: &[f64], start: Placement, req: &RolloutRequest) -> Result<RolloutResult> {
+        let mut state = self.start_state(seed_history, start)?;
         let latent = self.vae.cfg.latent_tokens * self.vae.cfg.latent_width;
         if let Some(n) = req.noises
             && (n.len() != req.texts.len() || n.iter().any(|v| v.len() != latent))
@@ -140,36 +190,16 @@ impl MotionModel {
             return Err(MotionError::Shape(format!("need {} start noises of {latent} values", req.texts.len())));
         }
         let mut rng = SplitMix64::new(req.seed);
-        let mut placement = start;
-        let mut history = seed_history.to_vec();
-        let mut frames = Vec::with_capacity(h + f * req.texts.len());
+        state.frames.reserve(self.vae.cfg.history + self.vae.cfg.future * req.texts.len());
         for (k, text) in req.texts.iter().enumerate() {
-            let history_norm = self.normalizer.normalize(&history);
             let noise = match req.noises {
                 Some(n) => n[k].clone(),
                 None => normal(&mut rng, latent),
             };
-            let c = Condition { history: &history_norm, text, guidance: req.guidance };
-            let x0 = match req.sampler {
-                Sampler::Ddim => ddim(&self.denoiser, &self.schedule, &noise, &c).0,
-                Sampler::Ddpm => ddpm(&self.denoiser, &self.schedule, &noise, &c, &mut rng),
-            };
-            let future = self.normalizer.denormalize(&self.vae.decode(&x0, &history_norm));
-            let mut window = history.clone();
-            window.extend_from_slice(&future);
-            let emit = if k == 0 { &window[..] } else { &future[..] };
-            for fr in emit.chunks_exact(w) {
-                frames.push(placement.to_world(&frame_from_features(fr, self.layout)));
-            }
-            if let Some(floor) = &req.floor {
-                placement.translation.z += floor.apply(&mut frames, f);
-            }
-            let last = &window[window.len() - h * w..];
-            let (next, _, _, next_place) = recanonicalise(last, self.layout, &placement);
-            history = next;
-            placement = next_place;
+            let ddpm_rng = (req.sampler == Sampler::Ddpm).then_some(&mut rng);
+            self.step(&mut state, text, &noise, req.guidance, ddpm_rng, req.floor.as_ref());
         }
-        Ok(RolloutResult { frames, placement, history })
+        Ok(RolloutResult { frames: state.frames, placement: state.placement, history: state.history })
     }
 }
 

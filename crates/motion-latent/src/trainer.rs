@@ -17,6 +17,7 @@ use crate::error::{MotionError, Result};
 use crate::geometry::Layout;
 use crate::labels::{locomotion_indices, root_speed};
 use crate::model::{DenoiserConfig, VaeConfig, VaeDecoder, VaeEncoder};
+use crate::nn::Weights;
 use crate::pt::PtTensor;
 use crate::store::ModelFiles;
 use crate::train::{
@@ -329,7 +330,7 @@ pub fn train(set: &TrainingSet, opts: &TrainOptions, out: &Path, report: &mut dy
         report(TrainEvent::Note(format!("resuming from {} (stage {}, step {})", checkpoint.display(), s.stage, s.step)));
         s
     } else {
-        initial_state(opts, vae_cfg, den_cfg, &norm, report)?
+        initial_state(opts, vae_cfg, den_cfg, &norm, labels, report)?
     };
     let mut run = Run { opts, state, checkpoint, budget: opts.stop_after.unwrap_or(usize::MAX), report };
     if run.state.stage == Stage::Vae {
@@ -428,12 +429,14 @@ pub fn train(set: &TrainingSet, opts: &TrainOptions, out: &Path, report: &mut dy
     Ok(TrainOutcome::Finished { latent_std })
 }
 
-/// A fresh run's state: random networks, or the VAE (and maybe the denoiser) of `opts.vae_from`.
+/// A fresh run's state: random networks, or the VAE (and maybe the denoiser) of `opts.vae_from`. A denoiser taken
+/// from a model with fewer labels is widened to `labels` ([`widen_text`]).
 fn initial_state(
     opts: &TrainOptions,
     vae_cfg: VaeConfig,
     den_cfg: DenoiserConfig,
     norm: &crate::rollout::Normalizer,
+    labels: &[String],
     report: &mut dyn FnMut(TrainEvent),
 ) -> Result<TrainState> {
     let den = random_weights(&denoiser_keys(&den_cfg), opts.seed ^ 2);
@@ -450,10 +453,21 @@ fn initial_state(
                 if opts.denoiser_too { " and the denoiser" } else { "" },
                 dir.display()
             )));
+            let mut from_den = from.denoiser;
             if opts.denoiser_too && from.den_cfg != den_cfg {
-                return Err(MotionError::file(dir, "its denoiser differs in size from this run's"));
+                let only_labels = DenoiserConfig { clip_dim: den_cfg.clip_dim, ..from.den_cfg } == den_cfg;
+                if !only_labels || from.den_cfg.clip_dim > den_cfg.clip_dim {
+                    return Err(MotionError::file(dir, "its denoiser differs in size from this run's"));
+                }
+                let old = crate::prompts::PromptTable::read(&dir.join("labels.json"))?;
+                let widened = widen_text(&mut from_den, &old, labels, den_cfg.h_dim).map_err(|why| MotionError::file(dir, why))?;
+                report(TrainEvent::Note(format!(
+                    "widened its denoiser's text input from {} to {} labels: {widened}",
+                    old.dim,
+                    labels.len()
+                )));
             }
-            let den = if opts.denoiser_too { from.denoiser } else { den };
+            let den = if opts.denoiser_too { from_den } else { den };
             Ok(fresh(from.vae, den, if opts.decoder_steps.is_some() { Stage::Vae } else { Stage::Denoiser }))
         }
         None => {
@@ -462,6 +476,46 @@ fn initial_state(
             Ok(fresh(vae, den, Stage::Vae))
         }
     }
+}
+
+/// Widen the denoiser's one-hot label input (`embed_text.weight`, `[h, old]`) to `labels`: a label the old table
+/// has keeps its column; a [`crate::labels::SIT_SPLIT`] label starts as a copy of the `sit-stand` column it is
+/// split from; any other new label starts at zero (the unconditional input). Returns what was done, in words.
+pub fn widen_text(
+    den: &mut Weights,
+    old: &crate::prompts::PromptTable,
+    labels: &[String],
+    h: usize,
+) -> std::result::Result<String, String> {
+    let w = den.get("embed_text.weight").ok_or("no embed_text.weight")?;
+    if w.shape != [h, old.dim] {
+        return Err(format!("embed_text.weight is {:?}, not [{h}, {}]", w.shape, old.dim));
+    }
+    // The old column of each old label (its one-hot position).
+    let column = |label: &str| old.prompts.get(label).and_then(|e| e.iter().position(|&v| v == 1.0));
+    let mut data = vec![0.0f32; h * labels.len()];
+    let mut said = Vec::new();
+    for (j, l) in labels.iter().enumerate() {
+        let src = column(l).map(|c| (c, None)).or_else(|| {
+            crate::labels::SIT_SPLIT
+                .contains(&l.as_str())
+                .then(|| column(crate::labels::SIT_PARENT).map(|c| (c, Some(crate::labels::SIT_PARENT))))
+                .flatten()
+        });
+        match src {
+            Some((c, parent)) => {
+                for r in 0..h {
+                    data[r * labels.len() + j] = w.data[r * old.dim + c];
+                }
+                if let Some(p) = parent {
+                    said.push(format!("`{l}` from `{p}`"));
+                }
+            }
+            None => said.push(format!("`{l}` from zero")),
+        }
+    }
+    den.insert("embed_text.weight".into(), PtTensor { shape: vec![h, labels.len()], data, dtype: "Float" });
+    Ok(said.join(", "))
 }
 
 /// `train_log.json`: the data, the options, the final losses (mean of the last 50 steps per stage) and every step.
