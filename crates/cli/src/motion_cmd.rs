@@ -6,6 +6,8 @@ use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use motion_latent::prompts::{PromptTable, expand_script};
 use motion_latent::rollout::{GenerateOptions, Sampler, read_seed};
+use motion_latent::scene::SceneOptions;
+use motion_latent::script::Script;
 use motion_latent::store::ModelFiles;
 
 #[derive(clap::Args)]
@@ -53,6 +55,15 @@ pub struct MotionArgs {
     /// With --from-bvh: frame rate of the written motion
     #[arg(long, default_value_t = 30.0, requires = "from_bvh")]
     pub out_fps: f64,
+    /// Motion in a scene: the navmap.bin the script's points and seats refer to
+    #[arg(long, value_name = "FILE", requires = "script", conflicts_with_all = ["text", "label", "from_bvh"])]
+    pub navmap: Option<PathBuf>,
+    /// Motion in a scene: the script.toml of actions (walk, sit, stay, stand, reach, turn, idle, stop)
+    #[arg(long, value_name = "FILE", requires = "navmap")]
+    pub script: Option<PathBuf>,
+    /// Motion in a scene: Adam steps of the latent optimisation per primitive
+    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().iterations)]
+    pub iterations: usize,
     /// Output motion.npz
     #[arg(long)]
     pub out: PathBuf,
@@ -112,6 +123,16 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     if !args.guidance.is_finite() {
         bail!("--guidance must be a finite number");
     }
+    // A script is resolved against its navmap before any model is loaded, so its errors come first.
+    let scene = match (&args.navmap, &args.script) {
+        (Some(nav), Some(script)) => {
+            let map = navmap::NavMap::read(nav)?;
+            let plan =
+                Script::read(script)?.plan(&map, &navmap::RouteOptions::default()).with_context(|| format!("{}", script.display()))?;
+            Some((map, plan))
+        }
+        _ => None,
+    };
     let default_dir;
     let model_dir: Option<&Path> = match (&args.model, &args.dart_vae) {
         (Some(dir), _) => Some(dir),
@@ -144,6 +165,29 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     let table = PromptTable::read(&prompts)?;
     if table.dim != den_cfg.clip_dim {
         bail!("{}: embeddings have {} values; the denoiser expects {}", prompts.display(), table.dim, den_cfg.clip_dim);
+    }
+    if let Some((map, plan)) = &scene {
+        let seed = read_seed(&seed_motion)?;
+        let o = SceneOptions { seed: args.seed, guidance: args.guidance, iterations: args.iterations, ..SceneOptions::default() };
+        let clock = std::time::Instant::now();
+        let m = motion_latent::scene::synthesise(&model, &table, &seed, plan, map, &o)?;
+        let motion = m.to_motion(model.fps);
+        gs_core::write_atomically(&args.out, |w| motion.write(w))?;
+        for s in &m.outcomes {
+            eprintln!(
+                "aha: action {} {}: frames {}..{}, {:.3} m from its target, {:.1} s",
+                s.action, s.verb, s.frames[0], s.frames[1], s.error_m, s.seconds
+            );
+        }
+        eprintln!(
+            "aha: {} frames ({:.2} s at {} fps) in {:.1} s; wrote {}",
+            motion.frame_count(),
+            motion.frame_count() as f64 / model.fps,
+            model.fps,
+            clock.elapsed().as_secs_f64(),
+            args.out.display()
+        );
+        return Ok(());
     }
     let script = match (&args.text, &args.label) {
         (Some(t), _) => t.clone(),

@@ -36,6 +36,7 @@ fn walk(frames: usize, names: Vec<String>) -> Motion {
         gender: "neutral".into(),
         joints: None,
         contacts: None,
+        actions: None,
     }
 }
 

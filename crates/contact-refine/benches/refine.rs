@@ -60,6 +60,7 @@ fn synthetic_walk(body: &BodyModel, frames: usize, fps: f64, sink: f64) -> Motio
         gender: "neutral".into(),
         joints: Some(joints),
         contacts: None,
+        actions: None,
     }
 }
 

@@ -346,15 +346,21 @@ fn stride_sample(v: &[usize], n: usize) -> Vec<usize> {
     (0..n).map(|k| v[k * v.len() / n]).collect()
 }
 
-/// The contacts: the motion's own `contacts`, else detected from its joints.
+/// The contacts: the motion's own `contacts`, else detected from its joints. A negative value in `contacts` means
+/// "not given" (the motion stage writes the contacts its transitions intend — the pelvis on a seat, a hand at its
+/// reach point — and leaves the soles to detection): those entries are detected.
 fn contacts(inputs: &Inputs, parts: &[Vec<usize>; 5], scene: &SceneView, params: &RefineParams) -> Result<(Contacts, bool), RefineError> {
     let (m, a) = (inputs.motion, inputs.avatar);
+    let mut given = None;
     if let Some((cols, values)) = &m.contacts {
         let c = Contacts::from_columns(*cols, values).ok_or_else(|| RefineError::Mismatch {
             path: inputs.paths.motion.into(),
             why: format!("`contacts` has {cols} columns; 5 are expected (left_sole, right_sole, seat, left_palm, right_palm)"),
         })?;
-        return Ok((c, false));
+        if values.iter().all(|v| *v >= 0.0) {
+            return Ok((c, false));
+        }
+        given = Some(values);
     }
     let joints = m.joints.as_deref().unwrap_or_default();
     let canonical = |i: usize| DVec3::from(a.gaussians.positions[i].map(f64::from));
@@ -378,7 +384,17 @@ fn contacts(inputs: &Inputs, parts: &[Vec<usize>; 5], scene: &SceneView, params:
         })
         .collect();
     let height = |p: [f64; 3]| scene.phi(p).0;
-    Ok((detect(joints, m.joint_count(), m.fps, &part_joints, &height, &params.detect), true))
+    let mut detected = detect(joints, m.joint_count(), m.fps, &part_joints, &height, &params.detect);
+    if let Some(values) = given {
+        for (f, row) in detected.frames.iter_mut().zip(values.chunks_exact(5)) {
+            for k in 0..5 {
+                if row[k] >= 0.0 {
+                    f[k] = row[k] != 0.0;
+                }
+            }
+        }
+    }
+    Ok((detected, true))
 }
 
 /// The Gaussians each part's translation moves and by how much (spread mode): within `R` of one of its members,

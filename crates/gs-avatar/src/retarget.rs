@@ -338,5 +338,6 @@ pub fn retarget_cmu(bvh: &Bvh, body: &BodyModel, opts: &RetargetOptions) -> Resu
         gender: "neutral".into(),
         joints: Some(joints),
         contacts: None,
+        actions: None,
     })
 }

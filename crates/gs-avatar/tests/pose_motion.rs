@@ -28,6 +28,7 @@ fn body_motion(frames: usize) -> Motion {
         gender: "male".into(),
         joints: None,
         contacts: None,
+        actions: None,
     }
 }
 

@@ -2,7 +2,8 @@
 //!
 //! AMASS-style keys so numpy and AMASS tools read it: `poses` `[T, 3J]` (axis-angle, root first), `trans` `[T, 3]`
 //! (root translation, added after posing as SMPL does), `betas`, `gender`, `mocap_framerate`; plus `joint_names`
-//! `[J]`, `parents` `[J]`, optional `joints` `[T, J, 3]` (world joint positions) and `contacts` `[T, C]`, and
+//! `[J]`, `parents` `[J]`, optional `joints` `[T, J, 3]` (world joint positions), `contacts` `[T, C]` and `actions`
+//! `[T]` (a label per frame, e.g. `walk`, `sit`, `stay seated`), and
 //! `format` = `aha.motion`, `format_version` = 1. Plain AMASS files (no `joint_names`) are read too: their joints are
 //! named by count (24 SMPL, 52 SMPL-H, 55 SMPL-X).
 
@@ -62,6 +63,8 @@ pub struct Motion {
     pub joints: Option<Vec<[f64; 3]>>,
     /// `T × C` contact labels, when present.
     pub contacts: Option<(usize, Vec<f64>)>,
+    /// `T` action labels (what the body does at each frame, e.g. `walk`, `sit`), when present.
+    pub actions: Option<Vec<String>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -98,6 +101,7 @@ impl Motion {
             gender: self.gender.clone(),
             joints: self.joints.as_ref().map(|v| v[start * j..end * j].to_vec()),
             contacts: self.contacts.as_ref().map(|(c, v)| (*c, v[start * c..end * c].to_vec())),
+            actions: self.actions.as_ref().map(|a| a[start..end].to_vec()),
         }
     }
 
@@ -184,7 +188,15 @@ impl Motion {
         } else {
             None
         };
-        Ok(Motion { fps, joint_names, parents, poses: triples(&poses), trans: triples(&trans), betas, gender, joints, contacts })
+        let actions = if z.has("actions") {
+            match z.array("actions")?.data {
+                NpyData::Str(a) if a.len() == t => Some(a),
+                _ => return Err(bad(format!("actions must hold one label per frame ({t})"))),
+            }
+        } else {
+            None
+        };
+        Ok(Motion { fps, joint_names, parents, poses: triples(&poses), trans: triples(&trans), betas, gender, joints, contacts, actions })
     }
 
     /// Write `motion.npz` (compressed).
@@ -210,6 +222,9 @@ impl Motion {
         }
         if let Some((c, v)) = &self.contacts {
             arrays.push(("contacts", NpyArray { shape: vec![t, *c], data: f64s(v.clone()) }));
+        }
+        if let Some(a) = &self.actions {
+            arrays.push(("actions", NpyArray { shape: vec![t], data: NpyData::Str(a.clone()) }));
         }
         write_npz(out, &arrays, true)
     }

@@ -25,6 +25,8 @@
 //!   held-out real clips (`aha evaluate-model`).
 //! - [`script`]: motion scripts (`script.toml`: walk, sit, stay, stand, reach, turn, idle, stop) resolved against a
 //!   navmap (`navmap.bin`, read through the `navmap` crate) into a checked plan of routes and action points.
+//! - [`scene`]: a plan rolled out in a scene, each primitive's start noise chosen by latent optimisation (route
+//!   following, sit / stand / reach / stop transitions against the navmap's clearance and φ).
 //! - [`error`]: [`MotionError`], the one error type of the crate.
 //!
 //! Not implemented: the `use_predicted_joints = False` branch (needs SMPL-X).
@@ -48,6 +50,7 @@ pub mod prompts;
 pub mod pt;
 pub mod quality;
 pub mod rollout;
+pub mod scene;
 pub mod script;
 pub mod store;
 pub mod train;

@@ -275,6 +275,7 @@ pub fn frames_to_motion(frames: &[BodyFrame], joint_names: Vec<String>, parents:
         gender: gender.into(),
         joints: Some(joints),
         contacts: None,
+        actions: None,
     }
 }
 

@@ -707,6 +707,7 @@ pub(crate) mod tests {
             gender: "neutral".into(),
             joints: Some(joints),
             contacts: None,
+            actions: None,
         }
     }
 

@@ -643,6 +643,7 @@ mod tests {
                 gender: "neutral".into(),
                 joints: None,
                 contacts: None,
+                actions: None,
             };
             (m, labels)
         };

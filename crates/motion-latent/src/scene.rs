@@ -1,0 +1,662 @@
+//! Motion in a scene (AHA Sec. 3.2, the "Gaussian-aligned motion module"): a [`Plan`] (routes and action points from
+//! a script and a navmap) rolled out primitive by primitive, each primitive's start noise chosen by a short latent
+//! optimisation through the deterministic DDIM chain and the decoder ([`crate::grad`]), against a loss on the
+//! primitive's world joints:
+//!
+//! - **walk** (label `walk`): `w_p‖p_F − g‖²` toward a look-ahead point `g` [`SceneOptions::step_m`] further along
+//!   the route than the pelvis's projection on it, plus the 2D clearance `w_c Σ [m − c(j)]₊²` and φ, `w_φ Σ
+//!   [−φ(j)]₊²`, over every joint of every frame; near the goal the label turns to `idle` with a stop term
+//!   `w_v‖p_F − p_{F−1}‖²` until the pelvis stands still at the goal.
+//! - **transitions** (sit, stand, reach, turn, stay): the paper's `L = L_reach + λ_v L_stop + λ_coll L_coll +
+//!   λ_s L_smooth` with `L_reach = ‖x_F(j*) − g‖²` on the anchor joint (pelvis for sitting and standing, the hand
+//!   for reaching), `L_stop = ‖x_F(j*) − x_{F−1}(j*)‖²`, `L_coll` as above and `L_smooth` the pelvis's squared
+//!   acceleration over the primitive; labels `sit down` / `seated` / `stand up` when the model has them (else
+//!   `sit-stand`), `pick-reach`, `turn`, `idle`. `L_start` is implicit: each primitive starts from the history the
+//!   last one left, so the motion is continuous by construction.
+//!
+//! Not the paper's: the noises of a transition are optimised one primitive at a time (greedy, each against the
+//! transition's target, warm-started from the previous primitive's solution), not jointly over the snippet, since
+//! [`crate::grad`] differentiates one primitive with its history held fixed.
+//!
+//! The optimiser is Adam on the start noise with a prior `λ‖z‖²/D`, [`SceneOptions::iterations`] steps, keeping the
+//! best iterate. The same plan, model, options and seed give the same motion, bit for bit.
+
+use std::time::Instant;
+
+use glam::{DMat3, DVec3};
+use gs_core::linalg::SplitMix64;
+use navmap::NavMap;
+
+use crate::diffusion::{Condition, normal};
+use crate::error::{MotionError, Result};
+use crate::geometry::{BodyFrame, features_from_frames};
+use crate::grad::{PrimitiveGrad, world_joints, world_joints_backward};
+use crate::prompts::PromptTable;
+use crate::rollout::{FloorTracking, MotionModel, RolloutState};
+use crate::script::{Hand, Plan, Step};
+
+/// Joints of the 22-joint SMPL body used by the losses.
+pub const PELVIS: usize = 0;
+pub const LEFT_HIP: usize = 1;
+pub const RIGHT_HIP: usize = 2;
+pub const LEFT_WRIST: usize = 20;
+pub const RIGHT_WRIST: usize = 21;
+
+/// The seated pelvis: how far the pelvis joint sits above the seat's top (metres), for the default body.
+pub const SEATED_PELVIS_OFFSET: f64 = 0.10;
+
+/// What shapes a motion in a scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneOptions {
+    pub seed: u64,
+    pub guidance: f32,
+    /// Adam steps per primitive, and its step size (in units of the unit-variance noise).
+    pub iterations: usize,
+    pub lr: f32,
+    /// How far past the pelvis's projection on the route the walk aims each primitive (metres).
+    pub step_m: f64,
+    /// A walk is done when its pelvis is this close to the goal (metres).
+    pub goal_m: f64,
+    /// Weights: progress, clearance, φ, stop, smoothness, prior.
+    pub w_progress: f64,
+    pub w_clearance: f64,
+    pub w_phi: f64,
+    pub w_stop: f64,
+    pub w_smooth: f64,
+    pub w_prior: f64,
+    /// Joints keep this far from obstacles' footprints (metres).
+    pub clearance_m: f64,
+    /// At most this many primitives per transition.
+    pub max_transition_primitives: usize,
+}
+
+impl Default for SceneOptions {
+    fn default() -> Self {
+        SceneOptions {
+            seed: 0,
+            guidance: 5.0,
+            iterations: 6,
+            lr: 0.15,
+            step_m: 0.45,
+            goal_m: 0.3,
+            w_progress: 1.0,
+            w_clearance: 20.0,
+            w_phi: 20.0,
+            w_stop: 10.0,
+            w_smooth: 1.0,
+            w_prior: 0.002,
+            clearance_m: 0.05,
+            max_transition_primitives: 12,
+        }
+    }
+}
+
+/// How one step of the plan went.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepOutcome {
+    /// The script action the step comes from, and its verb.
+    pub action: usize,
+    pub verb: &'static str,
+    /// Frames `[start, end)` of the motion.
+    pub frames: [usize; 2],
+    /// The anchor joint's distance from its target at the end (metres; horizontal for walks).
+    pub error_m: f64,
+    /// Seconds of computation.
+    pub seconds: f64,
+}
+
+/// A motion in a scene: world frames, a label per frame (the verb of its step), the intended contacts (pelvis on a
+/// seat, a hand at a reach point) and how each step went.
+pub struct SceneMotion {
+    pub frames: Vec<BodyFrame>,
+    pub labels: Vec<String>,
+    /// Per frame: the pelvis meant to rest on a seat; the left and right hands meant to touch their reach point.
+    pub seat_contact: Vec<bool>,
+    pub hand_contact: Vec<[bool; 2]>,
+    pub outcomes: Vec<StepOutcome>,
+}
+
+/// A loss on a primitive's world joints `[F·J·3]`: its value and gradient.
+type JointLoss<'a> = dyn Fn(&[f32]) -> (f64, Vec<f32>) + 'a;
+
+/// The facing of a body from its hips: `up × (left − right)`, unit, in the floor plane.
+pub fn facing_of(joints: &[DVec3]) -> [f64; 2] {
+    let r = joints[LEFT_HIP] - joints[RIGHT_HIP];
+    let f = [r.y, -r.x];
+    let n = f[0].hypot(f[1]).max(1e-9);
+    [f[0] / n, f[1] / n]
+}
+
+/// Turn and move seed frames so the first frame's pelvis stands at `at` and faces `facing`.
+pub fn place_seed(seed: &[BodyFrame], at: [f64; 2], facing: [f64; 2], pelvis_delta: DVec3) -> Vec<BodyFrame> {
+    let first = &seed[0];
+    let f0 = facing_of(&first.joints);
+    let angle = facing[1].atan2(facing[0]) - f0[1].atan2(f0[0]);
+    let r = DMat3::from_rotation_z(angle);
+    let pivot = DVec3::new(first.joints[PELVIS].x, first.joints[PELVIS].y, 0.0);
+    let target = DVec3::new(at[0], at[1], 0.0);
+    seed.iter()
+        .map(|b| BodyFrame {
+            transl: r * (b.transl + pelvis_delta - pivot) - pelvis_delta + target,
+            global_orient: r * b.global_orient,
+            body_pose: b.body_pose.clone(),
+            joints: b.joints.iter().map(|j| r * (*j - pivot) + target).collect(),
+        })
+        .collect()
+}
+
+/// Route progress: the arc length of the point of `route` nearest `p`, and the point at arc length `s`.
+fn project(route: &[[f64; 2]], p: [f64; 2]) -> f64 {
+    let (mut best, mut best_s, mut s) = (f64::INFINITY, 0.0, 0.0);
+    for w in route.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let d = [b[0] - a[0], b[1] - a[1]];
+        let len = d[0].hypot(d[1]);
+        let t = if len > 1e-12 { (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / (len * len)).clamp(0.0, 1.0) } else { 0.0 };
+        let q = [a[0] + t * d[0], a[1] + t * d[1]];
+        let dist = (q[0] - p[0]).hypot(q[1] - p[1]);
+        if dist < best {
+            (best, best_s) = (dist, s + t * len);
+        }
+        s += len;
+    }
+    best_s
+}
+
+fn point_at(route: &[[f64; 2]], s: f64) -> [f64; 2] {
+    let mut left = s.max(0.0);
+    for w in route.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if left <= len && len > 1e-12 {
+            let t = left / len;
+            return [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+        }
+        left -= len;
+    }
+    route.last().copied().unwrap_or([0.0, 0.0])
+}
+
+fn length(route: &[[f64; 2]]) -> f64 {
+    route.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
+}
+
+/// The scene terms every primitive pays: clearance of each joint's footprint and φ of each joint.
+fn collision(joints: &[f32], grad: &mut [f32], map: &NavMap, o: &SceneOptions) -> f64 {
+    let mut loss = 0.0;
+    for (j, g) in joints.chunks_exact(3).zip(grad.chunks_exact_mut(3)) {
+        let p = [j[0] as f64, j[1] as f64, j[2] as f64];
+        let (c, cg) = map.sdf(p[0], p[1]);
+        if c < o.clearance_m {
+            let d = o.clearance_m - c;
+            loss += o.w_clearance * d * d;
+            g[0] -= (2.0 * o.w_clearance * d * cg[0]) as f32;
+            g[1] -= (2.0 * o.w_clearance * d * cg[1]) as f32;
+        }
+        if let Some((phi, pg)) = map.phi(p)
+            && phi < 0.0
+        {
+            loss += o.w_phi * phi * phi;
+            for a in 0..3 {
+                g[a] += (2.0 * o.w_phi * phi * pg[a]) as f32;
+            }
+        }
+    }
+    loss
+}
+
+/// A reach-and-stop term: joint `joint` at `goal` on the axes `axes` at the last frame (weight `w`), still there
+/// (weight `w_stop`).
+#[derive(Clone, Copy)]
+struct Reach<'a> {
+    joint: usize,
+    goal: [f64; 3],
+    axes: &'a [usize],
+    w: f64,
+    w_stop: f64,
+}
+
+/// `w‖x_F(j) − g‖²` over the axes of joint `j` at the last frame, and `w_v‖x_F(j) − x_{F−1}(j)‖²`.
+fn reach_and_stop(joints: &[f32], grad: &mut [f32], nj: usize, r: &Reach) -> f64 {
+    let Reach { joint: j, goal, axes, w, w_stop } = *r;
+    let frames = joints.len() / (3 * nj);
+    let at = |f: usize, a: usize| (f * nj + j) * 3 + a;
+    let mut loss = 0.0;
+    for &a in axes {
+        let d = joints[at(frames - 1, a)] as f64 - goal[a];
+        loss += w * d * d;
+        grad[at(frames - 1, a)] += (2.0 * w * d) as f32;
+    }
+    if frames >= 2 && w_stop > 0.0 {
+        for a in 0..3 {
+            let d = (joints[at(frames - 1, a)] - joints[at(frames - 2, a)]) as f64;
+            loss += w_stop * d * d;
+            grad[at(frames - 1, a)] += (2.0 * w_stop * d) as f32;
+            grad[at(frames - 2, a)] -= (2.0 * w_stop * d) as f32;
+        }
+    }
+    loss
+}
+
+/// `w Σ_t ‖x_{t+1} − 2x_t + x_{t−1}‖²` of joint `j`.
+fn smooth(joints: &[f32], grad: &mut [f32], nj: usize, j: usize, w: f64) -> f64 {
+    let frames = joints.len() / (3 * nj);
+    let at = |f: usize, a: usize| (f * nj + j) * 3 + a;
+    let mut loss = 0.0;
+    for t in 1..frames.saturating_sub(1) {
+        for a in 0..3 {
+            let d = (joints[at(t + 1, a)] - 2.0 * joints[at(t, a)] + joints[at(t - 1, a)]) as f64;
+            loss += w * d * d;
+            let g = (2.0 * w * d) as f32;
+            grad[at(t + 1, a)] += g;
+            grad[at(t, a)] -= 2.0 * g;
+            grad[at(t - 1, a)] += g;
+        }
+    }
+    loss
+}
+
+/// A hip-based facing term: `w‖f(x_F) − want‖²` with `f = (r_y, −r_x)/‖r‖` (`up × r`, unit), `r` the left hip
+/// minus the right hip at the last frame. Exact gradient: `∂L/∂r = (2w/‖r‖)·(Rᵀd − (d·f) r/‖r‖)`, `d = f − want`,
+/// `R = [[0, 1], [−1, 0]]`.
+fn facing_term(joints: &[f32], grad: &mut [f32], nj: usize, want: [f64; 2], w: f64) -> f64 {
+    let frames = joints.len() / (3 * nj);
+    let at = |j: usize, a: usize| ((frames - 1) * nj + j) * 3 + a;
+    let r = [(joints[at(LEFT_HIP, 0)] - joints[at(RIGHT_HIP, 0)]) as f64, (joints[at(LEFT_HIP, 1)] - joints[at(RIGHT_HIP, 1)]) as f64];
+    let n = r[0].hypot(r[1]).max(1e-6);
+    let f = [r[1] / n, -r[0] / n];
+    let d = [f[0] - want[0], f[1] - want[1]];
+    let loss = w * (d[0] * d[0] + d[1] * d[1]);
+    let df = d[0] * f[0] + d[1] * f[1];
+    let gx = (2.0 * w / n * (-d[1] - df * r[0] / n)) as f32;
+    let gy = (2.0 * w / n * (d[0] - df * r[1] / n)) as f32;
+    grad[at(LEFT_HIP, 0)] += gx;
+    grad[at(LEFT_HIP, 1)] += gy;
+    grad[at(RIGHT_HIP, 0)] -= gx;
+    grad[at(RIGHT_HIP, 1)] -= gy;
+    loss
+}
+
+/// What a transition aims at: joint `joint` at `goal` (nav), still, and optionally the body facing `facing`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Target {
+    pub joint: usize,
+    pub goal: [f64; 3],
+    pub facing: Option<[f64; 2]>,
+}
+
+/// The transition loss of one primitive's world joints `[F·J·3]` (`nj` joints) and its gradient: `4·w_p L_reach +
+/// w_v L_stop + w_s L_smooth (pelvis) + w_p L_facing + L_coll` (see the module notes).
+pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &SceneOptions) -> (f64, Vec<f32>) {
+    let mut grad = vec![0.0f32; joints.len()];
+    let reach = Reach { joint: t.joint, goal: t.goal, axes: &[0, 1, 2], w: 4.0 * o.w_progress, w_stop: o.w_stop };
+    let mut l = reach_and_stop(joints, &mut grad, nj, &reach);
+    l += smooth(joints, &mut grad, nj, PELVIS, o.w_smooth);
+    if let Some(f) = t.facing {
+        l += facing_term(joints, &mut grad, nj, f, o.w_progress);
+    }
+    l += collision(joints, &mut grad, map, o);
+    (l, grad)
+}
+
+/// One transition: the labels to use (the first the model has), the label its frames get, its target, the
+/// tolerance (horizontal, vertical, metres) that ends it, at most `max` primitives, and the contacts it intends.
+#[derive(Clone, Copy)]
+struct Transition<'a> {
+    names: &'a [&'a str],
+    label: &'a str,
+    target: Target,
+    tol: [f64; 2],
+    max: usize,
+    seat: bool,
+    hand: [bool; 2],
+}
+
+/// Rolls a plan out.
+struct Synth<'a> {
+    model: &'a MotionModel,
+    grad: PrimitiveGrad<'a>,
+    prompts: &'a PromptTable,
+    map: &'a NavMap,
+    o: &'a SceneOptions,
+    state: RolloutState,
+    floor: FloorTracking,
+    rng: SplitMix64,
+    /// The last primitive's optimised noise (the warm start of the next).
+    warm: Vec<f32>,
+    labels: Vec<String>,
+    seat_contact: Vec<bool>,
+    hand_contact: Vec<[bool; 2]>,
+    standing_pelvis: f64,
+}
+
+impl Synth<'_> {
+    fn text(&self, names: &[&str]) -> Result<Vec<f32>> {
+        for n in names {
+            if self.prompts.prompts.contains_key(*n) {
+                return self.prompts.embedding(n);
+            }
+        }
+        Err(MotionError::Invalid(format!("the model knows none of the labels {}", names.join(", "))))
+    }
+
+    /// Optimise one primitive's start noise against `loss` and append the primitive, labelled `label`.
+    fn primitive(&mut self, text: &[f32], loss: &JointLoss, label: &str, seat: bool, hand: [bool; 2]) -> Result<f64> {
+        let m = self.model;
+        let d = self.warm.len();
+        let fresh = normal(&mut self.rng, d);
+        // Warm start: the previous solution, refreshed with a little new noise so a rollout does not lock in.
+        let mut z: Vec<f32> = self.warm.iter().zip(&fresh).map(|(w, f)| 0.8 * w + 0.6 * f).collect();
+        let history_norm = m.normalizer.normalize(&self.state.history);
+        let rot = self.state.placement.rotation;
+        let rot9 =
+            [rot.x_axis.x, rot.y_axis.x, rot.z_axis.x, rot.x_axis.y, rot.y_axis.y, rot.z_axis.y, rot.x_axis.z, rot.y_axis.z, rot.z_axis.z];
+        let tr = self.state.placement.translation;
+        let (mut am, mut av) = (vec![0.0f64; d], vec![0.0f64; d]);
+        let (mut best, mut best_z) = (f64::INFINITY, z.clone());
+        for it in 0..=self.o.iterations {
+            let cond = Condition { history: &history_norm, text, guidance: self.o.guidance };
+            let (features, tape) = self.grad.forward(std::slice::from_ref(&z), std::slice::from_ref(&cond));
+            let joints = world_joints(&features[0], &m.normalizer, m.layout, &rot9, tr);
+            let (mut l, dj) = loss(&joints);
+            let prior: f64 = z.iter().map(|v| (*v as f64).powi(2)).sum::<f64>() * self.o.w_prior / d as f64;
+            l += prior;
+            if !l.is_finite() {
+                return Err(MotionError::NotFinite(format!("the {label} loss is not finite")));
+            }
+            if l < best {
+                (best, best_z) = (l, z.clone());
+            }
+            if it == self.o.iterations {
+                break;
+            }
+            let df = world_joints_backward(&dj, &m.normalizer, m.layout, &rot9);
+            let gz = &self.grad.backward(&tape, &[df])[0];
+            let t = (it + 1) as i32;
+            for k in 0..d {
+                let g = gz[k] as f64 + 2.0 * self.o.w_prior * z[k] as f64 / d as f64;
+                am[k] = 0.9 * am[k] + 0.1 * g;
+                av[k] = 0.999 * av[k] + 0.001 * g * g;
+                let (mh, vh) = (am[k] / (1.0 - 0.9f64.powi(t)), av[k] / (1.0 - 0.999f64.powi(t)));
+                z[k] -= (self.o.lr as f64 * mh / (vh.sqrt() + 1e-8)) as f32;
+            }
+        }
+        let before = self.state.frames.len();
+        m.step(&mut self.state, text, &best_z, self.o.guidance, None, Some(&self.floor));
+        let added = self.state.frames.len() - before;
+        self.labels.extend(std::iter::repeat_n(label.to_string(), added));
+        self.seat_contact.extend(std::iter::repeat_n(seat, added));
+        self.hand_contact.extend(std::iter::repeat_n(hand, added));
+        self.warm = best_z;
+        Ok(best)
+    }
+
+    fn pelvis(&self) -> DVec3 {
+        self.state.frames.last().map_or(DVec3::ZERO, |f| f.joints[PELVIS])
+    }
+
+    fn pelvis_speed(&self) -> f64 {
+        let n = self.state.frames.len();
+        if n < 2 {
+            return 0.0;
+        }
+        (self.state.frames[n - 1].joints[PELVIS] - self.state.frames[n - 2].joints[PELVIS]).truncate().length() * self.model.fps
+    }
+
+    fn walk(&mut self, route: &[[f64; 2]]) -> Result<f64> {
+        let nj = self.model.layout.joints;
+        let total = length(route);
+        let goal = route.last().copied().unwrap_or([0.0, 0.0]);
+        let walk = self.text(&["walk"])?;
+        let idle = self.text(&["idle"])?;
+        let budget = (total / 0.15).ceil() as usize + 12;
+        let (map, o) = (self.map, self.o);
+        for _ in 0..budget {
+            let p = self.pelvis();
+            let s = project(route, [p.x, p.y]);
+            let left = (total - s).max(0.0) + (p.x - point_at(route, s)[0]).hypot(p.y - point_at(route, s)[1]);
+            let near = left < o.goal_m + 0.25;
+            if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
+                break;
+            }
+            let target = if near { goal } else { point_at(route, s + o.step_m) };
+            let g = [target[0], target[1], 0.0];
+            let loss = move |j: &[f32]| {
+                let mut grad = vec![0.0f32; j.len()];
+                let reach = Reach { joint: PELVIS, goal: g, axes: &[0, 1], w: o.w_progress, w_stop: if near { o.w_stop } else { 0.0 } };
+                let mut l = reach_and_stop(j, &mut grad, nj, &reach);
+                l += collision(j, &mut grad, map, o);
+                (l, grad)
+            };
+            let text = if near { &idle } else { &walk };
+            self.primitive(text, &loss, if near { "stop" } else { "walk" }, false, [false; 2])?;
+        }
+        let p = self.pelvis();
+        Ok((p.x - goal[0]).hypot(p.y - goal[1]))
+    }
+
+    /// Primitives of the transition's labels toward its target until the joint is within tolerance and still, at
+    /// most `max` of them (see [`Transition`]).
+    fn transition(&mut self, tr: Transition) -> Result<f64> {
+        let Transition { names, label, target, tol, max, seat, hand } = tr;
+        let (j, goal, facing) = (target.joint, target.goal, target.facing);
+        let nj = self.model.layout.joints;
+        let text = self.text(names)?;
+        let (map, o) = (self.map, self.o);
+        let error = |s: &Self| {
+            let x = s.state.frames.last().map_or(DVec3::ZERO, |f| f.joints[j]);
+            ((x.x - goal[0]).hypot(x.y - goal[1]), (x.z - goal[2]).abs())
+        };
+        for _ in 0..max {
+            let (h, v) = error(self);
+            if h <= tol[0] && v <= tol[1] && self.pelvis_speed() < 0.2 {
+                break;
+            }
+            let target = Target { joint: j, goal, facing };
+            let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
+            self.primitive(&text, &loss, label, seat, hand)?;
+        }
+        let (h, v) = error(self);
+        Ok(h.max(v))
+    }
+
+    /// Hold the current posture for `seconds` with the pelvis where it is.
+    fn hold(&mut self, names: &[&str], label: &str, seconds: f64, seat: bool) -> Result<f64> {
+        let nj = self.model.layout.joints;
+        let text = self.text(names)?;
+        let p = self.pelvis();
+        let goal = [p.x, p.y, p.z];
+        let f = self.model.vae.cfg.future as f64 / self.model.fps;
+        let (map, o) = (self.map, self.o);
+        let n = (seconds / f).ceil().max(1.0) as usize;
+        for _ in 0..n {
+            let loss = move |x: &[f32]| {
+                let mut grad = vec![0.0f32; x.len()];
+                let reach = Reach { joint: PELVIS, goal, axes: &[0, 1, 2], w: 4.0 * o.w_progress, w_stop: o.w_stop };
+                let mut l = reach_and_stop(x, &mut grad, nj, &reach);
+                l += collision(x, &mut grad, map, o);
+                (l, grad)
+            };
+            self.primitive(&text, &loss, label, seat, [false; 2])?;
+        }
+        let q = self.pelvis();
+        Ok((q - DVec3::from_array(goal)).length())
+    }
+}
+
+/// Roll `plan` out in `map` with `model` from the standing `seed` frames (see the module notes).
+pub fn synthesise(
+    model: &MotionModel,
+    prompts: &PromptTable,
+    seed: &[BodyFrame],
+    plan: &Plan,
+    map: &NavMap,
+    o: &SceneOptions,
+) -> Result<SceneMotion> {
+    if model.layout.joints != 22 {
+        return Err(MotionError::Shape(format!("motion in a scene needs the 22-joint body; the model has {}", model.layout.joints)));
+    }
+    if seed.len() < 2 {
+        return Err(MotionError::Shape("the seed needs at least 2 frames".into()));
+    }
+    let placed = place_seed(seed, plan.start, plan.facing, model.pelvis_delta);
+    let (history, start) = features_from_frames(&placed, model.layout, model.pelvis_delta)?;
+    let state = model.start_state(&history, start)?;
+    let latent = model.vae.cfg.latent_tokens * model.vae.cfg.latent_width;
+    let mut rng = SplitMix64::new(o.seed);
+    let warm = normal(&mut rng, latent);
+    let standing_pelvis = placed[0].joints[PELVIS].z;
+    let mut s = Synth {
+        model,
+        grad: PrimitiveGrad::new(&model.denoiser, &model.vae, &model.schedule),
+        prompts,
+        map,
+        o,
+        state,
+        floor: FloorTracking::for_seed(&placed, model.fps),
+        rng,
+        warm,
+        labels: Vec::new(),
+        seat_contact: Vec::new(),
+        hand_contact: Vec::new(),
+        standing_pelvis,
+    };
+    let mut outcomes = Vec::new();
+    for (action, step) in &plan.steps {
+        let clock = Instant::now();
+        let from = s.state.frames.len();
+        let (verb, error_m) = match step {
+            Step::Walk { route, .. } => ("walk", s.walk(route)?),
+            Step::Sit { point, height, facing, .. } => {
+                // Turn the back to the seat, then go down onto it.
+                let target = Target { joint: PELVIS, goal: [point[0], point[1], height + SEATED_PELVIS_OFFSET], facing: Some(*facing) };
+                let max = o.max_transition_primitives;
+                (
+                    "sit",
+                    s.transition(Transition {
+                        names: &["sit down", "sit-stand"],
+                        label: "sit",
+                        target,
+                        tol: [0.1, 0.05],
+                        max,
+                        seat: false,
+                        hand: [false; 2],
+                    })?,
+                )
+            }
+            Step::Stay { seconds } => {
+                let seated = s.labels.last().is_some_and(|l| l == "sit" || l == "stay seated");
+                if seated {
+                    ("stay", s.hold(&["seated", "sit-stand"], "stay seated", *seconds, true)?)
+                } else {
+                    ("stay", s.hold(&["idle"], "stay", *seconds, false)?)
+                }
+            }
+            Step::Stand { to } => {
+                let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None };
+                let max = o.max_transition_primitives;
+                (
+                    "stand",
+                    s.transition(Transition {
+                        names: &["stand up", "sit-stand"],
+                        label: "stand",
+                        target,
+                        tol: [0.25, 0.08],
+                        max,
+                        seat: false,
+                        hand: [false; 2],
+                    })?,
+                )
+            }
+            Step::Reach { point, hand, .. } => {
+                let (joint, contact) = match hand {
+                    Hand::Left => (LEFT_WRIST, [true, false]),
+                    Hand::Right => (RIGHT_WRIST, [false, true]),
+                };
+                let target = Target { joint, goal: *point, facing: None };
+                let max = o.max_transition_primitives;
+                let e = s.transition(Transition {
+                    names: &["pick-reach"],
+                    label: "reach",
+                    target,
+                    tol: [0.05, 0.05],
+                    max,
+                    seat: false,
+                    hand: contact,
+                })?;
+                // Back to standing.
+                let p = s.pelvis();
+                let target = Target { joint: PELVIS, goal: [p.x, p.y, s.standing_pelvis], facing: None };
+                s.transition(Transition {
+                    names: &["idle"],
+                    label: "reach",
+                    target,
+                    tol: [0.1, 0.05],
+                    max: 4,
+                    seat: false,
+                    hand: [false; 2],
+                })?;
+                ("reach", e)
+            }
+            Step::Turn { facing } => {
+                let p = s.pelvis();
+                let target = Target { joint: PELVIS, goal: [p.x, p.y, s.standing_pelvis], facing: Some(*facing) };
+                s.transition(Transition {
+                    names: &["turn", "idle"],
+                    label: "turn",
+                    target,
+                    tol: [0.15, 0.1],
+                    max: 6,
+                    seat: false,
+                    hand: [false; 2],
+                })?;
+                let f = s.state.frames.last().map_or([0.0, 0.0], |fr| facing_of(&fr.joints));
+                ("turn", (f[0] - facing[0]).hypot(f[1] - facing[1]))
+            }
+            Step::Idle { seconds } => ("idle", s.hold(&["idle"], "idle", *seconds, false)?),
+            Step::Stop => {
+                let p = s.pelvis();
+                let target = Target { joint: PELVIS, goal: [p.x, p.y, s.standing_pelvis], facing: None };
+                (
+                    "stop",
+                    s.transition(Transition {
+                        names: &["idle"],
+                        label: "stop",
+                        target,
+                        tol: [0.3, 0.1],
+                        max: 4,
+                        seat: false,
+                        hand: [false; 2],
+                    })?,
+                )
+            }
+        };
+        outcomes.push(StepOutcome {
+            action: *action,
+            verb,
+            frames: [from, s.state.frames.len()],
+            error_m,
+            seconds: clock.elapsed().as_secs_f64(),
+        });
+    }
+    Ok(SceneMotion { frames: s.state.frames, labels: s.labels, seat_contact: s.seat_contact, hand_contact: s.hand_contact, outcomes })
+}
+
+impl SceneMotion {
+    /// As `motion.npz`: the 22 body joints, `actions` (a label per frame) and `contacts` `[T, 5]` in contact-refine's
+    /// part order (left sole, right sole, seat, left palm, right palm): the seat and palms as the transitions intend
+    /// them (1 or 0), the soles −1 (not given: `aha refine` detects them).
+    pub fn to_motion(&self, fps: f64) -> gs_core::motion::Motion {
+        let mut m = crate::rollout::body_motion(&self.frames, fps);
+        let contacts = (0..self.frames.len())
+            .flat_map(|t| {
+                let seat = self.seat_contact.get(t).copied().unwrap_or(false);
+                let [l, r] = self.hand_contact.get(t).copied().unwrap_or([false; 2]);
+                [-1.0, -1.0, seat as u8 as f64, l as u8 as f64, r as u8 as f64]
+            })
+            .collect();
+        m.contacts = Some((5, contacts));
+        m.actions = Some(self.labels.clone());
+        m
+    }
+}

@@ -1,0 +1,182 @@
+//! Motion in a scene: the transition loss's gradient against finite differences (in joint space, and through the
+//! whole chain — DDIM, decoder, world placement — on DART's tiny checkpoint), and a plan rolled out twice on the
+//! tiny checkpoint giving the same motion bit for bit.
+
+use gs_core::linalg::SplitMix64;
+use gs_core::procedural::furnished_room;
+use motion_latent::diff::{DiffDecoder, DiffDenoiser, DiffPrimitive, Maker, Precision, values};
+use motion_latent::diffusion::{Condition, Schedule};
+use motion_latent::geometry::Layout;
+use motion_latent::grad::{PrimitiveGrad, world_joints, world_joints_backward};
+use motion_latent::prompts::PromptTable;
+use motion_latent::scene::{PELVIS, SceneOptions, Target, synthesise, transition_loss};
+use motion_latent::script::{Plan, Step};
+use motion_latent::store::ModelFiles;
+use navmap::{NavMap, NavParams};
+
+fn room() -> NavMap {
+    let (cloud, _) = furnished_room(11);
+    navmap::build(&cloud, &NavParams::default()).unwrap()
+}
+
+#[test]
+fn the_transition_loss_gradient_matches_finite_differences_in_joint_space() {
+    let map = room();
+    let s = map.seats[0];
+    let o = SceneOptions::default();
+    let nj = 22;
+    let mut rng = SplitMix64::new(4);
+    // Eight frames of joints scattered around the seat, some inside it and its backrest, so every term is active.
+    let joints: Vec<f32> = (0..8 * nj)
+        .flat_map(|_| {
+            let p = [s.point[0] + 0.6 * (rng.unit() - 0.5), s.point[1] + 0.6 * (rng.unit() - 0.5), 1.2 * rng.unit()];
+            p.map(|v| v as f32)
+        })
+        .collect();
+    let target = Target { joint: PELVIS, goal: [s.point[0], s.point[1], s.height + 0.1], facing: Some(s.facing) };
+    let (l0, g) = transition_loss(&joints, nj, &target, &map, &o);
+    assert!(l0 > 0.0 && g.iter().any(|v| *v != 0.0));
+    let (mut checked, mut kinks) = (0, 0);
+    let h = 1e-4f32;
+    for i in 0..joints.len() {
+        // The step as f32 represents it, so the difference quotient divides by the true step.
+        let at = |d: f32| {
+            let mut x = joints.clone();
+            x[i] += d;
+            ((x[i] - joints[i]) as f64, transition_loss(&x, nj, &target, &map, &o).0)
+        };
+        let ((hp, lp), (hm, lm)) = (at(h), at(-h));
+        let (fwd, bwd) = ((lp - l0) / hp, (l0 - lm) / -hm);
+        let scale = fwd.abs().max(bwd.abs()).max(1e-2);
+        // A kink (a hinge or a voxel face) between the two sides: finite differences say nothing there.
+        if (fwd - bwd).abs() > 0.05 * scale {
+            kinks += 1;
+            continue;
+        }
+        let fd = 0.5 * (fwd + bwd);
+        assert!((fd - g[i] as f64).abs() <= 0.02 * scale, "coordinate {i}: finite differences {fd}, gradient {}", g[i]);
+        checked += 1;
+    }
+    eprintln!("transition loss {l0:.4}: {checked} coordinates agree with finite differences, {kinks} at kinks");
+    assert!(checked > joints.len() * 3 / 4, "{checked} of {}", joints.len());
+}
+
+struct Tiny {
+    files: ModelFiles,
+    history: Vec<f32>,
+    text: Vec<f32>,
+}
+
+fn tiny() -> Option<Tiny> {
+    let golden = gs_core::Artifact::open(&aha_testkit::shared_file("golden/dart/dart_tiny_golden.safetensors")?).unwrap();
+    let root = aha_testkit::shared_file("golden/dart/tiny_checkpoints")?;
+    let files = ModelFiles::from_dart(
+        &root.join("mvae/tiny_vae"),
+        &root.join("mld_denoiser/tiny_den"),
+        &root.join("mean_std_h2_f8.pkl"),
+        [0.0; 3],
+        30.0,
+    )
+    .unwrap();
+    let history = golden.read_f32("in.history_normalized").unwrap()[..552].to_vec();
+    let text = golden.read_f32("in.text_embedding").unwrap()[..1024].to_vec();
+    Some(Tiny { files, history, text })
+}
+
+#[test]
+fn the_whole_chain_gradient_matches_finite_differences_on_the_tiny_checkpoint() {
+    let t = aha_testkit::shared_or_skip!(tiny());
+    let model = t.files.build().unwrap();
+    let pg = PrimitiveGrad::new(&model.denoiser, &model.vae, &model.schedule);
+    let map = room();
+    let o = SceneOptions::default();
+    // The primitive placed in the open middle of the room; the target 40 cm ahead and 30 cm down.
+    let (lo, hi) = map.spec.bounds();
+    let centre = map.nearest_walkable((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0).unwrap();
+    let rot = [0.6, -0.8, 0.0, 0.8, 0.6, 0.0, 0.0, 0.0, 1.0];
+    let tr = glam::DVec3::new(centre[0], centre[1], 0.9);
+    let target = Target { joint: PELVIS, goal: [centre[0] + 0.4, centre[1], 0.6], facing: Some([0.0, 1.0]) };
+    let cond = Condition { history: &t.history, text: &t.text[..512], guidance: 5.0 };
+    // Finite differences of the f32 chain drown in its rounding (see tests/gradients.rs): the loss is taken on the
+    // joints of burn's float64 path, which the gradients test checks against the same chain.
+    let m = Maker::cpu_inference(Precision::F64);
+    let f = &t.files;
+    let p = DiffPrimitive::new(
+        &m,
+        DiffDenoiser::load(&m, &f.denoiser, f.den_cfg).unwrap(),
+        DiffDecoder::load(&m, &f.vae, f.vae_cfg).unwrap(),
+        Schedule::cosine(10),
+        &f.normalizer,
+        Layout::DART,
+    );
+    let loss = |z: &[f64]| {
+        let j = values(p.world_joints(
+            m.tensor_f64(z, [1, 1, 16]),
+            m.tensor(&t.history, [1, 2, 276]),
+            m.tensor(&t.text[..512], [1, 1, 512]),
+            5.0,
+            &rot,
+            tr,
+        ));
+        let j: Vec<f32> = j.iter().map(|v| *v as f32).collect();
+        transition_loss(&j, 22, &target, &map, &o).0
+    };
+    let mut rng = SplitMix64::new(9);
+    let z: Vec<f32> = motion_latent::diffusion::normal(&mut rng, 16);
+    let (f, tape) = pg.forward(std::slice::from_ref(&z), std::slice::from_ref(&cond));
+    let j = world_joints(&f[0], &model.normalizer, Layout::DART, &rot, tr);
+    let (l0, dj) = transition_loss(&j, 22, &target, &map, &o);
+    let g = &pg.backward(&tape, &[world_joints_backward(&dj, &model.normalizer, Layout::DART, &rot)])[0];
+    for k in 0..3 {
+        let u: Vec<f32> = motion_latent::diffusion::normal(&mut rng, 16);
+        let h = 1e-2f32;
+        let at = |s: f32| loss(&z.iter().zip(&u).map(|(a, b)| (*a as f64) + (s as f64) * (*b as f64)).collect::<Vec<_>>());
+        let fd = (at(h) - at(-h)) / (2.0 * h as f64);
+        let an: f64 = g.iter().zip(&u).map(|(a, b)| *a as f64 * *b as f64).sum();
+        eprintln!("direction {k}: loss {l0:.4}, finite differences {fd:.5}, chain gradient {an:.5}");
+        assert!((fd - an).abs() <= 0.02 * fd.abs().max(an.abs()) + 1e-4, "direction {k}: {fd} vs {an}");
+    }
+}
+
+#[test]
+fn a_plan_on_the_tiny_checkpoint_converges_identically_twice() {
+    let t = aha_testkit::shared_or_skip!(tiny());
+    let model = t.files.build().unwrap();
+    let map = room();
+    let mut prompts = PromptTable { dim: 512, prompts: Default::default() };
+    for (k, name) in ["walk", "idle", "sit-stand"].iter().enumerate() {
+        prompts.prompts.insert(name.to_string(), t.text[(k % 2) * 512..(k % 2 + 1) * 512].to_vec());
+    }
+    // A standing seed from the golden history's frames.
+    let hist = model.normalizer.denormalize(&t.history);
+    let frames: Vec<_> = hist.chunks_exact(276).map(|f| motion_latent::geometry::frame_from_features(f, Layout::DART)).collect();
+    let seed = vec![frames[0].clone(), frames[0].clone(), frames[1].clone()];
+    let s = map.seats[0];
+    let start = map.nearest_walkable(s.approach[0] + 1.0, s.approach[1]).unwrap_or(s.approach);
+    let route = map.route(start, s.approach, &Default::default()).unwrap();
+    let plan = Plan {
+        start,
+        facing: [1.0, 0.0],
+        steps: vec![
+            (0, Step::Walk { route: route.waypoints.clone(), length_m: route.length_m }),
+            (1, Step::Sit { point: s.point, height: s.height, facing: s.facing, from: s.approach }),
+        ],
+    };
+    let o = SceneOptions { iterations: 3, max_transition_primitives: 3, ..SceneOptions::default() };
+    let a = synthesise(&model, &prompts, &seed, &plan, &map, &o).unwrap();
+    let b = synthesise(&model, &prompts, &seed, &plan, &map, &o).unwrap();
+    assert!(!a.frames.is_empty() && a.frames.len() == b.frames.len());
+    for (x, y) in a.frames.iter().zip(&b.frames) {
+        assert!(x.joints == y.joints && x.transl == y.transl, "the two runs differ");
+    }
+    let key =
+        |m: &motion_latent::scene::SceneMotion| m.outcomes.iter().map(|s| (s.action, s.verb, s.frames, s.error_m)).collect::<Vec<_>>();
+    assert_eq!(key(&a), key(&b));
+    let m = a.to_motion(model.fps);
+    assert_eq!(m.actions.as_ref().map(Vec::len), Some(m.frame_count()));
+    eprintln!(
+        "tiny checkpoint: {} frames, outcomes {:?}",
+        a.frames.len(),
+        a.outcomes.iter().map(|s| (s.verb, s.error_m)).collect::<Vec<_>>()
+    );
+}
