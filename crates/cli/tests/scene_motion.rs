@@ -1,0 +1,62 @@
+//! `aha navmap` on a procedural furnished room (seats and surfaces printed), then `aha motion --navmap --script`:
+//! a script's errors come before the model loads and name the action; a short script runs with the default model
+//! and writes per-frame actions and the intended contacts.
+
+use glam::DVec3;
+use gs_core::motion::Motion;
+use navmap::NavMap;
+
+mod common;
+use common::{aha, p, text};
+
+#[test]
+fn a_script_in_a_furnished_room() {
+    let dir = aha_testkit::scratch_dir("cli-scene-motion");
+    let (cloud, truth) = gs_core::procedural::furnished_room(21);
+    let scene = dir.join("room.ply");
+    gs_core::write_scene(&scene, &cloud).unwrap();
+    let nav = dir.join("navmap.bin");
+    let o = aha(&["navmap", "--scene", p(&scene), "--out", p(&nav)]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("seat:0 at") && t.contains("surface:0 at"), "{t}");
+    let map = NavMap::read(&nav).unwrap();
+    let start = map.scene_to_nav.apply_point(DVec3::new(truth.inside_door[0], truth.inside_door[1], 0.0));
+    let head = format!("[start]\nat = [{}, {}]\n", start.x, start.y);
+    let write = |name: &str, body: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, format!("{head}{body}")).unwrap();
+        path
+    };
+    let out = dir.join("motion.npz");
+    // Errors, each before any synthesis, naming the action; nothing written.
+    for (body, want) in [
+        ("[[action]]\nsit = \"seat:99\"\n", "action 0 (sit): seat:99 was not found"),
+        ("[[action]]\nwalk = [50.0, 0.0]\n", "outside the map"),
+        ("[[action]]\nstay = 2\n[[action]]\nstand = true\n", "action 1 (stand): the body is not seated"),
+        ("[[action]]\nwalk = [1.0, 2.0]\nhop = true\n", "action 0 (walk): unknown key `hop`"),
+    ] {
+        let script = write("bad.toml", body);
+        let o = aha(&["motion", "--navmap", p(&nav), "--script", p(&script), "--out", p(&out)]);
+        let t = text(&o);
+        assert!(!o.status.success() && t.contains(want) && t.contains("bad.toml"), "{body}: {t}");
+        assert!(!out.exists());
+    }
+    // A walk to the first surface's approach and a stop, with the default model.
+    let script = write("walk.toml", "[[action]]\nwalk = \"surface:0\"\n[[action]]\nstop = true\n");
+    let o = aha(&["motion", "--navmap", p(&nav), "--script", p(&script), "--out", p(&out), "--iterations", "3"]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("action 0 walk") && t.contains("action 1 stop"), "{t}");
+    let m = Motion::read(&out, |_| None).unwrap();
+    let actions = m.actions.clone().unwrap();
+    assert_eq!(actions.len(), m.frame_count());
+    assert!(actions.iter().any(|a| a == "walk"), "{actions:?}");
+    let (cols, c) = m.contacts.clone().unwrap();
+    assert_eq!(cols, 5);
+    assert!(c.chunks_exact(5).all(|r| r[0] == -1.0 && r[1] == -1.0), "the soles are left to detection");
+    // The walk ends near the approach.
+    let goal = map.surfaces[0].approach;
+    let last = m.trans[m.frame_count() - 1];
+    assert!((last[0] - goal[0]).hypot(last[1] - goal[1]) < 0.5, "ends at {last:?}, goal {goal:?}");
+}
