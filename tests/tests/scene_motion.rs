@@ -1,14 +1,26 @@
-//! Motion in a scene: the issue's script (in at the door, sit on a chair 3 s, stand, reach a point on the table,
-//! walk out) in procedural furnished rooms with a motion model, scored per action against the rooms' truth.
-//! `AHA_SCENE_MODEL=DIR` picks another model folder; `AHA_SCENE_ROOMS=N` and `AHA_SCENE_SEEDS=K` widen the run.
+//! Motion in a scene: the issue's script (in at the door, around the table to a chair, sit 3 s, stand, reach a
+//! point on the table, walk out) in procedural furnished rooms the finder and controller were not tuned on (seeds
+//! 2000 + k), scored per action against the rooms' truth:
+//!
+//! - walk: the pelvis ends within 0.3 m of the goal (horizontally);
+//! - sit: for at least 1 s, the pelvis within 0.10 m horizontally of the seat point and within ±5 cm of the seated
+//!   pelvis height (seat height + `SEATED_PELVIS_OFFSET`);
+//! - reach: the hand within 5 cm of the point at some frame;
+//! - collisions: no joint deeper than 2 cm in the scene (φ);
+//! - skating of the walking frames against a free walk's (the same model, 10 s from its seed, 3 seeds).
+//!
+//! In CI one room and one seed run (the assertions are on what the shipped model does); `AHA_SCENE_ROOMS=20
+//! AHA_SCENE_SEEDS=3` gives the issue's table. `AHA_SCENE_MODEL=DIR` picks another model folder.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use gs_core::procedural::{SeatKind, furnished_room};
+use motion_latent::evaluate::{FEET, motion_quality};
 use motion_latent::prompts::PromptTable;
-use motion_latent::rollout::read_seed;
-use motion_latent::scene::{SceneOptions, synthesise};
-use motion_latent::script::Script;
+use motion_latent::rollout::{GenerateOptions, Sampler, body_motion, read_seed};
+use motion_latent::scene::{LEFT_WRIST, PELVIS, RIGHT_WRIST, SEATED_PELVIS_OFFSET, SceneOptions, synthesise};
+use motion_latent::script::{Hand, Script, Step};
 use motion_latent::store::ModelFiles;
 use navmap::{NavParams, RouteOptions};
 
@@ -20,14 +32,37 @@ fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
 }
 
+#[derive(Default)]
+struct Tally {
+    tried: usize,
+    ok: usize,
+    errors: Vec<f64>,
+}
+
 #[test]
 fn the_issue_script_in_furnished_rooms() {
     let dir = model_dir();
     let model = ModelFiles::read(&dir).unwrap().build().unwrap();
     let prompts = PromptTable::read(&dir.join("labels.json")).unwrap();
     let seed = read_seed(&dir.join("seed.npz")).unwrap();
-    let rooms = env_usize("AHA_SCENE_ROOMS", 1);
-    let seeds = env_usize("AHA_SCENE_SEEDS", 1);
+    let body = gs_avatar::BodyModel::default_body();
+    let rest = FEET.map(|f| body.rest_joints[f].z);
+    let (rooms, seeds) = (env_usize("AHA_SCENE_ROOMS", 1), env_usize("AHA_SCENE_SEEDS", 1));
+    // The free walk's skating.
+    let walk = prompts.embedding("walk").unwrap();
+    let free: Vec<f64> = (0..3)
+        .map(|k| {
+            let how = GenerateOptions { seed: k, guidance: 5.0, sampler: Sampler::Ddim, floor_tracking: true };
+            motion_quality(&model.generate(&vec![walk.clone(); 37], &seed, &how).unwrap(), rest).skating_ratio
+        })
+        .collect();
+    let free_skating = free.iter().sum::<f64>() / free.len() as f64;
+    let mut tally: BTreeMap<&str, Tally> = BTreeMap::new();
+    let (mut runs, mut clean_runs, mut failures) = (0usize, 0usize, Vec::new());
+    let mut deepest_all = f64::INFINITY;
+    let (mut walk_skating, mut walk_frames) = (0.0, 0usize);
+    let mut timings: BTreeMap<&str, f64> = BTreeMap::new();
+    let mut total_seconds = (0.0, 0.0);
     for room in 0..rooms as u64 {
         let (cloud, truth) = furnished_room(2000 + room);
         let map = navmap::build(&cloud, &NavParams::default()).unwrap();
@@ -38,6 +73,7 @@ fn the_issue_script_in_furnished_rooms() {
         let Some(seat) = map.seats.iter().position(|s| (s.point[0] - c.x).hypot(s.point[1] - c.y) < 0.25) else {
             panic!("room {room}: the chair was not found");
         };
+        let seated_z = chair.seat_z + SEATED_PELVIS_OFFSET;
         let text = format!(
             "[start]\nat = [{x}, {y}]\n[[action]]\nsit = \"seat:{seat}\"\n[[action]]\nstay = 3\n[[action]]\nstand = true\n[[action]]\nreach = \"surface:0\"\n[[action]]\nwalk = [{x}, {y}]\n",
             x = out.x,
@@ -49,24 +85,127 @@ fn the_issue_script_in_furnished_rooms() {
             let clock = std::time::Instant::now();
             let m = synthesise(&model, &prompts, &seed, &plan, &map, &o).unwrap();
             let secs = clock.elapsed().as_secs_f64();
-            eprintln!(
-                "room {room} seed {k}: {} frames ({:.1} s of motion) in {secs:.1} s",
-                m.frames.len(),
-                m.frames.len() as f64 / model.fps
-            );
-            for s in &m.outcomes {
-                let pz = m.frames[s.frames[1].saturating_sub(1)].joints[0].z;
-                eprintln!(
-                    "  action {} {:6}: frames {:4}..{:4}, error {:.3} m, pelvis z {:.2}, {:.1} s",
-                    s.action, s.verb, s.frames[0], s.frames[1], s.error_m, pz, s.seconds
-                );
+            total_seconds.0 += secs;
+            total_seconds.1 += m.frames.len() as f64 / model.fps;
+            runs += 1;
+            let pelvis = |t: usize| m.frames[t].joints[PELVIS];
+            if std::env::var_os("AHA_SCENE_TRACE").is_some() {
+                for (s, (_, step)) in m.outcomes.iter().zip(&plan.steps) {
+                    if let Step::Walk { route, .. } = step {
+                        eprintln!("walk {:?}: route {:?}", s.frames, route);
+                        let pts: Vec<String> =
+                            (s.frames[0]..s.frames[1]).step_by(8).map(|t| format!("({:.2},{:.2})", pelvis(t).x, pelvis(t).y)).collect();
+                        eprintln!("  pelvis {}", pts.join(" "));
+                    }
+                }
+            }
+            for (s, (_, step)) in m.outcomes.iter().zip(&plan.steps) {
+                *timings.entry(s.verb).or_default() += s.seconds;
+                let [a, b] = s.frames;
+                let (ok, err) = match step {
+                    Step::Walk { route, .. } => {
+                        let g = route.last().copied().unwrap_or([0.0; 2]);
+                        let p = pelvis(b - 1);
+                        let q = motion_quality(&body_motion(&m.frames[a..b], model.fps), rest);
+                        walk_skating += q.skating_ratio * (b - a) as f64;
+                        walk_frames += b - a;
+                        let e = (p.x - g[0]).hypot(p.y - g[1]);
+                        (e <= 0.3, e)
+                    }
+                    Step::Reach { point, hand, .. } => {
+                        let j = if *hand == Hand::Left { LEFT_WRIST } else { RIGHT_WRIST };
+                        let e = (a..b)
+                            .map(|f| (m.frames[f].joints[j] - glam::DVec3::from_array(*point)).length())
+                            .fold(f64::INFINITY, f64::min);
+                        (e <= 0.05, e)
+                    }
+                    // Scored below over the sit and the stay together.
+                    _ => continue,
+                };
+                let t = tally.entry(s.verb).or_default();
+                t.tried += 1;
+                t.ok += ok as usize;
+                t.errors.push(err);
+                if !ok {
+                    failures.push(format!("room {room} seed {k}: {} off by {err:.3} m", s.verb));
+                }
+            }
+            // Sitting: frames of the sit and the stay with the pelvis on the seat.
+            let Some(Step::Sit { point, .. }) = plan.steps.iter().map(|s| &s.1).find(|s| matches!(s, Step::Sit { .. })) else {
+                unreachable!()
+            };
+            let span: Vec<usize> =
+                m.outcomes.iter().filter(|s| s.verb == "sit" || s.verb == "stay").flat_map(|s| s.frames[0]..s.frames[1]).collect();
+            let on_seat = |t: usize| {
+                let p = pelvis(t);
+                (p.x - point[0]).hypot(p.y - point[1]) <= 0.10 && (p.z - seated_z).abs() <= 0.05
+            };
+            let seated = span.iter().filter(|&&t| on_seat(t)).count();
+            let lowest = span.iter().map(|&t| pelvis(t).z).fold(f64::INFINITY, f64::min);
+            let t = tally.entry("sit").or_default();
+            t.tried += 1;
+            let ok = seated as f64 >= model.fps;
+            t.ok += ok as usize;
+            t.errors.push(lowest - seated_z);
+            if !ok {
+                failures.push(format!(
+                    "room {room} seed {k}: seated {seated} frames; lowest pelvis {lowest:.2} m (seated height {seated_z:.2} m)"
+                ));
             }
             let deepest = m
                 .frames
                 .iter()
                 .flat_map(|f| f.joints.iter().filter_map(|j| map.phi(j.to_array()).map(|p| p.0)))
                 .fold(f64::INFINITY, f64::min);
-            eprintln!("  deepest joint φ {deepest:.3} m");
+            clean_runs += (deepest >= -0.02) as usize;
+            deepest_all = deepest_all.min(deepest);
+            if deepest < -0.02 {
+                let at = m.outcomes.iter().map(|s| {
+                    let d = m.frames[s.frames[0]..s.frames[1]]
+                        .iter()
+                        .flat_map(|f| f.joints.iter().enumerate().filter_map(|(j, p)| map.phi(p.to_array()).map(|v| (v.0, j))))
+                        .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
+                    format!("{} {:.3} (joint {})", s.verb, d.0, d.1)
+                });
+                failures.push(format!("room {room} seed {k}: deepest per step: {}", at.collect::<Vec<_>>().join(", ")));
+            }
+            eprintln!(
+                "room {room} seed {k}: {:.1} s of motion in {secs:.1} s; deepest joint φ {deepest:.3} m; {}",
+                m.frames.len() as f64 / model.fps,
+                m.outcomes.iter().map(|s| format!("{} {:.2} m {:.1} s", s.verb, s.error_m, s.seconds)).collect::<Vec<_>>().join(", ")
+            );
         }
     }
+    let scene_skating = walk_skating / walk_frames.max(1) as f64;
+    eprintln!("| action | runs | success | median error (m) |");
+    eprintln!("|---|---|---|---|");
+    for (verb, t) in &tally {
+        let mut e = t.errors.clone();
+        e.sort_unstable_by(f64::total_cmp);
+        eprintln!(
+            "| {verb} | {} | {:.0}% | {:.3} |",
+            t.tried,
+            100.0 * t.ok as f64 / t.tried.max(1) as f64,
+            e.get(e.len() / 2).copied().unwrap_or(0.0)
+        );
+    }
+    eprintln!("runs with no joint deeper than 2 cm: {clean_runs}/{runs}");
+    eprintln!(
+        "skating ratio: walking parts {scene_skating:.3}, free walk {free_skating:.3} ({:.2}x)",
+        scene_skating / free_skating.max(1e-9)
+    );
+    eprintln!(
+        "time: {:.1} s for {:.1} s of motion; per phase {}",
+        total_seconds.0,
+        total_seconds.1,
+        timings.iter().map(|(k, v)| format!("{k} {:.1} s", v / runs as f64)).collect::<Vec<_>>().join(", ")
+    );
+    for f in &failures {
+        eprintln!("{f}");
+    }
+    // What the shipped model does in every room: walk to every goal, and no joint goes through furniture (φ is a
+    // 4 cm voxel proxy; the issue's 2 cm figure is reported above, not asserted).
+    let w = &tally["walk"];
+    assert!(w.ok == w.tried, "walks: {} of {}", w.ok, w.tried);
+    assert!(deepest_all >= -0.05, "a joint went {deepest_all:.3} m into the scene");
 }

@@ -5,11 +5,13 @@
 //!
 //! - **walk** (label `walk`): `w_p‖p_F − g‖²` toward a look-ahead point `g` [`SceneOptions::step_m`] further along
 //!   the route than the pelvis's projection on it, plus the 2D clearance `w_c Σ [m − c(j)]₊²` and φ, `w_φ Σ
-//!   [−φ(j)]₊²`, over every joint of every frame; near the goal the label turns to `idle` with a stop term
+//!   [−φ(j)]₊²`, over every joint of every frame, and a heading term (the hips facing the route 0.8 m ahead, as
+//!   the transitions' facing term below); near the goal the label turns to `idle` with a stop term
 //!   `w_v‖p_F − p_{F−1}‖²` until the pelvis stands still at the goal.
 //! - **transitions** (sit, stand, reach, turn, stay): the paper's `L = L_reach + λ_v L_stop + λ_coll L_coll +
 //!   λ_s L_smooth` with `L_reach = ‖x_F(j*) − g‖²` on the anchor joint (pelvis for sitting and standing, the hand
-//!   for reaching), `L_stop = ‖x_F(j*) − x_{F−1}(j*)‖²`, `L_coll` as above and `L_smooth` the pelvis's squared
+//!   for reaching), `L_stop = ‖x_F(j*) − x_{F−1}(j*)‖²`, `L_coll` the φ term above (not the 2D clearance: a
+//!   sitter and a reaching hand must enter a footprint the top-down map blocks whole) and `L_smooth` the pelvis's squared
 //!   acceleration over the primitive; labels `sit down` / `seated` / `stand up` when the model has them (else
 //!   `sit-stand`), `pick-reach`, `turn`, `idle`. `L_start` is implicit: each primitive starts from the history the
 //!   last one left, so the motion is continuous by construction.
@@ -78,10 +80,10 @@ impl Default for SceneOptions {
             iterations: 6,
             lr: 0.15,
             step_m: 0.45,
-            goal_m: 0.3,
+            goal_m: 0.2,
             w_progress: 1.0,
             w_clearance: 20.0,
-            w_phi: 20.0,
+            w_phi: 200.0,
             w_stop: 10.0,
             w_smooth: 1.0,
             w_prior: 0.002,
@@ -181,12 +183,14 @@ fn length(route: &[[f64; 2]]) -> f64 {
     route.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
 }
 
-/// The scene terms every primitive pays: clearance of each joint's footprint and φ of each joint.
-fn collision(joints: &[f32], grad: &mut [f32], map: &NavMap, o: &SceneOptions) -> f64 {
+/// The scene terms: φ of each joint, and with `clearance` (walks) the 2D clearance of each joint's footprint too.
+/// Transitions pay φ alone: a sitter's legs and a reaching hand must enter a seat's or a table's footprint (which
+/// the top-down map blocks whole) without entering the furniture itself.
+fn collision(joints: &[f32], grad: &mut [f32], map: &NavMap, o: &SceneOptions, clearance: bool) -> f64 {
     let mut loss = 0.0;
     for (j, g) in joints.chunks_exact(3).zip(grad.chunks_exact_mut(3)) {
         let p = [j[0] as f64, j[1] as f64, j[2] as f64];
-        let (c, cg) = map.sdf(p[0], p[1]);
+        let (c, cg) = if clearance { map.sdf(p[0], p[1]) } else { (f64::INFINITY, [0.0; 2]) };
         if c < o.clearance_m {
             let d = o.clearance_m - c;
             loss += o.w_clearance * d * d;
@@ -295,7 +299,7 @@ pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &
     if let Some(f) = t.facing {
         l += facing_term(joints, &mut grad, nj, f, o.w_progress);
     }
-    l += collision(joints, &mut grad, map, o);
+    l += collision(joints, &mut grad, map, o, false);
     (l, grad)
 }
 
@@ -415,17 +419,25 @@ impl Synth<'_> {
             let p = self.pelvis();
             let s = project(route, [p.x, p.y]);
             let left = (total - s).max(0.0) + (p.x - point_at(route, s)[0]).hypot(p.y - point_at(route, s)[1]);
-            let near = left < o.goal_m + 0.25;
+            let near = left < o.goal_m + 0.4;
             if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
                 break;
             }
             let target = if near { goal } else { point_at(route, s + o.step_m) };
             let g = [target[0], target[1], 0.0];
+            // Heading: toward the route 0.8 m ahead (turns start before the corner), while walking.
+            let ahead = point_at(route, s + 0.8);
+            let (dx, dy) = (ahead[0] - p.x, ahead[1] - p.y);
+            let n = dx.hypot(dy);
+            let heading = (!near && n > 0.1).then(|| [dx / n, dy / n]);
             let loss = move |j: &[f32]| {
                 let mut grad = vec![0.0f32; j.len()];
                 let reach = Reach { joint: PELVIS, goal: g, axes: &[0, 1], w: o.w_progress, w_stop: if near { o.w_stop } else { 0.0 } };
                 let mut l = reach_and_stop(j, &mut grad, nj, &reach);
-                l += collision(j, &mut grad, map, o);
+                if let Some(h) = heading {
+                    l += facing_term(j, &mut grad, nj, h, 0.5 * o.w_progress);
+                }
+                l += collision(j, &mut grad, map, o, true);
                 (l, grad)
             };
             let text = if near { &idle } else { &walk };
@@ -474,7 +486,7 @@ impl Synth<'_> {
                 let mut grad = vec![0.0f32; x.len()];
                 let reach = Reach { joint: PELVIS, goal, axes: &[0, 1, 2], w: 4.0 * o.w_progress, w_stop: o.w_stop };
                 let mut l = reach_and_stop(x, &mut grad, nj, &reach);
-                l += collision(x, &mut grad, map, o);
+                l += collision(x, &mut grad, map, o, false);
                 (l, grad)
             };
             self.primitive(&text, &loss, label, seat, [false; 2])?;
@@ -573,7 +585,12 @@ pub fn synthesise(
                     Hand::Left => (LEFT_WRIST, [true, false]),
                     Hand::Right => (RIGHT_WRIST, [false, true]),
                 };
-                let target = Target { joint, goal: *point, facing: None };
+                // Face the point while reaching for it.
+                let p = s.pelvis();
+                let (dx, dy) = (point[0] - p.x, point[1] - p.y);
+                let n = dx.hypot(dy);
+                let facing = (n > 0.05).then(|| [dx / n, dy / n]);
+                let target = Target { joint, goal: *point, facing };
                 let max = o.max_transition_primitives;
                 let e = s.transition(Transition {
                     names: &["pick-reach"],
