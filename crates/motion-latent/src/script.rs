@@ -430,7 +430,7 @@ impl Script {
                         }
                         SeatRef::Given { at: point, facing, height } => {
                             let front = [point[0] + 0.45 * facing[0], point[1] + 0.45 * facing[1]];
-                            let from = nearest_walkable_within(map, front, 0.8).ok_or_else(|| {
+                            let from = map.nearest_walkable_within(front, 0.8).ok_or_else(|| {
                                 bad(format!(
                                     "action {k} (sit): nowhere walkable within 0.8 m in front of the seat at ({:.2}, {:.2})",
                                     point[0], point[1]
@@ -473,7 +473,7 @@ impl Script {
                     let from = if dist(at, [point[0], point[1]]) <= REACH_M && map.is_walkable(at[0], at[1]) {
                         at
                     } else {
-                        nearest_walkable_within(map, [point[0], point[1]], REACH_M).ok_or_else(|| {
+                        map.nearest_walkable_within([point[0], point[1]], REACH_M).ok_or_else(|| {
                             bad(format!(
                                 "action {k} (reach): ({:.2}, {:.2}, {:.2}) is farther than {REACH_M} m from anywhere walkable",
                                 point[0], point[1], point[2]
@@ -523,28 +523,6 @@ fn seat_hint(map: &NavMap) -> String {
     } else {
         String::new()
     }
-}
-
-/// The walkable cell centre nearest `p` within `r` metres.
-fn nearest_walkable_within(map: &NavMap, p: [f64; 2], r: f64) -> Option<[f64; 2]> {
-    let s = &map.spec;
-    let n = (r / s.cell).ceil() as i64;
-    let (cx, cy) = (((p[0] - s.origin[0]) / s.cell).floor() as i64, ((p[1] - s.origin[1]) / s.cell).floor() as i64);
-    let mut best: Option<(f64, [f64; 2])> = None;
-    for iy in (cy - n).max(0)..=(cy + n).min(s.height as i64 - 1) {
-        for ix in (cx - n).max(0)..=(cx + n).min(s.width as i64 - 1) {
-            let (ix, iy) = (ix as usize, iy as usize);
-            if map.walkable[iy * s.width + ix] == 0 {
-                continue;
-            }
-            let c = s.centre(ix, iy);
-            let d = dist(c, p);
-            if d <= r && best.is_none_or(|b| d < b.0) {
-                best = Some((d, c));
-            }
-        }
-    }
-    best.map(|b| b.1)
 }
 
 /// The point of surface `t`'s top nearest `p`, `inset` metres in from its edge, at the top's height.

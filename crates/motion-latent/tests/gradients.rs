@@ -2,6 +2,8 @@
 //! that agree with central finite differences.
 
 use gs_core::Artifact;
+
+mod common;
 use motion_latent::diff::{DiffDecoder, DiffDenoiser, DiffPrimitive, Maker, Precision, values};
 use motion_latent::diffusion::Schedule;
 use motion_latent::geometry::Layout;
@@ -13,16 +15,7 @@ struct Tiny {
 }
 
 fn tiny() -> Option<Tiny> {
-    let golden = Artifact::open(&aha_testkit::shared_file("golden/dart/dart_tiny_golden.safetensors")?).unwrap();
-    let root = aha_testkit::shared_file("golden/dart/tiny_checkpoints")?;
-    let files = ModelFiles::from_dart(
-        &root.join("mvae/tiny_vae"),
-        &root.join("mld_denoiser/tiny_den"),
-        &root.join("mean_std_h2_f8.pkl"),
-        [0.0; 3],
-        30.0,
-    )
-    .unwrap();
+    let (files, golden) = common::tiny_checkpoint()?;
     Some(Tiny { golden, files })
 }
 

@@ -14,6 +14,8 @@ use motion_latent::script::{Plan, Step};
 use motion_latent::store::ModelFiles;
 use navmap::{NavMap, NavParams};
 
+mod common;
+
 fn room() -> NavMap {
     let (cloud, _) = furnished_room(11);
     navmap::build(&cloud, &NavParams::default()).unwrap()
@@ -68,16 +70,7 @@ struct Tiny {
 }
 
 fn tiny() -> Option<Tiny> {
-    let golden = gs_core::Artifact::open(&aha_testkit::shared_file("golden/dart/dart_tiny_golden.safetensors")?).unwrap();
-    let root = aha_testkit::shared_file("golden/dart/tiny_checkpoints")?;
-    let files = ModelFiles::from_dart(
-        &root.join("mvae/tiny_vae"),
-        &root.join("mld_denoiser/tiny_den"),
-        &root.join("mean_std_h2_f8.pkl"),
-        [0.0; 3],
-        30.0,
-    )
-    .unwrap();
+    let (files, golden) = common::tiny_checkpoint()?;
     let history = golden.read_f32("in.history_normalized").unwrap()[..552].to_vec();
     let text = golden.read_f32("in.text_embedding").unwrap()[..1024].to_vec();
     Some(Tiny { files, history, text })

@@ -178,6 +178,11 @@ impl NavMap {
         }
     }
 
+    /// The centre of the walkable cell nearest to nav `p` within `reach` metres, if any.
+    pub fn nearest_walkable_within(&self, p: [f64; 2], reach: f64) -> Option<[f64; 2]> {
+        crate::seats::approach(&self.spec, &self.walkable, p, reach, None)
+    }
+
     /// The centre of the walkable cell nearest to nav `(x, y)`, if any.
     pub fn nearest_walkable(&self, x: f64, y: f64) -> Option<[f64; 2]> {
         let s = &self.spec;

@@ -274,9 +274,9 @@ fn groups(spec: &GridSpec, levels: &[Option<f64>]) -> Vec<Group> {
     out
 }
 
-/// The walkable cell nearest `p` within `reach` by the score `d·(1.5 − cos θ)` against `facing` (plain distance
-/// without one).
-fn approach(spec: &GridSpec, walkable: &[u8], p: [f64; 2], reach: f64, facing: Option<[f64; 2]>) -> Option<[f64; 2]> {
+/// The centre of the walkable cell nearest `p` within `reach` by the score `d·(1.5 − cos θ)` against `facing`
+/// (plain distance without one).
+pub fn approach(spec: &GridSpec, walkable: &[u8], p: [f64; 2], reach: f64, facing: Option<[f64; 2]>) -> Option<[f64; 2]> {
     let r = (reach / spec.cell).ceil() as i64;
     let (cx, cy) = (((p[0] - spec.origin[0]) / spec.cell).floor() as i64, ((p[1] - spec.origin[1]) / spec.cell).floor() as i64);
     let mut best: Option<(f64, [f64; 2])> = None;
