@@ -204,15 +204,15 @@ impl ModelEvaluation {
         let mut out = String::new();
         let _ = writeln!(
             out,
-            "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | lowest joint gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) |"
+            "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | lowest joint gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) | pelvis height gen / real (m) |"
         );
-        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
         for row in &e.rollouts {
             let (g, r) = (&row.generated, row.real.as_ref());
             let rr = |f: fn(&Quality) -> f64, d: usize| r.map_or("–".to_string(), |r| format!("{:.d$}", f(r)));
             let _ = writeln!(
                 out,
-                "| {} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} |",
+                "| {} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} | {:.2}-{:.2} / {} |",
                 row.label,
                 g.skating_ratio,
                 rr(|q| q.skating_ratio, 3),
@@ -227,7 +227,10 @@ impl ModelEvaluation {
                 g.jerk,
                 rr(|q| q.jerk, 1),
                 g.speed,
-                rr(|q| q.speed, 2)
+                rr(|q| q.speed, 2),
+                g.pelvis_min,
+                g.pelvis_max,
+                r.map_or("–".to_string(), |r| format!("{:.2}-{:.2}", r.pelvis_min, r.pelvis_max))
             );
         }
         out.push('\n');
@@ -268,7 +271,7 @@ impl ModelEvaluation {
     pub fn to_json(&self) -> serde_json::Value {
         let q = |q: &Quality| {
             serde_json::json!({"skating_ratio": q.skating_ratio, "dart_skate": q.dart_skate, "penetration_mean": q.penetration_mean,
-                "penetration_max": q.penetration_max, "lowest_mean": q.lowest_mean, "jerk": q.jerk, "speed": q.speed, "frames": q.frames})
+                "penetration_max": q.penetration_max, "lowest_mean": q.lowest_mean, "jerk": q.jerk, "speed": q.speed, "pelvis_min": q.pelvis_min, "pelvis_max": q.pelvis_max, "frames": q.frames})
         };
         let p = |p: &PrimitiveFeet| serde_json::json!({"planted": p.planted, "foot_speed": p.foot_speed, "pelvis_speed": p.pelvis_speed});
         let mut json = serde_json::Map::new();

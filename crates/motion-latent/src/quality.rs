@@ -10,6 +10,8 @@
 //!   that rises off the floor has no foot contacts, so it neither skates nor penetrates).
 //! - **Jerk** (DART `calc_jerk`): `mean_{t,j} ‖Δ³J‖·fps³`.
 //! - **Speed**: mean horizontal pelvis speed.
+//! - **Pelvis height range**: the pelvis's lowest and highest height (over several motions, the extremes), which
+//!   shows whether a label sits down.
 //!
 //! [`primitive_feet`] looks at one primitive's future alone (features in its canonical frame), so the VAE's
 //! reconstruction and one denoiser sample can be compared with the real primitive without a rollout: how often a
@@ -25,6 +27,9 @@ pub struct Quality {
     pub lowest_mean: f64,
     pub jerk: f64,
     pub speed: f64,
+    /// The pelvis's lowest and highest height over the motion (a seated pelvis is ~0.5-0.6 m, a standing one ~0.9).
+    pub pelvis_min: f64,
+    pub pelvis_max: f64,
     pub frames: usize,
 }
 
@@ -91,6 +96,8 @@ pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_he
         })
         .sum();
     q.speed = path / ((t - 1) as f64 / fps);
+    q.pelvis_min = (0..t).map(|f| at(f, pelvis)[2]).fold(f64::INFINITY, f64::min);
+    q.pelvis_max = (0..t).map(|f| at(f, pelvis)[2]).fold(f64::NEG_INFINITY, f64::max);
     q
 }
 
@@ -153,6 +160,8 @@ pub fn mean(qs: &[Quality]) -> Quality {
         lowest_mean: w(|q| q.lowest_mean),
         jerk: w(|q| q.jerk),
         speed: w(|q| q.speed),
+        pelvis_min: qs.iter().map(|q| q.pelvis_min).fold(f64::INFINITY, f64::min),
+        pelvis_max: qs.iter().map(|q| q.pelvis_max).fold(f64::NEG_INFINITY, f64::max),
         frames: total,
     }
 }
