@@ -66,6 +66,18 @@ impl Contacts {
             .then(|| Contacts { frames: values.chunks_exact(5).map(|c| [0, 1, 2, 3, 4].map(|k| c[k] != 0.0)).collect() })
     }
 
+    /// Lay the given entries of `motion.npz`'s `contacts` (`[T, 5]`) over these: a non-negative value sets the
+    /// entry (nonzero = contact), a negative one ("not given") keeps what is here (detected).
+    pub fn overlay(&mut self, values: &[f64]) {
+        for (f, row) in self.frames.iter_mut().zip(values.chunks_exact(5)) {
+            for k in 0..5 {
+                if row[k] >= 0.0 {
+                    f[k] = row[k] != 0.0;
+                }
+            }
+        }
+    }
+
     /// Frames in contact of each part.
     pub fn counts(&self) -> [usize; 5] {
         let mut n = [0usize; 5];
@@ -203,5 +215,9 @@ mod tests {
         let (cols, v) = c.to_columns();
         assert_eq!(Contacts::from_columns(cols, &v), Some(c));
         assert_eq!(Contacts::from_columns(4, &[0.0; 8]), None);
+        // Given entries override, negative ones keep the detected contacts.
+        let mut d = Contacts { frames: vec![[true, false, false, true, false], [false, true, true, false, false]] };
+        d.overlay(&[-1.0, -1.0, 1.0, 0.0, -1.0, -1.0, -1.0, 0.0, -1.0, 1.0]);
+        assert_eq!(d.frames, [[true, false, true, false, false], [false, true, false, false, true]]);
     }
 }

@@ -386,13 +386,7 @@ fn contacts(inputs: &Inputs, parts: &[Vec<usize>; 5], scene: &SceneView, params:
     let height = |p: [f64; 3]| scene.phi(p).0;
     let mut detected = detect(joints, m.joint_count(), m.fps, &part_joints, &height, &params.detect);
     if let Some(values) = given {
-        for (f, row) in detected.frames.iter_mut().zip(values.chunks_exact(5)) {
-            for k in 0..5 {
-                if row[k] >= 0.0 {
-                    f[k] = row[k] != 0.0;
-                }
-            }
-        }
+        detected.overlay(values);
     }
     Ok((detected, true))
 }
