@@ -15,6 +15,7 @@ mod nav_cmd;
 mod pose_cmd;
 mod refine_cmd;
 mod render_cmd;
+mod scene_cmd;
 mod train_cmd;
 
 #[derive(Parser)]
@@ -173,6 +174,8 @@ contact, max(0, r - d_β)² elsewhere, ‖T‖², temporal smoothness, plus a pe
 (--spread-radius); --mode paper moves each contact Gaussian on its own. --off copies the track unchanged. --report \
 writes penetration, contact distance, sliding, tearing and timings of the input and output.")]
     Refine(Box<refine_cmd::RefineArgs>),
+    /// Build a procedural scene with known geometry (a furnished room, the test room) as a PLY
+    Scene(scene_cmd::SceneArgs),
     /// Body models: build the default body from MakeHuman files, or summarise a body file
     #[command(subcommand)]
     Body(avatar_cmd::BodyCommand),
@@ -210,6 +213,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Train(args) => train_cmd::run(&args),
         Command::Evaluate(args) => train_cmd::evaluate(&args),
         Command::Path(args) => nav_cmd::path(&args),
+        Command::Scene(args) => scene_cmd::run(&args),
         Command::Avatar(args) => avatar_cmd::run(&args),
         Command::Demo { out, size, seconds, seed } => demo::run(&out, size, seconds, seed, run_words),
     }

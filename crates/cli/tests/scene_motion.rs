@@ -1,4 +1,4 @@
-//! `aha navmap` on a procedural furnished room (seats and surfaces printed), then `aha motion --navmap --script`:
+//! `aha scene furnished` (the room and its truth), `aha navmap` on it (seats and surfaces printed), then `aha motion --navmap --script`:
 //! a script's errors come before the model loads and name the action; a short script runs with the default model
 //! and writes per-frame actions and the intended contacts.
 
@@ -12,9 +12,13 @@ use common::{aha, p, text};
 #[test]
 fn a_script_in_a_furnished_room() {
     let dir = aha_testkit::scratch_dir("cli-scene-motion");
-    let (cloud, truth) = gs_core::procedural::furnished_room(21);
-    let scene = dir.join("room.ply");
-    gs_core::write_scene(&scene, &cloud).unwrap();
+    let (_, truth) = gs_core::procedural::furnished_room(21);
+    let (scene, truth_json) = (dir.join("room.ply"), dir.join("truth.json"));
+    let o = aha(&["scene", "furnished", "--seed", "21", "--out", p(&scene), "--truth", p(&truth_json)]);
+    assert!(o.status.success() && text(&o).contains("seats"), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&truth_json).unwrap()).unwrap();
+    assert_eq!(v["seats"].as_array().map(Vec::len), Some(truth.seats.len()));
+    assert!((v["inside_door"][0].as_f64().unwrap() - truth.inside_door[0]).abs() < 1e-9);
     let nav = dir.join("navmap.bin");
     let o = aha(&["navmap", "--scene", p(&scene), "--out", p(&nav)]);
     let t = text(&o);
