@@ -107,8 +107,8 @@ pub struct StepOutcome {
     pub seconds: f64,
 }
 
-/// A motion in a scene: world frames, a label per frame (the verb of its step), the intended contacts (pelvis on a
-/// seat, a hand at a reach point) and how each step went.
+/// A motion in a scene: world frames, a label per frame (the verb of its step), the contacts the transitions meant
+/// and reached (the pelvis on its seat, a hand at its reach point; see `primitive`) and how each step went.
 pub struct SceneMotion {
     pub frames: Vec<BodyFrame>,
     pub labels: Vec<String>,
@@ -312,8 +312,9 @@ struct Transition<'a> {
     target: Target,
     tol: [f64; 2],
     max: usize,
-    seat: bool,
-    hand: [bool; 2],
+    /// The seated pelvis goal while the pelvis is meant to rest on a seat, and the reaching wrist with its point.
+    seat: Option<[f64; 3]>,
+    hand: Option<(usize, [f64; 3])>,
 }
 
 /// Rolls a plan out.
@@ -345,7 +346,16 @@ impl Synth<'_> {
     }
 
     /// Optimise one primitive's start noise against `loss` and append the primitive, labelled `label`.
-    fn primitive(&mut self, text: &[f32], loss: &JointLoss, label: &str, seat: bool, hand: [bool; 2]) -> Result<f64> {
+    /// The contacts of a frame are those achieved, not only intended: the pelvis within 10 cm horizontally and 8 cm
+    /// vertically of its seated goal, a wrist within 5 cm of its reach point.
+    fn primitive(
+        &mut self,
+        text: &[f32],
+        loss: &JointLoss,
+        label: &str,
+        seat: Option<[f64; 3]>,
+        hand: Option<(usize, [f64; 3])>,
+    ) -> Result<f64> {
         let m = self.model;
         let d = self.warm.len();
         let fresh = normal(&mut self.rng, d);
@@ -389,8 +399,15 @@ impl Synth<'_> {
         m.step(&mut self.state, text, &best_z, self.o.guidance, None, Some(&self.floor));
         let added = self.state.frames.len() - before;
         self.labels.extend(std::iter::repeat_n(label.to_string(), added));
-        self.seat_contact.extend(std::iter::repeat_n(seat, added));
-        self.hand_contact.extend(std::iter::repeat_n(hand, added));
+        for f in &self.state.frames[before..] {
+            let on_seat = seat.is_some_and(|g| {
+                let p = f.joints[PELVIS];
+                (p.x - g[0]).hypot(p.y - g[1]) <= 0.10 && (p.z - g[2]).abs() <= 0.08
+            });
+            let touch = |side: usize| hand.is_some_and(|(j, g)| j == side && (f.joints[j] - DVec3::from_array(g)).length() <= 0.05);
+            self.seat_contact.push(on_seat);
+            self.hand_contact.push([touch(LEFT_WRIST), touch(RIGHT_WRIST)]);
+        }
         self.warm = best_z;
         Ok(best)
     }
@@ -441,7 +458,7 @@ impl Synth<'_> {
                 (l, grad)
             };
             let text = if near { &idle } else { &walk };
-            self.primitive(text, &loss, if near { "stop" } else { "walk" }, false, [false; 2])?;
+            self.primitive(text, &loss, if near { "stop" } else { "walk" }, None, None)?;
         }
         let p = self.pelvis();
         Ok((p.x - goal[0]).hypot(p.y - goal[1]))
@@ -473,7 +490,7 @@ impl Synth<'_> {
     }
 
     /// Hold the current posture for `seconds` with the pelvis where it is.
-    fn hold(&mut self, names: &[&str], label: &str, seconds: f64, seat: bool) -> Result<f64> {
+    fn hold(&mut self, names: &[&str], label: &str, seconds: f64, seat: Option<[f64; 3]>) -> Result<f64> {
         let nj = self.model.layout.joints;
         let text = self.text(names)?;
         let p = self.pelvis();
@@ -489,7 +506,7 @@ impl Synth<'_> {
                 l += collision(x, &mut grad, map, o, false);
                 (l, grad)
             };
-            self.primitive(&text, &loss, label, seat, [false; 2])?;
+            self.primitive(&text, &loss, label, seat, None)?;
         }
         let q = self.pelvis();
         Ok((q - DVec3::from_array(goal)).length())
@@ -534,6 +551,8 @@ pub fn synthesise(
         standing_pelvis,
     };
     let mut outcomes = Vec::new();
+    // The seated pelvis goal of the last sit (for the stay that follows it).
+    let mut seat_goal: Option<[f64; 3]> = None;
     for (action, step) in &plan.steps {
         let clock = Instant::now();
         let from = s.state.frames.len();
@@ -541,6 +560,7 @@ pub fn synthesise(
             Step::Walk { route, .. } => ("walk", s.walk(route)?),
             Step::Sit { point, height, facing, .. } => {
                 // Turn the back to the seat, then go down onto it.
+                seat_goal = Some([point[0], point[1], height + SEATED_PELVIS_OFFSET]);
                 let target = Target { joint: PELVIS, goal: [point[0], point[1], height + SEATED_PELVIS_OFFSET], facing: Some(*facing) };
                 let max = o.max_transition_primitives;
                 (
@@ -551,17 +571,17 @@ pub fn synthesise(
                         target,
                         tol: [0.1, 0.05],
                         max,
-                        seat: false,
-                        hand: [false; 2],
+                        seat: seat_goal,
+                        hand: None,
                     })?,
                 )
             }
             Step::Stay { seconds } => {
                 let seated = s.labels.last().is_some_and(|l| l == "sit" || l == "stay seated");
                 if seated {
-                    ("stay", s.hold(&["seated", "sit-stand"], "stay seated", *seconds, true)?)
+                    ("stay", s.hold(&["seated", "sit-stand"], "stay seated", *seconds, seat_goal)?)
                 } else {
-                    ("stay", s.hold(&["idle"], "stay", *seconds, false)?)
+                    ("stay", s.hold(&["idle"], "stay", *seconds, None)?)
                 }
             }
             Step::Stand { to } => {
@@ -575,15 +595,15 @@ pub fn synthesise(
                         target,
                         tol: [0.25, 0.08],
                         max,
-                        seat: false,
-                        hand: [false; 2],
+                        seat: None,
+                        hand: None,
                     })?,
                 )
             }
             Step::Reach { point, hand, .. } => {
-                let (joint, contact) = match hand {
-                    Hand::Left => (LEFT_WRIST, [true, false]),
-                    Hand::Right => (RIGHT_WRIST, [false, true]),
+                let joint = match hand {
+                    Hand::Left => LEFT_WRIST,
+                    Hand::Right => RIGHT_WRIST,
                 };
                 // Face the point while reaching for it.
                 let p = s.pelvis();
@@ -598,21 +618,13 @@ pub fn synthesise(
                     target,
                     tol: [0.05, 0.05],
                     max,
-                    seat: false,
-                    hand: contact,
+                    seat: None,
+                    hand: Some((joint, *point)),
                 })?;
                 // Back to standing.
                 let p = s.pelvis();
                 let target = Target { joint: PELVIS, goal: [p.x, p.y, s.standing_pelvis], facing: None };
-                s.transition(Transition {
-                    names: &["idle"],
-                    label: "reach",
-                    target,
-                    tol: [0.1, 0.05],
-                    max: 4,
-                    seat: false,
-                    hand: [false; 2],
-                })?;
+                s.transition(Transition { names: &["idle"], label: "reach", target, tol: [0.1, 0.05], max: 4, seat: None, hand: None })?;
                 ("reach", e)
             }
             Step::Turn { facing } => {
@@ -624,27 +636,19 @@ pub fn synthesise(
                     target,
                     tol: [0.15, 0.1],
                     max: 6,
-                    seat: false,
-                    hand: [false; 2],
+                    seat: None,
+                    hand: None,
                 })?;
                 let f = s.state.frames.last().map_or([0.0, 0.0], |fr| facing_of(&fr.joints));
                 ("turn", (f[0] - facing[0]).hypot(f[1] - facing[1]))
             }
-            Step::Idle { seconds } => ("idle", s.hold(&["idle"], "idle", *seconds, false)?),
+            Step::Idle { seconds } => ("idle", s.hold(&["idle"], "idle", *seconds, None)?),
             Step::Stop => {
                 let p = s.pelvis();
                 let target = Target { joint: PELVIS, goal: [p.x, p.y, s.standing_pelvis], facing: None };
                 (
                     "stop",
-                    s.transition(Transition {
-                        names: &["idle"],
-                        label: "stop",
-                        target,
-                        tol: [0.3, 0.1],
-                        max: 4,
-                        seat: false,
-                        hand: [false; 2],
-                    })?,
+                    s.transition(Transition { names: &["idle"], label: "stop", target, tol: [0.3, 0.1], max: 4, seat: None, hand: None })?,
                 )
             }
         };
@@ -661,7 +665,7 @@ pub fn synthesise(
 
 impl SceneMotion {
     /// As `motion.npz`: the 22 body joints, `actions` (a label per frame) and `contacts` `[T, 5]` in contact-refine's
-    /// part order (left sole, right sole, seat, left palm, right palm): the seat and palms as the transitions intend
+    /// part order (left sole, right sole, seat, left palm, right palm): the seat and palms as the transitions meant and reached
     /// them (1 or 0), the soles −1 (not given: `aha refine` detects them).
     pub fn to_motion(&self, fps: f64) -> gs_core::motion::Motion {
         let mut m = crate::rollout::body_motion(&self.frames, fps);
