@@ -10,7 +10,8 @@
 //! - skating of the walking frames against a free walk's (the same model, 10 s from its seed, 3 seeds).
 //!
 //! In CI one room and one seed run (the assertions are on what the shipped model does); `AHA_SCENE_ROOMS=20
-//! AHA_SCENE_SEEDS=3` gives the issue's table. `AHA_SCENE_MODEL=DIR` picks another model folder.
+//! AHA_SCENE_SEEDS=3` gives the issue's table (`AHA_SCENE_FIRST=K` starts at room 2000 + K; `AHA_SCENE_TRACE=1`
+//! prints the routes and the pelvis along them). `AHA_SCENE_MODEL=DIR` picks another model folder.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -63,7 +64,8 @@ fn the_issue_script_in_furnished_rooms() {
     let (mut walk_skating, mut walk_frames) = (0.0, 0usize);
     let mut timings: BTreeMap<&str, f64> = BTreeMap::new();
     let mut total_seconds = (0.0, 0.0);
-    for room in 0..rooms as u64 {
+    let first = env_usize("AHA_SCENE_FIRST", 0) as u64;
+    for room in first..first + rooms as u64 {
         let (cloud, truth) = furnished_room(2000 + room);
         let map = navmap::build(&cloud, &NavParams::default()).unwrap();
         let nav = |p: [f64; 3]| map.scene_to_nav.apply_point(glam::DVec3::from_array(p));
