@@ -435,7 +435,8 @@ impl Synth<'_> {
         for _ in 0..budget {
             let p = self.pelvis();
             let s = project(route, [p.x, p.y]);
-            let left = (total - s).max(0.0) + (p.x - point_at(route, s)[0]).hypot(p.y - point_at(route, s)[1]);
+            let on_route = point_at(route, s);
+            let left = (total - s).max(0.0) + (p.x - on_route[0]).hypot(p.y - on_route[1]);
             let near = left < o.goal_m + 0.4;
             if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
                 break;
@@ -468,7 +469,7 @@ impl Synth<'_> {
     /// most `max` of them (see [`Transition`]).
     fn transition(&mut self, tr: Transition) -> Result<f64> {
         let Transition { names, label, target, tol, max, seat, hand } = tr;
-        let (j, goal, facing) = (target.joint, target.goal, target.facing);
+        let (j, goal) = (target.joint, target.goal);
         let nj = self.model.layout.joints;
         let text = self.text(names)?;
         let (map, o) = (self.map, self.o);
@@ -481,7 +482,6 @@ impl Synth<'_> {
             if h <= tol[0] && v <= tol[1] && self.pelvis_speed() < 0.2 {
                 break;
             }
-            let target = Target { joint: j, goal, facing };
             let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
             self.primitive(&text, &loss, label, seat, hand)?;
         }
@@ -560,8 +560,9 @@ pub fn synthesise(
             Step::Walk { route, .. } => ("walk", s.walk(route)?),
             Step::Sit { point, height, facing, .. } => {
                 // Turn the back to the seat, then go down onto it.
-                seat_goal = Some([point[0], point[1], height + SEATED_PELVIS_OFFSET]);
-                let target = Target { joint: PELVIS, goal: [point[0], point[1], height + SEATED_PELVIS_OFFSET], facing: Some(*facing) };
+                let goal = [point[0], point[1], height + SEATED_PELVIS_OFFSET];
+                seat_goal = Some(goal);
+                let target = Target { joint: PELVIS, goal, facing: Some(*facing) };
                 let max = o.max_transition_primitives;
                 (
                     "sit",

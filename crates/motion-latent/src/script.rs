@@ -381,13 +381,18 @@ impl Script {
         }
     }
 
-    /// Resolve the script against `map` (see the module notes): every point checked and every route planned.
-    pub fn plan(&self, map: &NavMap, opts: &RouteOptions) -> Result<Plan> {
-        let p = self.point(&self.start, map, None, "")?;
-        let start = match &self.start {
+    /// Where the body stands for a script point (nav xy): the point itself, or a seat's or a surface's approach.
+    fn stand_at(&self, t: &Target, map: &NavMap, k: Option<usize>, verb: &str) -> Result<[f64; 2]> {
+        let p = self.point(t, map, k, verb)?;
+        Ok(match t {
             Target::Surface(i) => map.surfaces[*i].approach,
             _ => [p[0], p[1]],
-        };
+        })
+    }
+
+    /// Resolve the script against `map` (see the module notes): every point checked and every route planned.
+    pub fn plan(&self, map: &NavMap, opts: &RouteOptions) -> Result<Plan> {
+        let start = self.stand_at(&self.start, map, None, "")?;
         map.route(start, start, opts).map_err(|e| nav_error(None, "", e))?;
         let mut at = start;
         let mut seated: Option<[f64; 2]> = None;
@@ -405,11 +410,7 @@ impl Script {
                     if seated.is_some() {
                         return Err(seated_error());
                     }
-                    let p = self.point(to, map, Some(k), verb)?;
-                    let goal = match to {
-                        Target::Surface(i) => map.surfaces[*i].approach,
-                        _ => [p[0], p[1]],
-                    };
+                    let goal = self.stand_at(to, map, Some(k), verb)?;
                     walk(k, verb, at, goal, &mut steps)?;
                     at = goal;
                 }
