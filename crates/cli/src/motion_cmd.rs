@@ -133,15 +133,12 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         }
         _ => None,
     };
-    let default_dir;
-    let model_dir: Option<&Path> = match (&args.model, &args.dart_vae) {
-        (Some(dir), _) => Some(dir),
-        (None, None) => {
-            default_dir = motion_latent::default_model::dir()?;
-            Some(&default_dir)
-        }
-        _ => None,
+    // A DART checkpoint has no model folder; otherwise the given one or the embedded default.
+    let model_dir = match &args.dart_vae {
+        Some(_) => None,
+        None => Some(motion_latent::default_model::or_default(args.model.as_deref())?),
     };
+    let model_dir = model_dir.as_deref();
     let from_model = |name: &str| model_dir.map(|d| d.join(name)).filter(|p| p.exists());
     let prompts =
         args.prompts.clone().or_else(|| from_model("labels.json")).context("give --prompts (the model folder has no labels.json)")?;
@@ -173,11 +170,8 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         let m = motion_latent::scene::synthesise(&model, &table, &seed, plan, map, &o)?;
         let motion = m.to_motion(model.fps);
         gs_core::write_atomically(&args.out, |w| motion.write(w))?;
-        for s in &m.outcomes {
-            eprintln!(
-                "aha: action {} {}: frames {}..{}, {:.3} m from its target, {:.1} s",
-                s.action, s.verb, s.frames[0], s.frames[1], s.error_m, s.seconds
-            );
+        for line in m.summary().lines() {
+            eprintln!("aha: {line}");
         }
         eprintln!(
             "aha: {} frames ({:.2} s at {} fps) in {:.1} s; wrote {}",

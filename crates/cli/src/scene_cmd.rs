@@ -33,32 +33,12 @@ pub fn run(args: &SceneArgs) -> Result<()> {
     let (cloud, truth) = match args.kind {
         SceneKind::Furnished => {
             let (cloud, t) = gs_core::procedural::furnished_room(args.seed);
-            let seats: Vec<serde_json::Value> = t
-                .seats
-                .iter()
-                .map(|s| serde_json::json!({"kind": format!("{:?}", s.kind).to_lowercase(), "point": s.point, "height": s.seat_z, "top": s.top, "facing": s.facing}))
-                .collect();
-            let tables: Vec<serde_json::Value> = t.surfaces.iter().map(|s| serde_json::json!({"top": s.top, "height": s.top_z})).collect();
-            let json = serde_json::json!({"interior": t.interior, "door": t.door, "inside_door": t.inside_door, "outside_door": t.outside_door, "seats": seats, "tables": tables});
-            eprintln!(
-                "aha: furnished room {:.1} x {:.1} m, {} seats, {} tables; inside the door at ({:.2}, {:.2}), outside at ({:.2}, {:.2})",
-                t.interior[1] - t.interior[0],
-                t.interior[3] - t.interior[2],
-                t.seats.len(),
-                t.surfaces.len(),
-                t.inside_door[0],
-                t.inside_door[1],
-                t.outside_door[0],
-                t.outside_door[1]
-            );
-            (cloud, json)
+            eprintln!("aha: {}", t.summary());
+            (cloud, t.to_json())
         }
         SceneKind::Room => {
             let (cloud, t) = gs_core::procedural::room(300, args.seed);
-            (
-                cloud,
-                serde_json::json!({"interior": t.interior, "door": t.door, "table": [t.table.min, t.table.max], "chair": [t.chair.min, t.chair.max]}),
-            )
+            (cloud, t.to_json())
         }
     };
     gs_core::write_scene(&args.out, &cloud)?;

@@ -214,15 +214,8 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
         .zip(&specs)
         .map(|((motion, frame_labels), spec)| ReferenceClip { motion, label: spec.label.clone(), frame_labels })
         .collect();
-    let default_dir;
-    let dir = match &args.model {
-        Some(d) => d.as_path(),
-        None => {
-            default_dir = motion_latent::default_model::dir()?;
-            &default_dir
-        }
-    };
-    let files = ModelFiles::read(dir)?;
+    let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
+    let files = ModelFiles::read(&dir)?;
     let model = files.build()?;
     let table = motion_latent::prompts::PromptTable::read(&dir.join("labels.json"))?;
     let seed = motion_latent::rollout::read_seed(&dir.join("seed.npz"))?;

@@ -2,7 +2,7 @@
 //! on a fresh machine. Its files are unpacked once into a cache folder named by their content hash (the model
 //! reader works on files), written atomically so an interrupted unpacking is never used.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::error::{MotionError, Result};
 
@@ -42,4 +42,12 @@ pub fn dir() -> Result<PathBuf> {
         gs_core::write_atomically(&path, |w| std::io::Write::write_all(w, bytes))?;
     }
     Ok(dir)
+}
+
+/// `model` when given, else the default model's folder ([`dir`]).
+pub fn or_default(model: Option<&Path>) -> Result<PathBuf> {
+    match model {
+        Some(d) => Ok(d.to_path_buf()),
+        None => dir(),
+    }
 }

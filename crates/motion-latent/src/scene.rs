@@ -665,6 +665,19 @@ pub fn synthesise(
 }
 
 impl SceneMotion {
+    /// One line per step: the action, its verb, its frames, how far its anchor ended from its target, its time.
+    pub fn summary(&self) -> String {
+        self.outcomes
+            .iter()
+            .map(|s| {
+                format!(
+                    "action {} {}: frames {}..{}, {:.3} m from its target, {:.1} s\n",
+                    s.action, s.verb, s.frames[0], s.frames[1], s.error_m, s.seconds
+                )
+            })
+            .collect()
+    }
+
     /// As `motion.npz`: the 22 body joints, `actions` (a label per frame) and `contacts` `[T, 5]` in contact-refine's
     /// part order (left sole, right sole, seat, left palm, right palm): the seat and palms as the transitions meant and reached
     /// them (1 or 0), the soles −1 (not given: `aha refine` detects them).

@@ -62,6 +62,46 @@ pub struct FurnishedTruth {
     pub pieces: Vec<Box3>,
 }
 
+impl SeatKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            SeatKind::Chair => "chair",
+            SeatKind::Sofa => "sofa",
+            SeatKind::Stool => "stool",
+        }
+    }
+}
+
+impl FurnishedTruth {
+    /// The truth as JSON (scene frame, metres, z up): interior, door points, seats and tables.
+    pub fn to_json(&self) -> serde_json::Value {
+        let seats: Vec<serde_json::Value> = self
+            .seats
+            .iter()
+            .map(|s| serde_json::json!({"kind": s.kind.name(), "point": s.point, "height": s.seat_z, "top": s.top, "facing": s.facing}))
+            .collect();
+        let tables: Vec<serde_json::Value> = self.surfaces.iter().map(|s| serde_json::json!({"top": s.top, "height": s.top_z})).collect();
+        serde_json::json!({"interior": self.interior, "door": self.door, "inside_door": self.inside_door,
+            "outside_door": self.outside_door, "seats": seats, "tables": tables})
+    }
+
+    /// One line: the room's size, how many seats and tables, the door points.
+    pub fn summary(&self) -> String {
+        let i = self.interior;
+        format!(
+            "furnished room {:.1} x {:.1} m, {} seats, {} tables; inside the door at ({:.2}, {:.2}), outside at ({:.2}, {:.2})",
+            i[1] - i[0],
+            i[3] - i[2],
+            self.seats.len(),
+            self.surfaces.len(),
+            self.inside_door[0],
+            self.inside_door[1],
+            self.outside_door[0],
+            self.outside_door[1]
+        )
+    }
+}
+
 /// A rectangle `[x0, x1, y0, y1]`.
 type Rect2 = [f64; 4];
 

@@ -50,6 +50,14 @@ pub struct RoomTruth {
     pub floaters: Vec<usize>,
 }
 
+impl RoomTruth {
+    /// The truth as JSON (metres, z up): interior, door gap, table and chair boxes (`[min, max]`).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({"interior": self.interior, "door": self.door, "table": [self.table.min, self.table.max],
+            "chair": [self.chair.min, self.chair.max]})
+    }
+}
+
 /// A rectangle `origin + u·[0, lu] + v·[0, lv]` with orthonormal `u`, `v`.
 #[derive(Clone, Copy)]
 pub(crate) struct Rect {
