@@ -322,6 +322,19 @@ pub fn furnished_room(seed: u64) -> (GaussianCloud, FurnishedTruth) {
             }
         }
     };
+    // A free-standing piece `make` builds at a random centre, placed at the first of 300 tries where it fits.
+    let place_free = |b: &mut Builder, placed: &mut Vec<Rect2>, pieces: &mut Vec<Piece>, make: fn(&mut Builder, [f64; 2]) -> Piece| {
+        for _ in 0..300 {
+            let c = [xmin + w * b.rng.unit(), ymin + d * b.rng.unit()];
+            let piece = make(b, c);
+            let bounds = piece.bounds();
+            if fits(bounds, false, placed) {
+                placed.push(bounds);
+                pieces.push(piece);
+                break;
+            }
+        }
+    };
     // The first table group (every room has one), the sofa (it needs a free wall), a second table group in big
     // rooms, then a stool.
     let tables = if w * d > 35.0 { 2 } else { 1 };
@@ -329,31 +342,13 @@ pub fn furnished_room(seed: u64) -> (GaussianCloud, FurnishedTruth) {
         if k == 1 {
             place_sofa(&mut b, &mut placed, &mut pieces);
         }
-        for _ in 0..300 {
-            let c = [xmin + w * b.rng.unit(), ymin + d * b.rng.unit()];
-            let piece = table_group(&mut b, c);
-            let bounds = piece.bounds();
-            if fits(bounds, false, &placed) {
-                placed.push(bounds);
-                pieces.push(piece);
-                break;
-            }
-        }
+        place_free(&mut b, &mut placed, &mut pieces, table_group);
     }
     if tables == 1 {
         place_sofa(&mut b, &mut placed, &mut pieces);
     }
     if b.rng.unit() < 0.5 {
-        for _ in 0..300 {
-            let c = [xmin + w * b.rng.unit(), ymin + d * b.rng.unit()];
-            let piece = stool(&mut b, c);
-            let bounds = piece.bounds();
-            if fits(bounds, false, &placed) {
-                placed.push(bounds);
-                pieces.push(piece);
-                break;
-            }
-        }
+        place_free(&mut b, &mut placed, &mut pieces, stool);
     }
     let mut truth = FurnishedTruth {
         interior: [xmin, xmax, ymin, ymax],
