@@ -88,13 +88,13 @@ impl SceneProximity {
         hits.first().map(|h| (h.item as usize, (h.distance as f64).sqrt()))
     }
 
-    /// The centres any query within `slack` of `x` sums over: all those within `r₁ + Δ + 2·slack` of `x` (a point
-    /// `y` with `‖y − x‖ ≤ slack` has its nearest distance `r₁(y) ≤ r₁ + slack`, and sums over centres within
-    /// `r₁(y) + Δ` of itself). Written to `out` in index order; `false` (and `out` empty) when there are more than
-    /// `cap` of them, so that a caller keeps the tree query.
-    pub fn neighbourhood(&self, x: [f64; 3], slack: f64, cap: usize, out: &mut Vec<u32>) -> bool {
+    /// The centres any query within `slack` of `x` sums over: all those within `r₁ + Δ + 2·slack` of `x`, `r₁` the
+    /// distance of `x`'s nearest centre (as [`nearest`](Self::nearest) or [`nearest_within`](Self::nearest_within)
+    /// gives it; a point `y` with `‖y − x‖ ≤ slack` has its nearest distance `r₁(y) ≤ r₁ + slack`, and sums over
+    /// centres within `r₁(y) + Δ` of itself). Written to `out` in index order; `false` (and `out` empty) when there
+    /// are more than `cap` of them, so that a caller keeps the tree query.
+    pub fn neighbourhood(&self, x: [f64; 3], r1: f64, slack: f64, cap: usize, out: &mut Vec<u32>) -> bool {
         out.clear();
-        let (_, r1) = self.nearest(x);
         let reach = r1 + self.margin + 2.0 * slack;
         let q = x.map(|v| v as f32);
         let hits = self.tree.query(&q).within::<SquaredEuclidean<f32>>((reach * reach) as f32).unsorted().execute();
@@ -232,7 +232,8 @@ mod tests {
         let p = SceneProximity::new(centres.clone(), 200.0, 1e-4).unwrap();
         let mut hood = Vec::new();
         for x in [[0.5, 0.5, 0.03], [0.31, 0.77, 0.0], [0.6, 0.2, 0.4]] {
-            assert!(p.neighbourhood(x, 0.02, 100_000, &mut hood));
+            let r1 = p.nearest(x).1;
+            assert!(p.neighbourhood(x, r1, 0.02, 100_000, &mut hood));
             assert!(!hood.is_empty() && hood.windows(2).all(|w| w[0] < w[1]));
             for _ in 0..20 {
                 let d = [rng.unit() - 0.5, rng.unit() - 0.5, rng.unit() - 0.5];
@@ -242,7 +243,7 @@ mod tests {
                 assert_eq!((a.nearest, a.terms), (b.nearest, b.terms), "at {y:?}");
                 assert!((a.value - b.value).abs() < 1e-12 && (0..3).all(|k| (a.gradient[k] - b.gradient[k]).abs() < 1e-9));
             }
-            assert!(!p.neighbourhood(x, 0.02, 3, &mut hood) && hood.is_empty());
+            assert!(!p.neighbourhood(x, r1, 0.02, 3, &mut hood) && hood.is_empty());
         }
         assert_eq!(p.nearest_within([0.5, 0.5, 0.03], 0.5).map(|h| h.0), Some(p.nearest([0.5, 0.5, 0.03]).0));
         assert_eq!(p.nearest_within([5.0, 5.0, 5.0], 0.5), None);

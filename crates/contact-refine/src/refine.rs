@@ -641,10 +641,12 @@ fn problem<'a>(
         .into_par_iter()
         .map(|t| {
             let mut fp = FrameProblem { targets: Vec::new(), touching: Vec::new(), near: Vec::new(), hoods: Hoods::default() };
-            let mut queried = Vec::with_capacity(contact_samples.len());
+            let mut hood = Vec::new();
+            fp.hoods.start.push(0);
             for &slot in &contact_samples {
                 let x = pos.frames[t][slot].to_array();
-                if contact[t] {
+                // The nearest centre's distance of a sample whose d_β the solve will query.
+                let queried = if contact[t] {
                     let hit = scene.prox.nearest_within(x, reach_contact).filter(|h| h.1 < reach_contact);
                     // A Gaussian inside the scene is left to the penetration term: d_β is unsigned, and inside a
                     // slab its nearest centres may lie below it.
@@ -656,18 +658,16 @@ fn problem<'a>(
                         None => Touch::Nothing,
                     };
                     fp.targets.push(hit.map_or(DVec3::from(x), |h| DVec3::from(scene.prox.centre(h.0))));
-                    queried.push(touch == Touch::Centres);
                     fp.touching.push(touch);
+                    hit.filter(|_| touch == Touch::Centres).map(|h| h.1)
                 } else {
-                    let near = scene.prox.nearest_within(x, reach).is_some_and(|h| h.1 < reach);
-                    fp.near.push(near);
-                    queried.push(near);
-                }
-            }
-            let mut hood = Vec::new();
-            fp.hoods.start.push(0);
-            for (&slot, &q) in contact_samples.iter().zip(&queried) {
-                if q && scene.prox.neighbourhood(pos.frames[t][slot].to_array(), HOOD_SLACK, HOOD_CAP, &mut hood) {
+                    let hit = scene.prox.nearest_within(x, reach).filter(|h| h.1 < reach);
+                    fp.near.push(hit.is_some());
+                    hit.map(|h| h.1)
+                };
+                if let Some(r1) = queried
+                    && scene.prox.neighbourhood(x, r1, HOOD_SLACK, HOOD_CAP, &mut hood)
+                {
                     fp.hoods.items.extend_from_slice(&hood);
                 }
                 fp.hoods.start.push(fp.hoods.items.len() as u32);
