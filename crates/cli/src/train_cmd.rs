@@ -89,6 +89,10 @@ pub struct TrainArgs {
     /// the decoded feet move as the real ones on every frame; 0 = off)
     #[arg(long, default_value_t = 0.0)]
     pub vae_foot_velocity: f32,
+    /// Weight of the seam loss on the VAE's reconstruction: the first future frame's joints and transl, and the
+    /// joints' first step, against the real ones, in metres (what makes a rollout's primitives join without a jump)
+    #[arg(long, default_value_t = 0.0)]
+    pub vae_seam: f32,
     /// The fraction of the denoiser steps over which the rollout probability rises from 0
     #[arg(long, default_value_t = 0.5)]
     pub rollout_ramp: f32,
@@ -119,6 +123,7 @@ impl TrainArgs {
             foot_contact: self.foot_contact,
             vae_foot_contact: self.vae_foot_contact,
             vae_foot_velocity: self.vae_foot_velocity,
+            vae_seam: self.vae_seam,
         }
     }
 }

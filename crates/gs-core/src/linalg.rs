@@ -63,6 +63,18 @@ impl SplitMix64 {
         SplitMix64(seed)
     }
 
+    /// A stream keyed by several numbers (e.g. seed, stage, step). Streams of `new(a)` and `new(a + γ)` are the same
+    /// stream shifted by one draw (SplitMix64's state advances by its constant γ), so a key that steps by γ — or by
+    /// anything close to it — gives overlapping streams; here each key part is mixed through one output before the
+    /// next is folded in, and the stream starts from the mixed value.
+    pub fn keyed(parts: &[u64]) -> Self {
+        let mut state = 0x243f_6a88_85a3_08d3_u64;
+        for &p in parts {
+            state = SplitMix64(state ^ p).next_u64();
+        }
+        SplitMix64(state)
+    }
+
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
         let mut z = self.0;
@@ -84,6 +96,26 @@ impl SplitMix64 {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn keyed_streams_of_neighbouring_keys_do_not_overlap() {
+        use super::SplitMix64;
+        // The pitfall keyed() avoids: new(k·γ) and new((k+1)·γ) are one stream shifted by a draw.
+        let g = 0x9e37_79b9_7f4a_7c15u64;
+        let (mut a, mut b) = (SplitMix64::new(5u64.wrapping_mul(g)), SplitMix64::new(6u64.wrapping_mul(g)));
+        a.next_u64();
+        assert_eq!(a.next_u64(), b.next_u64());
+        let draws = |k: u64| {
+            let mut r = SplitMix64::keyed(&[0, 1, k]);
+            (0..64).map(|_| r.below(1000)).collect::<Vec<_>>()
+        };
+        for k in 0..50u64 {
+            let (x, y) = (draws(k), draws(k + 1));
+            let shared = x.iter().filter(|v| y.contains(v)).count();
+            assert!(shared < 16, "steps {k} and {} share {shared} of 64 draws", k + 1);
+        }
+        assert_eq!(draws(3), draws(3));
+    }
+
     use super::*;
 
     #[test]

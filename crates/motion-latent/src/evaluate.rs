@@ -165,11 +165,12 @@ fn primitive_figures(
         };
         let (recs, samples) = (decode(&mus), decode(&sampled));
         for (k, &i) in chunk.iter().enumerate() {
-            let real: Vec<f64> = ds.features[(i * (h + f) + h) * w..(i + 1) * (h + f) * w].iter().map(|&v| v as f64).collect();
+            let real: Vec<f64> = ds.features[(i * (h + f) + h - 1) * w..(i + 1) * (h + f) * w].iter().map(|&v| v as f64).collect();
+            let (last, real) = real.split_at(w);
             let figs = [
-                primitive_feet(&real, layout, &FEET, model.fps),
-                primitive_feet(&model.normalizer.denormalize(&recs[k]), layout, &FEET, model.fps),
-                primitive_feet(&model.normalizer.denormalize(&samples[k]), layout, &FEET, model.fps),
+                primitive_feet(last, real, layout, &FEET, model.fps),
+                primitive_feet(last, &model.normalizer.denormalize(&recs[k]), layout, &FEET, model.fps),
+                primitive_feet(last, &model.normalizer.denormalize(&samples[k]), layout, &FEET, model.fps),
             ];
             for label in [labels[ds.labels[i]].as_str(), ALL] {
                 let e = figures.entry(label.into()).or_default();
@@ -242,14 +243,14 @@ impl ModelEvaluation {
         out.push('\n');
         let _ = writeln!(
             out,
-            "| label | primitives | feet planted real / VAE / denoiser | foot speed real / VAE / denoiser (m/s) | pelvis speed real / VAE / denoiser (m/s) |"
+            "| label | primitives | feet planted real / VAE / denoiser | foot speed real / VAE / denoiser (m/s) | pelvis speed real / VAE / denoiser (m/s) | joint speed at the seam / within, real / VAE / denoiser (m/s) |"
         );
-        let _ = writeln!(out, "|---|---|---|---|---|");
+        let _ = writeln!(out, "|---|---|---|---|---|---|");
         for p in &e.primitives {
             let (r, v, d) = (&p.real, &p.vae, &p.denoiser);
             let _ = writeln!(
                 out,
-                "| {} | {} | {:.3} / {:.3} / {:.3} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.2} |",
+                "| {} | {} | {:.3} / {:.3} / {:.3} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.2} | {:.2}/{:.2} / {:.2}/{:.2} / {:.2}/{:.2} |",
                 p.label,
                 p.primitives,
                 r.planted,
@@ -260,7 +261,13 @@ impl ModelEvaluation {
                 d.foot_speed,
                 r.pelvis_speed,
                 v.pelvis_speed,
-                d.pelvis_speed
+                d.pelvis_speed,
+                r.seam_speed,
+                r.joint_speed,
+                v.seam_speed,
+                v.joint_speed,
+                d.seam_speed,
+                d.joint_speed
             );
         }
         out
@@ -273,7 +280,7 @@ impl ModelEvaluation {
             serde_json::json!({"skating_ratio": q.skating_ratio, "dart_skate": q.dart_skate, "penetration_mean": q.penetration_mean,
                 "penetration_max": q.penetration_max, "lowest_mean": q.lowest_mean, "jerk": q.jerk, "speed": q.speed, "pelvis_min": q.pelvis_min, "pelvis_max": q.pelvis_max, "frames": q.frames})
         };
-        let p = |p: &PrimitiveFeet| serde_json::json!({"planted": p.planted, "foot_speed": p.foot_speed, "pelvis_speed": p.pelvis_speed});
+        let p = |p: &PrimitiveFeet| serde_json::json!({"planted": p.planted, "foot_speed": p.foot_speed, "pelvis_speed": p.pelvis_speed, "seam_speed": p.seam_speed, "joint_speed": p.joint_speed});
         let mut json = serde_json::Map::new();
         for r in &self.rollouts {
             json.insert(

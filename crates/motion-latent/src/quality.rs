@@ -110,19 +110,37 @@ pub struct PrimitiveFeet {
     pub planted: f64,
     pub foot_speed: f64,
     pub pelvis_speed: f64,
+    /// Mean joint speed (3D, all joints) from the history's last frame to the future's first: the seam step.
+    pub seam_speed: f64,
+    /// Mean joint speed between consecutive future frames.
+    pub joint_speed: f64,
 }
 
-/// [`PrimitiveFeet`] of `features` (`[F, layout.width()]`, denormalised) at `fps`; `feet` are joint indices.
-pub fn primitive_feet(features: &[f64], layout: crate::geometry::Layout, feet: &[usize], fps: f64) -> PrimitiveFeet {
+/// Mean 3D speed of all joints from feature row `a` to row `b` (both `layout.width()` wide).
+fn joint_step(a: &[f64], b: &[f64], layout: crate::geometry::Layout, fps: f64) -> f64 {
+    let (ja, jb) = (&a[layout.joints_pos()], &b[layout.joints_pos()]);
+    let sum: f64 = ja
+        .chunks_exact(3)
+        .zip(jb.chunks_exact(3))
+        .map(|(p, q)| ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt())
+        .sum();
+    sum / layout.joints as f64 * fps
+}
+
+/// [`PrimitiveFeet`] of `features` (`[F, layout.width()]`, denormalised) at `fps` after the history row `last` (the
+/// history's last frame, in the same canonical frame); `feet` are joint indices.
+pub fn primitive_feet(last: &[f64], features: &[f64], layout: crate::geometry::Layout, feet: &[usize], fps: f64) -> PrimitiveFeet {
     let w = layout.width();
     let frames = features.len() / w;
-    if frames < 2 || feet.is_empty() {
+    if frames < 2 || feet.is_empty() || last.len() != w {
         return PrimitiveFeet::default();
     }
     let at = |f: usize, j: usize| {
         let i = f * w + layout.joints_pos().start + 3 * j;
         (features[i], features[i + 1])
     };
+    let row = |f: usize| &features[f * w..(f + 1) * w];
+    let joint_speed = (0..frames - 1).map(|t| joint_step(row(t), row(t + 1), layout, fps)).sum::<f64>() / (frames - 1) as f64;
     let (mut planted, mut speed) = (0usize, 0.0);
     for t in 0..frames - 1 {
         for &j in feet {
@@ -138,6 +156,8 @@ pub fn primitive_feet(features: &[f64], layout: crate::geometry::Layout, feet: &
         planted: planted as f64 / n,
         foot_speed: speed / n,
         pelvis_speed: (p1.0 - p0.0).hypot(p1.1 - p0.1) * fps / (frames - 1) as f64,
+        seam_speed: joint_step(last, row(0), layout, fps),
+        joint_speed,
     }
 }
 
@@ -145,7 +165,13 @@ pub fn primitive_feet(features: &[f64], layout: crate::geometry::Layout, feet: &
 pub fn mean_feet(ps: &[PrimitiveFeet]) -> PrimitiveFeet {
     let n = ps.len().max(1) as f64;
     let w = |f: fn(&PrimitiveFeet) -> f64| ps.iter().map(f).sum::<f64>() / n;
-    PrimitiveFeet { planted: w(|p| p.planted), foot_speed: w(|p| p.foot_speed), pelvis_speed: w(|p| p.pelvis_speed) }
+    PrimitiveFeet {
+        planted: w(|p| p.planted),
+        foot_speed: w(|p| p.foot_speed),
+        pelvis_speed: w(|p| p.pelvis_speed),
+        seam_speed: w(|p| p.seam_speed),
+        joint_speed: w(|p| p.joint_speed),
+    }
 }
 
 /// The mean of several figures, weighted by frame count.
@@ -207,8 +233,13 @@ mod tests {
             f[t * w + layout.joints_pos().start] = t as f64 / 30.0;
             f[t * w + layout.joints_pos().start + 30] = if t < 4 { 0.0 } else { 0.06 * (t - 3) as f64 };
         }
-        let p = primitive_feet(&f, layout, &[10], 30.0);
+        // The history's last frame: every joint 3 cm behind the first future frame (0.9 m/s).
+        let mut last = f[..w].to_vec();
+        last[layout.joints_pos()].iter_mut().step_by(3).for_each(|x| *x -= 0.03);
+        let p = primitive_feet(&last, &f, layout, &[10], 30.0);
         assert!((p.planted - 3.0 / 7.0).abs() < 1e-12, "{p:?}");
+        assert!((p.seam_speed - 0.9).abs() < 1e-9, "{p:?}");
+        assert!((p.joint_speed - (7.0 * 1.0 + 4.0 * 1.8) / 7.0 / 22.0).abs() < 1e-9, "{p:?}");
         assert!((p.foot_speed - 4.0 * 1.8 / 7.0).abs() < 1e-9 && (p.pelvis_speed - 1.0).abs() < 1e-9, "{p:?}");
     }
 }

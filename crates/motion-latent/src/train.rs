@@ -209,9 +209,12 @@ pub struct StepLoss {
     pub other: f64,
 }
 
-/// The batch of primitive indices for `(seed, stage, step)`.
+/// The batch of primitive indices for `(seed, stage, step)`, and the generator for the step's other draws. Until
+/// this was keyed with [`SplitMix64::keyed`], the key stepped by SplitMix64's own constant, so consecutive steps drew
+/// nearly the same batch (63 of 64 primitives, and their noises, shifted by one): every model up to K4 trained on
+/// far fewer distinct batches than its step count says.
 fn batch_indices(seed: u64, stage: u64, step: usize, n: usize, batch: usize) -> (Vec<usize>, SplitMix64) {
-    let mut rng = SplitMix64::new(seed ^ (stage << 56) ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut rng = SplitMix64::keyed(&[seed, stage, step as u64]);
     ((0..batch).map(|_| rng.below(n)).collect(), rng)
 }
 
@@ -272,6 +275,24 @@ fn finish_step(
 pub struct VaeTraining {
     pub decoder_only: bool,
     pub foot_contact: Option<FootContact>,
+    /// Weight of the seam loss ([`seam_loss`]; 0 = off).
+    pub seam: f32,
+}
+
+/// The seam loss, in metres, on denormalised decoded `x` and real `real` futures `[B, F, nfeats]`: the mean
+/// distance of the first future frame's joints and `transl` from the real ones, plus that of the first frame-to-frame
+/// step of the joints. The next primitive's history is the end of this one, so a decoder that places a primitive a
+/// few centimetres off (which the per-dimension Huber loss on normalised features hardly sees) makes every seam of a
+/// rollout jump by the difference of two such offsets; this is the position and velocity the history fixes.
+pub fn seam_loss(x: Tensor<3>, real: Tensor<3>, layout: Layout) -> Tensor<1> {
+    let [b, _, _] = x.dims();
+    let nj = layout.joints;
+    let joints = |t: Tensor<3>, frame: usize| t.narrow(1, frame, 1).narrow(2, layout.joints_pos().start, 3 * nj).reshape([b, nj, 3]);
+    let dist = |d: Tensor<3>| d.powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt().mean();
+    let first = dist(joints(x.clone(), 0).sub(joints(real.clone(), 0)));
+    let step = dist(joints(x.clone(), 1).sub(joints(x.clone(), 0)).sub(joints(real.clone(), 1).sub(joints(real.clone(), 0))));
+    let transl = |t: Tensor<3>| t.narrow(1, 0, 1).narrow(2, layout.transl().start, 3);
+    first.add(step).add(dist(transl(x).sub(transl(real))))
 }
 
 /// Whether a VAE weight belongs to the decoder alone (the shared `skel_embedding` does not).
@@ -313,6 +334,10 @@ impl VaeStage<'_> {
         let rec_world = denormalised(&m, rec, norm);
         let delta = delta_consistency(rec_world.clone(), layout);
         let mut loss = rec_loss.clone().add(kl.mul_scalar(1e-6)).add(delta.clone().mul_scalar(100.0));
+        if how.seam > 0.0 {
+            let real = denormalised(&m, m.tensor(&f, [b, cfg.future, nf]), norm);
+            loss = loss.add(seam_loss(rec_world.clone(), real, layout).mul_scalar(how.seam as f64));
+        }
         if let Some(foot) = &how.foot_contact {
             loss = loss.add(foot.term(&m, rec_world, &f, norm));
         }

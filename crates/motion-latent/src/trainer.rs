@@ -116,6 +116,8 @@ pub struct TrainOptions {
     pub foot_contact: f32,
     pub vae_foot_contact: f32,
     pub vae_foot_velocity: f32,
+    /// Weight of the seam loss on the VAE's reconstruction ([`crate::train::seam_loss`]; 0 = off).
+    pub vae_seam: f32,
 }
 
 impl Default for TrainOptions {
@@ -143,6 +145,7 @@ impl Default for TrainOptions {
             foot_contact: 0.0,
             vae_foot_contact: 0.0,
             vae_foot_velocity: 0.0,
+            vae_seam: 0.0,
         }
     }
 }
@@ -159,6 +162,7 @@ impl TrainOptions {
             ("--foot-contact", self.foot_contact),
             ("--vae-foot-contact", self.vae_foot_contact),
             ("--vae-foot-velocity", self.vae_foot_velocity),
+            ("--vae-seam", self.vae_seam),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(format!("{name} must be a non-negative number, not {v}"));
@@ -341,6 +345,7 @@ pub fn train(set: &TrainingSet, opts: &TrainOptions, out: &Path, report: &mut dy
         let how = VaeTraining {
             decoder_only: opts.decoder_steps.is_some(),
             foot_contact: opts.foot_loss(opts.vae_foot_contact, opts.vae_foot_velocity),
+            seam: opts.vae_seam,
         };
         let stage = VaeStage { cfg: vae_cfg, ds: &ds, norm: &norm, layout, seed: opts.seed, batch: opts.batch, how };
         if !run.stage(name, steps, |s, lr| stage.step(&mut s.vae, &mut s.vae_adam, s.step, lr))? {
