@@ -51,13 +51,9 @@ pub fn run(out: &Path, size: String, seconds: f64, seed: u64, run: impl Fn(&[Str
         "--background",
         "0.85,0.9,0.97",
     ]);
-    let ffmpeg = std::process::Command::new("ffmpeg").arg("-version").output().map(|o| o.status.success()).unwrap_or(false);
-    if ffmpeg {
-        render.extend(words(&["--video", &p("demo.mp4")]));
-    } else {
-        eprintln!("aha demo: ffmpeg is not installed, so only the PNG frames are written");
-    }
+    let video = if splat_render::output::find_ffmpeg().is_some() { "demo.mp4" } else { "demo.apng" };
+    render.extend(words(&["--video", &p(video)]));
     run(&render)?;
-    eprintln!("aha demo: done; see {}", if ffmpeg { p("demo.mp4") } else { p("frames") });
+    eprintln!("aha demo: done; see {}", p(video));
     Ok(())
 }

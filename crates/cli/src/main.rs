@@ -85,7 +85,7 @@ each frame) with the standard 3DGS rasteriser (gsplat's classic conventions), al
 COLMAP model folder (cameras/images, text or binary), so a captured video's own viewpoints are re-rendered\n\n\
 Frames are written as DIR/frames/NNNNNN.png (frame numbers are positions on the whole path, so --frames ranges \
 rendered on different machines merge), optionally .exr with depth, and the cameras as DIR/cameras.json. --video \
-encodes the frames with ffmpeg.")]
+encodes the frames as an MP4 with ffmpeg, or as an animated PNG (`.png`/`.apng`, or when ffmpeg is missing).")]
     Render(Box<render_cmd::RenderArgs>),
     /// Build a Gaussian avatar (canonical Gaussians bound to a body's skeleton) as avatar.bin
     #[command(long_about = "Write an avatar.bin: canonical Gaussians bound to a body's skeleton (up to 4 joints per \
@@ -141,7 +141,7 @@ keys (SMPL-X `trans`, axis-angle `poses` of the 22 body joints) plus world `join
     Evaluate(Box<train_cmd::EvaluateArgs>),
     /// Run the whole pipeline on the embedded defaults: floor scene, default avatar, a walk, a follow-camera video
     #[command(
-        long_about = "The first thing to run: on the embedded defaults only (no input files, no network), build a floor scene of flat Gaussians with a checkerboard texture (so foot contact and sliding are easy to see), build the default avatar, roll out --seconds of walking with the default motion model, pose the avatar with it, and render the result with a follow camera to OUT/frames/*.png and, when ffmpeg is installed, OUT/demo.mp4. Every intermediate file (floor.ply, avatar.bin, motion.npz, posed_gaussians.bin) stays in OUT for the other subcommands."
+        long_about = "The first thing to run: on the embedded defaults only (no input files, no network), build a floor scene of flat Gaussians with a checkerboard texture (so foot contact and sliding are easy to see), build the default avatar, roll out --seconds of walking with the default motion model, pose the avatar with it, and render the result with a follow camera to OUT/frames/*.png and a video: OUT/demo.mp4 when ffmpeg is installed, else the animated PNG OUT/demo.apng. Every intermediate file (floor.ply, avatar.bin, motion.npz, posed_gaussians.bin) stays in OUT for the other subcommands."
     )]
     Demo {
         /// Output folder

@@ -5,7 +5,7 @@ use anyhow::{Result, bail};
 use glam::DVec3;
 use gs_core::{ReadOptions, Track, read_scene};
 use splat_render::RenderOptions;
-use splat_render::output::encode_video;
+use splat_render::output::write_video;
 use splat_render::sequence::{CameraPath, Sequence, render_sequence};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -37,7 +37,8 @@ pub struct RenderArgs {
     /// Write RGBA PNGs (alpha = coverage) instead of RGB
     #[arg(long)]
     pub png_alpha: bool,
-    /// Encode the rendered frames into this MP4 with ffmpeg (must be installed)
+    /// Encode the rendered frames into this video: `.mp4` with ffmpeg (when ffmpeg is not installed, an animated
+    /// PNG beside it, named `.apng`), `.png` / `.apng` as an animated PNG (no ffmpeg needed)
     #[arg(long, value_name = "FILE")]
     pub video: Option<PathBuf>,
     /// Frame rate of the video [default: the first track's, else 30]
@@ -154,8 +155,11 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         done.seconds
     );
     if let Some(video) = &args.video {
-        encode_video(&done.frames_dir, done.first, fps, video)?;
-        eprintln!("aha: wrote {}", video.display());
+        let written = write_video(&done.frames_dir, done.first, fps, video)?;
+        if written != *video {
+            eprintln!("aha: ffmpeg is not installed, so the video is an animated PNG");
+        }
+        eprintln!("aha: wrote {}", written.display());
     }
     Ok(())
 }

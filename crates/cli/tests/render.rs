@@ -104,35 +104,28 @@ fn render_errors_are_clear() {
 }
 
 #[test]
-fn video_is_encoded_when_ffmpeg_is_installed() {
-    if splat_render::output::find_ffmpeg().is_none() {
-        eprintln!("skipping: ffmpeg is not installed");
-        let dir = aha_testkit::scratch_dir("cli-render-noffmpeg");
-        let track = dir.join("t.bin");
-        walking_track(&track, 2);
-        let video = dir.join("v.mp4");
-        let o = aha(&[
-            "render",
-            "--track",
-            p(&track),
-            "--camera",
-            "orbit",
-            "--out",
-            p(&dir.join("o")),
-            "--size",
-            "32x32",
-            "--video",
-            p(&video),
-        ]);
-        assert!(!o.status.success() && text(&o).contains("ffmpeg is not installed"), "{}", text(&o));
-        return;
-    }
+fn video_is_written_with_or_without_ffmpeg() {
     let dir = aha_testkit::scratch_dir("cli-render-video");
     let track = dir.join("t.bin");
     walking_track(&track, 4);
-    let video = dir.join("v.mp4");
-    let o =
-        aha(&["render", "--track", p(&track), "--camera", "orbit", "--out", p(&dir.join("o")), "--size", "32x32", "--video", p(&video)]);
+    let render = |video: &std::path::Path| {
+        aha(&["render", "--track", p(&track), "--camera", "orbit", "--out", p(&dir.join("o")), "--size", "32x32", "--video", p(video)])
+    };
+    // An animated PNG needs nothing installed: one frame per rendered frame.
+    let apng = dir.join("v.png");
+    let o = render(&apng);
     assert!(o.status.success(), "{}", text(&o));
-    assert!(std::fs::metadata(&video).unwrap().len() > 100);
+    let frames = std::fs::read_dir(dir.join("o/frames")).unwrap().count() as u32;
+    let reader = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&apng).unwrap())).read_info().unwrap();
+    assert_eq!(reader.info().animation_control.map(|a| a.num_frames), Some(frames));
+    // An MP4 with ffmpeg; without it the animated PNG beside it, and the message says so.
+    let mp4 = dir.join("v.mp4");
+    let o = render(&mp4);
+    assert!(o.status.success(), "{}", text(&o));
+    if splat_render::output::find_ffmpeg().is_some() {
+        assert!(std::fs::metadata(&mp4).unwrap().len() > 100);
+    } else {
+        assert!(text(&o).contains("ffmpeg is not installed") && dir.join("v.apng").is_file(), "{}", text(&o));
+        assert!(!mp4.exists());
+    }
 }

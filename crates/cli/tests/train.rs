@@ -108,6 +108,9 @@ fn demo_runs_on_the_embedded_defaults() {
     for f in ["motion.npz", "floor.ply", "avatar.bin", "posed_gaussians.bin", "frames/000000.png"] {
         assert!(dir.join(f).exists(), "{f} missing: {}", text(&o));
     }
+    // A video with or without ffmpeg.
+    let video = if splat_render::output::find_ffmpeg().is_some() { "demo.mp4" } else { "demo.apng" };
+    assert!(std::fs::metadata(dir.join(video)).map(|m| m.len() > 100).unwrap_or(false), "{video} missing: {}", text(&o));
 }
 
 #[test]
