@@ -3,6 +3,8 @@
 //! 1. Rollouts: every label of the model's prompt table is rolled out from the standing seed for a few seconds
 //!    with several seeds; the [`crate::quality`] figures (skating, DART skate, penetration, lowest joint, jerk,
 //!    speed) of the generated motions are set beside those of the held-out clips of the same label.
+//!    The seam figures ([`crate::quality`]) put the joint speed and jerk across primitive seams beside those within
+//!    primitives, for the generated motion and for the real clips cut at the same stride.
 //! 2. Single primitives: from the held-out clips' real histories (stride 4, frame labels), the feet of the real
 //!    future, of the VAE's reconstruction (encoder μ → decoder) and of one guided DDIM sample — which separates what
 //!    the VAE cannot represent from denoiser error and rollout drift.
@@ -205,15 +207,15 @@ impl ModelEvaluation {
         let mut out = String::new();
         let _ = writeln!(
             out,
-            "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | lowest joint gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) | pelvis height gen / real (m) |"
+            "| label | skating ratio gen / real | DART skate gen / real (m/s) | penetration mean gen / real (m) | max gen / real (m) | lowest joint gen / real (m) | jerk gen / real (m/s³) | speed gen / real (m/s) | pelvis height gen / real (m) | seam / within joint speed gen / real (m/s) | seam / interior jerk gen / real (m/s³) |"
         );
-        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
         for row in &e.rollouts {
             let (g, r) = (&row.generated, row.real.as_ref());
             let rr = |f: fn(&Quality) -> f64, d: usize| r.map_or("–".to_string(), |r| format!("{:.d$}", f(r)));
             let _ = writeln!(
                 out,
-                "| {} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} | {:.2}-{:.2} / {} |",
+                "| {} | {:.3} / {} | {:.3} / {} | {:.4} / {} | {:.3} / {} | {:.3} / {} | {:.1} / {} | {:.2} / {} | {:.2}-{:.2} / {} | {:.2}/{:.2} / {} | {:.0}/{:.0} / {} |",
                 row.label,
                 g.skating_ratio,
                 rr(|q| q.skating_ratio, 3),
@@ -231,7 +233,13 @@ impl ModelEvaluation {
                 rr(|q| q.speed, 2),
                 g.pelvis_min,
                 g.pelvis_max,
-                r.map_or("–".to_string(), |r| format!("{:.2}-{:.2}", r.pelvis_min, r.pelvis_max))
+                r.map_or("–".to_string(), |r| format!("{:.2}-{:.2}", r.pelvis_min, r.pelvis_max)),
+                g.seam_speed,
+                g.within_speed,
+                r.map_or("–".to_string(), |r| format!("{:.2}/{:.2}", r.seam_speed, r.within_speed)),
+                g.seam_jerk,
+                g.interior_jerk,
+                r.map_or("–".to_string(), |r| format!("{:.0}/{:.0}", r.seam_jerk, r.interior_jerk))
             );
         }
         out.push('\n');
@@ -278,7 +286,8 @@ impl ModelEvaluation {
     pub fn to_json(&self) -> serde_json::Value {
         let q = |q: &Quality| {
             serde_json::json!({"skating_ratio": q.skating_ratio, "dart_skate": q.dart_skate, "penetration_mean": q.penetration_mean,
-                "penetration_max": q.penetration_max, "lowest_mean": q.lowest_mean, "jerk": q.jerk, "speed": q.speed, "pelvis_min": q.pelvis_min, "pelvis_max": q.pelvis_max, "frames": q.frames})
+                "penetration_max": q.penetration_max, "lowest_mean": q.lowest_mean, "jerk": q.jerk, "speed": q.speed, "pelvis_min": q.pelvis_min, "pelvis_max": q.pelvis_max,
+                "seam_speed": q.seam_speed, "within_speed": q.within_speed, "seam_jerk": q.seam_jerk, "interior_jerk": q.interior_jerk, "frames": q.frames})
         };
         let p = |p: &PrimitiveFeet| serde_json::json!({"planted": p.planted, "foot_speed": p.foot_speed, "pelvis_speed": p.pelvis_speed, "seam_speed": p.seam_speed, "joint_speed": p.joint_speed});
         let mut json = serde_json::Map::new();

@@ -10,6 +10,10 @@
 //!   that rises off the floor has no foot contacts, so it neither skates nor penetrates).
 //! - **Jerk** (DART `calc_jerk`): `mean_{t,j} ‖Δ³J‖·fps³`.
 //! - **Speed**: mean horizontal pelvis speed.
+//! - **Seams** (a rollout's primitives start at frames `H + F·k`; [`SEAM_FIRST`], [`SEAM_STRIDE`]): the mean joint
+//!   speed over the frame steps that cross a seam (frame `H + F·k − 1` → `H + F·k`) against the mean over all other
+//!   steps, and the mean joint jerk over the third differences that span a seam against the others. A real clip cut
+//!   at the same stride has ratios near 1; a model whose primitives do not join the history jumps there.
 //! - **Pelvis height range**: the pelvis's lowest and highest height (over several motions, the extremes), which
 //!   shows whether a label sits down.
 //!
@@ -30,8 +34,19 @@ pub struct Quality {
     /// The pelvis's lowest and highest height over the motion (a seated pelvis is ~0.5-0.6 m, a standing one ~0.9).
     pub pelvis_min: f64,
     pub pelvis_max: f64,
+    /// Mean joint speed (m/s) over the steps across seams and over the others, and mean joint jerk (m/s³) over the
+    /// third differences that span a seam and over the others (see the module notes).
+    pub seam_speed: f64,
+    pub within_speed: f64,
+    pub seam_jerk: f64,
+    pub interior_jerk: f64,
     pub frames: usize,
 }
+
+/// The first frame of a rollout's second primitive (`H + F` of DART's H = 2, F = 8 is the first seam's far side).
+pub const SEAM_FIRST: usize = 10;
+/// Frames per primitive.
+pub const SEAM_STRIDE: usize = 8;
 
 /// Figures for `joints` `[T, J, 3]` (frame-major) at `fps`; `feet` are joint indices and `rest_heights` their rest
 /// heights; `pelvis` the pelvis joint.
@@ -96,6 +111,25 @@ pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_he
         })
         .sum();
     q.speed = path / ((t - 1) as f64 / fps);
+    // Seams: step f → f + 1 crosses one when f + 1 is a primitive's first frame.
+    let seam = |f: usize| f + 1 >= SEAM_FIRST && (f + 1 - SEAM_FIRST).is_multiple_of(SEAM_STRIDE);
+    let norm = |d: [f64; 3]| (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let (mut sum, mut count) = ([0.0; 4], [0usize; 4]);
+    for f in 0..t - 1 {
+        let v: f64 = (0..nj).map(|j| norm(std::array::from_fn(|c| at(f + 1, j)[c] - at(f, j)[c]))).sum::<f64>() / nj as f64;
+        let k = if seam(f) { 0 } else { 1 };
+        (sum[k], count[k]) = (sum[k] + v * fps, count[k] + 1);
+        if f + 3 < t {
+            let jerk: f64 = (0..nj)
+                .map(|j| norm(std::array::from_fn(|c| at(f + 3, j)[c] - 3.0 * at(f + 2, j)[c] + 3.0 * at(f + 1, j)[c] - at(f, j)[c])))
+                .sum::<f64>()
+                / nj as f64;
+            let k = if seam(f) || seam(f + 1) || seam(f + 2) { 2 } else { 3 };
+            (sum[k], count[k]) = (sum[k] + jerk * fps.powi(3), count[k] + 1);
+        }
+    }
+    let avg = |k: usize| if count[k] == 0 { 0.0 } else { sum[k] / count[k] as f64 };
+    (q.seam_speed, q.within_speed, q.seam_jerk, q.interior_jerk) = (avg(0), avg(1), avg(2), avg(3));
     q.pelvis_min = (0..t).map(|f| at(f, pelvis)[2]).fold(f64::INFINITY, f64::min);
     q.pelvis_max = (0..t).map(|f| at(f, pelvis)[2]).fold(f64::NEG_INFINITY, f64::max);
     q
@@ -188,6 +222,10 @@ pub fn mean(qs: &[Quality]) -> Quality {
         speed: w(|q| q.speed),
         pelvis_min: qs.iter().map(|q| q.pelvis_min).fold(f64::INFINITY, f64::min),
         pelvis_max: qs.iter().map(|q| q.pelvis_max).fold(f64::NEG_INFINITY, f64::max),
+        seam_speed: w(|q| q.seam_speed),
+        within_speed: w(|q| q.within_speed),
+        seam_jerk: w(|q| q.seam_jerk),
+        interior_jerk: w(|q| q.interior_jerk),
         frames: total,
     }
 }
@@ -221,6 +259,19 @@ mod tests {
         }
         let q = quality(&j, 2, fps, &[1], &[0.0], 0);
         assert!((q.penetration_mean - 0.02).abs() < 1e-12 && (q.penetration_max - 0.02).abs() < 1e-12);
+        // Steady motion has no seams to see; a 3 cm jump of both joints at every primitive start doubles the speed
+        // across seams (1 m/s + 0.9 m/s) and puts all the jerk on the third differences that span them.
+        let q = quality(&j, 2, fps, &[1], &[0.0], 0);
+        assert!((q.seam_speed - 1.0).abs() < 1e-9 && (q.within_speed - 1.0).abs() < 1e-9 && q.seam_jerk < 1e-6, "{q:?}");
+        for f in 0..30 {
+            let jumps = if f >= SEAM_FIRST { (f - SEAM_FIRST) / SEAM_STRIDE + 1 } else { 0 };
+            for k in 0..2 {
+                j[2 * f + k][0] += 0.03 * jumps as f64;
+            }
+        }
+        let q = quality(&j, 2, fps, &[1], &[0.0], 0);
+        assert!((q.seam_speed - 1.9).abs() < 1e-9 && (q.within_speed - 1.0).abs() < 1e-9, "{q:?}");
+        assert!(q.seam_jerk > 100.0 && q.interior_jerk < 1e-6, "{q:?}");
     }
 
     #[test]
