@@ -133,3 +133,25 @@ fn free_rollouts_of_the_default_model_stay_on_the_floor() {
         assert!(lo > -0.05 && mean > 0.0 && mean < 0.1 && hi < 0.4, "{label}: lowest joint {lo:.3} .. {hi:.3} m, mean {mean:.3}");
     }
 }
+
+#[test]
+#[ignore = "fails on the shipped K4 model, which is issue 17's cause (1.85x and 2.83x); on until a retrained default ships"]
+fn the_default_models_primitives_join_their_history() {
+    // Issue 17's cause: the shipped model's VAE placed each decoded primitive a few centimetres off the history it
+    // continues (reconstructing held-out real primitives from their real histories, the step from the history's last
+    // frame to the first decoded frame was 1.85x the real step in `walk` and 2.8x over all labels, while the steps
+    // inside a primitive matched), so every seam of a rollout jumped. The single-primitive table of
+    // `aha evaluate-model` measures it.
+    let clips = aha_testkit::shared_or_skip!("data/mocap/cmu");
+    let labels = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/motion/cmu_labels.json");
+    let dir = aha_testkit::scratch_dir("cli-seams");
+    let json = dir.join("eval.json");
+    let o = aha(&["evaluate-model", "--clips", p(&clips), "--labels", labels, "--seeds", "1", "--seconds", "0.4", "--json", p(&json)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let step = |label: &str, which: &str| e["primitives"][label][which]["seam_speed"].as_f64().unwrap();
+    for (label, most) in [("walk", 1.25), ("all", 1.7)] {
+        let (vae, real) = (step(label, "vae"), step(label, "real"));
+        assert!(vae <= most * real, "{label}: the VAE's first frame steps {vae:.2} m/s from the history, the real one {real:.2}");
+    }
+}
