@@ -92,17 +92,6 @@ pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_he
     q.penetration_mean = pen.iter().sum::<f64>() / t as f64;
     q.penetration_max = pen.iter().copied().fold(0.0, f64::max);
     q.lowest_mean = (0..t).map(|f| (0..nj).map(|j| at(f, j)[2]).fold(f64::INFINITY, f64::min)).sum::<f64>() / t as f64;
-    // Jerk.
-    if t >= 4 {
-        let mut sum = 0.0;
-        for f in 0..t - 3 {
-            for j in 0..nj {
-                let d: [f64; 3] = std::array::from_fn(|c| at(f + 3, j)[c] - 3.0 * at(f + 2, j)[c] + 3.0 * at(f + 1, j)[c] - at(f, j)[c]);
-                sum += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            }
-        }
-        q.jerk = sum / ((t - 3) * nj) as f64 * fps.powi(3);
-    }
     // Speed.
     let path: f64 = (1..t)
         .map(|f| {
@@ -111,7 +100,8 @@ pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_he
         })
         .sum();
     q.speed = path / ((t - 1) as f64 / fps);
-    // Seams: step f → f + 1 crosses one when f + 1 is a primitive's first frame.
+    // Seams (step f → f + 1 crosses one when f + 1 is a primitive's first frame) and jerk, the mean over every
+    // third difference, which the seam split sums anyway.
     let seam = |f: usize| f + 1 >= SEAM_FIRST && (f + 1 - SEAM_FIRST).is_multiple_of(SEAM_STRIDE);
     let norm = |d: [f64; 3]| (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
     let (mut sum, mut count) = ([0.0; 4], [0usize; 4]);
@@ -130,6 +120,9 @@ pub fn quality(joints: &[[f64; 3]], nj: usize, fps: f64, feet: &[usize], rest_he
     }
     let avg = |k: usize| if count[k] == 0 { 0.0 } else { sum[k] / count[k] as f64 };
     (q.seam_speed, q.within_speed, q.seam_jerk, q.interior_jerk) = (avg(0), avg(1), avg(2), avg(3));
+    if count[2] + count[3] > 0 {
+        q.jerk = (sum[2] + sum[3]) / (count[2] + count[3]) as f64;
+    }
     q.pelvis_min = (0..t).map(|f| at(f, pelvis)[2]).fold(f64::INFINITY, f64::min);
     q.pelvis_max = (0..t).map(|f| at(f, pelvis)[2]).fold(f64::NEG_INFINITY, f64::max);
     q
