@@ -77,6 +77,8 @@ pub struct MotionArgs {
     /// floor height (floor tracking, see `FloorTracking`; off for ablations and for comparing with DART)
     #[arg(long)]
     pub no_floor_tracking: bool,
+    #[command(flatten)]
+    pub seam: crate::args::SeamArgs,
     /// ddim (deterministic given the noise) or ddpm
     #[arg(long, value_enum, default_value_t = Sampler::Ddim)]
     pub sampler: Sampler,
@@ -153,7 +155,8 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         files.write(dir)?;
         eprintln!("aha: saved the model to {}", dir.display());
     }
-    let model = files.build()?;
+    let mut model = files.build()?;
+    model.seam = args.seam.blend(model.fps);
     let layout = model.layout;
     if layout.joints != 22 {
         bail!("the model has {} joints; motion.npz output is written for the 22 SMPL-X body joints", layout.joints);

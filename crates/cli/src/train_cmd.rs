@@ -93,6 +93,15 @@ pub struct TrainArgs {
     /// joints' first step, against the real ones, in metres (what makes a rollout's primitives join without a jump)
     #[arg(long, default_value_t = 0.0)]
     pub vae_seam: f32,
+    /// Weight of the continuation loss on the denoiser's decoded prediction: the first future frame's joints against
+    /// the history's last frame carried on at its last velocity, in metres; it holds for the model's own rollout
+    /// histories too, where the real target future does not join them (0 = off)
+    #[arg(long, default_value_t = 0.0)]
+    pub continuation: f32,
+    /// Weight of the same continuation loss on the VAE's decoding of each history with another sample's latent
+    /// (whatever the latent, the first decoded frame carries the history on; 0 = off)
+    #[arg(long, default_value_t = 0.0)]
+    pub vae_continuation: f32,
     /// The fraction of the denoiser steps over which the rollout probability rises from 0
     #[arg(long, default_value_t = 0.5)]
     pub rollout_ramp: f32,
@@ -124,6 +133,8 @@ impl TrainArgs {
             vae_foot_contact: self.vae_foot_contact,
             vae_foot_velocity: self.vae_foot_velocity,
             vae_seam: self.vae_seam,
+            continuation: self.continuation,
+            vae_continuation: self.vae_continuation,
         }
     }
 }
@@ -204,6 +215,8 @@ pub struct EvaluateArgs {
     /// Roll out without floor tracking (the raw model)
     #[arg(long)]
     pub no_floor_tracking: bool,
+    #[command(flatten)]
+    pub seam: crate::args::SeamArgs,
     /// Also write the figures as JSON
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -221,7 +234,8 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
         .collect();
     let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
     let files = ModelFiles::read(&dir)?;
-    let model = files.build()?;
+    let mut model = files.build()?;
+    model.seam = args.seam.blend(model.fps);
     let table = motion_latent::prompts::PromptTable::read(&dir.join("labels.json"))?;
     let seed = motion_latent::rollout::read_seed(&dir.join("seed.npz"))?;
     let opts = EvaluationOptions {

@@ -63,6 +63,7 @@ fn main() {
             layout: default.layout,
             pelvis_delta: default.pelvis_delta,
             fps: 30.0,
+            seam: None,
         };
         let mut rng = gs_core::linalg::SplitMix64::new(5);
         let mut table = PromptTable { dim: 512, prompts: Default::default() };

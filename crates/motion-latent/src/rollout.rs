@@ -11,6 +11,7 @@ use gs_core::motion::Motion;
 use crate::diffusion::{Condition, Schedule, ddim, ddpm, normal};
 use crate::geometry::{BodyFrame, Layout, Placement, frame_from_features, recanonicalise};
 use crate::model::{Denoiser, VaeDecoder};
+use crate::seam::SeamBlend;
 
 /// Per-dimension feature normalisation, `x_norm = (x − mean) / std` (no epsilon, as DART).
 #[derive(Clone, Debug, PartialEq)]
@@ -51,6 +52,9 @@ pub struct MotionModel {
     /// The rest-pose pelvis of the model's body (DART: SMPL-X male, betas 0).
     pub pelvis_delta: DVec3,
     pub fps: f64,
+    /// The optional inference-time seam blend of every decoded primitive onto its history ([`crate::seam`]);
+    /// `None` places the decoded primitives as they are.
+    pub seam: Option<SeamBlend>,
 }
 
 /// How each primitive's latent is sampled.
@@ -163,7 +167,10 @@ impl MotionModel {
             None => ddim(&self.denoiser, &self.schedule, noise, &c).0,
             Some(rng) => ddpm(&self.denoiser, &self.schedule, noise, &c, rng),
         };
-        let future = self.normalizer.denormalize(&self.vae.decode(&x0, &history_norm));
+        let mut future = self.normalizer.denormalize(&self.vae.decode(&x0, &history_norm));
+        if let Some(blend) = &self.seam {
+            blend.apply(&state.history, &mut future, self.layout);
+        }
         let mut window = std::mem::take(&mut state.history);
         window.extend_from_slice(&future);
         let emit = if state.frames.is_empty() { &window[..] } else { &future[..] };

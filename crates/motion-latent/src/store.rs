@@ -45,6 +45,7 @@ impl ModelFiles {
             layout: Layout { joints: self.joints },
             pelvis_delta: glam::DVec3::from_array(self.pelvis_delta),
             fps: self.fps,
+            seam: None,
         })
     }
 

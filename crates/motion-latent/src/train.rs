@@ -277,6 +277,10 @@ pub struct VaeTraining {
     pub foot_contact: Option<FootContact>,
     /// Weight of the seam loss ([`seam_loss`]; 0 = off).
     pub seam: f32,
+    /// Weight of the continuation loss ([`continuation_loss`]) on the decoding of each history with another
+    /// sample's latent (the batch's latents shifted by one): whatever the latent, the first decoded frame must carry
+    /// the history on, as it must when a denoiser's sample meets the model's own history in a rollout (0 = off).
+    pub continuation: f32,
 }
 
 /// The seam loss, in metres, on denormalised decoded `x` and real `real` futures `[B, F, nfeats]`: the mean
@@ -293,6 +297,20 @@ pub fn seam_loss(x: Tensor<3>, real: Tensor<3>, layout: Layout) -> Tensor<1> {
     let step = dist(joints(x.clone(), 1).sub(joints(x.clone(), 0)).sub(joints(real.clone(), 1).sub(joints(real.clone(), 0))));
     let transl = |t: Tensor<3>| t.narrow(1, 0, 1).narrow(2, layout.transl().start, 3);
     first.add(step).add(dist(transl(x).sub(transl(real))))
+}
+
+/// The continuation loss, in metres, on denormalised decoded futures `x` `[B, F, nfeats]` against the histories
+/// `history` `[B, H, nfeats]` they were decoded from (H ≥ 2): the mean distance of the first future frame's joints
+/// from the history's last frame carried on at its last velocity, `‖x̂_0 − (2h_{H−1} − h_{H−2})‖`. Unlike
+/// [`seam_loss`] it needs no real future, so it also holds where the history is the model's own rollout and the
+/// real target future does not join it (scheduled rollout training teaches a jump there without it). Real motion
+/// meets it to within one frame's acceleration (under 1 cm at 30 fps for walking).
+pub fn continuation_loss(x: Tensor<3>, history: Tensor<3>, layout: Layout) -> Tensor<1> {
+    let [b, h, _] = history.dims();
+    let nj = layout.joints;
+    let joints = |t: Tensor<3>, frame: usize| t.narrow(1, frame, 1).narrow(2, layout.joints_pos().start, 3 * nj).reshape([b, nj, 3]);
+    let carried = joints(history.clone(), h - 1).mul_scalar(2.0).sub(joints(history, h - 2));
+    joints(x, 0).sub(carried).powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt().mean()
 }
 
 /// Whether a VAE weight belongs to the decoder alone (the shared `skel_embedding` does not).
@@ -328,7 +346,11 @@ impl VaeStage<'_> {
         let (mu, logvar) = enc.encode(hist.clone(), fut.clone());
         let eps = m.tensor(&normal(&mut rng, b * cfg.latent_tokens * cfg.latent_width), [b, cfg.latent_tokens, cfg.latent_width]);
         let z = mu.clone().add(logvar.clone().mul_scalar(0.5).exp().mul(eps));
-        let rec = dec.decode(z, hist);
+        let mismatched = (how.continuation > 0.0 && b > 1).then(|| {
+            let shifted = Tensor::cat(vec![z.clone().narrow(0, 1, b - 1), z.clone().narrow(0, 0, 1)], 0);
+            denormalised(&m, dec.decode(shifted, hist.clone()), norm)
+        });
+        let rec = dec.decode(z, hist.clone());
         let rec_loss = huber(rec.clone().sub(fut));
         let kl = logvar.clone().add_scalar(1.0).sub(mu.powi_scalar(2)).sub(logvar.exp()).mean().mul_scalar(-0.5);
         let rec_world = denormalised(&m, rec, norm);
@@ -337,6 +359,10 @@ impl VaeStage<'_> {
         if how.seam > 0.0 {
             let real = denormalised(&m, m.tensor(&f, [b, cfg.future, nf]), norm);
             loss = loss.add(seam_loss(rec_world.clone(), real, layout).mul_scalar(how.seam as f64));
+        }
+        if let Some(world) = mismatched {
+            let history = denormalised(&m, hist, norm);
+            loss = loss.add(continuation_loss(world, history, layout).mul_scalar(how.continuation as f64));
         }
         if let Some(foot) = &how.foot_contact {
             loss = loss.add(foot.term(&m, rec_world, &f, norm));
@@ -385,6 +411,10 @@ pub struct DenoiserData<'a> {
     pub rollout: Option<RolloutTraining<'a>>,
     /// The foot-contact loss; `None` leaves it out.
     pub foot_contact: Option<FootContact>,
+    /// Weight of the continuation loss on the decoded prediction against the (clean) history it continues
+    /// ([`continuation_loss`]; 0 = off).
+    pub continuation: f32,
+    pub layout: Layout,
 }
 
 /// The foot-contact loss of MDM (Tevet et al., ICLR 2023, `L_foot`), on the decoded future: wherever a foot joint
@@ -639,6 +669,7 @@ fn denoiser_step(stage: &DenoiserStage, weights: &mut Weights, adam: &mut Adam, 
         }
     }
     let mut h: Vec<f32> = samples.iter().flat_map(|s| s.history.iter().copied()).collect();
+    let clean_history = (data.continuation > 0.0).then(|| h.clone());
     let f: Vec<f32> = samples.iter().flat_map(|s| s.future.iter().copied()).collect();
     if data.history_noise > 0.0 {
         let noise = normal(&mut rng, h.len());
@@ -680,8 +711,13 @@ fn denoiser_step(stage: &DenoiserStage, weights: &mut Weights, adam: &mut Adam, 
     let decoded = dec.decode(pred, hist);
     let feat_loss = huber(decoded.clone().sub(m.tensor(&f, [b, vae_cfg.future, cfg.nfeats])));
     let mut loss = lat_loss.clone().add(feat_loss.clone());
+    let world = denormalised(&m, decoded, data.norm);
+    if let Some(clean) = clean_history {
+        let history = denormalised(&m, m.tensor(&clean, [b, cfg.history, cfg.nfeats]), data.norm);
+        loss = loss.add(continuation_loss(world.clone(), history, data.layout).mul_scalar(data.continuation as f64));
+    }
     if let Some(foot) = &data.foot_contact {
-        loss = loss.add(foot.term(&m, denormalised(&m, decoded, data.norm), &f, data.norm));
+        loss = loss.add(foot.term(&m, world, &f, data.norm));
     }
     finish_step("denoiser", step, (loss, lat_loss, feat_loss), params, weights, adam, lr)
 }
@@ -754,6 +790,34 @@ pub(crate) mod tests {
             let moved = real_future_in_frame(&ds, i, 2, Layout::DART, &ds.placements[later]);
             assert!(moved.iter().zip(stored).any(|(a, b)| (*a as f32 - b).abs() > 0.05));
         }
+    }
+
+    #[test]
+    fn the_continuation_loss_is_the_distance_from_the_history_carried_on() {
+        let layout = Layout::DART;
+        let nf = layout.width();
+        let base = layout.joints_pos().start;
+        // Every joint moves 2 cm/frame along x over the history; the future's first frame continues it exactly,
+        // or lands 3 cm off along y.
+        let frame = |x: f32, y: f32| -> Vec<f32> {
+            let mut row = vec![0.0f32; nf];
+            for j in 0..layout.joints {
+                row[base + 3 * j] = x + 0.1 * j as f32;
+                row[base + 3 * j + 1] = y;
+            }
+            row
+        };
+        let history: Vec<f32> = [frame(0.0, 0.0), frame(0.02, 0.0)].concat();
+        let m = Maker::cpu_training(Precision::F64);
+        let loss = |first: Vec<f32>| {
+            let future: Vec<f32> = [first, frame(0.06, 0.0)].concat();
+            let l = continuation_loss(m.tensor(&future, [1, 2, nf]), m.tensor(&history, [1, 2, nf]), layout);
+            crate::diff::values(l)[0]
+        };
+        assert!(loss(frame(0.04, 0.0)) < 1e-3);
+        assert!((loss(frame(0.04, 0.03)) - 0.03).abs() < 1e-3);
+        // Stopping dead is a 2 cm miss.
+        assert!((loss(frame(0.02, 0.0)) - 0.02).abs() < 1e-3);
     }
 
     #[test]

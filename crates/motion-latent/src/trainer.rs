@@ -118,6 +118,11 @@ pub struct TrainOptions {
     pub vae_foot_velocity: f32,
     /// Weight of the seam loss on the VAE's reconstruction ([`crate::train::seam_loss`]; 0 = off).
     pub vae_seam: f32,
+    /// Weight of the continuation loss on the VAE's decoding of mismatched latents ([`crate::train::VaeTraining`]).
+    pub vae_continuation: f32,
+    /// Weight of the continuation loss on the denoiser's decoded prediction ([`crate::train::continuation_loss`];
+    /// 0 = off).
+    pub continuation: f32,
 }
 
 impl Default for TrainOptions {
@@ -146,6 +151,8 @@ impl Default for TrainOptions {
             vae_foot_contact: 0.0,
             vae_foot_velocity: 0.0,
             vae_seam: 0.0,
+            continuation: 0.0,
+            vae_continuation: 0.0,
         }
     }
 }
@@ -163,6 +170,8 @@ impl TrainOptions {
             ("--vae-foot-contact", self.vae_foot_contact),
             ("--vae-foot-velocity", self.vae_foot_velocity),
             ("--vae-seam", self.vae_seam),
+            ("--continuation", self.continuation),
+            ("--vae-continuation", self.vae_continuation),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(format!("{name} must be a non-negative number, not {v}"));
@@ -346,6 +355,7 @@ pub fn train(set: &TrainingSet, opts: &TrainOptions, out: &Path, report: &mut dy
             decoder_only: opts.decoder_steps.is_some(),
             foot_contact: opts.foot_loss(opts.vae_foot_contact, opts.vae_foot_velocity),
             seam: opts.vae_seam,
+            continuation: opts.vae_continuation,
         };
         let stage = VaeStage { cfg: vae_cfg, ds: &ds, norm: &norm, layout, seed: opts.seed, batch: opts.batch, how };
         if !run.stage(name, steps, |s, lr| stage.step(&mut s.vae, &mut s.vae_adam, s.step, lr))? {
@@ -401,6 +411,8 @@ pub fn train(set: &TrainingSet, opts: &TrainOptions, out: &Path, report: &mut dy
         by_label,
         rollout,
         foot_contact: opts.foot_loss(opts.foot_contact, 0.0),
+        continuation: opts.continuation,
+        layout,
     };
     if run.state.stage == Stage::Denoiser {
         let vae = run.state.vae.clone();
