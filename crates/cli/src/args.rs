@@ -52,22 +52,22 @@ pub fn parse_axis(s: &str) -> Result<DVec3, String> {
     gs_core::transform::parse_signed_axis(s).ok_or_else(|| format!("`{s}` is not one of x, -x, y, -y, z, -z"))
 }
 
-/// The optional inference-time seam blend (`motion_latent::seam`), shared by the commands that roll out.
+/// The inference-time seam blend (`motion_latent::seam`), shared by the commands that roll out.
 #[derive(clap::Args, Clone, Debug)]
 pub struct SeamArgs {
-    /// Fade each decoded primitive's first frames onto its history carried on (position, velocity, rotations), so
-    /// primitives join without a jump; planted feet are held in place (an inference-time addition on top of the
-    /// model; off by default)
+    /// Show each decoded primitive as the model decodes it, without fading its first frames onto the history
+    /// carried on (the seam blend, on by default: position, first step and rotations made continuous at every
+    /// seam, planted feet held, the model's own history untouched); for ablations and for comparing with DART
     #[arg(long)]
-    pub seam_blend: bool,
-    /// With --seam-blend: frames over which the correction fades
-    #[arg(long, default_value_t = motion_latent::seam::SeamBlend::default().frames, requires = "seam_blend")]
+    pub no_seam_blend: bool,
+    /// Frames over which the seam blend fades (at most the primitive's future frames less its history)
+    #[arg(long, default_value_t = motion_latent::seam::SeamBlend::default().frames)]
     pub seam_frames: usize,
 }
 
 impl SeamArgs {
     /// The blend these arguments ask for (`None` when off), at the model's frame rate.
     pub fn blend(&self, fps: f64) -> Option<motion_latent::seam::SeamBlend> {
-        self.seam_blend.then_some(motion_latent::seam::SeamBlend { frames: self.seam_frames.max(1), fps })
+        (!self.no_seam_blend).then_some(motion_latent::seam::SeamBlend { frames: self.seam_frames.max(1), fps })
     }
 }

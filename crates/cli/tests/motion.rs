@@ -118,3 +118,32 @@ fn motion_from_tiny_dart_checkpoints() {
         Err(_) => eprintln!("skipping the numpy check: no python3"),
     }
 }
+
+/// Joint speed across seams / within primitives and seam / interior jerk of a motion.npz rolled out by `aha motion`.
+fn seam_ratios(path: &std::path::Path) -> (f64, f64) {
+    let m = gs_core::motion::Motion::read(path, |_| None).unwrap();
+    let joints = m.joints.as_ref().unwrap();
+    let q = motion_latent::quality::quality(joints, m.joint_count(), m.fps, &[10, 11], &[0.05, 0.05], 0);
+    (q.seam_speed / q.within_speed, q.seam_jerk / q.interior_jerk)
+}
+
+#[test]
+fn rollouts_join_their_primitives_without_a_pop() {
+    // Issue 17: every primitive of the default model stepped into its first frame farther than it moves inside
+    // (1.8x in `walk`, seed 11), a pop every 8 frames. The seam blend (on by default) makes the shown motion
+    // continuous at every seam; `--no-seam-blend` shows the raw decoding, which still pops.
+    let dir = aha_testkit::scratch_dir("cli-seam-blend");
+    for (label, seed) in [("walk", "11"), ("idle", "3"), ("run", "5")] {
+        let (blended, raw) = (dir.join(format!("{label}.npz")), dir.join(format!("{label}-raw.npz")));
+        for (out, extra) in [(&blended, None), (&raw, Some("--no-seam-blend"))] {
+            let mut args = vec!["motion", "--label", label, "--seconds", "6", "--seed", seed, "--out", p(out)];
+            args.extend(extra);
+            let o = aha(&args);
+            assert!(o.status.success(), "{}", text(&o));
+        }
+        let (speed, jerk) = seam_ratios(&blended);
+        assert!(speed <= 1.2 && jerk <= 2.0, "{label}: seam/within speed {speed:.2}x, seam/interior jerk {jerk:.2}x");
+        let (raw_speed, raw_jerk) = seam_ratios(&raw);
+        assert!(raw_jerk > 3.0 * jerk, "{label}: raw seams {raw_speed:.2}x / {raw_jerk:.2}x against blended {speed:.2}x / {jerk:.2}x");
+    }
+}

@@ -167,19 +167,31 @@ impl MotionModel {
             None => ddim(&self.denoiser, &self.schedule, noise, &c).0,
             Some(rng) => ddpm(&self.denoiser, &self.schedule, noise, &c, rng),
         };
-        let mut future = self.normalizer.denormalize(&self.vae.decode(&x0, &history_norm));
+        let future = self.normalizer.denormalize(&self.vae.decode(&x0, &history_norm));
+        // What is shown: the decoding, or with the seam blend its first frames faded onto the history; the model's
+        // next history is always the decoding itself.
+        let mut shown = None;
+        let mut held = DVec3::ZERO;
         if let Some(blend) = &self.seam {
-            blend.apply(&state.history, &mut future, self.layout);
+            let mut rows = future.clone();
+            held = blend.apply(&state.history, &mut rows, self.layout).held;
+            shown = Some(rows);
         }
         let mut window = std::mem::take(&mut state.history);
-        window.extend_from_slice(&future);
-        let emit = if state.frames.is_empty() { &window[..] } else { &future[..] };
-        for fr in emit.chunks_exact(w) {
+        let first = state.frames.is_empty();
+        if first {
+            for fr in window.chunks_exact(w) {
+                state.frames.push(state.placement.to_world(&frame_from_features(fr, self.layout)));
+            }
+        }
+        for fr in shown.as_deref().unwrap_or(&future).chunks_exact(w) {
             state.frames.push(state.placement.to_world(&frame_from_features(fr, self.layout)));
         }
+        window.extend_from_slice(&future);
         if let Some(floor) = floor {
             state.placement.translation.z += floor.apply(&mut state.frames, f);
         }
+        state.placement.translation += state.placement.rotation * held;
         let last = &window[window.len() - h * w..];
         let (next, _, _, next_place) = recanonicalise(last, self.layout, &state.placement);
         state.history = next;

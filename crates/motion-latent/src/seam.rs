@@ -1,24 +1,30 @@
-//! Seam blend: an optional, inference-time correction on top of a model trained for continuity (`aha motion
-//! --seam-blend`; off by default). A primitive's decoded first frame should carry its history on; the small model
-//! misses by 1-2 cm (its decoder's error, see the model card), which is a jump in position and a kink in velocity at
-//! every seam. The blend removes it inside the new primitive, in its canonical frame, on the denormalised features:
+//! Seam blend: an inference-time correction on top of a model trained for continuity (on by default in `aha
+//! motion`, `aha evaluate-model` and everything that rolls out; `--no-seam-blend` shows the raw decoding). A
+//! primitive's decoded first frame should carry its history on; the small model misses by 1-2 cm (its decoder's
+//! error, see the model card), a jump in position and a kink in velocity at every seam. The blend removes both inside
+//! the new primitive, in its canonical frame, on the denormalised features of the frames that are *shown*; the
+//! model's next history stays its own decoding, so the blend never changes what the model is conditioned on (and so
+//! never changes where, or how fast, it goes).
 //!
 //! - **Targets** at the first future frame: the history carried on at its last velocity, `2h_{H−1} − h_{H−2}` for
 //!   `transl` and the joints, and `(R_{H−1}R_{H−2}ᵀ)·R_{H−1}` for every rotation (global orient and the local body
-//!   rotations). The errors `e` (vectors) and `E` (rotations, target · decodedᵀ) are measured there.
-//! - **Blend**: frame `t` gets `w_t·e` added and `slerp(I, E, w_t)` applied, with `w_t = ½(1 + cos(πt/K))` for
-//!   `t < K` and 0 after. `w_0 = 1` makes the first frame exactly the target (position continuous, and the first step
-//!   equals the history's last, so velocity too); the cosine brings the correction in with zero slope, so the
-//!   acceleration it adds, about `e·π²/(2K²)` per frame², is below the motion's own.
-//! - **Contacts**: a foot joint (ankles 7, 8, feet 10, 11) planted over the history's last step and over the decoded
-//!   first steps (horizontal speed under 0.2 m/s) must not slide while the correction fades. While it stays planted,
-//!   the whole body (`transl` and every joint) is also shifted by `(1 − w_t)·ē`, `ē` the mean error of the planted
-//!   foot joints, so those joints keep their full first-frame correction: they stay where the history had them and
-//!   move only as the decoded foot does. After the contact ends the shift is held (a constant offset moves nothing
-//!   relative to the floor). With both feet planted the feet can differ in error; each then still moves by
-//!   `(w_t − w_{t+1})·(e_foot − ē)` per frame (reported by [`SeamReport::planted_slide`]).
+//!   rotations). The errors `e` (vectors) and `E` (rotations, target · decodedᵀ) are measured there, and the
+//!   first-step error `e_v`: what the first step lacks, once the position fade is in, to equal the history's last.
+//! - **Blend**: frame `t` gets `w_t·e + φ_t·e_v` added and `slerp(I, E, w_t)` applied, with the fade
+//!   `w_t = ½(1 + cos(πt/K))` and the bump `φ_t = t·(1 − t/K)²` for `t < K`, both 0 after; `K` is at most `F − H`
+//!   (6 of DART's 8 future frames), so the last `H` frames, the next history, are untouched. `w_0 = 1`, `φ_0 = 0`
+//!   put the first frame on the target; `φ` has unit slope at 0, so the first step equals the history's last; both
+//!   fade with zero slope, so what they add in acceleration is spread over `K` frames.
+//! - **Contacts**: a foot joint (ankles 7, 8, feet 10, 11) planted over the history's last step and the decoded first
+//!   step (horizontal speed under 0.2 m/s) must not slide while the correction fades. While it stays planted, the
+//!   whole body (`transl` and every joint) is also shifted by the part of the planted joints' first-frame offset the
+//!   fade has given back, so those joints keep their full first-frame correction: they stay where the history had
+//!   them and move only as the decoded foot does. After the contact ends the shift is held ([`SeamReport::held`]),
+//!   and the caller adds it to the placement of everything that follows (a constant offset moves nothing relative to
+//!   the floor). With both feet planted their errors can differ; each then still moves by the change of its own
+//!   offset less the mean one per frame ([`SeamReport::planted_slide`]).
 //! - The deltas (`transl_delta`, `global_orient_delta`, `joints_delta`) of the changed frames are recomputed as the
-//!   forward differences of the blended frames, so the next primitive's history is consistent.
+//!   forward differences of the blended frames, so the shown rows are consistent features.
 
 use glam::{DMat3, DQuat, DVec3};
 
@@ -45,6 +51,9 @@ impl Default for SeamBlend {
 pub struct SeamReport {
     pub first_frame_error: f64,
     pub planted_slide: f64,
+    /// The constant shift left on the primitive's last frames (canonical frame; nonzero only after a planted
+    /// foot held the body), to be carried on by everything that follows.
+    pub held: DVec3,
 }
 
 /// Foot joints looked at for a contact across the seam (SMPL: ankles 7, 8 and feet 10, 11), and the horizontal
@@ -67,14 +76,26 @@ impl SeamBlend {
         if t >= k { 0.0 } else { 0.5 * (1.0 + (std::f64::consts::PI * t as f64 / k as f64).cos()) }
     }
 
+    /// The velocity bump `φ_t = t·(1 − t/K)²` for `t < K`, 0 after.
+    pub fn bump(&self, t: usize) -> f64 {
+        let k = self.frames.max(1) as f64;
+        let t = t as f64;
+        if t >= k { 0.0 } else { t * (1.0 - t / k).powi(2) }
+    }
+
     /// Blend the denormalised decoded `future` `[F, nfeats]` onto the denormalised `history` `[H ≥ 2, nfeats]` it
-    /// was decoded from, in place (see the module header).
+    /// was decoded from, in place (see the module header). The fade lasts at most `F − H` frames. Meant for the
+    /// frames that are shown: the model's next history is the unblended decoding (so the blend never changes what
+    /// the model is conditioned on), placed with [`SeamReport::held`] added.
     pub fn apply(&self, history: &[f64], future: &mut [f64], layout: Layout) -> SeamReport {
         let nf = layout.width();
         let (h, f) = (history.len() / nf, future.len() / nf);
         if h < 2 || f < 2 || !history.len().is_multiple_of(nf) || !future.len().is_multiple_of(nf) {
             return SeamReport::default();
         }
+        // The fade ends H frames before the primitive does: its last H frames, the next history, are then the
+        // decoded ones up to a constant shift (`held`), which the caller carries on in the placement.
+        let k = SeamBlend { frames: self.frames.clamp(1, (f - h).max(1)), fps: self.fps };
         let (h1, h0) = (&history[(h - 1) * nf..h * nf], &history[(h - 2) * nf..(h - 1) * nf]);
         let (jp, tr, poses) = (layout.joints_pos().start, layout.transl().start, layout.poses_6d().start);
         let nj = layout.joints;
@@ -82,15 +103,16 @@ impl SeamBlend {
         let carried = |at: usize| 2.0 * v3(h1, at) - v3(h0, at);
         let joint_err: Vec<DVec3> = (0..nj).map(|j| carried(jp + 3 * j) - v3(future, jp + 3 * j)).collect();
         let transl_err = carried(tr) - v3(future, tr);
-        // The velocity error left at the first step once the position fade is in: what the first step lacks to
-        // equal the history's last one. It is added as a fading extra step, `w_{s−1}·e_v` at step s.
-        let w1 = self.weight(1);
-        let step_err = |at: usize, e: DVec3| (v3(h1, at) - v3(h0, at)) - (v3(future, nf + at) - v3(future, at)) - (w1 - 1.0) * e;
+        // The velocity error left at the first step once the position fade is in (what the first step lacks to
+        // equal the history's last one), added through the bump `φ_t·e_v`, which starts at 0 with unit slope and is
+        // back to 0 at K: the first step is the history's, and the primitive ends where the decoder put it.
+        let (w1, phi1) = (k.weight(1), k.bump(1));
+        let step_err =
+            |at: usize, e: DVec3| ((v3(h1, at) - v3(h0, at)) - (v3(future, nf + at) - v3(future, at)) - (w1 - 1.0) * e) / phi1.max(1e-6);
         let joint_verr: Vec<DVec3> = (0..nj).map(|j| step_err(jp + 3 * j, joint_err[j])).collect();
         let transl_verr = step_err(tr, transl_err);
-        // Offsets per frame: the position fade plus the integrated velocity fade.
-        let integrated = |t: usize| (1..=t).map(|s| self.weight(s - 1)).sum::<f64>();
-        let offset = |t: usize, e: DVec3, ev: DVec3| self.weight(t) * e + integrated(t) * ev;
+        // Offsets per frame: the position fade plus the velocity bump.
+        let offset = |t: usize, e: DVec3, ev: DVec3| k.weight(t) * e + k.bump(t) * ev;
         let rot_err: Vec<DQuat> = (0..nj)
             .map(|j| {
                 let at = poses + 6 * j;
@@ -100,7 +122,7 @@ impl SeamBlend {
             })
             .collect();
         // Planted foot joints and how long the decoded future keeps them planted.
-        let speed = |a: DVec3, b: DVec3| (a.x - b.x).hypot(a.y - b.y) * self.fps;
+        let speed = |a: DVec3, b: DVec3| (a.x - b.x).hypot(a.y - b.y) * k.fps;
         let planted: Vec<usize> = FEET
             .iter()
             .copied()
@@ -122,8 +144,11 @@ impl SeamBlend {
             let lost: DVec3 = planted.iter().map(|&j| joint_err[j] - offset(t, joint_err[j], joint_verr[j])).sum();
             lost / planted.len() as f64
         };
-        let mut report =
-            SeamReport { first_frame_error: joint_err.iter().map(|e| e.length()).sum::<f64>() / nj.max(1) as f64, planted_slide: 0.0 };
+        let mut report = SeamReport {
+            first_frame_error: joint_err.iter().map(|e| e.length()).sum::<f64>() / nj.max(1) as f64,
+            planted_slide: 0.0,
+            held: shift(f),
+        };
         for &j in &planted {
             for t in 0..span.min(f - 1) {
                 let moved = |t: usize| offset(t, joint_err[j], joint_verr[j]) + shift(t);
@@ -132,9 +157,9 @@ impl SeamBlend {
             }
         }
         // The changed frames: those with a nonzero weight or a changing shift; later ones only move rigidly.
-        let changed = self.frames.max(span + 1).min(f);
+        let changed = k.frames.max(span + 1).min(f);
         for t in 0..f {
-            let (w, s) = (self.weight(t), shift(t));
+            let (w, s) = (k.weight(t), shift(t));
             let row = &mut future[t * nf..(t + 1) * nf];
             put(row, tr, v3(row, tr) + offset(t, transl_err, transl_verr) + s);
             for j in 0..nj {
@@ -195,10 +220,11 @@ mod tests {
         assert!((report.first_frame_error - 0.03).abs() < 1e-9, "{report:?}");
         let y = |t: usize, j: usize| future[t * nf + layout.joints_pos().start + 3 * j + 1];
         assert!(y(0, 3).abs() < 1e-12, "the first frame lands on the carried-on history");
-        // After K frames the decoded steps are untouched (the offset is constant), and what is left of the offset
-        // is the integral of the fading first-step correction, a fraction of the error.
-        assert!((y(7, 3) - y(6, 3)).abs() < 1e-12);
-        assert!(y(7, 3) > 0.0 && y(7, 3) < 0.03, "{}", y(7, 3));
+        // By frame K the decoded motion is back as it was.
+        let mut long: Vec<f64> = (0..10).flat_map(|t| frame(layout, 0.04 + 0.02 * t as f64, 1.04 + 0.02 * t as f64, 0.03)).collect();
+        SeamBlend::default().apply(&history, &mut long, layout);
+        let yl = |t: usize| long[t * nf + layout.joints_pos().start + 3 * 3 + 1];
+        assert!((yl(8) - 0.03).abs() < 1e-12 && (yl(9) - 0.03).abs() < 1e-12);
         // The first step equals the history's last (no step in y), and the deltas are forward differences.
         assert!(y(1, 3).abs() < 1e-12);
         for t in 0..7 {
