@@ -46,9 +46,12 @@ fn a_script_in_a_furnished_room() {
         assert!(!o.status.success() && t.contains(want) && t.contains("bad.toml"), "{body}: {t}");
         assert!(!out.exists());
     }
-    // A walk to the first surface's approach and a stop, with the default model.
+    // A walk to the first surface's approach and a stop, with the default model, shown raw (`--no-seam-blend`): this
+    // pins the script mechanics on one known trajectory. The controller's success here is seed-dependent (issue 16
+    // is open): over seeds 0-3 at the default iterations it ends 0.19, 1.27, 1.17, 0.10 m from the approach raw and
+    // 0.53, 0.96, 0.33, 0.19 m with the seam blend.
     let script = write("walk.toml", "[[action]]\nwalk = \"surface:0\"\n[[action]]\nstop = true\n");
-    let o = aha(&["motion", "--navmap", p(&nav), "--script", p(&script), "--out", p(&out), "--iterations", "3"]);
+    let o = aha(&["motion", "--navmap", p(&nav), "--script", p(&script), "--out", p(&out), "--iterations", "3", "--no-seam-blend"]);
     let t = text(&o);
     assert!(o.status.success(), "{t}");
     assert!(t.contains("action 0 walk") && t.contains("action 1 stop"), "{t}");
