@@ -17,9 +17,9 @@
 //!   fade with zero slope, so what they add in acceleration is spread over `K` frames.
 //! - **Contacts**: a foot joint (ankles 7, 8, feet 10, 11) planted over the history's last step and the decoded first
 //!   step (horizontal speed under 0.5 m/s, the skating threshold) must not slide while the correction fades. While it
-//!   stays planted, the whole body (`transl` and every joint) is also shifted by the part of the planted joints' first-frame offset the
-//!   fade has given back, so those joints keep their full first-frame correction: they stay where the history had
-//!   them and move only as the decoded foot does. After the contact ends the shift is held ([`SeamReport::held`]),
+//!   stays planted, the whole body (`transl` and every joint) is also shifted by the part of the planted joints'
+//!   first-frame offset the fade has given back, so those joints keep their full first-frame correction: they stay
+//!   where the history had them and move only as the decoded foot does. After the contact ends the shift is held ([`SeamReport::held`]),
 //!   and the caller adds it to the placement of everything that follows (a constant offset moves nothing relative to
 //!   the floor). With both feet planted their errors can differ; each then still moves by the change of its own
 //!   offset less the mean one per frame ([`SeamReport::planted_slide`]).
