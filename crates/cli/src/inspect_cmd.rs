@@ -6,7 +6,28 @@ use gs_core::stats::CloudSummary;
 use gs_core::{ReadOptions, Track, read_scene, write_scene};
 use std::path::Path;
 
+/// Whether `file` is a zip archive (an `.npz`, such as `motion.npz`): its first bytes are a local file header.
+fn is_npz(file: &Path) -> Result<bool> {
+    use std::io::Read;
+    let mut head = [0u8; 4];
+    let mut f = std::fs::File::open(file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    let n = f.read(&mut head).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    Ok(n == 4 && head == *b"PK\x03\x04")
+}
+
 pub fn inspect(file: &Path, json: bool, drop_invalid: bool) -> Result<()> {
+    if is_npz(file)? {
+        let m = gs_core::motion::Motion::read(file, gs_avatar::pose::names_by_count)?;
+        let summary = m.summary();
+        if json {
+            let v = serde_json::json!({"file": file, "kind": "motion", "summary": summary});
+            println!("{}", serde_json::to_string_pretty(&v)?);
+        } else {
+            println!("file:          {}", file.display());
+            print!("{summary}");
+        }
+        return Ok(());
+    }
     if gs_core::artifact::is_artifact_file(file)? {
         let a = Artifact::open(file)?;
         let track = if a.format() == Some(gs_core::track::TRACK_FORMAT) { Some(Track::open(file)?) } else { None };

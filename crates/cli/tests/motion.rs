@@ -147,3 +147,30 @@ fn rollouts_join_their_primitives_without_a_pop() {
         assert!(raw_jerk > 3.0 * jerk, "{label}: raw seams {raw_speed:.2}x / {raw_jerk:.2}x against blended {speed:.2}x / {jerk:.2}x");
     }
 }
+
+#[test]
+fn inspect_summarises_a_motion() {
+    let dir = aha_testkit::scratch_dir("cli-inspect-motion");
+    let out = dir.join("walk.npz");
+    let o = aha(&["motion", "--label", "walk", "--seconds", "2", "--seed", "1", "--out", p(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let m = gs_core::motion::Motion::read(&out, |_| None).unwrap();
+    let o = aha(&["inspect", p(&out), "--json"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["kind"], "motion");
+    let s = &v["summary"];
+    assert_eq!(s["frames"].as_u64().unwrap() as usize, m.frame_count());
+    assert_eq!(s["joints"].as_u64().unwrap(), 22);
+    assert!(s["has_joints"].as_bool().unwrap());
+    let path: f64 = m.trans.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+    assert!((s["path_length_xy"].as_f64().unwrap() - path).abs() < 1e-9);
+    let o = aha(&["inspect", p(&out)]);
+    assert!(o.status.success() && text(&o).contains("root path:"), "{}", text(&o));
+    // A truncated motion.npz is an error naming the file.
+    let bad = dir.join("bad.npz");
+    let bytes = std::fs::read(&out).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
+    let o = aha(&["inspect", p(&bad)]);
+    assert!(!o.status.success() && text(&o).contains("bad.npz"), "{}", text(&o));
+}

@@ -75,6 +75,59 @@ pub enum MotionError {
     Invalid { path: PathBuf, why: String },
 }
 
+/// What `aha inspect` says of a motion: its size, where the root goes and what the body does.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MotionSummary {
+    pub frames: usize,
+    pub fps: f64,
+    pub seconds: f64,
+    pub joints: usize,
+    pub gender: String,
+    /// Whether world joint positions are stored.
+    pub has_joints: bool,
+    pub root_start: [f64; 3],
+    pub root_end: [f64; 3],
+    /// Length of the root's horizontal (x, y) path, metres, and its mean speed, m/s.
+    pub path_length_xy: f64,
+    pub mean_speed_xy: f64,
+    /// The lowest and highest root height.
+    pub root_z: [f64; 2],
+    /// Runs of consecutive frames with the same action label, in order: `(label, first frame, frames)`.
+    pub actions: Vec<(String, usize, usize)>,
+    /// Contact label columns, when present.
+    pub contact_columns: Option<usize>,
+}
+
+impl std::fmt::Display for MotionSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let v = |p: [f64; 3]| format!("({:.3}, {:.3}, {:.3})", p[0], p[1], p[2]);
+        writeln!(f, "frames:        {} ({:.2} s at {} fps)", self.frames, self.seconds, self.fps)?;
+        writeln!(
+            f,
+            "joints:        {} ({}; world positions {})",
+            self.joints,
+            self.gender,
+            if self.has_joints { "stored" } else { "not stored" }
+        )?;
+        writeln!(f, "root transl:   {} -> {}", v(self.root_start), v(self.root_end))?;
+        writeln!(
+            f,
+            "root path:     {:.3} m horizontally, {:.3} m/s on average; transl z {:.3} to {:.3} m",
+            self.path_length_xy, self.mean_speed_xy, self.root_z[0], self.root_z[1]
+        )?;
+        if let Some(c) = self.contact_columns {
+            writeln!(f, "contacts:      {c} columns")?;
+        }
+        if !self.actions.is_empty() {
+            writeln!(f, "actions:")?;
+            for (label, first, n) in &self.actions {
+                writeln!(f, "  {label:<12} frames {first}..{} ({:.2} s)", first + n, *n as f64 / self.fps.max(1e-9))?;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Joint names of the SMPL family by count, for AMASS files that do not name them.
 pub type NameByCount = fn(usize) -> Option<Vec<String>>;
 
@@ -117,6 +170,40 @@ impl Motion {
             }
         }
         Some((lo, hi))
+    }
+
+    /// The summary `aha inspect` prints.
+    pub fn summary(&self) -> MotionSummary {
+        let n = self.frame_count();
+        let first = self.trans.first().copied().unwrap_or([0.0; 3]);
+        let last = self.trans.last().copied().unwrap_or([0.0; 3]);
+        let path: f64 = self.trans.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+        let seconds = if self.fps > 0.0 { n as f64 / self.fps } else { 0.0 };
+        let moving = if self.fps > 0.0 && n > 1 { (n - 1) as f64 / self.fps } else { 0.0 };
+        let z = self.trans.iter().map(|t| t[2]);
+        let root_z = if n == 0 { [0.0; 2] } else { [z.clone().fold(f64::INFINITY, f64::min), z.fold(f64::NEG_INFINITY, f64::max)] };
+        let mut actions: Vec<(String, usize, usize)> = Vec::new();
+        for (i, a) in self.actions.iter().flatten().enumerate() {
+            match actions.last_mut() {
+                Some((label, _, count)) if label == a => *count += 1,
+                _ => actions.push((a.clone(), i, 1)),
+            }
+        }
+        MotionSummary {
+            frames: n,
+            fps: self.fps,
+            seconds,
+            joints: self.joint_count(),
+            gender: self.gender.clone(),
+            has_joints: self.joints.is_some(),
+            root_start: first,
+            root_end: last,
+            path_length_xy: path,
+            mean_speed_xy: if moving > 0.0 { path / moving } else { 0.0 },
+            root_z,
+            actions,
+            contact_columns: self.contacts.as_ref().map(|c| c.0),
+        }
     }
 
     /// Axis-angle rotations of frame `t`.
