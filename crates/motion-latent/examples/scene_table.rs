@@ -1,0 +1,173 @@
+//! Issue 16's success table: the script "in at the door → around a table to a chair → sit 3 s → stand → walk to the
+//! table and reach a point on it → walk out" in procedural furnished rooms that no test or benchmark uses (layouts
+//! from 3000 on), several seeds each, with the embedded default model and the seam blend `aha motion` uses. Per
+//! action it counts a success as the issue defines it:
+//!
+//! - walk: the pelvis ends within 0.3 m (horizontally) of the walk's goal;
+//! - sit: for at least 1 s (30 consecutive frames) of the sit and the stay that follows, the pelvis is within 0.10 m
+//!   horizontally of the seat point and within ±5 cm of the seated pelvis height (seat top plus
+//!   [`SEATED_PELVIS_OFFSET`]);
+//! - stand: the stand step ends within its own tolerance (0.25 m, 8 cm);
+//! - reach: the hand ends within 5 cm of its point;
+//!
+//! and per run whether any joint went deeper than 2 cm into the scene (φ < −0.02 m). Prints one line per run and
+//! the table; `--json FILE` writes every run.
+//!
+//! `cargo run --release -p motion-latent --example scene_table -- [--layouts 20] [--seeds 3] [--first 3000]
+//! [--iterations N] [--json FILE]`
+
+use gs_core::procedural::{SeatKind, furnished_room};
+use motion_latent::prompts::PromptTable;
+use motion_latent::rollout::read_seed;
+use motion_latent::scene::{SEATED_PELVIS_OFFSET, SceneOptions, synthesise};
+use motion_latent::script::{Script, Step};
+use motion_latent::seam::SeamBlend;
+use motion_latent::store::ModelFiles;
+use navmap::{NavParams, RouteOptions};
+
+fn arg(name: &str) -> Option<String> {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1).cloned())
+}
+
+fn num(name: &str, default: usize) -> usize {
+    arg(name).and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+struct Run {
+    layout: u64,
+    seed: u64,
+    /// Per script action: verb, success, error (m).
+    actions: Vec<(String, bool, f64)>,
+    deepest_m: f64,
+    seconds_of_motion: f64,
+    seconds: f64,
+    error: Option<String>,
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let (layouts, seeds, first) = (num("--layouts", 20), num("--seeds", 3), num("--first", 3000) as u64);
+    let dir = motion_latent::default_model::dir()?;
+    let files = ModelFiles::read(&dir)?;
+    let mut model = files.build()?;
+    model.seam = Some(SeamBlend { fps: model.fps, ..SeamBlend::default() });
+    let prompts = PromptTable::read(&dir.join("labels.json"))?;
+    let seed_frames = read_seed(&dir.join("seed.npz"))?;
+    let mut opts = SceneOptions::default();
+    if let Some(n) = arg("--iterations").and_then(|v| v.parse().ok()) {
+        opts.iterations = n;
+    }
+    let mut runs = Vec::new();
+    for layout in first..first + layouts as u64 {
+        let (cloud, truth) = furnished_room(layout);
+        let map = navmap::build(&cloud, &NavParams::default())?;
+        let nav = |p: [f64; 3]| map.scene_to_nav.apply_point(glam::DVec3::from_array(p));
+        let door = nav([truth.inside_door[0], truth.inside_door[1], 0.0]);
+        let out = nav([truth.outside_door[0], truth.outside_door[1], 0.0]);
+        // The chair whose seat the navmap found (the script names found seats), and the first surface.
+        let Some(seat) = truth.seats.iter().filter(|s| s.kind == SeatKind::Chair).find_map(|c| {
+            let c = nav([c.point[0], c.point[1], 0.0]);
+            map.seats.iter().position(|s| (s.point[0] - c.x).hypot(s.point[1] - c.y) < 0.25)
+        }) else {
+            println!("layout {layout}: no chair seat found by the navmap; skipped");
+            continue;
+        };
+        let text = format!(
+            "[start]\nat = [{}, {}]\n[[action]]\nsit = \"seat:{seat}\"\n[[action]]\nstay = 3\n[[action]]\nstand = true\n\
+             [[action]]\nreach = \"surface:0\"\n[[action]]\nwalk = [{}, {}]\n",
+            door.x, door.y, out.x, out.y
+        );
+        let plan = match Script::parse(&text).and_then(|s| s.plan(&map, &RouteOptions::default())) {
+            Ok(p) => p,
+            Err(e) => {
+                println!("layout {layout}: the script does not plan: {e}");
+                continue;
+            }
+        };
+        for seed in 0..seeds as u64 {
+            let clock = std::time::Instant::now();
+            let o = SceneOptions { seed, ..opts.clone() };
+            let mut run = Run { layout, seed, actions: Vec::new(), deepest_m: 0.0, seconds_of_motion: 0.0, seconds: 0.0, error: None };
+            match synthesise(&model, &prompts, &seed_frames, &plan, &map, &o) {
+                Err(e) => run.error = Some(e.to_string()),
+                Ok(m) => {
+                    run.seconds_of_motion = m.frames.len() as f64 / model.fps;
+                    run.deepest_m = m
+                        .frames
+                        .iter()
+                        .flat_map(|f| f.joints.iter())
+                        .filter_map(|j| map.phi(j.to_array()).map(|(d, _)| d))
+                        .fold(0.0f64, |a, d| a.max(-d));
+                    for s in &m.outcomes {
+                        let ok = match (&plan.steps[s.action].1, s.verb) {
+                            (Step::Sit { point, height, .. }, "sit") => {
+                                // The sit and the stay after it, frame by frame.
+                                let end = m.outcomes.iter().find(|t| t.action == s.action + 1).map_or(s.frames[1], |t| t.frames[1]);
+                                let z = height + SEATED_PELVIS_OFFSET;
+                                let mut best = 0usize;
+                                let mut cur = 0usize;
+                                for f in &m.frames[s.frames[0]..end] {
+                                    let p = f.joints[0];
+                                    if (p.x - point[0]).hypot(p.y - point[1]) <= 0.10 && (p.z - z).abs() <= 0.05 {
+                                        cur += 1;
+                                        best = best.max(cur);
+                                    } else {
+                                        cur = 0;
+                                    }
+                                }
+                                best >= 30
+                            }
+                            (_, "walk") => s.error_m <= 0.3,
+                            (_, "stand") => s.error_m <= 0.25,
+                            (_, "reach") => s.error_m <= 0.05,
+                            _ => true,
+                        };
+                        run.actions.push((s.verb.to_string(), ok, s.error_m));
+                    }
+                }
+            }
+            run.seconds = clock.elapsed().as_secs_f64();
+            let line: Vec<String> =
+                run.actions.iter().map(|(v, ok, e)| format!("{v} {} {e:.2}", if *ok { "ok" } else { "MISS" })).collect();
+            println!(
+                "layout {layout} seed {seed}: {} | deepest {:.3} m | {:.1} s of motion in {:.1} s{}",
+                line.join(", "),
+                run.deepest_m,
+                run.seconds_of_motion,
+                run.seconds,
+                run.error.as_deref().map(|e| format!(" | error: {e}")).unwrap_or_default()
+            );
+            runs.push(run);
+        }
+    }
+    // The table: successes per verb (walks pooled), runs without a joint 2 cm deep.
+    let mut verbs: Vec<String> = Vec::new();
+    for r in &runs {
+        for (v, _, _) in &r.actions {
+            if !verbs.contains(v) {
+                verbs.push(v.clone());
+            }
+        }
+    }
+    println!("\n| action | success | runs |\n|---|---|---|");
+    for v in &verbs {
+        let all: Vec<bool> = runs.iter().flat_map(|r| r.actions.iter().filter(|a| &a.0 == v).map(|a| a.1)).collect();
+        let ok = all.iter().filter(|b| **b).count();
+        println!("| {v} | {:.0}% ({ok}/{}) | {} |", 100.0 * ok as f64 / all.len().max(1) as f64, all.len(), runs.len());
+    }
+    let clean = runs.iter().filter(|r| r.error.is_none() && r.deepest_m <= 0.02).count();
+    println!("| no joint deeper than 2 cm | {:.0}% ({clean}/{}) | |", 100.0 * clean as f64 / runs.len().max(1) as f64, runs.len());
+    let failed = runs.iter().filter(|r| r.error.is_some()).count();
+    println!("| errors | {failed} | |");
+    if let Some(path) = arg("--json") {
+        let rows: Vec<serde_json::Value> = runs
+            .iter()
+            .map(|r| {
+                serde_json::json!({"layout": r.layout, "seed": r.seed, "actions": r.actions, "deepest_m": r.deepest_m,
+                    "seconds_of_motion": r.seconds_of_motion, "seconds": r.seconds, "error": r.error})
+            })
+            .collect();
+        std::fs::write(path, serde_json::to_string_pretty(&rows)?)?;
+    }
+    Ok(())
+}
