@@ -27,8 +27,8 @@
 //!   navmap (`navmap.bin`, read through the `navmap` crate) into a checked plan of routes and action points.
 //! - [`scene`]: a plan rolled out in a scene, each primitive's start noise chosen by latent optimisation (route
 //!   following, sit / stand / reach / stop transitions against the navmap's clearance and φ).
-//! - [`seam`]: the optional inference-time seam blend (each decoded primitive's first frames faded onto the history
-//!   carried on, planted feet held; `aha motion --seam-blend`).
+//! - [`seam`]: the inference-time seam blend (each decoded primitive's first shown frames faded onto the history
+//!   carried on, planted feet held, the model's own history untouched; on by default, `--no-seam-blend`).
 //! - [`error`]: [`MotionError`], the one error type of the crate.
 //!
 //! Not implemented: the `use_predicted_joints = False` branch (needs SMPL-X).

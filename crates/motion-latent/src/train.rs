@@ -15,6 +15,9 @@
 //!   training ([`RolloutTraining`]: the history is, with a probability that rises over training, the model's own
 //!   rollout of the 1..K previous primitives, the target the real future in that history's frame); MDM's
 //!   foot-contact loss ([`FootContact`]); label-balanced batches with an extra group of locomotion starts.
+//! - Continuity (issue 17): [`seam_loss`] on the VAE (the first decoded frame and first step against the real ones,
+//!   metres) and [`continuation_loss`] (the first decoded frame against the history carried on at its last
+//!   velocity), on the denoiser's decoded prediction and on the VAE's decoding of mismatched latents.
 //! - AdamW (β 0.9/0.999, ε 1e-8, weight decay 0.01 on matrices), global gradient-norm clip 1.0, linear warm-up and
 //!   linear decay of the learning rate; every step's randomness comes from `(seed, stage, step)`, so a resumed run
 //!   continues exactly as an uninterrupted one.
