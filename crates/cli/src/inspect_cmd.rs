@@ -6,17 +6,8 @@ use gs_core::stats::CloudSummary;
 use gs_core::{ReadOptions, Track, read_scene, write_scene};
 use std::path::Path;
 
-/// Whether `file` is a zip archive (an `.npz`, such as `motion.npz`): its first bytes are a local file header.
-fn is_npz(file: &Path) -> Result<bool> {
-    use std::io::Read;
-    let mut head = [0u8; 4];
-    let mut f = std::fs::File::open(file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-    let n = f.read(&mut head).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-    Ok(n == 4 && head == *b"PK\x03\x04")
-}
-
 pub fn inspect(file: &Path, json: bool, drop_invalid: bool) -> Result<()> {
-    if is_npz(file)? {
+    if gs_core::npz::is_npz_file(file)? {
         let m = gs_core::motion::Motion::read(file, gs_avatar::pose::names_by_count)?;
         let summary = m.summary();
         if json {

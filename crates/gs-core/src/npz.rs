@@ -269,6 +269,15 @@ impl Npz {
     }
 }
 
+/// Whether the file at `path` is a zip archive (an `.npz`): its first bytes are a zip local file header. The twin
+/// of [`crate::artifact::is_artifact_file`], for telling a `motion.npz` from scenes and artifacts by content.
+pub fn is_npz_file(path: &Path) -> Result<bool, NpzError> {
+    let io = |source| NpzError::Io { path: path.to_path_buf(), source };
+    let mut head = [0u8; 4];
+    let n = std::fs::File::open(path).map_err(io)?.read(&mut head).map_err(io)?;
+    Ok(n == 4 && head == *b"PK\x03\x04")
+}
+
 /// Read all arrays of an `.npz`.
 pub fn read_npz(path: &Path) -> Result<BTreeMap<String, NpyArray>, NpzError> {
     let mut z = Npz::open(path)?;
