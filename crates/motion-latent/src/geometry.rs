@@ -76,7 +76,7 @@ pub fn mat_to_rows(m: &DMat3) -> [f64; 9] {
     m.transpose().to_cols_array()
 }
 
-fn vec3(v: &[f64]) -> DVec3 {
+pub(crate) fn vec3(v: &[f64]) -> DVec3 {
     DVec3::new(v[0], v[1], v[2])
 }
 

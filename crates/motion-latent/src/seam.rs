@@ -62,7 +62,7 @@ const FEET: [usize; 4] = [7, 8, 10, 11];
 const PLANTED_SPEED: f64 = 0.5;
 
 fn v3(row: &[f64], at: usize) -> DVec3 {
-    DVec3::new(row[at], row[at + 1], row[at + 2])
+    crate::geometry::vec3(&row[at..at + 3])
 }
 
 fn put(row: &mut [f64], at: usize, v: DVec3) {

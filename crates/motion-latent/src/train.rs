@@ -292,14 +292,22 @@ pub struct VaeTraining {
 /// few centimetres off (which the per-dimension Huber loss on normalised features hardly sees) makes every seam of a
 /// rollout jump by the difference of two such offsets; this is the position and velocity the history fixes.
 pub fn seam_loss(x: Tensor<3>, real: Tensor<3>, layout: Layout) -> Tensor<1> {
-    let [b, _, _] = x.dims();
-    let nj = layout.joints;
-    let joints = |t: Tensor<3>, frame: usize| t.narrow(1, frame, 1).narrow(2, layout.joints_pos().start, 3 * nj).reshape([b, nj, 3]);
-    let dist = |d: Tensor<3>| d.powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt().mean();
-    let first = dist(joints(x.clone(), 0).sub(joints(real.clone(), 0)));
-    let step = dist(joints(x.clone(), 1).sub(joints(x.clone(), 0)).sub(joints(real.clone(), 1).sub(joints(real.clone(), 0))));
+    let joints = |t: Tensor<3>, frame: usize| frame_joints(t, frame, layout);
+    let first = mean_distance(joints(x.clone(), 0).sub(joints(real.clone(), 0)));
+    let step = mean_distance(joints(x.clone(), 1).sub(joints(x.clone(), 0)).sub(joints(real.clone(), 1).sub(joints(real.clone(), 0))));
     let transl = |t: Tensor<3>| t.narrow(1, 0, 1).narrow(2, layout.transl().start, 3);
-    first.add(step).add(dist(transl(x).sub(transl(real))))
+    first.add(step).add(mean_distance(transl(x).sub(transl(real))))
+}
+
+/// The joints of one frame of features `[B, F, nfeats]`, as `[B, J, 3]`.
+fn frame_joints(t: Tensor<3>, frame: usize, layout: Layout) -> Tensor<3> {
+    let b = t.dims()[0];
+    t.narrow(1, frame, 1).narrow(2, layout.joints_pos().start, 3 * layout.joints).reshape([b, layout.joints, 3])
+}
+
+/// The mean length of the 3-vectors `d` `[B, N, 3]` (with a 1e-8 floor under the root, so the gradient is finite).
+fn mean_distance(d: Tensor<3>) -> Tensor<1> {
+    d.powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt().mean()
 }
 
 /// The continuation loss, in metres, on denormalised decoded futures `x` `[B, F, nfeats]` against the histories
@@ -309,11 +317,9 @@ pub fn seam_loss(x: Tensor<3>, real: Tensor<3>, layout: Layout) -> Tensor<1> {
 /// real target future does not join it (scheduled rollout training teaches a jump there without it). Real motion
 /// meets it to within one frame's acceleration (under 1 cm at 30 fps for walking).
 pub fn continuation_loss(x: Tensor<3>, history: Tensor<3>, layout: Layout) -> Tensor<1> {
-    let [b, h, _] = history.dims();
-    let nj = layout.joints;
-    let joints = |t: Tensor<3>, frame: usize| t.narrow(1, frame, 1).narrow(2, layout.joints_pos().start, 3 * nj).reshape([b, nj, 3]);
-    let carried = joints(history.clone(), h - 1).mul_scalar(2.0).sub(joints(history, h - 2));
-    joints(x, 0).sub(carried).powi_scalar(2).sum_dim(2).add_scalar(1e-8).sqrt().mean()
+    let h = history.dims()[1];
+    let carried = frame_joints(history.clone(), h - 1, layout).mul_scalar(2.0).sub(frame_joints(history, h - 2, layout));
+    mean_distance(frame_joints(x, 0, layout).sub(carried))
 }
 
 /// Whether a VAE weight belongs to the decoder alone (the shared `skel_embedding` does not).
@@ -714,12 +720,13 @@ fn denoiser_step(stage: &DenoiserStage, weights: &mut Weights, adam: &mut Adam, 
     let decoded = dec.decode(pred, hist);
     let feat_loss = huber(decoded.clone().sub(m.tensor(&f, [b, vae_cfg.future, cfg.nfeats])));
     let mut loss = lat_loss.clone().add(feat_loss.clone());
-    let world = denormalised(&m, decoded, data.norm);
-    if let Some(clean) = clean_history {
+    // The decoded prediction in metres, only when a loss needs it.
+    let world = (clean_history.is_some() || data.foot_contact.is_some()).then(|| denormalised(&m, decoded, data.norm));
+    if let (Some(clean), Some(world)) = (clean_history, &world) {
         let history = denormalised(&m, m.tensor(&clean, [b, cfg.history, cfg.nfeats]), data.norm);
         loss = loss.add(continuation_loss(world.clone(), history, data.layout).mul_scalar(data.continuation as f64));
     }
-    if let Some(foot) = &data.foot_contact {
+    if let (Some(foot), Some(world)) = (&data.foot_contact, world) {
         loss = loss.add(foot.term(&m, world, &f, data.norm));
     }
     finish_step("denoiser", step, (loss, lat_loss, feat_loss), params, weights, adam, lr)
