@@ -40,6 +40,7 @@ struct Run {
     /// Per script action: verb, success, error (m).
     actions: Vec<(String, bool, f64)>,
     deepest_m: f64,
+    deepest_at: String,
     seconds_of_motion: f64,
     seconds: f64,
     error: Option<String>,
@@ -87,17 +88,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for seed in 0..seeds as u64 {
             let clock = std::time::Instant::now();
             let o = SceneOptions { seed, ..opts.clone() };
-            let mut run = Run { layout, seed, actions: Vec::new(), deepest_m: 0.0, seconds_of_motion: 0.0, seconds: 0.0, error: None };
+            let mut run = Run {
+                layout,
+                seed,
+                actions: Vec::new(),
+                deepest_m: 0.0,
+                deepest_at: String::new(),
+                seconds_of_motion: 0.0,
+                seconds: 0.0,
+                error: None,
+            };
             match synthesise(&model, &prompts, &seed_frames, &plan, &map, &o) {
                 Err(e) => run.error = Some(e.to_string()),
                 Ok(m) => {
                     run.seconds_of_motion = m.frames.len() as f64 / model.fps;
-                    run.deepest_m = m
-                        .frames
-                        .iter()
-                        .flat_map(|f| f.joints.iter())
-                        .filter_map(|j| map.phi(j.to_array()).map(|(d, _)| d))
-                        .fold(0.0f64, |a, d| a.max(-d));
+                    // The deepest joint, which it is and in which step.
+                    for (t, f) in m.frames.iter().enumerate() {
+                        for (k, j) in f.joints.iter().enumerate() {
+                            if let Some((d, _)) = map.phi(j.to_array())
+                                && -d > run.deepest_m
+                            {
+                                run.deepest_m = -d;
+                                run.deepest_at = format!("joint {k} in {}", m.labels.get(t).map_or("the seed", |l| l.as_str()));
+                            }
+                        }
+                    }
                     for s in &m.outcomes {
                         let ok = match (&plan.steps[s.action].1, s.verb) {
                             (Step::Sit { point, height, .. }, "sit") => {
@@ -130,9 +145,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let line: Vec<String> =
                 run.actions.iter().map(|(v, ok, e)| format!("{v} {} {e:.2}", if *ok { "ok" } else { "MISS" })).collect();
             println!(
-                "layout {layout} seed {seed}: {} | deepest {:.3} m | {:.1} s of motion in {:.1} s{}",
+                "layout {layout} seed {seed}: {} | deepest {:.3} m ({}) | {:.1} s of motion in {:.1} s{}",
                 line.join(", "),
                 run.deepest_m,
+                run.deepest_at,
                 run.seconds_of_motion,
                 run.seconds,
                 run.error.as_deref().map(|e| format!(" | error: {e}")).unwrap_or_default()
@@ -163,7 +179,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let rows: Vec<serde_json::Value> = runs
             .iter()
             .map(|r| {
-                serde_json::json!({"layout": r.layout, "seed": r.seed, "actions": r.actions, "deepest_m": r.deepest_m,
+                serde_json::json!({"layout": r.layout, "seed": r.seed, "actions": r.actions, "deepest_m": r.deepest_m, "deepest_at": r.deepest_at,
                     "seconds_of_motion": r.seconds_of_motion, "seconds": r.seconds, "error": r.error})
             })
             .collect();

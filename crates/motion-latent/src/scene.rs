@@ -16,12 +16,18 @@
 //!   `sit-stand`), `pick-reach`, `turn`, `idle`. `L_start` is implicit: each primitive starts from the history the
 //!   last one left, so the motion is continuous by construction.
 //!
+//! Standing transitions (reach, stand, turn, stop) add a posture term `w_q/F Σ_t [‖p_t − a‖ − r]₊² + [z_t −
+//! z_max]₊²` that keeps the pelvis within `r` of where it stands and no higher than standing ([`Posture`]); a
+//! transition that is within tolerance but still moving settles with a still label (`idle`, `seated`). A reach
+//! ends when the wrist first comes within 5 cm of its goal (the point, lifted out of a surface by
+//! [`WRIST_CLEARANCE_M`]) and reports the wrist's closest distance to the script's point.
+//!
 //! Not the paper's: the noises of a transition are optimised one primitive at a time (greedy, each against the
 //! transition's target, warm-started from the previous primitive's solution), not jointly over the snippet, since
 //! [`crate::grad`] differentiates one primitive with its history held fixed.
 //!
-//! The optimiser is Adam on the start noise with a prior `λ‖z‖²/D`, [`SceneOptions::iterations`] steps, keeping the
-//! best iterate. The same plan, model, options and seed give the same motion, bit for bit.
+//! The optimiser is Adam on the start noise with a prior `λ‖z‖²/D`, [`SceneOptions::iterations`] steps per walking
+//! primitive and [`SceneOptions::transition_iterations`] per transition primitive, keeping the best iterate. The same plan, model, options and seed give the same motion, bit for bit.
 
 use std::time::Instant;
 
@@ -37,6 +43,22 @@ use crate::prompts::PromptTable;
 use crate::rollout::{FloorTracking, MotionModel, RolloutState};
 use crate::script::{Hand, Plan, Step};
 
+/// The wrist joint is inside the hand: touching a point on a surface puts it this far out of the scene (metres of φ).
+pub const WRIST_CLEARANCE_M: f64 = 0.03;
+
+/// Where the wrist goes to touch `p`: `p` itself in free space; on or in a surface, lifted (at most 6 cm, in 5 mm
+/// steps) until φ is [`WRIST_CLEARANCE_M`], so the collision term and the reach term do not pull against each other.
+pub fn wrist_goal(map: &NavMap, p: [f64; 3]) -> [f64; 3] {
+    let mut q = p;
+    for _ in 0..12 {
+        match map.phi(q) {
+            Some((phi, _)) if phi < WRIST_CLEARANCE_M => q[2] += 0.005,
+            _ => break,
+        }
+    }
+    q
+}
+
 /// Joints of the 22-joint SMPL body used by the losses.
 pub const PELVIS: usize = 0;
 pub const LEFT_HIP: usize = 1;
@@ -47,13 +69,18 @@ pub const RIGHT_WRIST: usize = 21;
 /// The seated pelvis: how far the pelvis joint sits above the seat's top (metres), for the default body.
 pub const SEATED_PELVIS_OFFSET: f64 = 0.10;
 
+/// How far above its standing height the pelvis may rise in a standing transition ([`Posture`]).
+pub const STANDING_SLACK_M: f64 = 0.03;
+
 /// What shapes a motion in a scene.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneOptions {
     pub seed: u64,
     pub guidance: f32,
-    /// Adam steps per primitive, and its step size (in units of the unit-variance noise).
+    /// Adam steps per walking or holding primitive, per transition primitive (sit, stand, reach, turn, stop), and
+    /// the step size (in units of the unit-variance noise).
     pub iterations: usize,
+    pub transition_iterations: usize,
     pub lr: f32,
     /// How far past the pelvis's projection on the route the walk aims each primitive (metres).
     pub step_m: f64,
@@ -66,6 +93,8 @@ pub struct SceneOptions {
     pub w_stop: f64,
     pub w_smooth: f64,
     pub w_prior: f64,
+    /// The [`Posture`] term's weight (per frame, averaged over the primitive).
+    pub w_posture: f64,
     /// Joints keep this far from obstacles' footprints (metres).
     pub clearance_m: f64,
     /// At most this many primitives per transition.
@@ -78,6 +107,7 @@ impl Default for SceneOptions {
             seed: 0,
             guidance: 5.0,
             iterations: 6,
+            transition_iterations: 16,
             lr: 0.15,
             step_m: 0.45,
             goal_m: 0.2,
@@ -87,6 +117,7 @@ impl Default for SceneOptions {
             w_stop: 10.0,
             w_smooth: 1.0,
             w_prior: 0.002,
+            w_posture: 10.0,
             clearance_m: 0.05,
             max_transition_primitives: 12,
         }
@@ -281,16 +312,52 @@ fn facing_term(joints: &[f32], grad: &mut [f32], nj: usize, want: [f64; 2], w: f
     loss
 }
 
-/// What a transition aims at: joint `joint` at `goal` (nav), still, and optionally the body facing `facing`.
+/// What a transition aims at: joint `joint` at `goal` (nav), still, optionally the body facing `facing` and its
+/// pelvis kept in a [`Posture`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Target {
     pub joint: usize,
     pub goal: [f64; 3],
     pub facing: Option<[f64; 2]>,
+    pub pelvis: Option<Posture>,
+}
+
+/// Where a standing transition (reach, stand, stop, turn) keeps the pelvis: within `slack` metres horizontally of
+/// `at` and no higher than `max_z`, on every frame. Without it the model's `pick-reach` primitives, pulled by a hand
+/// target alone, walk off or climb (its free rollouts lift the pelvis to 1.36 m, the real clips to 1.17 m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Posture {
+    pub at: [f64; 2],
+    pub slack: f64,
+    pub max_z: f64,
+}
+
+/// `w/F Σ_t ([‖p_t − at‖ − slack]₊² + [z_t − max_z]₊²)` over the pelvis `p_t` of each of the `F` frames.
+fn posture(joints: &[f32], grad: &mut [f32], nj: usize, q: &Posture, w: f64) -> f64 {
+    let frames = joints.len() / (3 * nj);
+    let w = w / frames.max(1) as f64;
+    let mut loss = 0.0;
+    for t in 0..frames {
+        let i = t * nj * 3 + PELVIS * 3;
+        let (dx, dy) = (joints[i] as f64 - q.at[0], joints[i + 1] as f64 - q.at[1]);
+        let r = dx.hypot(dy);
+        if r > q.slack {
+            let e = r - q.slack;
+            loss += w * e * e;
+            grad[i] += (2.0 * w * e * dx / r) as f32;
+            grad[i + 1] += (2.0 * w * e * dy / r) as f32;
+        }
+        let e = joints[i + 2] as f64 - q.max_z;
+        if e > 0.0 {
+            loss += w * e * e;
+            grad[i + 2] += (2.0 * w * e) as f32;
+        }
+    }
+    loss
 }
 
 /// The transition loss of one primitive's world joints `[F·J·3]` (`nj` joints) and its gradient: `4·w_p L_reach +
-/// w_v L_stop + w_s L_smooth (pelvis) + w_p L_facing + L_coll` (see the module notes).
+/// w_v L_stop + w_s L_smooth (pelvis) + w_p L_facing + w_q L_posture + L_coll` (see the module notes).
 pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &SceneOptions) -> (f64, Vec<f32>) {
     let mut grad = vec![0.0f32; joints.len()];
     let reach = Reach { joint: t.joint, goal: t.goal, axes: &[0, 1, 2], w: 4.0 * o.w_progress, w_stop: o.w_stop };
@@ -299,15 +366,23 @@ pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &
     if let Some(f) = t.facing {
         l += facing_term(joints, &mut grad, nj, f, o.w_progress);
     }
+    if let Some(q) = &t.pelvis {
+        l += posture(joints, &mut grad, nj, q, o.w_posture);
+    }
     l += collision(joints, &mut grad, map, o, false);
     (l, grad)
 }
 
-/// One transition: the labels to use (the first the model has), the label its frames get, its target, the
-/// tolerance (horizontal, vertical, metres) that ends it, at most `max` primitives, and the contacts it intends.
+/// One transition: the labels to use (the first the model has), those to settle with once the anchor is within
+/// tolerance but still moving (empty: the same), the label its frames get, its target, the tolerance (horizontal,
+/// vertical, metres) that ends it, at most `max` primitives, and the contacts it intends. A `touch` transition (a
+/// reach) ends as soon as one frame is within tolerance and reports its closest frame; the others end within
+/// tolerance and still, and report their last frame.
 #[derive(Clone, Copy)]
 struct Transition<'a> {
+    touch: bool,
     names: &'a [&'a str],
+    settle: &'a [&'a str],
     label: &'a str,
     target: Target,
     tol: [f64; 2],
@@ -350,6 +425,7 @@ impl Synth<'_> {
     /// vertically of its seated goal, a wrist within 5 cm of its reach point.
     fn primitive(
         &mut self,
+        iterations: usize,
         text: &[f32],
         loss: &JointLoss,
         label: &str,
@@ -368,7 +444,7 @@ impl Synth<'_> {
         let tr = self.state.placement.translation;
         let (mut am, mut av) = (vec![0.0f64; d], vec![0.0f64; d]);
         let (mut best, mut best_z) = (f64::INFINITY, z.clone());
-        for it in 0..=self.o.iterations {
+        for it in 0..=iterations {
             let cond = Condition { history: &history_norm, text, guidance: self.o.guidance };
             let (features, tape) = self.grad.forward(std::slice::from_ref(&z), std::slice::from_ref(&cond));
             let joints = world_joints(&features[0], &m.normalizer, m.layout, &rot9, tr);
@@ -381,7 +457,7 @@ impl Synth<'_> {
             if l < best {
                 (best, best_z) = (l, z.clone());
             }
-            if it == self.o.iterations {
+            if it == iterations {
                 break;
             }
             let df = world_joints_backward(&dj, &m.normalizer, m.layout, &rot9);
@@ -414,6 +490,13 @@ impl Synth<'_> {
 
     fn pelvis(&self) -> DVec3 {
         self.state.frames.last().map_or(DVec3::ZERO, |f| f.joints[PELVIS])
+    }
+
+    /// Stand where the pelvis is, at the standing height, within `slack` metres of here.
+    fn standing_still(&self, slack: f64) -> Target {
+        let p = self.pelvis();
+        let pelvis = Some(Posture { at: [p.x, p.y], slack, max_z: self.standing_pelvis + STANDING_SLACK_M });
+        Target { joint: PELVIS, goal: [p.x, p.y, self.standing_pelvis], facing: None, pelvis }
     }
 
     fn pelvis_speed(&self) -> f64 {
@@ -459,7 +542,7 @@ impl Synth<'_> {
                 (l, grad)
             };
             let text = if near { &idle } else { &walk };
-            self.primitive(text, &loss, if near { "stop" } else { "walk" }, None, None)?;
+            self.primitive(o.iterations, text, &loss, if near { "stop" } else { "walk" }, None, None)?;
         }
         let p = self.pelvis();
         Ok((p.x - goal[0]).hypot(p.y - goal[1]))
@@ -468,25 +551,32 @@ impl Synth<'_> {
     /// Primitives of the transition's labels toward its target until the joint is within tolerance and still, at
     /// most `max` of them (see [`Transition`]).
     fn transition(&mut self, tr: Transition) -> Result<f64> {
-        let Transition { names, label, target, tol, max, seat, hand } = tr;
+        let Transition { touch, names, settle, label, target, tol, max, seat, hand } = tr;
         let (j, goal) = (target.joint, target.goal);
         let nj = self.model.layout.joints;
         let text = self.text(names)?;
+        let settle = if settle.is_empty() { text.clone() } else { self.text(settle)? };
         let (map, o) = (self.map, self.o);
         let error = |s: &Self| {
             let x = s.state.frames.last().map_or(DVec3::ZERO, |f| f.joints[j]);
             ((x.x - goal[0]).hypot(x.y - goal[1]), (x.z - goal[2]).abs())
         };
+        // A touch: the joint's closest distance to the goal over the step's frames.
+        let from = self.state.frames.len();
+        let closest = |s: &Self| {
+            s.state.frames[from..].iter().map(|f| (f.joints[j] - DVec3::from_array(goal)).length()).fold(f64::INFINITY, f64::min)
+        };
         for _ in 0..max {
             let (h, v) = error(self);
-            if h <= tol[0] && v <= tol[1] && self.pelvis_speed() < 0.2 {
+            let within = h <= tol[0] && v <= tol[1];
+            if touch && closest(self) <= tol[0] || !touch && within && self.pelvis_speed() < 0.2 {
                 break;
             }
             let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
-            self.primitive(&text, &loss, label, seat, hand)?;
+            self.primitive(o.transition_iterations, if within { &settle } else { &text }, &loss, label, seat, hand)?;
         }
         let (h, v) = error(self);
-        Ok(h.max(v))
+        Ok(if touch { closest(self) } else { h.max(v) })
     }
 
     /// Hold the current posture for `seconds` with the pelvis where it is.
@@ -506,7 +596,7 @@ impl Synth<'_> {
                 l += collision(x, &mut grad, map, o, false);
                 (l, grad)
             };
-            self.primitive(&text, &loss, label, seat, None)?;
+            self.primitive(o.iterations, &text, &loss, label, seat, None)?;
         }
         let q = self.pelvis();
         Ok((q - DVec3::from_array(goal)).length())
@@ -562,12 +652,14 @@ pub fn synthesise(
                 // Turn the back to the seat, then go down onto it.
                 let goal = [point[0], point[1], height + SEATED_PELVIS_OFFSET];
                 seat_goal = Some(goal);
-                let target = Target { joint: PELVIS, goal, facing: Some(*facing) };
+                let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None };
                 let max = o.max_transition_primitives;
                 (
                     "sit",
                     s.transition(Transition {
+                        touch: false,
                         names: &["sit down", "sit-stand"],
+                        settle: &["seated", "sit-stand"],
                         label: "sit",
                         target,
                         tol: [0.1, 0.05],
@@ -586,12 +678,18 @@ pub fn synthesise(
                 }
             }
             Step::Stand { to } => {
-                let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None };
+                // Up, no higher than standing and not away from the approach; standing, settle still with `idle`.
+                let p = s.pelvis();
+                let slack = (p.x - to[0]).hypot(p.y - to[1]) + 0.15;
+                let pelvis = Some(Posture { at: *to, slack, max_z: s.standing_pelvis + STANDING_SLACK_M });
+                let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None, pelvis };
                 let max = o.max_transition_primitives;
                 (
                     "stand",
                     s.transition(Transition {
+                        touch: false,
                         names: &["stand up", "sit-stand"],
+                        settle: &["idle"],
                         label: "stand",
                         target,
                         tol: [0.25, 0.08],
@@ -611,10 +709,15 @@ pub fn synthesise(
                 let (dx, dy) = (point[0] - p.x, point[1] - p.y);
                 let n = dx.hypot(dy);
                 let facing = (n > 0.05).then(|| [dx / n, dy / n]);
-                let target = Target { joint, goal: *point, facing };
+                // The feet stay where they are, the pelvis no higher than standing.
+                let pelvis = Some(Posture { at: [p.x, p.y], slack: 0.2, max_z: s.standing_pelvis + STANDING_SLACK_M });
+                let target = Target { joint, goal: wrist_goal(map, *point), facing, pelvis };
                 let max = o.max_transition_primitives;
-                let e = s.transition(Transition {
+                let start = s.state.frames.len();
+                s.transition(Transition {
+                    touch: true,
                     names: &["pick-reach"],
+                    settle: &[],
                     label: "reach",
                     target,
                     tol: [0.05, 0.05],
@@ -622,17 +725,30 @@ pub fn synthesise(
                     seat: None,
                     hand: Some((joint, *point)),
                 })?;
+                // The wrist's closest approach to the point itself.
+                let at = DVec3::from_array(*point);
+                let e = s.state.frames[start..].iter().map(|f| (f.joints[joint] - at).length()).fold(f64::INFINITY, f64::min);
                 // Back to standing.
-                let p = s.pelvis();
-                let target = Target { joint: PELVIS, goal: [p.x, p.y, s.standing_pelvis], facing: None };
-                s.transition(Transition { names: &["idle"], label: "reach", target, tol: [0.1, 0.05], max: 4, seat: None, hand: None })?;
+                let target = s.standing_still(0.1);
+                s.transition(Transition {
+                    touch: false,
+                    names: &["idle"],
+                    settle: &[],
+                    label: "reach",
+                    target,
+                    tol: [0.1, 0.05],
+                    max: 4,
+                    seat: None,
+                    hand: None,
+                })?;
                 ("reach", e)
             }
             Step::Turn { facing } => {
-                let p = s.pelvis();
-                let target = Target { joint: PELVIS, goal: [p.x, p.y, s.standing_pelvis], facing: Some(*facing) };
+                let target = Target { facing: Some(*facing), ..s.standing_still(0.15) };
                 s.transition(Transition {
+                    touch: false,
                     names: &["turn", "idle"],
+                    settle: &["idle"],
                     label: "turn",
                     target,
                     tol: [0.15, 0.1],
@@ -645,11 +761,20 @@ pub fn synthesise(
             }
             Step::Idle { seconds } => ("idle", s.hold(&["idle"], "idle", *seconds, None)?),
             Step::Stop => {
-                let p = s.pelvis();
-                let target = Target { joint: PELVIS, goal: [p.x, p.y, s.standing_pelvis], facing: None };
+                let target = s.standing_still(0.3);
                 (
                     "stop",
-                    s.transition(Transition { names: &["idle"], label: "stop", target, tol: [0.3, 0.1], max: 4, seat: None, hand: None })?,
+                    s.transition(Transition {
+                        touch: false,
+                        names: &["idle"],
+                        settle: &[],
+                        label: "stop",
+                        target,
+                        tol: [0.3, 0.1],
+                        max: 4,
+                        seat: None,
+                        hand: None,
+                    })?,
                 )
             }
         };

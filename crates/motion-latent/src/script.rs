@@ -29,9 +29,9 @@
 //! stop = true              # come to a halt
 //! ```
 //!
-//! Each `[[action]]` names exactly one verb. Points are in the nav frame (metres, z up, floor at z = 0). A `sit` or a
-//! `reach` farther than 0.3 m from where the body stands walks there first (to the seat's approach, or to the
-//! walkable point nearest below the reach point); walking while seated is an error that asks for `stand`. Every
+//! Each `[[action]]` names exactly one verb. Points are in the nav frame (metres, z up, floor at z = 0). A `sit`
+//! farther than 0.3 m from where the body stands walks to the seat's approach first; a `reach` farther than 0.5 m
+//! (horizontally) steps to the walkable point nearest the reach point; walking while seated is an error that asks for `stand`. Every
 //! error says which action and why: points off the map or not walkable (with the nearest walkable point), goals in
 //! another walkable region, seats or surfaces the navmap does not have, reach points no hand can reach.
 
@@ -346,6 +346,11 @@ pub struct Plan {
 pub const NEAR_M: f64 = 0.3;
 /// How far a hand reaches horizontally from where the body stands, and the heights it reaches.
 pub const REACH_M: f64 = 0.75;
+/// A reach from where the body stands when its point is this near (horizontally); else the body steps first to the
+/// walkable point nearest the reach point, when that is more than [`STEP_M`] away. The default model's hand, held by
+/// the reach's posture term, reaches table tops about 0.5 m from the pelvis; farther ones it missed by 0.2-0.3 m.
+pub const REACH_STAND_M: f64 = 0.5;
+pub const STEP_M: f64 = 0.1;
 pub const REACH_HEIGHTS: [f64; 2] = [0.2, 1.9];
 
 fn nav_error(k: Option<usize>, verb: &str, e: NavError) -> MotionError {
@@ -471,17 +476,16 @@ impl Script {
                             point[0], point[1], point[2], point[2], REACH_HEIGHTS[0], REACH_HEIGHTS[1]
                         )));
                     }
-                    let from = if dist(at, [point[0], point[1]]) <= REACH_M && map.is_walkable(at[0], at[1]) {
-                        at
-                    } else {
-                        map.nearest_walkable_within([point[0], point[1]], REACH_M).ok_or_else(|| {
-                            bad(format!(
-                                "action {k} (reach): ({:.2}, {:.2}, {:.2}) is farther than {REACH_M} m from anywhere walkable",
-                                point[0], point[1], point[2]
-                            ))
-                        })?
-                    };
-                    if dist(at, from) > NEAR_M {
+                    let nearest = map.nearest_walkable_within([point[0], point[1]], REACH_M).ok_or_else(|| {
+                        bad(format!(
+                            "action {k} (reach): ({:.2}, {:.2}, {:.2}) is farther than {REACH_M} m from anywhere walkable",
+                            point[0], point[1], point[2]
+                        ))
+                    })?;
+                    // Reach from here when the point is near enough; else step to the walkable point nearest it.
+                    let here = dist(at, [point[0], point[1]]) <= REACH_STAND_M && map.is_walkable(at[0], at[1]);
+                    let from = if here { at } else { nearest };
+                    if dist(at, from) > STEP_M {
                         walk(k, verb, at, from, &mut steps)?;
                         at = from;
                     }

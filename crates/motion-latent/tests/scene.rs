@@ -9,7 +9,7 @@ use motion_latent::diffusion::{Condition, Schedule};
 use motion_latent::geometry::Layout;
 use motion_latent::grad::{PrimitiveGrad, world_joints, world_joints_backward};
 use motion_latent::prompts::PromptTable;
-use motion_latent::scene::{PELVIS, SceneOptions, Target, synthesise, transition_loss};
+use motion_latent::scene::{PELVIS, Posture, SceneOptions, Target, synthesise, transition_loss};
 use motion_latent::script::{Plan, Step};
 use motion_latent::store::ModelFiles;
 use navmap::{NavMap, NavParams};
@@ -35,7 +35,12 @@ fn the_transition_loss_gradient_matches_finite_differences_in_joint_space() {
             p.map(|v| v as f32)
         })
         .collect();
-    let target = Target { joint: PELVIS, goal: [s.point[0], s.point[1], s.height + 0.1], facing: Some(s.facing) };
+    let target = Target {
+        joint: PELVIS,
+        goal: [s.point[0], s.point[1], s.height + 0.1],
+        facing: Some(s.facing),
+        pelvis: Some(Posture { at: s.point, slack: 0.1, max_z: 0.5 }),
+    };
     let (l0, g) = transition_loss(&joints, nj, &target, &map, &o);
     assert!(l0 > 0.0 && g.iter().any(|v| *v != 0.0));
     let (mut checked, mut kinks) = (0, 0);
@@ -88,7 +93,12 @@ fn the_whole_chain_gradient_matches_finite_differences_on_the_tiny_checkpoint() 
     let centre = map.nearest_walkable((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0).unwrap();
     let rot = [0.6, -0.8, 0.0, 0.8, 0.6, 0.0, 0.0, 0.0, 1.0];
     let tr = glam::DVec3::new(centre[0], centre[1], 0.9);
-    let target = Target { joint: PELVIS, goal: [centre[0] + 0.4, centre[1], 0.6], facing: Some([0.0, 1.0]) };
+    let target = Target {
+        joint: PELVIS,
+        goal: [centre[0] + 0.4, centre[1], 0.6],
+        facing: Some([0.0, 1.0]),
+        pelvis: Some(Posture { at: [centre[0], centre[1]], slack: 0.1, max_z: 0.5 }),
+    };
     let cond = Condition { history: &t.history, text: &t.text[..512], guidance: 5.0 };
     // Finite differences of the f32 chain drown in its rounding (see tests/gradients.rs): the loss is taken on the
     // joints of burn's float64 path, which the gradients test checks against the same chain.
