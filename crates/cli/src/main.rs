@@ -15,6 +15,7 @@ mod nav_cmd;
 mod pose_cmd;
 mod refine_cmd;
 mod render_cmd;
+mod run_cmd;
 mod scene_cmd;
 mod train_cmd;
 
@@ -176,6 +177,11 @@ writes penetration, contact distance, sliding, tearing and timings of the input 
     Refine(Box<refine_cmd::RefineArgs>),
     /// Build a procedural scene with known geometry (a furnished room, the test room) as a PLY
     Scene(scene_cmd::SceneArgs),
+    /// Run the whole pipeline from one file, skipping stages whose inputs and parameters are unchanged
+    #[command(
+        long_about = "Run scene -> navmap -> motion -> avatar -> pose -> refine -> render from PIPELINE (TOML), writing every artifact under the output folder with DESIGN.md's names (navmap.bin, motion.npz, avatar.bin, posed_gaussians.bin, refined_gaussians.bin, render_<camera>/ and a video per camera). Each stage is its subcommand, run in this process with the words --dry-run prints; a table of the file sets that subcommand's options by their long names ([navmap] metres_per_unit = 0.5, [refine] off = true, [render] size = \"640x360\", cameras = [\"follow\", \"orbit\"]). A stage is skipped when its record (OUT/.aha/STAGE.json) shows the same words and the same input content (SHA-256) and its outputs are as it wrote them; a stage whose inputs were rewritten with the same bytes is still up to date. A record is written only after its stage finished, so an interrupted run resumes at the stage it was in. Every stage's words are checked before any stage runs."
+    )]
+    Run(run_cmd::RunArgs),
     /// Body models: build the default body from MakeHuman files, or summarise a body file
     #[command(subcommand)]
     Body(avatar_cmd::BodyCommand),
@@ -190,6 +196,12 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Check that command-line words parse as a subcommand (`aha run` checks every stage before running any).
+fn parse_words(words: &[String]) -> Result<()> {
+    Cli::try_parse_from(std::iter::once("aha".to_string()).chain(words.iter().cloned())).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
 }
 
 /// Run one subcommand given as command-line words (`aha demo` chains stages this way).
@@ -214,6 +226,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Evaluate(args) => train_cmd::evaluate(&args),
         Command::Path(args) => nav_cmd::path(&args),
         Command::Scene(args) => scene_cmd::run(&args),
+        Command::Run(args) => run_cmd::run(&args, parse_words, run_words),
         Command::Avatar(args) => avatar_cmd::run(&args),
         Command::Demo { out, size, seconds, seed } => demo::run(&out, size, seconds, seed, run_words),
     }

@@ -192,12 +192,24 @@ pub struct ArtifactMeta {
     inputs: BTreeMap<String, String>,
 }
 
+/// The command line artifacts record instead of this process's own, while one is set: `aha run` sets each stage's
+/// own command (`aha navmap --scene …`), so what a stage writes does not depend on how the pipeline was invoked
+/// (`--force`, `--until`) and content-based caching sees the same bytes.
+static COMMAND_LINE: std::sync::Mutex<Option<Vec<String>>> = std::sync::Mutex::new(None);
+
+/// Set (or with `None` clear) the command line recorded in the artifacts written from now on.
+pub fn set_command_line(words: Option<Vec<String>>) {
+    *COMMAND_LINE.lock().unwrap_or_else(|e| e.into_inner()) = words;
+}
+
 impl ArtifactMeta {
-    /// Metadata for a new artifact of `format` at `format_version`, recording this program and its command line.
+    /// Metadata for a new artifact of `format` at `format_version`, recording this program and its command line
+    /// (see [`set_command_line`]).
     pub fn new(format: &str, format_version: u32) -> Self {
         let mut entries = BTreeMap::new();
         entries.insert("program".into(), format!("aha {}", env!("CARGO_PKG_VERSION")));
-        let args: Vec<String> = std::env::args().collect();
+        let set = COMMAND_LINE.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let args: Vec<String> = set.unwrap_or_else(|| std::env::args().collect());
         entries.insert("command_line".into(), Value::from(args).to_string());
         Self { format: format.into(), format_version, entries, inputs: BTreeMap::new() }
     }

@@ -12,6 +12,8 @@
 //!   writes) and [`track`], the per-frame Gaussian track format.
 //! - [`motion`]: `motion.npz` (AMASS-style skeletal motion); [`bvh`]: BVH motion-capture files and their forward
 //!   kinematics; [`npz`]: numpy `.npz` reading and writing.
+//! - [`stage`]: stage records (parameters and SHA-256-stamped input and output files) that let `aha run` skip a
+//!   stage whose inputs and parameters are unchanged.
 //! - [`procedural`]: the home of procedural scenes (rooms, benchmark fields, the demo floor) with their ground truth.
 //! - [`cpu`]: the one CPU-feature dispatch (portable / AVX2 / AVX-512) the hand-vectorised kernels of every crate
 //!   share, with its `AHA_KERNEL` override.
@@ -32,6 +34,7 @@ pub mod motion;
 pub mod npz;
 pub mod procedural;
 pub mod sh;
+pub mod stage;
 pub mod stats;
 pub mod track;
 pub mod transform;
