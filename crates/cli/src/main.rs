@@ -9,6 +9,7 @@ use std::process::ExitCode;
 mod args;
 mod avatar_cmd;
 mod demo;
+mod eval_cmd;
 mod inspect_cmd;
 mod motion_cmd;
 mod nav_cmd;
@@ -177,6 +178,11 @@ writes penetration, contact distance, sliding, tearing and timings of the input 
     Refine(Box<refine_cmd::RefineArgs>),
     /// Build a procedural scene with known geometry (a furnished room, the test room) as a PLY
     Scene(scene_cmd::SceneArgs),
+    /// How a scripted motion went in its scene: per-step goals, seat, stand and reach success, collisions, skating
+    #[command(
+        long_about = "Judge a motion written by `aha motion --script` in its navmap: per step (motion.npz's step_* arrays) the anchor joint against its target — walk: pelvis within 0.3 m of the goal, and its path against the A* route; sit: at least 1 s within 0.10 m / ±5 cm of the seated pelvis over the sit and the stay after it; stand: within 0.25 m / 8 cm of standing at the approach; reach: the wrist within 5 cm of its point — success per verb, the deepest joint in the scene by the navmap's φ and the share of frames with a joint deeper than 2 cm, floor penetration, skating on the walks and jerk. With --track, --scene and --avatar also the track's penetration, contact distance and sliding (the figures `aha refine --report` gives). Writes metrics.json; prints a table."
+    )]
+    Eval(Box<eval_cmd::EvalArgs>),
     /// Run the whole pipeline from one file, skipping stages whose inputs and parameters are unchanged
     #[command(
         long_about = "Run scene -> navmap -> motion -> avatar -> pose -> refine -> render from PIPELINE (TOML), writing every artifact under the output folder with DESIGN.md's names (navmap.bin, motion.npz, avatar.bin, posed_gaussians.bin, refined_gaussians.bin, render_<camera>/ and a video per camera). Each stage is its subcommand, run in this process with the words --dry-run prints; a table of the file sets that subcommand's options by their long names ([navmap] metres_per_unit = 0.5, [refine] off = true, [render] size = \"640x360\", cameras = [\"follow\", \"orbit\"]). A stage is skipped when its record (OUT/.aha/STAGE.json) shows the same words and the same input content (SHA-256) and its outputs are as it wrote them; a stage whose inputs were rewritten with the same bytes is still up to date. A record is written only after its stage finished, so an interrupted run resumes at the stage it was in. Every stage's words are checked before any stage runs."
@@ -226,6 +232,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Evaluate(args) => train_cmd::evaluate(&args),
         Command::Path(args) => nav_cmd::path(&args),
         Command::Scene(args) => scene_cmd::run(&args),
+        Command::Eval(args) => eval_cmd::run(&args),
         Command::Run(args) => run_cmd::run(&args, parse_words, run_words),
         Command::Avatar(args) => avatar_cmd::run(&args),
         Command::Demo { out, size, seconds, seed } => demo::run(&out, size, seconds, seed, run_words),

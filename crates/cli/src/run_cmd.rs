@@ -1,4 +1,4 @@
-//! `aha run pipeline.toml`: every stage from one file, each skipped when its recorded inputs (by content) and
+//! `aha run pipeline.toml`: every stage (scene, navmap, motion, avatar, pose, refine, render, eval) from one file, each skipped when its recorded inputs (by content) and
 //! parameters are unchanged (`gs_core::stage`).
 //!
 //! The file names the scene (a file, or `generate = "furnished"` with a seed), the motion script (a file, or an
@@ -18,7 +18,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use gs_core::stage::{StageRecord, stamp_all};
 
 /// The stages in order; `--force` and `--until` name them.
-pub const STAGES: [&str; 7] = ["scene", "navmap", "motion", "avatar", "pose", "refine", "render"];
+pub const STAGES: [&str; 8] = ["scene", "navmap", "motion", "avatar", "pose", "refine", "render", "eval"];
 
 #[derive(clap::Args)]
 pub struct RunArgs {
@@ -56,7 +56,7 @@ struct Pipeline {
     tables: BTreeMap<String, toml::Table>,
 }
 
-const TOP_KEYS: [&str; 8] = ["out", "scene", "navmap", "motion", "avatar", "pose", "refine", "render"];
+const TOP_KEYS: [&str; 9] = ["out", "scene", "navmap", "motion", "avatar", "pose", "refine", "render", "eval"];
 
 impl Pipeline {
     fn read(path: &Path, out: Option<&Path>) -> Result<Pipeline> {
@@ -264,7 +264,7 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
         stage: "refine",
         name: "refine".into(),
         words: w,
-        inputs: vec![posed, motion, avatar, scene.clone(), nav],
+        inputs: vec![posed, motion.clone(), avatar.clone(), scene.clone(), nav.clone()],
         outputs: vec![refined.clone(), report],
     });
     // render, one job per camera
@@ -297,10 +297,28 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
         inputs.extend([scene.clone(), refined.clone()]);
         jobs.push(Job { stage: "render", name: format!("render-{name}"), words: w, inputs, outputs: vec![dir, video] });
     }
+    // eval
+    let metrics = p.at("metrics.json");
+    let mut w = words(&["eval", "--motion", &show(&motion), "--navmap", &show(&nav), "--track", &show(&refined)]);
+    w.extend(words(&["--scene", &show(&scene), "--avatar", &show(&avatar), "--out", &show(&metrics)]));
+    w.extend(p.options("eval", &["motion", "navmap", "track", "scene", "avatar", "out"])?);
+    jobs.push(Job {
+        stage: "eval",
+        name: "eval".into(),
+        words: w,
+        inputs: vec![motion, nav, refined, scene, avatar],
+        outputs: vec![metrics],
+    });
     if let Some((k, _)) = p.tables.iter().find(|(_, t)| !t.is_empty()) {
         bail!("[{k}]: left unused");
     }
     Ok((jobs, inline))
+}
+
+/// What a stage's record compares: the program and its version, then the stage's words. (A rebuilt program of the
+/// same version is not told apart: `--force STAGE` after changing the code.)
+fn params(j: &Job) -> Vec<String> {
+    std::iter::once(format!("aha {}", env!("CARGO_PKG_VERSION"))).chain(j.words.iter().cloned()).collect()
 }
 
 /// Run (or with `--dry-run` describe) a pipeline. `parse` checks a stage's words as the CLI would, `dispatch` runs
@@ -337,7 +355,7 @@ pub fn run(args: &RunArgs, parse: impl Fn(&[String]) -> Result<()>, dispatch: im
         } else {
             match StageRecord::read(&record_path) {
                 None => Err("it has not run yet".to_string()),
-                Some(r) => r.check(&j.words, &j.inputs, &j.outputs).map_err(|s| s.to_string()),
+                Some(r) => r.check(&params(j), &j.inputs, &j.outputs).map_err(|s| s.to_string()),
             }
         };
         let tag = format!("[{}/{n}] {}", i + 1, j.name);
@@ -360,7 +378,7 @@ pub fn run(args: &RunArgs, parse: impl Fn(&[String]) -> Result<()>, dispatch: im
                 let inputs = stamp_all(&j.inputs, &[]).with_context(|| format!("stage {}: cannot read its inputs", j.name))?;
                 let outputs = stamp_all(&j.outputs, &[]).with_context(|| format!("stage {}: an output is missing after it ran", j.name))?;
                 let seconds = clock.elapsed().as_secs_f64();
-                StageRecord { stage: j.name.clone(), params: j.words.clone(), inputs, outputs, seconds }
+                StageRecord { stage: j.name.clone(), params: params(j), inputs, outputs, seconds }
                     .write(&record_path)
                     .with_context(|| format!("cannot write {}", record_path.display()))?;
                 eprintln!("aha run: {tag}: done in {seconds:.1} s");

@@ -37,6 +37,7 @@ fn walk(frames: usize, names: Vec<String>) -> Motion {
         joints: None,
         contacts: None,
         actions: None,
+        steps: None,
     }
 }
 

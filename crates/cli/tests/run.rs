@@ -35,15 +35,15 @@ size = "96x54"
 frames = "0..50"
 "#;
 
-/// SHA-256 of every file under `out` but the stage records; the refinement report without its `timings` (the one
-/// thing a re-run may not reproduce).
+/// SHA-256 of every file under `out` but the stage records; the refinement report and the metrics without their
+/// `timings` (the one thing a re-run may not reproduce).
 fn hashes(out: &Path) -> BTreeMap<PathBuf, String> {
     gs_core::stage::files_of(out)
         .unwrap()
         .into_iter()
         .filter(|f| !f.starts_with(out.join(".aha")))
         .map(|f| {
-            let h = if f.ends_with("refine_report.json") {
+            let h = if f.ends_with("refine_report.json") || f.ends_with("metrics.json") {
                 let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&f).unwrap()).unwrap();
                 v.as_object_mut().unwrap().remove("timings").expect("the report has timings");
                 v.to_string()
@@ -85,9 +85,18 @@ fn a_pipeline_reruns_only_what_changed_and_resumes_an_interrupted_render() {
     let file = dir.join("pipeline.toml");
     std::fs::write(&file, PIPELINE).unwrap();
     let out = dir.join("out");
-    let all = ["scene", "navmap", "motion", "avatar", "pose", "refine", "render-follow"].map(String::from).to_vec();
+    let all = ["scene", "navmap", "motion", "avatar", "pose", "refine", "render-follow", "eval"].map(String::from).to_vec();
     assert_eq!(run(&file, &[]).0, all);
-    for name in ["scene.ply", "navmap.bin", "script.toml", "motion.npz", "avatar.bin", "posed_gaussians.bin", "refined_gaussians.bin"] {
+    for name in [
+        "scene.ply",
+        "navmap.bin",
+        "script.toml",
+        "motion.npz",
+        "avatar.bin",
+        "posed_gaussians.bin",
+        "refined_gaussians.bin",
+        "metrics.json",
+    ] {
         assert!(out.join(name).is_file(), "{name}");
     }
     assert!(out.join("render_follow/frames").read_dir().unwrap().count() == 50);
@@ -104,10 +113,10 @@ fn a_pipeline_reruns_only_what_changed_and_resumes_an_interrupted_render() {
     let t = text(&dry);
     assert!(t.contains("refine: would run (its parameters changed)") && t.contains("render-follow: would run"), "{t}");
     assert!(!t.contains("motion: would run"), "{t}");
-    assert_eq!(run(&file, &[]).0, ["refine", "render-follow"]);
+    assert_eq!(run(&file, &[]).0, ["refine", "render-follow", "eval"]);
     assert_ne!(hashes(&out), first);
     std::fs::write(&file, PIPELINE).unwrap();
-    assert_eq!(run(&file, &[]).0, ["refine", "render-follow"]);
+    assert_eq!(run(&file, &[]).0, ["refine", "render-follow", "eval"]);
     assert_eq!(hashes(&out), first);
 
     // A deleted motion: motion runs again, to the same bytes, so pose, refine and render stay up to date.

@@ -1,6 +1,6 @@
 //! `aha scene furnished` (the room and its truth), `aha navmap` on it (seats and surfaces printed), then `aha motion --navmap --script`:
 //! a script's errors come before the model loads and name the action; a short script runs with the default model
-//! and writes per-frame actions and the intended contacts.
+//! and writes per-frame actions, the intended contacts and its steps, which `aha eval` judges.
 
 use glam::DVec3;
 use gs_core::motion::Motion;
@@ -66,4 +66,24 @@ fn a_script_in_a_furnished_room() {
     let goal = map.surfaces[0].approach;
     let last = m.trans[m.frame_count() - 1];
     assert!((last[0] - goal[0]).hypot(last[1] - goal[1]) < 0.5, "ends at {last:?}, goal {goal:?}");
+    // The steps are in the file, and `aha eval` judges them: the walk's error is the pelvis's last distance to the
+    // approach, horizontally.
+    let steps = m.steps.clone().unwrap();
+    assert_eq!(steps.iter().map(|s| s.verb.as_str()).collect::<Vec<_>>(), ["walk", "stop"]);
+    assert_eq!((steps[0].frames[0], steps[1].frames[1]), (0, m.frame_count()));
+    let metrics = dir.join("metrics.json");
+    let o = aha(&["eval", "--motion", p(&out), "--navmap", p(&nav), "--out", p(&metrics)]);
+    let t = text(&o);
+    assert!(o.status.success() && t.contains("| walk |"), "{t}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&metrics).unwrap()).unwrap();
+    let walk = &v["scene_motion"]["steps"][0];
+    let pelvis = m.joints.as_ref().unwrap()[(steps[0].frames[1] - 1) * m.joint_count()];
+    let want = (pelvis[0] - goal[0]).hypot(pelvis[1] - goal[1]);
+    assert!((walk["error_m"].as_f64().unwrap() - want).abs() < 1e-6, "{walk} against {want}");
+    assert_eq!(walk["success"].as_bool(), Some(want <= 0.3));
+    // A motion without steps is refused with a message naming the file.
+    let free = dir.join("free.npz");
+    assert!(aha(&["motion", "--label", "idle", "--seconds", "1", "--out", p(&free)]).status.success());
+    let o = aha(&["eval", "--motion", p(&free), "--navmap", p(&nav), "--out", p(&metrics)]);
+    assert!(!o.status.success() && text(&o).contains("free.npz") && text(&o).contains("no steps"), "{}", text(&o));
 }

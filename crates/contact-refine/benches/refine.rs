@@ -61,6 +61,7 @@ fn synthetic_walk(body: &BodyModel, frames: usize, fps: f64, sink: f64) -> Motio
         joints: Some(joints),
         contacts: None,
         actions: None,
+        steps: None,
     }
 }
 

@@ -339,5 +339,6 @@ pub fn retarget_cmu(bvh: &Bvh, body: &BodyModel, opts: &RetargetOptions) -> Resu
         joints: Some(joints),
         contacts: None,
         actions: None,
+        steps: None,
     })
 }

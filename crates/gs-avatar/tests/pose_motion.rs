@@ -29,6 +29,7 @@ fn body_motion(frames: usize) -> Motion {
         joints: None,
         contacts: None,
         actions: None,
+        steps: None,
     }
 }
 

@@ -3,7 +3,10 @@
 //! AMASS-style keys so numpy and AMASS tools read it: `poses` `[T, 3J]` (axis-angle, root first), `trans` `[T, 3]`
 //! (root translation, added after posing as SMPL does), `betas`, `gender`, `mocap_framerate`; plus `joint_names`
 //! `[J]`, `parents` `[J]`, optional `joints` `[T, J, 3]` (world joint positions), `contacts` `[T, C]` and `actions`
-//! `[T]` (a label per frame, e.g. `walk`, `sit`, `stay seated`), and
+//! `[T]` (a label per frame, e.g. `walk`, `sit`, `stay seated`), the optional steps of a scripted motion
+//! ([`MotionStep`]: `step_action` `[S]`, `step_verb` `[S]`, `step_frames` `[S, 2]`, `step_joint` `[S]` (−1: none),
+//! `step_target` `[S, 3]` (NaN where not given) and `step_route_m` `[S]` (the A* route's length of a walk, else
+//! NaN)), and
 //! `format` = `aha.motion`, `format_version` = 1. Plain AMASS files (no `joint_names`) are read too: their joints are
 //! named by count (24 SMPL, 52 SMPL-H, 55 SMPL-X).
 
@@ -65,6 +68,21 @@ pub struct Motion {
     pub contacts: Option<(usize, Vec<f64>)>,
     /// `T` action labels (what the body does at each frame, e.g. `walk`, `sit`), when present.
     pub actions: Option<Vec<String>>,
+    /// The steps of a scripted motion, when present.
+    pub steps: Option<Vec<MotionStep>>,
+}
+
+/// One step of a scripted motion: the script action it comes from, its verb, frames `[start, end)`, the joint that
+/// had to reach a target and the target (nav metres; a NaN height means horizontal only, as for walks), and for a
+/// walk the length of its A* route.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MotionStep {
+    pub action: usize,
+    pub verb: String,
+    pub frames: [usize; 2],
+    pub joint: Option<usize>,
+    pub target: Option<[f64; 3]>,
+    pub route_m: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -155,6 +173,7 @@ impl Motion {
             joints: self.joints.as_ref().map(|v| v[start * j..end * j].to_vec()),
             contacts: self.contacts.as_ref().map(|(c, v)| (*c, v[start * c..end * c].to_vec())),
             actions: self.actions.as_ref().map(|a| a[start..end].to_vec()),
+            steps: None,
         }
     }
 
@@ -283,7 +302,20 @@ impl Motion {
         } else {
             None
         };
-        Ok(Motion { fps, joint_names, parents, poses: triples(&poses), trans: triples(&trans), betas, gender, joints, contacts, actions })
+        let steps = if z.has("step_verb") { Some(read_steps(&mut z, t, &bad)?) } else { None };
+        Ok(Motion {
+            fps,
+            joint_names,
+            parents,
+            poses: triples(&poses),
+            trans: triples(&trans),
+            betas,
+            gender,
+            joints,
+            contacts,
+            actions,
+            steps,
+        })
     }
 
     /// Write `motion.npz` (compressed).
@@ -313,8 +345,69 @@ impl Motion {
         if let Some(a) = &self.actions {
             arrays.push(("actions", NpyArray { shape: vec![t], data: NpyData::Str(a.clone()) }));
         }
+        if let Some(st) = &self.steps {
+            let n = st.len();
+            let i64s = |v: Vec<i64>| NpyData::I64(v);
+            arrays.push(("step_action", NpyArray { shape: vec![n], data: i64s(st.iter().map(|s| s.action as i64).collect()) }));
+            arrays.push(("step_verb", NpyArray { shape: vec![n], data: NpyData::Str(st.iter().map(|s| s.verb.clone()).collect()) }));
+            let frames = st.iter().flat_map(|s| s.frames.map(|f| f as i64)).collect();
+            arrays.push(("step_frames", NpyArray { shape: vec![n, 2], data: i64s(frames) }));
+            let joint = st.iter().map(|s| s.joint.map_or(-1, |j| j as i64)).collect();
+            arrays.push(("step_joint", NpyArray { shape: vec![n], data: i64s(joint) }));
+            let target = st.iter().flat_map(|s| s.target.unwrap_or([f64::NAN; 3])).collect();
+            arrays.push(("step_target", NpyArray { shape: vec![n, 3], data: f64s(target) }));
+            let route = st.iter().map(|s| s.route_m.unwrap_or(f64::NAN)).collect();
+            arrays.push(("step_route_m", NpyArray { shape: vec![n], data: f64s(route) }));
+        }
         write_npz(out, &arrays, true)
     }
+}
+
+/// The `step_*` arrays of a motion of `t` frames, each checked against the others and the frames.
+fn read_steps(z: &mut Npz, t: usize, bad: &dyn Fn(String) -> MotionError) -> Result<Vec<MotionStep>, MotionError> {
+    let verbs = match z.array("step_verb")?.data {
+        NpyData::Str(v) => v,
+        _ => return Err(bad("step_verb must hold strings".into())),
+    };
+    let n = verbs.len();
+    let mut ints = |name: &str, shape: &[Option<usize>]| -> Result<Vec<i64>, MotionError> {
+        let a = z.array(name)?;
+        let want: Vec<usize> = shape.iter().map(|s| s.unwrap_or(n)).collect();
+        match a.data {
+            NpyData::I64(v) if a.shape == want => Ok(v),
+            _ => Err(bad(format!("{name} must be integers of shape {want:?}"))),
+        }
+    };
+    let action = ints("step_action", &[None])?;
+    let frames = ints("step_frames", &[None, Some(2)])?;
+    let joint = ints("step_joint", &[None])?;
+    // NaN marks "not given" here, so these are read without the finite check of the other arrays.
+    let mut floats = |name: &str, len: usize| -> Result<Vec<f64>, MotionError> {
+        let a = z.array(name)?;
+        match a.to_f64() {
+            Some(v) if v.len() == len && a.shape.iter().product::<usize>() == len => Ok(v),
+            _ => Err(bad(format!("{name} must be {len} numbers"))),
+        }
+    };
+    let target = floats("step_target", 3 * n)?;
+    let route = floats("step_route_m", n)?;
+    (0..n)
+        .map(|i| {
+            let (a, b) = (frames[2 * i], frames[2 * i + 1]);
+            if a < 0 || b < a || b as usize > t || action[i] < 0 {
+                return Err(bad(format!("step {i} ({}): frames {a}..{b} are not within the {t} frames", verbs[i])));
+            }
+            let tg = [target[3 * i], target[3 * i + 1], target[3 * i + 2]];
+            Ok(MotionStep {
+                action: action[i] as usize,
+                verb: verbs[i].clone(),
+                frames: [a as usize, b as usize],
+                joint: (joint[i] >= 0).then_some(joint[i] as usize),
+                target: (tg[0].is_finite() && tg[1].is_finite()).then_some(tg),
+                route_m: route[i].is_finite().then_some(route[i]),
+            })
+        })
+        .collect()
 }
 
 fn triples(v: &[f64]) -> Vec<[f64; 3]> {

@@ -249,6 +249,7 @@ mod tests {
             joints: None,
             contacts: None,
             actions: None,
+            steps: None,
         };
         let mut labels: Vec<String> = ["walk", "sit-stand", "idle"].iter().map(|s| s.to_string()).collect();
         let spec = ClipSpec { file: "x".into(), label: "sit-stand".into(), fps, drop_first_frame: false, segments: vec![], heldout: false };
@@ -318,6 +319,7 @@ mod tests {
             joints: None,
             contacts: None,
             actions: None,
+            steps: None,
         };
         let spec =
             ClipSpec { file: "w".into(), label: "walk".into(), fps: 30.0, drop_first_frame: false, segments: vec![], heldout: false };

@@ -27,6 +27,8 @@
 //!   navmap (`navmap.bin`, read through the `navmap` crate) into a checked plan of routes and action points.
 //! - [`scene`]: a plan rolled out in a scene, each primitive's start noise chosen by latent optimisation (route
 //!   following, sit / stand / reach / stop transitions against the navmap's clearance and φ).
+//! - [`scene_eval`]: how a scripted motion went in its scene (`aha eval`): each step against its target by issue 16's
+//!   rules (walk goal, seated 1 s, standing, reach), the deepest joint in the scene, skating on the walks, jerk.
 //! - [`seam`]: the inference-time seam blend (each decoded primitive's first shown frames faded onto the history
 //!   carried on, planted feet held, the model's own history untouched; on by default, `--no-seam-blend`).
 //! - [`error`]: [`MotionError`], the one error type of the crate.
@@ -53,6 +55,7 @@ pub mod pt;
 pub mod quality;
 pub mod rollout;
 pub mod scene;
+pub mod scene_eval;
 pub mod script;
 pub mod seam;
 pub mod store;

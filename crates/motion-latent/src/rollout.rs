@@ -295,6 +295,7 @@ pub fn frames_to_motion(frames: &[BodyFrame], joint_names: Vec<String>, parents:
         joints: Some(joints),
         contacts: None,
         actions: None,
+        steps: None,
     }
 }
 

@@ -132,8 +132,13 @@ pub struct StepOutcome {
     pub verb: &'static str,
     /// Frames `[start, end)` of the motion.
     pub frames: [usize; 2],
-    /// The anchor joint's distance from its target at the end (metres; horizontal for walks).
+    /// The anchor joint's distance from its target at the end (metres; horizontal for walks; for a reach the
+    /// wrist's closest approach).
     pub error_m: f64,
+    /// The anchor joint, its target (nav; a NaN height: horizontal only) and a walk's A* route length.
+    pub joint: Option<usize>,
+    pub target: Option<[f64; 3]>,
+    pub route_m: Option<f64>,
     /// Seconds of computation.
     pub seconds: f64,
 }
@@ -778,11 +783,26 @@ pub fn synthesise(
                 )
             }
         };
+        // What the step's anchor joint had to reach (a NaN height: horizontally only).
+        let (joint, target, route_m) = match step {
+            Step::Walk { route, .. } => {
+                let g = route.last().copied().unwrap_or([f64::NAN; 2]);
+                (Some(PELVIS), Some([g[0], g[1], f64::NAN]), Some(length(route)))
+            }
+            Step::Sit { point, height, .. } => (Some(PELVIS), Some([point[0], point[1], height + SEATED_PELVIS_OFFSET]), None),
+            Step::Stay { .. } if s.labels.last().is_some_and(|l| l == "stay seated") => (Some(PELVIS), seat_goal, None),
+            Step::Stand { to } => (Some(PELVIS), Some([to[0], to[1], s.standing_pelvis]), None),
+            Step::Reach { point, hand, .. } => (Some(if *hand == Hand::Left { LEFT_WRIST } else { RIGHT_WRIST }), Some(*point), None),
+            _ => (None, None, None),
+        };
         outcomes.push(StepOutcome {
             action: *action,
             verb,
             frames: [from, s.state.frames.len()],
             error_m,
+            joint,
+            target,
+            route_m,
             seconds: clock.elapsed().as_secs_f64(),
         });
     }
@@ -817,6 +837,19 @@ impl SceneMotion {
             .collect();
         m.contacts = Some((5, contacts));
         m.actions = Some(self.labels.clone());
+        m.steps = Some(
+            self.outcomes
+                .iter()
+                .map(|o| gs_core::motion::MotionStep {
+                    action: o.action,
+                    verb: o.verb.to_string(),
+                    frames: o.frames,
+                    joint: o.joint,
+                    target: o.target,
+                    route_m: o.route_m,
+                })
+                .collect(),
+        );
         m
     }
 }

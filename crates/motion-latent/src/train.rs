@@ -779,6 +779,7 @@ pub(crate) mod tests {
             joints: Some(joints),
             contacts: None,
             actions: None,
+            steps: None,
         }
     }
 

@@ -661,6 +661,7 @@ mod tests {
                 joints: None,
                 contacts: None,
                 actions: None,
+                steps: None,
             };
             (m, labels)
         };
