@@ -1,59 +1,73 @@
-//! `aha demo`: every stage on the embedded defaults — a textured Gaussian floor, the default avatar, a walk from
-//! the default motion model, posing, and a follow-camera render — by running the same subcommands a user would.
+//! `aha demo`: the AHA demo as an `aha run` pipeline. In a generated furnished room (layout `--room`, a CC0 scene
+//! made by the project's own code) the default avatar enters through the door, walks around the furniture to the
+//! sofa, sits on it, stays, stands up, walks to the table and reaches onto it; the motion is refined against the
+//! room and rendered with a follow and an orbit camera. The pipeline file is written to OUT/pipeline.toml, so
+//! `aha run OUT/pipeline.toml` re-runs it (cached) and a user can copy and edit it.
 
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
+use gs_core::procedural::{FurnishedTruth, furnished_room};
 
-fn words(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
+/// The first layout from `from` on with a sofa and a table (every generated room has a table; most have a sofa).
+fn layout_with_sofa(from: u64) -> Result<(u64, FurnishedTruth)> {
+    for seed in from..from + 64 {
+        let (_, truth) = furnished_room(seed);
+        if motion_latent::visit::visit_script(&truth).is_some() {
+            return Ok((seed, truth));
+        }
+    }
+    bail!("no furnished layout from {from} to {} has a sofa and a table", from + 63)
 }
 
-pub fn run(out: &Path, size: String, seconds: f64, seed: u64, run: impl Fn(&[String]) -> Result<()>) -> Result<()> {
-    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 120.0) {
-        bail!("--seconds must be between 0 and 120, not {seconds}");
+/// The demo's pipeline file for layout `room`, motion seed `seed`, image size `size`; its script is `visit.toml`
+/// beside it ([`motion_latent::visit`]).
+pub fn pipeline(room: u64, seed: u64, size: &str) -> String {
+    format!(
+        r#"# The aha demo: `aha run pipeline.toml` re-runs it, skipping what is up to date. Edit and re-run.
+out = "."
+
+[scene]
+generate = "furnished"          # `aha scene furnished`: a generated CC0 room
+seed = {room}
+
+[motion]
+script = "visit.toml"           # door -> sofa, sit, stay, stand, reach onto the table
+seed = {seed}
+
+[refine]
+off = false
+
+[render]
+cameras = ["follow", "orbit"]
+size = "{size}"
+background = "0.85,0.9,0.97"
+follow_side = 35
+up = "z"
+"#
+    )
+}
+
+/// Write OUT/pipeline.toml and run it with `run_pipeline`.
+pub fn run(out: &Path, size: &str, seed: u64, room: u64, run_pipeline: impl Fn(&Path) -> Result<()>) -> Result<()> {
+    let (room, truth) = layout_with_sofa(room)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let script = motion_latent::visit::visit_script(&truth).context("the layout has no sofa and table to visit")?;
+    let file = out.join("pipeline.toml");
+    for (path, text) in [(out.join("visit.toml"), script), (file.clone(), pipeline(room, seed, size))] {
+        if std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str()) {
+            gs_core::write_text_atomically(&path, &text)?;
+        }
     }
-    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
-    let p = |name: &str| out.join(name).display().to_string();
-    eprintln!("aha demo: 1/5 motion: {seconds} s of walking from the default model");
-    let secs = seconds.to_string();
-    let seed = seed.to_string();
-    run(&words(&["motion", "--label", "walk", "--seconds", &secs, "--seed", &seed, "--out", &p("motion.npz")]))?;
-    // The floor is laid under the whole walk.
-    let motion = gs_core::motion::Motion::read(&out.join("motion.npz"), |_| None)?;
-    let (lo, hi) = motion.root_bounds_xy().context("the demo motion has no frames")?;
-    let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
-    let extent = ((hi[0] - lo[0]).max(hi[1] - lo[1]) + 14.0).clamp(14.0, 60.0);
-    eprintln!("aha demo: 2/5 floor: a {extent:.0} x {extent:.0} m checkerboard of Gaussians");
-    let floor = gs_core::procedural::checker_floor(extent, 0.05, centre);
-    gs_core::write_scene(&out.join("floor.ply"), &floor)?;
-    eprintln!("aha demo: 3/5 avatar: the default avatar");
-    run(&words(&["avatar", "--default", "--out", &p("avatar.bin")]))?;
-    eprintln!("aha demo: 4/5 pose");
-    run(&words(&["pose", "--avatar", &p("avatar.bin"), "--motion", &p("motion.npz"), "--out", &p("posed_gaussians.bin")]))?;
-    eprintln!("aha demo: 5/5 render with a follow camera");
-    let mut render = words(&[
-        "render",
-        "--scene",
-        &p("floor.ply"),
-        "--track",
-        &p("posed_gaussians.bin"),
-        "--camera",
-        "follow",
-        "--up",
-        "z",
-        "--follow-side",
-        "35",
-        "--size",
-        &size,
-        "--out",
-        &out.display().to_string(),
-        "--background",
-        "0.85,0.9,0.97",
-    ]);
-    let video = if splat_render::output::find_ffmpeg().is_some() { "demo.mp4" } else { "demo.apng" };
-    render.extend(words(&["--video", &p(video)]));
-    run(&render)?;
-    eprintln!("aha demo: done; see {}", p(video));
+    eprintln!("aha demo: layout {room}: {}; running {}", truth.summary(), file.display());
+    run_pipeline(&file)?;
+    let ext = if splat_render::output::find_ffmpeg().is_some() { "mp4" } else { "apng" };
+    eprintln!(
+        "aha demo: done; see {} and {}, the figures in {}; `aha run {}` re-runs it",
+        out.join(format!("follow.{ext}")).display(),
+        out.join(format!("orbit.{ext}")).display(),
+        out.join("metrics.json").display(),
+        file.display()
+    );
     Ok(())
 }

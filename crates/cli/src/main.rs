@@ -141,9 +141,9 @@ keys (SMPL-X `trans`, axis-angle `poses` of the 22 body joints) plus world `join
         name = "evaluate-model"
     )]
     Evaluate(Box<train_cmd::EvaluateArgs>),
-    /// Run the whole pipeline on the embedded defaults: floor scene, default avatar, a walk, a follow-camera video
+    /// The AHA demo: a human enters a generated room, sits on the sofa, stands, reaches onto the table (an aha run pipeline)
     #[command(
-        long_about = "The first thing to run: on the embedded defaults only (no input files, no network), build a floor scene of flat Gaussians with a checkerboard texture (so foot contact and sliding are easy to see), build the default avatar, roll out --seconds of walking with the default motion model, pose the avatar with it, and render the result with a follow camera to OUT/frames/*.png and a video: OUT/demo.mp4 when ffmpeg is installed, else the animated PNG OUT/demo.apng. Every intermediate file (floor.ply, avatar.bin, motion.npz, posed_gaussians.bin) stays in OUT for the other subcommands."
+        long_about = "The first thing to run: on the embedded defaults only (no input files, no network), write OUT/pipeline.toml and run it as `aha run` does: a generated furnished room (`aha scene furnished`, layout --room or the next with a sofa), its navmap, a script in which the default avatar enters through the door, walks to the sofa, sits on it, stays 2 s, stands up and reaches onto the nearest table (the default motion model with the scene controller), the default avatar posed with it, contact refinement against the room, a follow-camera and an orbit-camera render (OUT/render_follow/, OUT/render_orbit/ and OUT/follow.mp4, OUT/orbit.mp4 with ffmpeg, else animated PNGs .apng) and `aha eval`'s OUT/metrics.json. Every artifact stays in OUT; `aha run OUT/pipeline.toml` re-runs only what changed."
     )]
     Demo {
         /// Output folder
@@ -152,12 +152,12 @@ keys (SMPL-X `trans`, axis-angle `poses` of the 22 body joints) plus world `join
         /// Image size WxH
         #[arg(long, default_value = "640x360")]
         size: String,
-        /// Seconds of walking
-        #[arg(long, default_value_t = 6.0)]
-        seconds: f64,
         /// Random seed of the motion
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The furnished layout (the first from this one with a sofa)
+        #[arg(long, default_value_t = 0)]
+        room: u64,
     },
     /// Pose an avatar with a motion and write the Gaussian track (posed_gaussians.bin)
     #[command(long_about = "Drive an avatar with a motion: for every frame, forward kinematics of the avatar's skeleton \
@@ -235,6 +235,9 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Run(args) => run_cmd::run(&args, parse_words, run_words),
         Command::Avatar(args) => avatar_cmd::run(&args),
-        Command::Demo { out, size, seconds, seed } => demo::run(&out, size, seconds, seed, run_words),
+        Command::Demo { out, size, seed, room } => demo::run(&out, &size, seed, room, |file| {
+            let args = run_cmd::RunArgs { pipeline: file.to_path_buf(), out: None, force: Vec::new(), until: None, dry_run: false };
+            run_cmd::run(&args, parse_words, run_words)
+        }),
     }
 }

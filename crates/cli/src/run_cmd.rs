@@ -170,7 +170,7 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
         (None, Some(kind)) => {
             let out = p.at("scene.ply");
             let mut w = words(&["scene", &kind, "--out", &show(&out), "--truth", &show(&p.at("scene_truth.json"))]);
-            w.extend(p.options("scene", &["out", "truth", "kind"])?);
+            w.extend(p.options("scene", &["out", "truth", "kind", "script"])?);
             jobs.push(Job {
                 stage: "scene",
                 name: "scene".into(),

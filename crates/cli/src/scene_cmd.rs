@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 
 /// Which procedural scene.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -27,6 +27,10 @@ pub struct SceneArgs {
     /// Also write the scene's truth (seats, tables, door) as JSON, in the scene's frame (metres, z up)
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
+    /// Furnished rooms: also write the visit script (door -> sofa, sit, stay, stand, reach onto the table) as
+    /// script.toml for `aha motion --script`
+    #[arg(long, value_name = "FILE")]
+    pub script: Option<PathBuf>,
 }
 
 pub fn run(args: &SceneArgs) -> Result<()> {
@@ -34,8 +38,15 @@ pub fn run(args: &SceneArgs) -> Result<()> {
         SceneKind::Furnished => {
             let (cloud, t) = gs_core::procedural::furnished_room(args.seed);
             eprintln!("aha: {}", t.summary());
+            if let Some(p) = &args.script {
+                let Some(text) = motion_latent::visit::visit_script(&t) else {
+                    bail!("layout {} has no sofa and table to visit; --script needs one (try another --seed)", args.seed)
+                };
+                gs_core::write_text_atomically(p, &text)?;
+            }
             (cloud, t.to_json())
         }
+        SceneKind::Room if args.script.is_some() => bail!("--script is for furnished rooms"),
         SceneKind::Room => {
             let (cloud, t) = gs_core::procedural::room(300, args.seed);
             (cloud, t.to_json())

@@ -102,15 +102,27 @@ fn motion_from_bvh_and_its_errors() {
 
 #[test]
 fn demo_runs_on_the_embedded_defaults() {
+    // The AHA demo as an `aha run` pipeline in a generated room, at a tiny size: every artifact, both videos, the
+    // metrics; its pipeline file re-runs with nothing to do.
     let dir = aha_testkit::scratch_dir("cli-demo");
-    let o = aha(&["demo", "--out", p(&dir), "--size", "64x36", "--seconds", "1"]);
+    let o = aha(&["demo", "--out", p(&dir), "--size", "48x27"]);
     assert!(o.status.success(), "{}", text(&o));
-    for f in ["motion.npz", "floor.ply", "avatar.bin", "posed_gaussians.bin", "frames/000000.png"] {
+    for f in ["pipeline.toml", "scene.ply", "navmap.bin", "motion.npz", "avatar.bin", "posed_gaussians.bin", "refined_gaussians.bin"] {
         assert!(dir.join(f).exists(), "{f} missing: {}", text(&o));
     }
+    assert!(dir.join("render_follow/frames/000000.png").exists() && dir.join("render_orbit/frames/000000.png").exists());
     // A video with or without ffmpeg.
-    let video = if splat_render::output::find_ffmpeg().is_some() { "demo.mp4" } else { "demo.apng" };
-    assert!(std::fs::metadata(dir.join(video)).map(|m| m.len() > 100).unwrap_or(false), "{video} missing: {}", text(&o));
+    let ext = if splat_render::output::find_ffmpeg().is_some() { "mp4" } else { "apng" };
+    for cam in ["follow", "orbit"] {
+        let video = dir.join(format!("{cam}.{ext}"));
+        assert!(std::fs::metadata(&video).map(|m| m.len() > 100).unwrap_or(false), "{} missing: {}", video.display(), text(&o));
+    }
+    // The script's steps, judged.
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
+    let verbs: Vec<&str> = v["scene_motion"]["steps"].as_array().unwrap().iter().filter_map(|s| s["verb"].as_str()).collect();
+    assert!(verbs.contains(&"sit") && verbs.contains(&"reach"), "{verbs:?}");
+    let o = aha(&["run", p(&dir.join("pipeline.toml"))]);
+    assert!(o.status.success() && !text(&o).contains("running"), "{}", text(&o));
 }
 
 #[test]

@@ -1,14 +1,9 @@
 //! Issue 16's success table: the script "in at the door → around a table to a chair → sit 3 s → stand → walk to the
 //! table and reach a point on it → walk out" in procedural furnished rooms that no test or benchmark uses (layouts
 //! from 3000 on), several seeds each, with the embedded default model and the seam blend `aha motion` uses. Per
-//! action it counts a success as the issue defines it:
-//!
-//! - walk: the pelvis ends within 0.3 m (horizontally) of the walk's goal;
-//! - sit: for at least 1 s (30 consecutive frames) of the sit and the stay that follows, the pelvis is within 0.10 m
-//!   horizontally of the seat point and within ±5 cm of the seated pelvis height (seat top plus
-//!   [`SEATED_PELVIS_OFFSET`]);
-//! - stand: the stand step ends within its own tolerance (0.25 m, 8 cm);
-//! - reach: the hand ends within 5 cm of its point;
+//! action it counts a success by `motion_latent::scene_eval`'s rules (those of `aha eval`, the issue's): walk goal
+//! within 0.3 m, sitting 1 s within 0.10 m / ±5 cm of the seated pelvis, standing within 0.25 m / 8 cm, the wrist
+//! within 5 cm of the reach point;
 //!
 //! and per run whether any joint went deeper than 2 cm into the scene (φ < −0.02 m). Prints one line per run and
 //! the table; `--json FILE` writes every run.
@@ -19,8 +14,9 @@
 use gs_core::procedural::{SeatKind, furnished_room};
 use motion_latent::prompts::PromptTable;
 use motion_latent::rollout::read_seed;
-use motion_latent::scene::{SEATED_PELVIS_OFFSET, SceneOptions, synthesise};
-use motion_latent::script::{Script, Step};
+use motion_latent::scene::{SceneOptions, synthesise};
+use motion_latent::scene_eval::evaluate;
+use motion_latent::script::Script;
 use motion_latent::seam::SeamBlend;
 use motion_latent::store::ModelFiles;
 use navmap::{NavParams, RouteOptions};
@@ -113,31 +109,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             }
                         }
                     }
-                    for s in &m.outcomes {
-                        let ok = match (&plan.steps[s.action].1, s.verb) {
-                            (Step::Sit { point, height, .. }, "sit") => {
-                                // The sit and the stay after it, frame by frame.
-                                let end = m.outcomes.iter().find(|t| t.action == s.action + 1).map_or(s.frames[1], |t| t.frames[1]);
-                                let z = height + SEATED_PELVIS_OFFSET;
-                                let mut best = 0usize;
-                                let mut cur = 0usize;
-                                for f in &m.frames[s.frames[0]..end] {
-                                    let p = f.joints[0];
-                                    if (p.x - point[0]).hypot(p.y - point[1]) <= 0.10 && (p.z - z).abs() <= 0.05 {
-                                        cur += 1;
-                                        best = best.max(cur);
-                                    } else {
-                                        cur = 0;
-                                    }
-                                }
-                                best >= 30
-                            }
-                            (_, "walk") => s.error_m <= 0.3,
-                            (_, "stand") => s.error_m <= 0.25,
-                            (_, "reach") => s.error_m <= 0.05,
-                            _ => true,
-                        };
-                        run.actions.push((s.verb.to_string(), ok, s.error_m));
+                    // Issue 16's rules, as `aha eval` applies them.
+                    let e = evaluate(&m.to_motion(model.fps), &map)?;
+                    for s in &e.steps {
+                        // Steps without a rule (stay) count as done.
+                        run.actions.push((s.verb.clone(), s.success.unwrap_or(true), s.error_m.unwrap_or(0.0)));
                     }
                 }
             }

@@ -27,6 +27,8 @@
 //!   navmap (`navmap.bin`, read through the `navmap` crate) into a checked plan of routes and action points.
 //! - [`scene`]: a plan rolled out in a scene, each primitive's start noise chosen by latent optimisation (route
 //!   following, sit / stand / reach / stop transitions against the navmap's clearance and φ).
+//! - [`visit`]: the visit script of a generated furnished room (door → sofa → sit → stand → reach), for the demo and
+//!   experiments.
 //! - [`scene_eval`]: how a scripted motion went in its scene (`aha eval`): each step against its target by issue 16's
 //!   rules (walk goal, seated 1 s, standing, reach), the deepest joint in the scene, skating on the walks, jerk.
 //! - [`seam`]: the inference-time seam blend (each decoded primitive's first shown frames faded onto the history
@@ -61,5 +63,6 @@ pub mod seam;
 pub mod store;
 pub mod train;
 pub mod trainer;
+pub mod visit;
 
 pub use error::{MotionError, Result};

@@ -1,0 +1,75 @@
+//! The visit script of a generated furnished room (`gs_core::procedural::furnished_room`): in through the door, to
+//! the sofa, sit, stay 2 s, stand, reach onto the table nearest the sofa — what `aha demo` does, and what
+//! `aha scene furnished --script` writes for experiments over many layouts.
+//!
+//! Points are the generator's truth in the scene frame (metres, z up, floor at z = 0), which the navmap's nav frame
+//! equals to a fraction of a millimetre for these rooms. The sit goal is [`SIT_BEHIND_EDGE_M`] behind the seat's front
+//! edge (a sitter does not sit in the middle of a deep sofa); the reach point is the table top's point nearest the
+//! sofa, 10 cm in from the edge.
+
+use gs_core::procedural::{FurnishedTruth, SeatKind};
+
+/// Where a sitter's pelvis rests behind a seat's front edge (metres).
+pub const SIT_BEHIND_EDGE_M: f64 = 0.2;
+
+fn point(p: [f64; 2]) -> String {
+    format!("[{:.3}, {:.3}]", p[0], p[1])
+}
+
+/// The visit script (`script.toml` text) of a room, or `None` when the room has no sofa with a facing or no table.
+pub fn visit_script(t: &FurnishedTruth) -> Option<String> {
+    let sofa = t.seats.iter().find(|s| s.kind == SeatKind::Sofa)?;
+    let facing = sofa.facing?;
+    let near = |top: [f64; 4], p: [f64; 2]| {
+        let inset = 0.1;
+        [p[0].clamp(top[0] + inset, top[1] - inset), p[1].clamp(top[2] + inset, top[3] - inset)]
+    };
+    let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    let table =
+        t.surfaces.iter().min_by(|a, b| d(near(a.top, sofa.point), sofa.point).total_cmp(&d(near(b.top, sofa.point), sofa.point)))?;
+    let reach = near(table.top, sofa.point);
+    let top = sofa.top;
+    let front = [[top[0], top[2]], [top[1], top[2]], [top[0], top[3]], [top[1], top[3]]]
+        .iter()
+        .map(|c| (c[0] - sofa.point[0]) * facing[0] + (c[1] - sofa.point[1]) * facing[1])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let back = (front - SIT_BEHIND_EDGE_M).max(0.0);
+    let sit = [sofa.point[0] + back * facing[0], sofa.point[1] + back * facing[1]];
+    Some(format!(
+        "# In through the door, sit on the sofa, stand, reach onto the table (motion_latent::visit).\n\
+         [start]\nat = {}\nfacing = {}\n\n\
+         [[action]]\nsit = {{ at = {}, facing = {}, height = {:.3} }}\n\n\
+         [[action]]\nstay = 2\n\n[[action]]\nstand = true\n\n\
+         [[action]]\nreach = [{:.3}, {:.3}, {:.3}]\nhand = \"right\"\n",
+        point(t.inside_door),
+        point(t.door_inward),
+        point(sit),
+        point(facing),
+        sofa.seat_z,
+        reach[0],
+        reach[1],
+        table.top_z
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::script::{Script, Step};
+    use gs_core::procedural::furnished_room;
+
+    #[test]
+    fn a_visit_plans_in_the_room_it_was_written_for() {
+        let (cloud, t) = (0..20).map(furnished_room).find(|(_, t)| visit_script(t).is_some()).unwrap();
+        let map = navmap::build(&cloud, &navmap::NavParams::default()).unwrap();
+        let plan = Script::parse(&visit_script(&t).unwrap()).unwrap().plan(&map, &navmap::RouteOptions::default()).unwrap();
+        let sofa = t.seats.iter().find(|s| s.kind == SeatKind::Sofa).unwrap();
+        let Some(Step::Sit { point, height, .. }) = plan.steps.iter().map(|s| s.1.clone()).find(|s| matches!(s, Step::Sit { .. })) else {
+            panic!("no sit in {plan:?}")
+        };
+        // On the sofa's top, nearer its front than its middle.
+        assert!((height - sofa.seat_z).abs() < 1e-3);
+        assert!(point[0] >= sofa.top[0] && point[0] <= sofa.top[1] && point[1] >= sofa.top[2] && point[1] <= sofa.top[3]);
+        assert!(plan.steps.iter().any(|s| matches!(s.1, Step::Reach { .. })));
+    }
+}
