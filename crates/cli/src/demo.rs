@@ -42,8 +42,11 @@ off = false
 cameras = ["follow", "orbit"]
 size = "{size}"
 background = "0.85,0.9,0.97"
-follow_side = 35
 up = "z"
+follow_side = 35                # the follow camera looks down from 4 m (a room's walls would hide the body)
+follow_height = 4.0
+follow_distance = 1.2
+elevation = 60                  # the orbit camera looks down into the room
 "#
     )
 }

@@ -386,6 +386,8 @@ pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &
 #[derive(Clone, Copy)]
 struct Transition<'a> {
     touch: bool,
+    /// Adam steps per primitive.
+    iterations: usize,
     names: &'a [&'a str],
     settle: &'a [&'a str],
     label: &'a str,
@@ -556,7 +558,7 @@ impl Synth<'_> {
     /// Primitives of the transition's labels toward its target until the joint is within tolerance and still, at
     /// most `max` of them (see [`Transition`]).
     fn transition(&mut self, tr: Transition) -> Result<f64> {
-        let Transition { touch, names, settle, label, target, tol, max, seat, hand } = tr;
+        let Transition { touch, iterations, names, settle, label, target, tol, max, seat, hand } = tr;
         let (j, goal) = (target.joint, target.goal);
         let nj = self.model.layout.joints;
         let text = self.text(names)?;
@@ -578,7 +580,7 @@ impl Synth<'_> {
                 break;
             }
             let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
-            self.primitive(o.transition_iterations, if within { &settle } else { &text }, &loss, label, seat, hand)?;
+            self.primitive(iterations, if within { &settle } else { &text }, &loss, label, seat, hand)?;
         }
         let (h, v) = error(self);
         Ok(if touch { closest(self) } else { h.max(v) })
@@ -663,6 +665,8 @@ pub fn synthesise(
                     "sit",
                     s.transition(Transition {
                         touch: false,
+                        // The walk's budget: more steps push the knees into the seat's front (measured: 5.1 cm at 16).
+                        iterations: o.iterations,
                         names: &["sit down", "sit-stand"],
                         settle: &["seated", "sit-stand"],
                         label: "sit",
@@ -693,6 +697,7 @@ pub fn synthesise(
                     "stand",
                     s.transition(Transition {
                         touch: false,
+                        iterations: o.transition_iterations,
                         names: &["stand up", "sit-stand"],
                         settle: &["idle"],
                         label: "stand",
@@ -721,6 +726,7 @@ pub fn synthesise(
                 let start = s.state.frames.len();
                 s.transition(Transition {
                     touch: true,
+                    iterations: o.transition_iterations,
                     names: &["pick-reach"],
                     settle: &[],
                     label: "reach",
@@ -737,6 +743,7 @@ pub fn synthesise(
                 let target = s.standing_still(0.1);
                 s.transition(Transition {
                     touch: false,
+                    iterations: o.transition_iterations,
                     names: &["idle"],
                     settle: &[],
                     label: "reach",
@@ -752,6 +759,7 @@ pub fn synthesise(
                 let target = Target { facing: Some(*facing), ..s.standing_still(0.15) };
                 s.transition(Transition {
                     touch: false,
+                    iterations: o.transition_iterations,
                     names: &["turn", "idle"],
                     settle: &["idle"],
                     label: "turn",
@@ -771,6 +779,7 @@ pub fn synthesise(
                     "stop",
                     s.transition(Transition {
                         touch: false,
+                        iterations: o.transition_iterations,
                         names: &["idle"],
                         settle: &[],
                         label: "stop",
