@@ -665,8 +665,7 @@ pub fn synthesise(
                     "sit",
                     s.transition(Transition {
                         touch: false,
-                        // The walk's budget: more steps push the knees into the seat's front (measured: 5.1 cm at 16).
-                        iterations: o.iterations,
+                        iterations: o.transition_iterations,
                         names: &["sit down", "sit-stand"],
                         settle: &["seated", "sit-stand"],
                         label: "sit",
