@@ -103,7 +103,9 @@ pub struct PathArgs {
     pub comfort: f64,
 }
 
-pub fn navmap(args: &NavmapArgs) -> Result<()> {
+/// The navmap these options build from `cloud` (what `aha navmap` writes; `aha run` checks a script against it
+/// before any stage runs).
+pub fn build(args: &NavmapArgs, cloud: &gs_core::GaussianCloud) -> Result<NavMap> {
     let band = args.band;
     let params = NavParams {
         up: args.up,
@@ -126,8 +128,12 @@ pub fn navmap(args: &NavmapArgs) -> Result<()> {
         seats: SeatParams { seat_band: args.seat_band, surface_band: args.surface_band, ..SeatParams::default() },
     };
     params.validate()?;
+    navmap::build(cloud, &params).with_context(|| format!("{}", args.scene.display()))
+}
+
+pub fn navmap(args: &NavmapArgs) -> Result<()> {
     let scene = read_scene(&args.scene, &ReadOptions { drop_invalid: args.drop_invalid })?;
-    let map = navmap::build(&scene.cloud, &params).with_context(|| format!("{}", args.scene.display()))?;
+    let map = build(args, &scene.cloud)?;
     map.write(&args.out, &[&args.scene])?;
     if let Some(p) = &args.preview {
         navmap::preview::write_png(&map, None, p)?;

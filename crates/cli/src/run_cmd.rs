@@ -7,14 +7,15 @@
 //! subcommand's own code, run in-process with those words, so a pipeline stage and the command it prints behave the
 //! same. Paths between stages are aha run's (DESIGN.md's artifact names, under the output folder); options naming
 //! them are refused. Every stage's words are parsed before any stage runs, so an unknown key, a bad value or a script
-//! that does not parse fails first, naming the stage and key; a script the scene cannot satisfy fails at the start of
-//! the motion stage (its plan needs the navmap), before any motion is computed.
+//! that does not parse fails first, naming the stage and key; and the script is planned against the scene's navmap
+//! (read when up to date, else built in memory), so a script the scene cannot satisfy fails before any stage runs.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
+use clap::Parser;
 use gs_core::stage::{StageRecord, stamp_all};
 
 /// The stages in order; `--force` and `--until` name them.
@@ -315,6 +316,50 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
     Ok((jobs, inline))
 }
 
+#[derive(clap::Parser)]
+struct NavWords {
+    #[command(flatten)]
+    args: crate::nav_cmd::NavmapArgs,
+}
+
+#[derive(clap::Parser)]
+struct SceneWords {
+    #[command(flatten)]
+    args: crate::scene_cmd::SceneArgs,
+}
+
+/// A stage's record says it is up to date.
+fn up_to_date(j: &Job, records: &Path) -> bool {
+    StageRecord::read(&records.join(format!("{}.json", j.name))).is_some_and(|r| r.check(&params(j), &j.inputs, &j.outputs).is_ok())
+}
+
+/// Plan the motion script against the scene's navmap before any stage runs, so a script the scene cannot satisfy
+/// (a seat that is not there, an unreachable goal) fails first. The navmap is read when its stage is up to date,
+/// else built in memory (from the scene generated in memory when the scene stage would run): the navmap stage's
+/// own code, run once more on a first run (a fraction of a second for a generated room).
+fn check_script(jobs: &[Job], records: &Path, inline: Option<&str>) -> Result<()> {
+    let (Some(nav), Some(motion)) = (jobs.iter().find(|j| j.stage == "navmap"), jobs.iter().find(|j| j.stage == "motion")) else {
+        return Ok(());
+    };
+    let map = if up_to_date(nav, records) {
+        navmap::NavMap::read(&nav.outputs[0])?
+    } else {
+        let words = NavWords::try_parse_from(&nav.words).map_err(|e| anyhow!("{e}"))?;
+        let cloud = match jobs.iter().find(|j| j.stage == "scene").filter(|j| !up_to_date(j, records)) {
+            Some(scene) => crate::scene_cmd::cloud(&SceneWords::try_parse_from(&scene.words).map_err(|e| anyhow!("{e}"))?.args),
+            None => gs_core::read_scene(&words.args.scene, &gs_core::ReadOptions { drop_invalid: words.args.drop_invalid })?.cloud,
+        };
+        crate::nav_cmd::build(&words.args, &cloud)?
+    };
+    let script = motion.inputs[1].as_path();
+    let parsed = match inline {
+        Some(text) => motion_latent::script::Script::parse(text),
+        None => motion_latent::script::Script::read(script),
+    };
+    parsed.and_then(|s| s.plan(&map, &navmap::RouteOptions::default())).map_err(|e| anyhow!("stage motion ({}): {e}", script.display()))?;
+    Ok(())
+}
+
 /// What a stage's record compares: the program and its version, then the stage's words. (A rebuilt program of the
 /// same version is not told apart: `--force STAGE` after changing the code.)
 fn params(j: &Job) -> Vec<String> {
@@ -333,6 +378,7 @@ pub fn run(args: &RunArgs, parse: impl Fn(&[String]) -> Result<()>, dispatch: im
     let last = args.until.as_deref().and_then(|u| STAGES.iter().position(|s| *s == u)).unwrap_or(STAGES.len());
     let jobs: Vec<Job> = jobs.into_iter().filter(|j| STAGES.iter().position(|s| *s == j.stage).is_some_and(|i| i <= last)).collect();
     let records = p.out.join(".aha");
+    check_script(&jobs, &records, inline.as_deref()).map_err(|e| anyhow!("{file}: {e:#}"))?;
     if !args.dry_run {
         std::fs::create_dir_all(&records).with_context(|| format!("cannot create {}", records.display()))?;
         if let Some(text) = &inline {
@@ -368,8 +414,13 @@ pub fn run(args: &RunArgs, parse: impl Fn(&[String]) -> Result<()>, dispatch: im
             }
             Err(why) => {
                 eprintln!("aha run: {tag}: running ({why})");
-                // No record while the stage runs: an interrupted stage runs again next time.
+                // No record while the stage runs: an interrupted stage runs again next time. An output folder (a
+                // render's frames) starts empty, so frames of an earlier or interrupted run (and the temporary file
+                // a killed write leaves) do not stay beside the new ones.
                 let _ = std::fs::remove_file(&record_path);
+                for o in j.outputs.iter().filter(|o| o.is_dir()) {
+                    std::fs::remove_dir_all(o).with_context(|| format!("cannot clear {}", o.display()))?;
+                }
                 let clock = Instant::now();
                 gs_core::artifact::set_command_line(Some(std::iter::once("aha".to_string()).chain(j.words.iter().cloned()).collect()));
                 let done = dispatch(&j.words);

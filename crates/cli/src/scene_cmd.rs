@@ -33,6 +33,14 @@ pub struct SceneArgs {
     pub script: Option<PathBuf>,
 }
 
+/// The scene these options build, without writing it.
+pub fn cloud(args: &SceneArgs) -> gs_core::GaussianCloud {
+    match args.kind {
+        SceneKind::Furnished => gs_core::procedural::furnished_room(args.seed).0,
+        SceneKind::Room => gs_core::procedural::room(300, args.seed).0,
+    }
+}
+
 pub fn run(args: &SceneArgs) -> Result<()> {
     let (cloud, truth) = match args.kind {
         SceneKind::Furnished => {

@@ -1,7 +1,8 @@
 //! `aha run pipeline.toml` on a generated furnished room at a tiny size (1.5 s of motion, 50 frames of 96x54): a first run runs every stage; a second does
 //! nothing; a changed refinement parameter re-runs refine and render only; a deleted motion re-runs motion, whose
 //! identical bytes leave everything after it up to date; a run killed mid-render finishes the render when run again;
-//! every output byte-identical to the first run's. Bad pipeline files fail before any stage runs, naming the key.
+//! every output byte-identical to the first run's. Bad pipeline files, and scripts the scene cannot satisfy, fail
+//! before any stage runs, naming the key or the action.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -178,14 +179,14 @@ fn bad_pipeline_files_fail_before_any_stage_runs() {
         assert!(t.contains(p(&file)), "case {k}: the message names the file: {t}");
         assert!(!sub.join("out").exists(), "case {k}: nothing may be written");
     }
-    // A script the scene cannot satisfy: the scene and navmap stages run, the motion stage fails on its plan, before
-    // any motion is computed, naming the action; nothing after it runs.
+    // A script the scene cannot satisfy fails before any stage runs too (the navmap is built in memory to plan it),
+    // naming the action; nothing is written.
     let sub = dir.join("unsatisfiable");
     std::fs::create_dir_all(&sub).unwrap();
     let file = sub.join("pipeline.toml");
     std::fs::write(&file, base.replace("idle = 1.5", "sit = \"seat:99\"")).unwrap();
     let o = aha(&["run", p(&file)]);
     let t = text(&o);
-    assert!(!o.status.success() && t.contains("action 0 (sit): seat:99 was not found"), "{t}");
-    assert!(!sub.join("out/motion.npz").exists() && !sub.join("out/avatar.bin").exists());
+    assert!(!o.status.success() && t.contains("action 0 (sit): seat:99 was not found") && t.contains("stage motion"), "{t}");
+    assert!(!sub.join("out").exists(), "nothing may be written: {t}");
 }
