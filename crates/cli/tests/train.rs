@@ -123,6 +123,8 @@ fn demo_runs_on_the_embedded_defaults() {
     assert!(verbs.contains(&"sit") && verbs.contains(&"reach"), "{verbs:?}");
     let o = aha(&["run", p(&dir.join("pipeline.toml"))]);
     assert!(o.status.success() && !text(&o).contains("running"), "{}", text(&o));
+    // The two Gaussian tracks alone are 2.4 GB; a passing run does not keep them.
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
