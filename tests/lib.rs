@@ -108,9 +108,21 @@ macro_rules! shared_or_skip {
     };
 }
 
-/// A fresh, empty scratch folder under the target directory, unique to `name`.
+/// A fresh, empty scratch folder under the target directory, unique to `name` and this process. The folders of
+/// earlier runs with the same name (`NAME-PID`) are removed first, so scratch space does not grow run after run
+/// (the demo's alone holds 2.4 GB of Gaussian tracks).
 pub fn scratch_dir(name: &str) -> PathBuf {
-    let dir = workspace_root().join("target").join("test-scratch").join(format!("{name}-{}", std::process::id()));
+    let root = workspace_root().join("target").join("test-scratch");
+    if let Ok(entries) = std::fs::read_dir(&root) {
+        for e in entries.flatten() {
+            let file = e.file_name();
+            let earlier = file.to_str().and_then(|f| f.strip_prefix(name)).and_then(|r| r.strip_prefix('-'));
+            if earlier.is_some_and(|pid| pid.parse::<u32>().is_ok()) {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+    let dir = root.join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("cannot create {}: {e}", dir.display()));
     dir
