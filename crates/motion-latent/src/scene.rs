@@ -386,8 +386,6 @@ pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &
 #[derive(Clone, Copy)]
 struct Transition<'a> {
     touch: bool,
-    /// Adam steps per primitive.
-    iterations: usize,
     names: &'a [&'a str],
     settle: &'a [&'a str],
     label: &'a str,
@@ -558,7 +556,7 @@ impl Synth<'_> {
     /// Primitives of the transition's labels toward its target until the joint is within tolerance and still, at
     /// most `max` of them (see [`Transition`]).
     fn transition(&mut self, tr: Transition) -> Result<f64> {
-        let Transition { touch, iterations, names, settle, label, target, tol, max, seat, hand } = tr;
+        let Transition { touch, names, settle, label, target, tol, max, seat, hand } = tr;
         let (j, goal) = (target.joint, target.goal);
         let nj = self.model.layout.joints;
         let text = self.text(names)?;
@@ -580,7 +578,7 @@ impl Synth<'_> {
                 break;
             }
             let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
-            self.primitive(iterations, if within { &settle } else { &text }, &loss, label, seat, hand)?;
+            self.primitive(o.transition_iterations, if within { &settle } else { &text }, &loss, label, seat, hand)?;
         }
         let (h, v) = error(self);
         Ok(if touch { closest(self) } else { h.max(v) })
@@ -653,19 +651,25 @@ pub fn synthesise(
     for (action, step) in &plan.steps {
         let clock = Instant::now();
         let from = s.state.frames.len();
+        // What the step's anchor joint has to reach (a NaN height: horizontally only), and a walk's route length.
+        let (mut anchor, mut route_m): (Option<(usize, [f64; 3])>, Option<f64>) = (None, None);
         let (verb, error_m) = match step {
-            Step::Walk { route, .. } => ("walk", s.walk(route)?),
+            Step::Walk { route, .. } => {
+                let g = route.last().copied().unwrap_or([f64::NAN; 2]);
+                (anchor, route_m) = (Some((PELVIS, [g[0], g[1], f64::NAN])), Some(length(route)));
+                ("walk", s.walk(route)?)
+            }
             Step::Sit { point, height, facing, .. } => {
                 // Turn the back to the seat, then go down onto it.
                 let goal = [point[0], point[1], height + SEATED_PELVIS_OFFSET];
                 seat_goal = Some(goal);
+                anchor = Some((PELVIS, goal));
                 let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None };
                 let max = o.max_transition_primitives;
                 (
                     "sit",
                     s.transition(Transition {
                         touch: false,
-                        iterations: o.transition_iterations,
                         names: &["sit down", "sit-stand"],
                         settle: &["seated", "sit-stand"],
                         label: "sit",
@@ -680,6 +684,7 @@ pub fn synthesise(
             Step::Stay { seconds } => {
                 let seated = s.labels.last().is_some_and(|l| l == "sit" || l == "stay seated");
                 if seated {
+                    anchor = seat_goal.map(|g| (PELVIS, g));
                     ("stay", s.hold(&["seated", "sit-stand"], "stay seated", *seconds, seat_goal)?)
                 } else {
                     ("stay", s.hold(&["idle"], "stay", *seconds, None)?)
@@ -691,12 +696,12 @@ pub fn synthesise(
                 let slack = (p.x - to[0]).hypot(p.y - to[1]) + 0.15;
                 let pelvis = Some(Posture { at: *to, slack, max_z: s.standing_pelvis + STANDING_SLACK_M });
                 let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None, pelvis };
+                anchor = Some((PELVIS, target.goal));
                 let max = o.max_transition_primitives;
                 (
                     "stand",
                     s.transition(Transition {
                         touch: false,
-                        iterations: o.transition_iterations,
                         names: &["stand up", "sit-stand"],
                         settle: &["idle"],
                         label: "stand",
@@ -713,6 +718,7 @@ pub fn synthesise(
                     Hand::Left => LEFT_WRIST,
                     Hand::Right => RIGHT_WRIST,
                 };
+                anchor = Some((joint, *point));
                 // Face the point while reaching for it.
                 let p = s.pelvis();
                 let (dx, dy) = (point[0] - p.x, point[1] - p.y);
@@ -725,7 +731,6 @@ pub fn synthesise(
                 let start = s.state.frames.len();
                 s.transition(Transition {
                     touch: true,
-                    iterations: o.transition_iterations,
                     names: &["pick-reach"],
                     settle: &[],
                     label: "reach",
@@ -742,7 +747,6 @@ pub fn synthesise(
                 let target = s.standing_still(0.1);
                 s.transition(Transition {
                     touch: false,
-                    iterations: o.transition_iterations,
                     names: &["idle"],
                     settle: &[],
                     label: "reach",
@@ -758,7 +762,6 @@ pub fn synthesise(
                 let target = Target { facing: Some(*facing), ..s.standing_still(0.15) };
                 s.transition(Transition {
                     touch: false,
-                    iterations: o.transition_iterations,
                     names: &["turn", "idle"],
                     settle: &["idle"],
                     label: "turn",
@@ -778,7 +781,6 @@ pub fn synthesise(
                     "stop",
                     s.transition(Transition {
                         touch: false,
-                        iterations: o.transition_iterations,
                         names: &["idle"],
                         settle: &[],
                         label: "stop",
@@ -791,25 +793,13 @@ pub fn synthesise(
                 )
             }
         };
-        // What the step's anchor joint had to reach (a NaN height: horizontally only).
-        let (joint, target, route_m) = match step {
-            Step::Walk { route, .. } => {
-                let g = route.last().copied().unwrap_or([f64::NAN; 2]);
-                (Some(PELVIS), Some([g[0], g[1], f64::NAN]), Some(length(route)))
-            }
-            Step::Sit { point, height, .. } => (Some(PELVIS), Some([point[0], point[1], height + SEATED_PELVIS_OFFSET]), None),
-            Step::Stay { .. } if s.labels.last().is_some_and(|l| l == "stay seated") => (Some(PELVIS), seat_goal, None),
-            Step::Stand { to } => (Some(PELVIS), Some([to[0], to[1], s.standing_pelvis]), None),
-            Step::Reach { point, hand, .. } => (Some(if *hand == Hand::Left { LEFT_WRIST } else { RIGHT_WRIST }), Some(*point), None),
-            _ => (None, None, None),
-        };
         outcomes.push(StepOutcome {
             action: *action,
             verb,
             frames: [from, s.state.frames.len()],
             error_m,
-            joint,
-            target,
+            joint: anchor.map(|a| a.0),
+            target: anchor.map(|a| a.1),
             route_m,
             seconds: clock.elapsed().as_secs_f64(),
         });
