@@ -57,11 +57,8 @@ pub fn run(out: &Path, size: &str, seed: u64, room: u64, run_pipeline: impl Fn(&
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let script = motion_latent::visit::visit_script(&truth).context("the layout has no sofa and table to visit")?;
     let file = out.join("pipeline.toml");
-    for (path, text) in [(out.join("visit.toml"), script), (file.clone(), pipeline(room, seed, size))] {
-        if std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str()) {
-            gs_core::write_text_atomically(&path, &text)?;
-        }
-    }
+    gs_core::write_text_if_changed(&out.join("visit.toml"), &script)?;
+    gs_core::write_text_if_changed(&file, &pipeline(room, seed, size))?;
     eprintln!("aha demo: layout {room}: {}; running {}", truth.summary(), file.display());
     run_pipeline(&file)?;
     let ext = if splat_render::output::find_ffmpeg().is_some() { "mp4" } else { "apng" };

@@ -328,9 +328,19 @@ struct SceneWords {
     args: crate::scene_cmd::SceneArgs,
 }
 
-/// A stage's record says it is up to date.
+fn record_path(j: &Job, records: &Path) -> PathBuf {
+    records.join(format!("{}.json", j.name))
+}
+
+/// The stage's record when it shows the stage up to date; else why the stage must run.
+fn record_if_current(j: &Job, records: &Path) -> Result<StageRecord, String> {
+    let r = StageRecord::read(&record_path(j, records)).ok_or("it has not run yet")?;
+    r.check(&params(j), &j.inputs, &j.outputs).map_err(|s| s.to_string())?;
+    Ok(r)
+}
+
 fn up_to_date(j: &Job, records: &Path) -> bool {
-    StageRecord::read(&records.join(format!("{}.json", j.name))).is_some_and(|r| r.check(&params(j), &j.inputs, &j.outputs).is_ok())
+    record_if_current(j, records).is_ok()
 }
 
 /// Plan the motion script against the scene's navmap before any stage runs, so a script the scene cannot satisfy
@@ -382,31 +392,30 @@ pub fn run(args: &RunArgs, parse: impl Fn(&[String]) -> Result<()>, dispatch: im
     if !args.dry_run {
         std::fs::create_dir_all(&records).with_context(|| format!("cannot create {}", records.display()))?;
         if let Some(text) = &inline {
-            let path = p.at("script.toml");
-            if std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str()) {
-                gs_core::write_text_atomically(&path, text)?;
-            }
+            gs_core::write_text_if_changed(&p.at("script.toml"), text)?;
         }
     }
     let total = Instant::now();
     // Stages that will run in a dry run: their outputs count as changed downstream.
     let mut rebuilt: Vec<PathBuf> = Vec::new();
+    // Stamps of the outputs so far: a stage's inputs are its upstream's outputs, not hashed again.
+    let mut known: Vec<gs_core::stage::FileStamp> = Vec::new();
     let n = jobs.len();
     for (i, j) in jobs.iter().enumerate() {
-        let record_path = records.join(format!("{}.json", j.name));
+        let record_path = record_path(j, &records);
         let status = if args.force.iter().any(|f| f == j.stage) {
             Err("forced".to_string())
         } else if let Some(up) = j.inputs.iter().find(|i| rebuilt.contains(i)).filter(|_| args.dry_run) {
             Err(format!("its input {} is rebuilt first", up.display()))
         } else {
-            match StageRecord::read(&record_path) {
-                None => Err("it has not run yet".to_string()),
-                Some(r) => r.check(&params(j), &j.inputs, &j.outputs).map_err(|s| s.to_string()),
-            }
+            record_if_current(j, &records)
         };
         let tag = format!("[{}/{n}] {}", i + 1, j.name);
         match status {
-            Ok(()) => eprintln!("aha run: {tag}: up to date"),
+            Ok(r) => {
+                eprintln!("aha run: {tag}: up to date");
+                known.extend(r.outputs);
+            }
             Err(why) if args.dry_run => {
                 println!("{tag}: would run ({why}): aha {}", j.words.join(" "));
                 rebuilt.extend(j.outputs.iter().flat_map(|o| gs_core::stage::files_of(o).unwrap_or_else(|_| vec![o.clone()])));
@@ -426,9 +435,10 @@ pub fn run(args: &RunArgs, parse: impl Fn(&[String]) -> Result<()>, dispatch: im
                 let done = dispatch(&j.words);
                 gs_core::artifact::set_command_line(None);
                 done.with_context(|| format!("stage {} failed", j.name))?;
-                let inputs = stamp_all(&j.inputs, &[]).with_context(|| format!("stage {}: cannot read its inputs", j.name))?;
+                let inputs = stamp_all(&j.inputs, &known).with_context(|| format!("stage {}: cannot read its inputs", j.name))?;
                 let outputs = stamp_all(&j.outputs, &[]).with_context(|| format!("stage {}: an output is missing after it ran", j.name))?;
                 let seconds = clock.elapsed().as_secs_f64();
+                known.extend(outputs.iter().cloned());
                 StageRecord { stage: j.name.clone(), params: params(j), inputs, outputs, seconds }
                     .write(&record_path)
                     .with_context(|| format!("cannot write {}", record_path.display()))?;

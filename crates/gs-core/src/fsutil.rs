@@ -38,3 +38,12 @@ pub(crate) fn write_unnamed(path: &Path, fill: impl FnOnce(&mut BufWriter<File>)
 pub fn write_text_atomically(path: &Path, text: &str) -> std::io::Result<()> {
     write_atomically(path, |w| std::io::Write::write_all(w, text.as_bytes()))
 }
+
+/// [`write_text_atomically`] unless `path` already holds exactly `text` (its time then stays as it was, so a stage
+/// record's size-and-time shortcut still applies).
+pub fn write_text_if_changed(path: &Path, text: &str) -> std::io::Result<()> {
+    if std::fs::read_to_string(path).ok().as_deref() == Some(text) {
+        return Ok(());
+    }
+    write_text_atomically(path, text)
+}
