@@ -9,7 +9,7 @@
 //! the table; `--json FILE` writes every run.
 //!
 //! `cargo run --release -p motion-latent --example scene_table -- [--layouts 20] [--seeds 3] [--first 3000]
-//! [--iterations N] [--json FILE]`
+//! [--iterations N] [--model DIR] [--trace VERBS] [--json FILE]`
 
 use gs_core::procedural::{SeatKind, furnished_room};
 use motion_latent::prompts::PromptTable;
@@ -42,9 +42,45 @@ struct Run {
     error: Option<String>,
 }
 
+/// `--trace VERBS`: the pelvis every 4th frame of the steps with those verbs (comma-separated), against the step's
+/// target.
+fn trace(m: &motion_latent::scene::SceneMotion, map: &navmap::NavMap) {
+    let verbs = arg("--trace").unwrap_or_default();
+    for o in &m.outcomes {
+        if !verbs.split(',').any(|v| v == o.verb) {
+            continue;
+        }
+        let t = o.target.unwrap_or([f64::NAN; 3]);
+        println!("  {} frames {}..{} target ({:.2}, {:.2}, {:.2})", o.verb, o.frames[0], o.frames[1], t[0], t[1], t[2]);
+        for f in (o.frames[0]..o.frames[1]).step_by(4) {
+            let p = m.frames[f].joints[0];
+            let (mut deep, mut at) = (f64::INFINITY, 0);
+            for (k, j) in m.frames[f].joints.iter().enumerate() {
+                if let Some((d, _)) = map.phi(j.to_array())
+                    && d < deep
+                {
+                    (deep, at) = (d, k);
+                }
+            }
+            println!(
+                "    {f} {} pelvis ({:.2}, {:.2}, {:.2}) off {:.2} dz {:+.2} | min phi {deep:+.3} joint {at}",
+                m.labels[f],
+                p.x,
+                p.y,
+                p.z,
+                (p.x - t[0]).hypot(p.y - t[1]),
+                p.z - t[2]
+            );
+        }
+    }
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (layouts, seeds, first) = (num("--layouts", 20), num("--seeds", 3), num("--first", 3000) as u64);
-    let dir = motion_latent::default_model::dir()?;
+    let dir = match arg("--model") {
+        Some(d) => std::path::PathBuf::from(d),
+        None => motion_latent::default_model::dir()?,
+    };
     let files = ModelFiles::read(&dir)?;
     let mut model = files.build()?;
     model.seam = Some(SeamBlend { fps: model.fps, ..SeamBlend::default() });
@@ -98,6 +134,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 Err(e) => run.error = Some(e.to_string()),
                 Ok(m) => {
                     run.seconds_of_motion = m.frames.len() as f64 / model.fps;
+                    if arg("--trace").is_some() {
+                        trace(&m, &map);
+                    }
                     // The deepest joint, which it is and in which step.
                     for (t, f) in m.frames.iter().enumerate() {
                         for (k, j) in f.joints.iter().enumerate() {

@@ -72,6 +72,9 @@ pub const SEATED_PELVIS_OFFSET: f64 = 0.10;
 /// How far above its standing height the pelvis may rise in a standing transition ([`Posture`]).
 pub const STANDING_SLACK_M: f64 = 0.03;
 
+/// A seated stay keeps the pelvis this close to its seated goal, horizontally and in height (metres).
+pub const SEATED_HOLD_M: f64 = 0.03;
+
 /// What shapes a motion in a scene.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneOptions {
@@ -327,17 +330,25 @@ pub struct Target {
     pub pelvis: Option<Posture>,
 }
 
-/// Where a standing transition (reach, stand, stop, turn) keeps the pelvis: within `slack` metres horizontally of
-/// `at` and no higher than `max_z`, on every frame. Without it the model's `pick-reach` primitives, pulled by a hand
+/// Where a transition or a hold keeps the pelvis: within `slack` metres horizontally of `at` and between `min_z` and
+/// `max_z` high, on every frame (standing transitions: no lower bound; a seated stay: a band about the seated height). Without it the model's `pick-reach` primitives, pulled by a hand
 /// target alone, walk off or climb (its free rollouts lift the pelvis to 1.36 m, the real clips to 1.17 m).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Posture {
     pub at: [f64; 2],
     pub slack: f64,
+    pub min_z: f64,
     pub max_z: f64,
 }
 
-/// `w/F Σ_t ([‖p_t − at‖ − slack]₊² + [z_t − max_z]₊²)` over the pelvis `p_t` of each of the `F` frames.
+impl Posture {
+    /// Within `slack` of `at`, no higher than `max_z`.
+    pub fn standing(at: [f64; 2], slack: f64, max_z: f64) -> Posture {
+        Posture { at, slack, min_z: f64::NEG_INFINITY, max_z }
+    }
+}
+
+/// `w/F Σ_t ([‖p_t − at‖ − slack]₊² + [z_t − max_z]₊² + [min_z − z_t]₊²)` over the pelvis `p_t` of each of the `F` frames.
 fn posture(joints: &[f32], grad: &mut [f32], nj: usize, q: &Posture, w: f64) -> f64 {
     let frames = joints.len() / (3 * nj);
     let w = w / frames.max(1) as f64;
@@ -352,8 +363,9 @@ fn posture(joints: &[f32], grad: &mut [f32], nj: usize, q: &Posture, w: f64) -> 
             grad[i] += (2.0 * w * e * dx / r) as f32;
             grad[i + 1] += (2.0 * w * e * dy / r) as f32;
         }
-        let e = joints[i + 2] as f64 - q.max_z;
-        if e > 0.0 {
+        let z = joints[i + 2] as f64;
+        let e = if z > q.max_z { z - q.max_z } else if z < q.min_z { z - q.min_z } else { 0.0 };
+        if e != 0.0 {
             loss += w * e * e;
             grad[i + 2] += (2.0 * w * e) as f32;
         }
@@ -500,7 +512,7 @@ impl Synth<'_> {
     /// Stand where the pelvis is, at the standing height, within `slack` metres of here.
     fn standing_still(&self, slack: f64) -> Target {
         let p = self.pelvis();
-        let pelvis = Some(Posture { at: [p.x, p.y], slack, max_z: self.standing_pelvis + STANDING_SLACK_M });
+        let pelvis = Some(Posture::standing([p.x, p.y], slack, self.standing_pelvis + STANDING_SLACK_M));
         Target { joint: PELVIS, goal: [p.x, p.y, self.standing_pelvis], facing: None, pelvis }
     }
 
@@ -584,8 +596,28 @@ impl Synth<'_> {
         Ok(if touch { closest(self) } else { h.max(v) })
     }
 
+    /// Stay seated for `seconds`: every primitive's pelvis within [`SEATED_HOLD_M`] of the seated `goal` on every
+    /// frame (horizontally and in height), facing `facing`, optimised with the transition budget. The free hold
+    /// below, which pulls only the last frame toward where the pelvis was, let the `seated` primitives drift 0.3-0.9 m
+    /// off the seat and stand up within 2-3 s (layouts 3000/3001 of the scene table).
+    fn hold_seated(&mut self, seconds: f64, goal: [f64; 3], facing: [f64; 2]) -> Result<f64> {
+        let nj = self.model.layout.joints;
+        let text = self.text(&["seated", "idle"])?;
+        let f = self.model.vae.cfg.future as f64 / self.model.fps;
+        let (map, o) = (self.map, self.o);
+        let pelvis =
+            Some(Posture { at: [goal[0], goal[1]], slack: SEATED_HOLD_M, min_z: goal[2] - SEATED_HOLD_M, max_z: goal[2] + SEATED_HOLD_M });
+        let target = Target { joint: PELVIS, goal, facing: Some(facing), pelvis };
+        let n = (seconds / f).ceil().max(1.0) as usize;
+        for _ in 0..n {
+            let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
+            self.primitive(o.transition_iterations, &text, &loss, "stay seated", Some(goal), None)?;
+        }
+        Ok((self.pelvis() - DVec3::from_array(goal)).length())
+    }
+
     /// Hold the current posture for `seconds` with the pelvis where it is.
-    fn hold(&mut self, names: &[&str], label: &str, seconds: f64, seat: Option<[f64; 3]>) -> Result<f64> {
+    fn hold(&mut self, names: &[&str], label: &str, seconds: f64) -> Result<f64> {
         let nj = self.model.layout.joints;
         let text = self.text(names)?;
         let p = self.pelvis();
@@ -601,7 +633,7 @@ impl Synth<'_> {
                 l += collision(x, &mut grad, map, o, false);
                 (l, grad)
             };
-            self.primitive(o.iterations, &text, &loss, label, seat, None)?;
+            self.primitive(o.iterations, &text, &loss, label, None, None)?;
         }
         let q = self.pelvis();
         Ok((q - DVec3::from_array(goal)).length())
@@ -647,7 +679,7 @@ pub fn synthesise(
     };
     let mut outcomes = Vec::new();
     // The seated pelvis goal of the last sit (for the stay that follows it).
-    let mut seat_goal: Option<[f64; 3]> = None;
+    let mut seat_goal: Option<([f64; 3], [f64; 2])> = None;
     for (action, step) in &plan.steps {
         let clock = Instant::now();
         let from = s.state.frames.len();
@@ -662,7 +694,7 @@ pub fn synthesise(
             Step::Sit { point, height, facing, .. } => {
                 // Turn the back to the seat, then go down onto it.
                 let goal = [point[0], point[1], height + SEATED_PELVIS_OFFSET];
-                seat_goal = Some(goal);
+                seat_goal = Some((goal, *facing));
                 anchor = Some((PELVIS, goal));
                 let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None };
                 let max = o.max_transition_primitives;
@@ -676,25 +708,25 @@ pub fn synthesise(
                         target,
                         tol: [0.1, 0.05],
                         max,
-                        seat: seat_goal,
+                        seat: Some(goal),
                         hand: None,
                     })?,
                 )
             }
             Step::Stay { seconds } => {
                 let seated = s.labels.last().is_some_and(|l| l == "sit" || l == "stay seated");
-                if seated {
-                    anchor = seat_goal.map(|g| (PELVIS, g));
-                    ("stay", s.hold(&["seated", "sit-stand"], "stay seated", *seconds, seat_goal)?)
+                if let (true, Some((goal, facing))) = (seated, seat_goal) {
+                    anchor = Some((PELVIS, goal));
+                    ("stay", s.hold_seated(*seconds, goal, facing)?)
                 } else {
-                    ("stay", s.hold(&["idle"], "stay", *seconds, None)?)
+                    ("stay", s.hold(&["idle"], "stay", *seconds)?)
                 }
             }
             Step::Stand { to } => {
                 // Up, no higher than standing and not away from the approach; standing, settle still with `idle`.
                 let p = s.pelvis();
                 let slack = (p.x - to[0]).hypot(p.y - to[1]) + 0.15;
-                let pelvis = Some(Posture { at: *to, slack, max_z: s.standing_pelvis + STANDING_SLACK_M });
+                let pelvis = Some(Posture::standing(*to, slack, s.standing_pelvis + STANDING_SLACK_M));
                 let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None, pelvis };
                 anchor = Some((PELVIS, target.goal));
                 let max = o.max_transition_primitives;
@@ -725,7 +757,7 @@ pub fn synthesise(
                 let n = dx.hypot(dy);
                 let facing = (n > 0.05).then(|| [dx / n, dy / n]);
                 // The feet stay where they are, the pelvis no higher than standing.
-                let pelvis = Some(Posture { at: [p.x, p.y], slack: 0.2, max_z: s.standing_pelvis + STANDING_SLACK_M });
+                let pelvis = Some(Posture::standing([p.x, p.y], 0.2, s.standing_pelvis + STANDING_SLACK_M));
                 let target = Target { joint, goal: wrist_goal(map, *point), facing, pelvis };
                 let max = o.max_transition_primitives;
                 let start = s.state.frames.len();
@@ -774,7 +806,7 @@ pub fn synthesise(
                 let f = s.state.frames.last().map_or([0.0, 0.0], |fr| facing_of(&fr.joints));
                 ("turn", (f[0] - facing[0]).hypot(f[1] - facing[1]))
             }
-            Step::Idle { seconds } => ("idle", s.hold(&["idle"], "idle", *seconds, None)?),
+            Step::Idle { seconds } => ("idle", s.hold(&["idle"], "idle", *seconds)?),
             Step::Stop => {
                 let target = s.standing_still(0.3);
                 (

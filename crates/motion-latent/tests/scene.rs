@@ -39,7 +39,7 @@ fn the_transition_loss_gradient_matches_finite_differences_in_joint_space() {
         joint: PELVIS,
         goal: [s.point[0], s.point[1], s.height + 0.1],
         facing: Some(s.facing),
-        pelvis: Some(Posture { at: s.point, slack: 0.1, max_z: 0.5 }),
+        pelvis: Some(Posture::standing(s.point, 0.1, 0.5)),
     };
     let (l0, g) = transition_loss(&joints, nj, &target, &map, &o);
     assert!(l0 > 0.0 && g.iter().any(|v| *v != 0.0));
@@ -97,7 +97,7 @@ fn the_whole_chain_gradient_matches_finite_differences_on_the_tiny_checkpoint() 
         joint: PELVIS,
         goal: [centre[0] + 0.4, centre[1], 0.6],
         facing: Some([0.0, 1.0]),
-        pelvis: Some(Posture { at: [centre[0], centre[1]], slack: 0.1, max_z: 0.5 }),
+        pelvis: Some(Posture::standing([centre[0], centre[1]], 0.1, 0.5)),
     };
     let cond = Condition { history: &t.history, text: &t.text[..512], guidance: 5.0 };
     // Finite differences of the f32 chain drown in its rounding (see tests/gradients.rs): the loss is taken on the
