@@ -28,7 +28,7 @@ pub fn pipeline(room: u64, seed: u64, size: &str) -> String {
 out = "."
 
 [scene]
-generate = "furnished"          # `aha scene furnished`: a generated CC0 room
+generate = "room"               # `aha scene room`: the furnished default room (generated, with two captured objects)
 seed = {room}
 
 [motion]
@@ -51,6 +51,35 @@ elevation = 60                  # the orbit camera looks down into the room
     )
 }
 
+/// The refinement off | on still: the middle frame of the seated stay (else the sit's last frame) of OUT's posed
+/// and refined tracks over the room, from a close-up in front of the sofa. `None` when the motion has no sit.
+fn refine_still(out: &Path, truth: &FurnishedTruth, still: &Path) -> Result<Option<usize>> {
+    let motion = gs_core::motion::Motion::read(&out.join("motion.npz"), |_| None)?;
+    let steps = motion.steps.unwrap_or_default();
+    let Some(k) = steps.iter().position(|s| s.verb == "sit") else { return Ok(None) };
+    let frame = match steps.get(k + 1).filter(|s| s.verb == "stay") {
+        Some(stay) => (stay.frames[0] + stay.frames[1]) / 2,
+        None => steps[k].frames[1].saturating_sub(1),
+    };
+    let posed = gs_core::Track::open(&out.join("posed_gaussians.bin"))?;
+    let refined = gs_core::Track::open(&out.join("refined_gaussians.bin"))?;
+    let scene = gs_core::read_scene(&out.join("scene.ply"), &gs_core::ReadOptions::default())?.cloud;
+    let body = refined.frame_cloud(frame)?;
+    let n = body.len().max(1) as f64;
+    let centre = body.positions.iter().fold(glam::DVec3::ZERO, |a, p| a + glam::DVec3::from(p.map(f64::from))) / n;
+    let facing = truth.seats.iter().find(|s| s.kind == gs_core::procedural::SeatKind::Sofa).and_then(|s| s.facing).unwrap_or([0.0, 1.0]);
+    let camera = splat_render::compare::close_up(
+        centre,
+        glam::DVec3::new(facing[0], facing[1], 0.0),
+        glam::DVec3::Z,
+        splat_render::compare::CloseUp::default(),
+        (640, 480),
+    )?;
+    let opts = splat_render::RenderOptions { background: [0.85, 0.9, 0.97], ..Default::default() };
+    splat_render::compare::side_by_side(Some(&scene), [&posed, &refined], frame, &camera, &opts, still)?;
+    Ok(Some(frame))
+}
+
 /// Write OUT/pipeline.toml and run it with `run_pipeline`.
 pub fn run(out: &Path, size: &str, seed: u64, room: u64, run_pipeline: impl Fn(&Path) -> Result<()>) -> Result<()> {
     let (room, truth) = layout_with_sofa(room)?;
@@ -61,6 +90,11 @@ pub fn run(out: &Path, size: &str, seed: u64, room: u64, run_pipeline: impl Fn(&
     gs_core::write_text_if_changed(&file, &pipeline(room, seed, size))?;
     eprintln!("aha demo: layout {room}: {}; running {}", truth.summary(), file.display());
     run_pipeline(&file)?;
+    let still = out.join("refine_off_on.png");
+    match refine_still(out, &truth, &still)? {
+        Some(frame) => eprintln!("aha demo: {}: frame {frame} (seated), refinement off | on", still.display()),
+        None => eprintln!("aha demo: no seated frame in the motion, so no refinement off | on still"),
+    }
     let ext = if splat_render::output::find_ffmpeg().is_some() { "mp4" } else { "apng" };
     eprintln!(
         "aha demo: done; see {} and {}, the figures in {}; `aha run {}` re-runs it",

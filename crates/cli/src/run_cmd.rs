@@ -171,14 +171,34 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
         (None, Some(kind)) => {
             let out = p.at("scene.ply");
             let mut w = words(&["scene", &kind, "--out", &show(&out), "--truth", &show(&p.at("scene_truth.json"))]);
+            // Files the scene reads (a base scene, placed objects) are its inputs, relative to the pipeline file.
+            let mut inputs = Vec::new();
+            if let Some(b) = p.take_str("scene", "base")? {
+                let f = p.path(&b);
+                w.extend(["--base".into(), show(&f)]);
+                inputs.push(f);
+            }
+            let place = match p.take("scene", "place") {
+                None => Vec::new(),
+                Some(toml::Value::String(one)) => vec![one],
+                Some(toml::Value::Array(items)) => items
+                    .into_iter()
+                    .map(|i| i.as_str().map(str::to_string).ok_or_else(|| anyhow!("[scene] place: a list of \"FILE@X,Y,Z...\" strings")))
+                    .collect::<Result<_>>()?,
+                Some(other) => bail!("[scene] place: a list of \"FILE@X,Y,Z...\" strings, not {other}"),
+            };
+            for spec in place {
+                spec.parse::<gs_core::compose::PlaceSpec>().map_err(|e| anyhow!("[scene] place: {e}"))?;
+                let Some((file, rest)) = spec.rsplit_once('@') else { bail!("[scene] place: `{spec}` has no '@'") };
+                let f = p.path(file);
+                if !f.is_file() {
+                    bail!("[scene] place: {} does not exist", f.display());
+                }
+                w.extend(["--place".into(), format!("{}@{rest}", show(&f))]);
+                inputs.push(f);
+            }
             w.extend(p.options("scene", &["out", "truth", "kind", "script"])?);
-            jobs.push(Job {
-                stage: "scene",
-                name: "scene".into(),
-                words: w,
-                inputs: vec![],
-                outputs: vec![out.clone(), p.at("scene_truth.json")],
-            });
+            jobs.push(Job { stage: "scene", name: "scene".into(), words: w, inputs, outputs: vec![out.clone(), p.at("scene_truth.json")] });
             out
         }
     };
@@ -356,7 +376,7 @@ fn check_script(jobs: &[Job], records: &Path, inline: Option<&str>) -> Result<()
     } else {
         let words = NavWords::try_parse_from(&nav.words).map_err(|e| anyhow!("{e}"))?;
         let cloud = match jobs.iter().find(|j| j.stage == "scene").filter(|j| !up_to_date(j, records)) {
-            Some(scene) => crate::scene_cmd::cloud(&SceneWords::try_parse_from(&scene.words).map_err(|e| anyhow!("{e}"))?.args),
+            Some(scene) => crate::scene_cmd::build(&SceneWords::try_parse_from(&scene.words).map_err(|e| anyhow!("{e}"))?.args)?.cloud,
             None => gs_core::read_scene(&words.args.scene, &gs_core::ReadOptions { drop_invalid: words.args.drop_invalid })?.cloud,
         };
         crate::nav_cmd::build(&words.args, &cloud)?

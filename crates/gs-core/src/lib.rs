@@ -14,6 +14,8 @@
 //!   kinematics; [`npz`]: numpy `.npz` reading and writing.
 //! - [`stage`]: stage records (parameters and SHA-256-stamped input and output files) that let `aha run` skip a
 //!   stage whose inputs and parameters are unchanged.
+//! - [`compose`]: captured objects stood upright, levelled, cleaned of floaters and of the ground they were
+//!   captured on, scaled and placed into another scene (`aha scene --place FILE@X,Y,Z`).
 //! - [`procedural`]: the home of procedural scenes (rooms, benchmark fields, the demo floor) with their ground truth.
 //! - [`cpu`]: the one CPU-feature dispatch (portable / AVX2 / AVX-512) the hand-vectorised kernels of every crate
 //!   share, with its `AHA_KERNEL` override.
@@ -26,6 +28,7 @@
 pub mod artifact;
 pub mod bvh;
 pub mod cloud;
+pub mod compose;
 pub mod cpu;
 mod fsutil;
 pub mod io;

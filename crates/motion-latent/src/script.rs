@@ -2,6 +2,8 @@
 //! into a [`Plan`] — every point checked, every route planned — before any motion is synthesised.
 //!
 //! ```toml
+//! frame = "nav"            # optional: "nav" (default) or "scene" (points in the scene file's own frame)
+//!
 //! [start]
 //! at = "door"              # a point [x, y] (nav metres), an anchor, "seat:N" or "surface:N"
 //! facing = [0.0, 1.0]      # optional; default: toward the first walk
@@ -29,7 +31,11 @@
 //! stop = true              # come to a halt
 //! ```
 //!
-//! Each `[[action]]` names exactly one verb. Points are in the nav frame (metres, z up, floor at z = 0). A `sit`
+//! Each `[[action]]` names exactly one verb. Points are in the nav frame (metres, z up, floor at z = 0), or with
+//! `frame = "scene"` in the scene file's frame, turned into the nav frame by the navmap's `scene_to_nav` when the
+//! script is planned: `[x, y, z]` points exactly, `[x, y]` points as `[x, y, 0]` (exact for a z-up scene with its
+//! floor at z = 0, such as the generated rooms), directions by its rotation; seat heights stay metres above the
+//! floor. A `sit`
 //! farther than 0.3 m from where the body stands walks to the seat's approach first; a `reach` farther than 0.5 m
 //! (horizontally) steps to the walkable point nearest the reach point; walking while seated is an error that asks for `stand`. Every
 //! error says which action and why: points off the map or not walkable (with the nearest walkable point), goals in
@@ -93,9 +99,17 @@ impl Action {
     }
 }
 
+/// The frame a script's points are written in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Frame {
+    Nav,
+    Scene,
+}
+
 /// A parsed script.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Script {
+    pub frame: Frame,
     pub start: Target,
     pub start_facing: Option<[f64; 2]>,
     pub anchors: BTreeMap<String, Vec<f64>>,
@@ -247,9 +261,14 @@ impl Script {
     /// Parse a script's text (see the module notes).
     pub fn parse(text: &str) -> Result<Script> {
         let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| bad(format!("not valid TOML: {}", e.message())))?;
-        if let Some(extra) = doc.keys().find(|k| !["start", "anchors", "action"].contains(&k.as_str())) {
-            return Err(bad(format!("unknown section `{extra}` (a script has [start], [anchors] and [[action]])")));
+        if let Some(extra) = doc.keys().find(|k| !["frame", "start", "anchors", "action"].contains(&k.as_str())) {
+            return Err(bad(format!("unknown section `{extra}` (a script has frame, [start], [anchors] and [[action]])")));
         }
+        let frame = match doc.get("frame").map(|f| f.as_str()) {
+            None | Some(Some("nav")) => Frame::Nav,
+            Some(Some("scene")) => Frame::Scene,
+            Some(_) => return Err(bad("frame must be \"nav\" or \"scene\"")),
+        };
         let start = doc.get("start").and_then(|s| s.as_table()).ok_or_else(|| bad("the script needs a [start] with `at`"))?;
         if let Some(extra) = start.keys().find(|k| !["at", "facing"].contains(&k.as_str())) {
             return Err(bad(format!("[start]: unknown key `{extra}`")));
@@ -285,7 +304,7 @@ impl Script {
         if total > MAX_SECONDS {
             return Err(bad(format!("the script stays and idles {total:.0} s in all; at most {MAX_SECONDS} s")));
         }
-        Ok(Script { start: start_target, start_facing, anchors, actions })
+        Ok(Script { frame, start: start_target, start_facing, anchors, actions })
     }
 
     /// Read and parse the script at `path`; errors name the file.
@@ -395,8 +414,53 @@ impl Script {
         })
     }
 
+    /// The script with its points in the nav frame of `map` (itself when it is written in the nav frame).
+    pub fn in_nav_frame(&self, map: &NavMap) -> Script {
+        if self.frame == Frame::Nav {
+            return self.clone();
+        }
+        let t = &map.scene_to_nav;
+        let point = |p: &[f64]| -> Vec<f64> {
+            let q = t.apply_point(glam::DVec3::new(p[0], p[1], p.get(2).copied().unwrap_or(0.0)));
+            if p.len() == 2 { vec![q.x, q.y] } else { vec![q.x, q.y, q.z] }
+        };
+        let dir = |d: [f64; 2]| -> [f64; 2] {
+            let q = t.rotation * glam::DVec3::new(d[0], d[1], 0.0);
+            let n = q.x.hypot(q.y).max(1e-12);
+            [q.x / n, q.y / n]
+        };
+        let target = |x: &Target| match x {
+            Target::Point(p) => Target::Point(point(p)),
+            other => other.clone(),
+        };
+        let actions = self
+            .actions
+            .iter()
+            .map(|a| match a {
+                Action::Walk { to } => Action::Walk { to: target(to) },
+                Action::Sit { seat: SeatRef::Given { at, facing, height } } => {
+                    let p = point(at);
+                    Action::Sit { seat: SeatRef::Given { at: [p[0], p[1]], facing: dir(*facing), height: *height } }
+                }
+                Action::Reach { at, hand } => Action::Reach { at: target(at), hand: *hand },
+                Action::Turn { facing } => Action::Turn { facing: dir(*facing) },
+                other => other.clone(),
+            })
+            .collect();
+        Script {
+            frame: Frame::Nav,
+            start: target(&self.start),
+            start_facing: self.start_facing.map(dir),
+            anchors: self.anchors.iter().map(|(k, v)| (k.clone(), point(v))).collect(),
+            actions,
+        }
+    }
+
     /// Resolve the script against `map` (see the module notes): every point checked and every route planned.
     pub fn plan(&self, map: &NavMap, opts: &RouteOptions) -> Result<Plan> {
+        if self.frame == Frame::Scene {
+            return self.in_nav_frame(map).plan(map, opts);
+        }
         let start = self.stand_at(&self.start, map, None, "")?;
         map.route(start, start, opts).map_err(|e| nav_error(None, "", e))?;
         let mut at = start;
@@ -642,6 +706,7 @@ mod tests {
         assert!(err(&format!("{head}[[action]]\nreach = [1, 2]\n")).contains("3 numbers"));
         assert!(err(&format!("{head}[[action]]\nsit = {{ at = [1, 2], facing = [1, 0], height = 2.0 }}\n")).contains("cannot be sat on"));
         assert!(err(&format!("{head}[[action]]\nwalk = [nan, 1]\n")).contains("not finite"));
+        assert!(err(&format!("frame = \"world\"\n{head}[[action]]\nstop = true\n")).contains("frame must be"));
 
         let (map, truth) = room(5);
         let inside = nav(&map, [truth.inside_door[0], truth.inside_door[1], 0.0]);

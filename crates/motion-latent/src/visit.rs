@@ -2,8 +2,9 @@
 //! the sofa, sit, stay 2 s, stand, reach onto the table nearest the sofa — what `aha demo` does, and what
 //! `aha scene furnished --script` writes for experiments over many layouts.
 //!
-//! Points are the generator's truth in the scene frame (metres, z up, floor at z = 0), which the navmap's nav frame
-//! equals to a fraction of a millimetre for these rooms. The sit goal is [`SIT_BEHIND_EDGE_M`] behind the seat's front
+//! Points are the generator's truth in the scene frame (metres, z up, floor at z = 0), and the script says so
+//! (`frame = "scene"`): the navmap's nav frame is the scene's turned and shifted (its x axis and origin follow the
+//! Gaussians' spread; for layout 0 a quarter turn and 0.3 m), so the planner turns them into nav coordinates. The sit goal is [`SIT_BEHIND_EDGE_M`] behind the seat's front
 //! edge (a sitter does not sit in the middle of a deep sofa); the reach point is the table top's point nearest the
 //! sofa, 10 cm in from the edge.
 
@@ -37,7 +38,7 @@ pub fn visit_script(t: &FurnishedTruth) -> Option<String> {
     let sit = [sofa.point[0] + back * facing[0], sofa.point[1] + back * facing[1]];
     Some(format!(
         "# In through the door, sit on the sofa, stand, reach onto the table (motion_latent::visit).\n\
-         [start]\nat = {}\nfacing = {}\n\n\
+         frame = \"scene\"\n\n[start]\nat = {}\nfacing = {}\n\n\
          [[action]]\nsit = {{ at = {}, facing = {}, height = {:.3} }}\n\n\
          [[action]]\nstay = 2\n\n[[action]]\nstand = true\n\n\
          [[action]]\nreach = [{:.3}, {:.3}, {:.3}]\nhand = \"right\"\n",
@@ -64,12 +65,25 @@ mod tests {
         let map = navmap::build(&cloud, &navmap::NavParams::default()).unwrap();
         let plan = Script::parse(&visit_script(&t).unwrap()).unwrap().plan(&map, &navmap::RouteOptions::default()).unwrap();
         let sofa = t.seats.iter().find(|s| s.kind == SeatKind::Sofa).unwrap();
+        // The sofa's top in the nav frame (the room is z-up, so the box stays axis-aligned up to a quarter turn).
+        let corners: Vec<glam::DVec3> = [[sofa.top[0], sofa.top[2]], [sofa.top[1], sofa.top[3]]]
+            .iter()
+            .map(|c| map.scene_to_nav.apply_point(glam::DVec3::new(c[0], c[1], 0.0)))
+            .collect();
+        let top = [
+            corners[0].x.min(corners[1].x),
+            corners[0].x.max(corners[1].x),
+            corners[0].y.min(corners[1].y),
+            corners[0].y.max(corners[1].y),
+        ];
         let Some(Step::Sit { point, height, .. }) = plan.steps.iter().map(|s| s.1.clone()).find(|s| matches!(s, Step::Sit { .. })) else {
             panic!("no sit in {plan:?}")
         };
         // On the sofa's top, nearer its front than its middle.
         assert!((height - sofa.seat_z).abs() < 1e-3);
-        assert!(point[0] >= sofa.top[0] && point[0] <= sofa.top[1] && point[1] >= sofa.top[2] && point[1] <= sofa.top[3]);
+        assert!(point[0] >= top[0] && point[0] <= top[1] && point[1] >= top[2] && point[1] <= top[3], "{point:?} outside {top:?}");
+        // And the navmap found that seat there.
+        assert!(map.seats.iter().any(|s| (s.point[0] - point[0]).hypot(s.point[1] - point[1]) < 0.5), "{:?}", map.seats);
         assert!(plan.steps.iter().any(|s| matches!(s.1, Step::Reach { .. })));
     }
 }

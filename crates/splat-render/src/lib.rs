@@ -10,13 +10,15 @@
 //!   [`project`] (EWA projection, SH colour), [`binning`] (depth sort, per-tile lists) and [`blend`] (front-to-back
 //!   blending in SIMD pixel groups; AVX-512 / AVX2 / portable kernels chosen by `gs_core::cpu`).
 //! - [`output`]: PNG, EXR (RGBA + depth) and video (ffmpeg) output; [`sequence`]: camera paths from a description
-//!   and a whole rendered sequence of a scene with tracks (what `aha render` runs).
+//!   and a whole rendered sequence of a scene with tracks (what `aha render` runs); [`compare`]: one frame of two
+//!   tracks side by side from a close-up camera (the demo's refinement off | on still).
 
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
 pub mod binning;
 pub mod blend;
 pub mod camera;
+pub mod compare;
 pub mod output;
 pub mod paths;
 pub mod project;

@@ -10,7 +10,7 @@
 
 use glam::DVec3;
 
-use super::{Box3, Builder, rect};
+use super::{Box3, Builder, Detail, Material, rect};
 use crate::GaussianCloud;
 
 /// The free space kept between the grown footprints of pieces, and between them and the walls (metres).
@@ -58,8 +58,10 @@ pub struct FurnishedTruth {
     pub outside_door: [f64; 2],
     pub seats: Vec<SeatTruth>,
     pub surfaces: Vec<SurfaceTruth>,
-    /// Every piece's bounding box.
+    /// Every piece's bounding box (placed objects included).
     pub pieces: Vec<Box3>,
+    /// Captured objects placed in the room ([`super::default_room`]).
+    pub objects: Vec<super::ObjectTruth>,
 }
 
 impl SeatKind {
@@ -81,8 +83,13 @@ impl FurnishedTruth {
             .map(|s| serde_json::json!({"kind": s.kind.name(), "point": s.point, "height": s.seat_z, "top": s.top, "facing": s.facing}))
             .collect();
         let tables: Vec<serde_json::Value> = self.surfaces.iter().map(|s| serde_json::json!({"top": s.top, "height": s.top_z})).collect();
+        let objects: Vec<serde_json::Value> = self
+            .objects
+            .iter()
+            .map(|o| serde_json::json!({"name": o.name, "credit": o.credit, "min": o.bounds.min, "max": o.bounds.max}))
+            .collect();
         serde_json::json!({"interior": self.interior, "door": self.door, "inside_door": self.inside_door,
-            "outside_door": self.outside_door, "seats": seats, "tables": tables})
+            "outside_door": self.outside_door, "seats": seats, "tables": tables, "objects": objects})
     }
 
     /// One line: the room's size, how many seats and tables, the door points.
@@ -235,6 +242,23 @@ fn stool(b: &mut Builder, centre: [f64; 2]) -> Piece {
 /// over 35 m² when it fits, and 30 faint floaters (opacity 0.03). Seeded; see the module notes.
 pub fn furnished_room(seed: u64) -> (GaussianCloud, FurnishedTruth) {
     let mut b = Builder::new(seed ^ 0xF0_51_7E_D0);
+    let truth = build(&mut b);
+    (b.cloud, truth)
+}
+
+/// The layout of [`furnished_room`]`(seed)` (the same truth) built again at `detail`: finer Gaussians, a wooden
+/// floor, plastered walls with a skirting board, upholstery and wood grain on the furniture.
+pub fn furnished_room_detailed(seed: u64, detail: &Detail) -> (GaussianCloud, FurnishedTruth) {
+    let mut b = Builder::new(seed ^ 0xF0_51_7E_D0);
+    b.log = Some(Vec::new());
+    let truth = build(&mut b);
+    let calls = b.log.take().unwrap_or_default();
+    (detail.rebuild(&calls, seed), truth)
+}
+
+/// Build the room into `b` (see [`furnished_room`]).
+fn build(b: &mut Builder) -> FurnishedTruth {
+    let b = &mut *b;
     let (w, d) = (5.0 + 3.0 * b.rng.unit(), 4.5 + 2.5 * b.rng.unit());
     let (xmin, xmax, ymin, ymax) = (-w / 2.0, w / 2.0, -d / 2.0, d / 2.0);
     let wall_h = 2.6;
@@ -250,11 +274,11 @@ pub fn furnished_room(seed: u64) -> (GaussianCloud, FurnishedTruth) {
     };
     let floor_rgb = [0.55, 0.45, 0.35];
     let wall_rgb = [0.85, 0.85, 0.8];
-    b.surface(rect(DVec3::new(xmin, ymin, 0.0), DVec3::X, DVec3::Y, w, d), 0.05, floor_rgb);
+    b.surface_of(rect(DVec3::new(xmin, ymin, 0.0), DVec3::X, DVec3::Y, w, d), 0.05, floor_rgb, Material::Floor);
     // The floor patch outside the door: 2 m along the wall, 1.5 m deep.
     let (ox, oy) = (door[0] - inward[0] * 0.75, door[1] - inward[1] * 0.75);
     let (px, py) = if inward[0] != 0.0 { (1.5, 2.0) } else { (2.0, 1.5) };
-    b.surface(rect(DVec3::new(ox - px / 2.0, oy - py / 2.0, 0.0), DVec3::X, DVec3::Y, px, py), 0.05, floor_rgb);
+    b.surface_of(rect(DVec3::new(ox - px / 2.0, oy - py / 2.0, 0.0), DVec3::X, DVec3::Y, px, py), 0.05, floor_rgb, Material::Floor);
     let half_door = 0.5;
     for wall in 0..4 {
         let (origin, u, len) = match wall {
@@ -264,13 +288,14 @@ pub fn furnished_room(seed: u64) -> (GaussianCloud, FurnishedTruth) {
             _ => (DVec3::new(xmin, ymin, 0.0), DVec3::Y, d),
         };
         if wall != door_wall {
-            b.surface(rect(origin, u, DVec3::Z, len, wall_h), 0.06, wall_rgb);
+            b.surface_of(rect(origin, u, DVec3::Z, len, wall_h), 0.06, wall_rgb, Material::Wall);
             continue;
         }
         let c = if wall.is_multiple_of(2) { door[0] - xmin } else { door[1] - ymin };
-        b.surface(rect(origin, u, DVec3::Z, c - half_door, wall_h), 0.06, wall_rgb);
-        b.surface(rect(origin + u * (c + half_door), u, DVec3::Z, len - c - half_door, wall_h), 0.06, wall_rgb);
-        b.surface(rect(origin + u * (c - half_door) + DVec3::Z * 2.1, u, DVec3::Z, 2.0 * half_door, wall_h - 2.1), 0.06, wall_rgb);
+        b.surface_of(rect(origin, u, DVec3::Z, c - half_door, wall_h), 0.06, wall_rgb, Material::Wall);
+        b.surface_of(rect(origin + u * (c + half_door), u, DVec3::Z, len - c - half_door, wall_h), 0.06, wall_rgb, Material::Wall);
+        let lintel = rect(origin + u * (c - half_door) + DVec3::Z * 2.1, u, DVec3::Z, 2.0 * half_door, wall_h - 2.1);
+        b.surface_of(lintel, 0.06, wall_rgb, Material::Wall);
     }
     let inside_door = [door[0] + inward[0] * 0.8, door[1] + inward[1] * 0.8];
     let outside_door = [door[0] - inward[0] * 0.8, door[1] - inward[1] * 0.8];
@@ -340,15 +365,15 @@ pub fn furnished_room(seed: u64) -> (GaussianCloud, FurnishedTruth) {
     let tables = if w * d > 35.0 { 2 } else { 1 };
     for k in 0..tables {
         if k == 1 {
-            place_sofa(&mut b, &mut placed, &mut pieces);
+            place_sofa(b, &mut placed, &mut pieces);
         }
-        place_free(&mut b, &mut placed, &mut pieces, table_group);
+        place_free(b, &mut placed, &mut pieces, table_group);
     }
     if tables == 1 {
-        place_sofa(&mut b, &mut placed, &mut pieces);
+        place_sofa(b, &mut placed, &mut pieces);
     }
     if b.rng.unit() < 0.5 {
-        place_free(&mut b, &mut placed, &mut pieces, stool);
+        place_free(b, &mut placed, &mut pieces, stool);
     }
     let mut truth = FurnishedTruth {
         interior: [xmin, xmax, ymin, ymax],
@@ -359,6 +384,7 @@ pub fn furnished_room(seed: u64) -> (GaussianCloud, FurnishedTruth) {
         seats: Vec::new(),
         surfaces: Vec::new(),
         pieces: Vec::new(),
+        objects: Vec::new(),
     };
     for piece in pieces {
         for (solid, spacing) in &piece.solids {
@@ -376,9 +402,9 @@ pub fn furnished_room(seed: u64) -> (GaussianCloud, FurnishedTruth) {
     }
     for _ in 0..30 {
         let p = DVec3::new(xmin + w * b.rng.unit(), ymin + d * b.rng.unit(), 0.3 + 1.6 * b.rng.unit());
-        b.push(p, glam::DQuat::IDENTITY, [0.04, 0.04, 0.04], 0.03, [0.9, 0.9, 0.9]);
+        b.point(p, [0.04, 0.04, 0.04], 0.03, [0.9, 0.9, 0.9]);
     }
-    (b.cloud, truth)
+    truth
 }
 
 #[cfg(test)]

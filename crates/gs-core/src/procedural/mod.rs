@@ -7,14 +7,21 @@
 //! - [`chair_on_floor`]: one chair with a known seat on a floor ([`ChairTruth`]), for contact tests;
 //! - [`furnished::furnished_room`]: seeded random furnished rooms (door, tables with chairs, a sofa, stools) with
 //!   every seat's point, height and facing and every table top ([`furnished::FurnishedTruth`]), for seat finding and
-//!   motion in a scene.
+//!   motion in a scene; [`furnished::furnished_room_detailed`]: the same layout built finer and textured
+//!   ([`detail`]);
+//! - [`default_room::default_room`]: the furnished default room of the demo, a detailed layout with two real captures
+//!   (a houseplant, a box of tarot cards; CC-BY-4.0) placed in it.
 //!
 //! Surfaces are tiled with flat Gaussians (in-plane σ about 0.6 of the spacing, normal σ 5 mm) jittered by a seeded
 //! generator, in metres, z up, floor at z = 0; every Gaussian is opaque (opacity 0.9) unless it is a floater.
 
+pub mod default_room;
+pub mod detail;
 pub mod furnished;
 
-pub use furnished::{FurnishedTruth, SeatKind, SeatTruth, SurfaceTruth, furnished_room};
+pub use default_room::{DefaultRoomError, ObjectTruth, default_room};
+pub use detail::{Detail, Material};
+pub use furnished::{FurnishedTruth, SeatKind, SeatTruth, SurfaceTruth, furnished_room, furnished_room_detailed};
 
 use glam::{DQuat, DVec3};
 
@@ -75,11 +82,22 @@ pub(crate) fn rect(origin: DVec3, u: DVec3, v: DVec3, lu: f64, lv: f64) -> Rect 
 pub(crate) struct Builder {
     pub(crate) cloud: GaussianCloud,
     pub(crate) rng: SplitMix64,
+    /// When set, every surface and loose Gaussian is also recorded, so a scene can be built again finer
+    /// ([`detail`]) without changing its layout.
+    pub(crate) log: Option<Vec<detail::Call>>,
 }
 
 impl Builder {
     pub(crate) fn new(seed: u64) -> Self {
-        Builder { cloud: GaussianCloud::with_capacity(0, 0), rng: SplitMix64::new(seed) }
+        Builder { cloud: GaussianCloud::with_capacity(0, 0), rng: SplitMix64::new(seed), log: None }
+    }
+
+    /// One loose Gaussian (a floater), recorded.
+    pub(crate) fn point(&mut self, p: DVec3, sigma: [f64; 3], opacity: f64, rgb: [f64; 3]) {
+        if let Some(log) = &mut self.log {
+            log.push(detail::Call::Point { p, sigma, opacity, rgb });
+        }
+        self.push(p, DQuat::IDENTITY, sigma, opacity, rgb);
     }
 
     pub(crate) fn push(&mut self, p: DVec3, rot: DQuat, sigma: [f64; 3], opacity: f64, rgb: [f64; 3]) {
@@ -96,6 +114,14 @@ impl Builder {
 
     /// Tile the rectangle `origin + u·[0, lu] + v·[0, lv]` (u, v orthonormal) at `spacing`.
     pub(crate) fn surface(&mut self, rect: Rect, spacing: f64, rgb: [f64; 3]) {
+        self.surface_of(rect, spacing, rgb, Material::Plain);
+    }
+
+    /// [`Builder::surface`], recorded with the material a finer rebuild textures it with.
+    pub(crate) fn surface_of(&mut self, rect: Rect, spacing: f64, rgb: [f64; 3], material: Material) {
+        if let Some(log) = &mut self.log {
+            log.push(detail::Call::Surface { rect, spacing, rgb, material });
+        }
         let Rect { origin, u, v, lu, lv } = rect;
         let n = u.cross(v).normalize();
         let rot = DQuat::from_mat3(&glam::DMat3::from_cols(u, v, n));
