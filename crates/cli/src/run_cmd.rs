@@ -126,16 +126,17 @@ impl Pipeline {
             match &v {
                 toml::Value::Boolean(true) => words.push(flag),
                 toml::Value::Boolean(false) => {}
+                // `--flag=value`, so a value that starts with '-' (`up = "-y"`) is not taken for a flag.
                 toml::Value::Array(items) if items.iter().all(|i| i.is_str()) => {
                     for i in items {
-                        words.extend([flag.clone(), scalar(i)?]);
+                        words.push(format!("{flag}={}", scalar(i)?));
                     }
                 }
                 toml::Value::Array(items) => {
                     let parts: Result<Vec<String>> = items.iter().map(scalar).collect();
-                    words.extend([flag, parts?.join(",")]);
+                    words.push(format!("{flag}={}", parts?.join(",")));
                 }
-                other => words.extend([flag, scalar(other)?]),
+                other => words.push(format!("{flag}={}", scalar(other)?)),
             }
         }
         Ok(words)
