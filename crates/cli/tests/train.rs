@@ -121,6 +121,12 @@ fn demo_runs_on_the_embedded_defaults() {
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
     let verbs: Vec<&str> = v["scene_motion"]["steps"].as_array().unwrap().iter().filter_map(|s| s["verb"].as_str()).collect();
     assert!(verbs.contains(&"sit") && verbs.contains(&"reach"), "{verbs:?}");
+    // The furnished default room, with both captures placed, and the refinement off | on still of a seated frame.
+    let truth: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("scene_truth.json")).unwrap()).unwrap();
+    let objects: Vec<&str> = truth["objects"].as_array().unwrap().iter().filter_map(|o| o["name"].as_str()).collect();
+    assert_eq!(objects, ["plant", "tarot cards"]);
+    let still = image::open(dir.join("refine_off_on.png")).unwrap();
+    assert_eq!((still.width(), still.height()), (2 * 640 + splat_render::compare::DIVIDER_PX, 480));
     let o = aha(&["run", p(&dir.join("pipeline.toml"))]);
     assert!(o.status.success() && !text(&o).contains("running"), "{}", text(&o));
     // The two Gaussian tracks alone are 2.4 GB; a passing run does not keep them.

@@ -63,13 +63,14 @@ fn trace(m: &motion_latent::scene::SceneMotion, map: &navmap::NavMap) {
                 }
             }
             println!(
-                "    {f} {} pelvis ({:.2}, {:.2}, {:.2}) off {:.2} dz {:+.2} | min phi {deep:+.3} joint {at}",
+                "    {f} {} pelvis ({:.2}, {:.2}, {:.2}) off {:.2} dz {:+.2} | min phi {deep:+.3} joint {at} | facing {:?}",
                 m.labels[f],
                 p.x,
                 p.y,
                 p.z,
                 (p.x - t[0]).hypot(p.y - t[1]),
-                p.z - t[2]
+                p.z - t[2],
+                motion_latent::scene::facing_of(&m.frames[f].joints).map(|v| (v * 100.0).round() / 100.0)
             );
         }
     }

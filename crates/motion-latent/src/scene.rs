@@ -160,6 +160,19 @@ pub struct SceneMotion {
 /// A loss on a primitive's world joints `[F·J·3]`: its value and gradient.
 type JointLoss<'a> = dyn Fn(&[f32]) -> (f64, Vec<f32>) + 'a;
 
+/// A transition with a facing is done when the body faces within this many degrees of it.
+pub const FACING_TOL_DEG: f64 = 30.0;
+
+/// A sit starts with a turn when the body faces more than this many degrees away from the way the seat faces.
+pub const SIT_TURN_DEG: f64 = 60.0;
+
+/// The angle between a body's facing ([`facing_of`]) and `want` (degrees).
+pub fn facing_error_deg(joints: &[DVec3], want: [f64; 2]) -> f64 {
+    let f = facing_of(joints);
+    let n = want[0].hypot(want[1]).max(1e-12);
+    ((f[0] * want[0] + f[1] * want[1]) / n).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
 /// The facing of a body from its hips: `up × (left − right)`, unit, in the floor plane.
 pub fn facing_of(joints: &[DVec3]) -> [f64; 2] {
     let r = joints[LEFT_HIP] - joints[RIGHT_HIP];
@@ -364,7 +377,13 @@ fn posture(joints: &[f32], grad: &mut [f32], nj: usize, q: &Posture, w: f64) -> 
             grad[i + 1] += (2.0 * w * e * dy / r) as f32;
         }
         let z = joints[i + 2] as f64;
-        let e = if z > q.max_z { z - q.max_z } else if z < q.min_z { z - q.min_z } else { 0.0 };
+        let e = if z > q.max_z {
+            z - q.max_z
+        } else if z < q.min_z {
+            z - q.min_z
+        } else {
+            0.0
+        };
         if e != 0.0 {
             loss += w * e * e;
             grad[i + 2] += (2.0 * w * e) as f32;
@@ -583,9 +602,13 @@ impl Synth<'_> {
         let closest = |s: &Self| {
             s.state.frames[from..].iter().map(|f| (f.joints[j] - DVec3::from_array(goal)).length()).fold(f64::INFINITY, f64::min)
         };
+        // A transition with a facing also has to face it (a turn standing still is otherwise done before it starts).
+        let facing_ok = |s: &Self| {
+            target.facing.is_none_or(|f| s.state.frames.last().is_some_and(|fr| facing_error_deg(&fr.joints, f) <= FACING_TOL_DEG))
+        };
         for _ in 0..max {
             let (h, v) = error(self);
-            let within = h <= tol[0] && v <= tol[1];
+            let within = h <= tol[0] && v <= tol[1] && facing_ok(self);
             if touch && closest(self) <= tol[0] || !touch && within && self.pelvis_speed() < 0.2 {
                 break;
             }
@@ -594,6 +617,22 @@ impl Synth<'_> {
         }
         let (h, v) = error(self);
         Ok(if touch { closest(self) } else { h.max(v) })
+    }
+
+    /// Turn on the spot to face `facing` (within [`FACING_TOL_DEG`]), at most 6 primitives.
+    fn turn(&mut self, facing: [f64; 2]) -> Result<f64> {
+        let target = Target { facing: Some(facing), ..self.standing_still(0.15) };
+        self.transition(Transition {
+            touch: false,
+            names: &["turn", "idle"],
+            settle: &["idle"],
+            label: "turn",
+            target,
+            tol: [0.15, 0.1],
+            max: 6,
+            seat: None,
+            hand: None,
+        })
     }
 
     /// Stay seated for `seconds`: every primitive's pelvis within [`SEATED_HOLD_M`] of the seated `goal` on every
@@ -696,6 +735,12 @@ pub fn synthesise(
                 let goal = [point[0], point[1], height + SEATED_PELVIS_OFFSET];
                 seat_goal = Some((goal, *facing));
                 anchor = Some((PELVIS, goal));
+                // The approach walk ends facing the seat: turn round first (the model cannot sit down backwards
+                // and turn half a circle within one transition; untouched, sits ended standing in the sofa facing
+                // its backrest).
+                if s.state.frames.last().is_some_and(|f| facing_error_deg(&f.joints, *facing) > SIT_TURN_DEG) {
+                    s.turn(*facing)?;
+                }
                 let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None };
                 let max = o.max_transition_primitives;
                 (
@@ -791,18 +836,7 @@ pub fn synthesise(
                 ("reach", e)
             }
             Step::Turn { facing } => {
-                let target = Target { facing: Some(*facing), ..s.standing_still(0.15) };
-                s.transition(Transition {
-                    touch: false,
-                    names: &["turn", "idle"],
-                    settle: &["idle"],
-                    label: "turn",
-                    target,
-                    tol: [0.15, 0.1],
-                    max: 6,
-                    seat: None,
-                    hand: None,
-                })?;
+                s.turn(*facing)?;
                 let f = s.state.frames.last().map_or([0.0, 0.0], |fr| facing_of(&fr.joints));
                 ("turn", (f[0] - facing[0]).hypot(f[1] - facing[1]))
             }
