@@ -51,16 +51,16 @@ elevation = 60                  # the orbit camera looks down into the room
     )
 }
 
-/// The refinement off | on still: the middle frame of the seated stay (else the sit's last frame) of OUT's posed
-/// and refined tracks over the room, from a close-up in front of the sofa. `None` when the motion has no sit.
+/// The refinement off | on still: the frame of the sit and the stay after it where the pelvis is lowest, of OUT's
+/// posed and refined tracks over the room, from a close-up in front of the sofa. `None` when the motion has no sit.
 fn refine_still(out: &Path, truth: &FurnishedTruth, still: &Path) -> Result<Option<usize>> {
     let motion = gs_core::motion::Motion::read(&out.join("motion.npz"), |_| None)?;
+    let (nj, joints) = (motion.joint_count(), motion.joints.clone().unwrap_or_default());
     let steps = motion.steps.unwrap_or_default();
     let Some(k) = steps.iter().position(|s| s.verb == "sit") else { return Ok(None) };
-    let frame = match steps.get(k + 1).filter(|s| s.verb == "stay") {
-        Some(stay) => (stay.frames[0] + stay.frames[1]) / 2,
-        None => steps[k].frames[1].saturating_sub(1),
-    };
+    let end = steps.get(k + 1).filter(|s| s.verb == "stay").map_or(steps[k].frames[1], |s| s.frames[1]);
+    let pelvis_z = |t: usize| joints.get(t * nj).map_or(f64::INFINITY, |p| p[2]);
+    let Some(frame) = (steps[k].frames[0]..end).min_by(|a, b| pelvis_z(*a).total_cmp(&pelvis_z(*b))) else { return Ok(None) };
     let posed = gs_core::Track::open(&out.join("posed_gaussians.bin"))?;
     let refined = gs_core::Track::open(&out.join("refined_gaussians.bin"))?;
     let scene = gs_core::read_scene(&out.join("scene.ply"), &gs_core::ReadOptions::default())?.cloud;
