@@ -22,6 +22,13 @@
 //! ends when the wrist first comes within 5 cm of its goal (the point, lifted out of a surface by
 //! [`WRIST_CLEARANCE_M`]) and reports the wrist's closest distance to the script's point.
 //!
+//! Getting into position (not in the paper, which starts its transitions where locomotion ends): walkable cells keep
+//! the body radius off every footprint, so a route ends 0.5-0.9 m from a seat point and 0.4-0.5 m from a reach point.
+//! A sit first steps in to [`SIT_FRONT_M`] in front of the seat point and a reach to [`REACH_FRONT_M`] from its point
+//! (a walk against φ only), a sit then turns round when the body faces more than [`SIT_TURN_DEG`] from the seat's
+//! facing (a transition with a facing ends only within [`FACING_TOL_DEG`] of it). A seated stay keeps the pelvis
+//! within [`SEATED_HOLD_M`] of its seated goal on every frame (a [`Posture`] band with a lower bound).
+//!
 //! Not the paper's: the noises of a transition are optimised one primitive at a time (greedy, each against the
 //! transition's target, warm-started from the previous primitive's solution), not jointly over the snippet, since
 //! [`crate::grad`] differentiates one primitive with its history held fixed.
@@ -162,6 +169,12 @@ type JointLoss<'a> = dyn Fn(&[f32]) -> (f64, Vec<f32>) + 'a;
 
 /// A transition with a facing is done when the body faces within this many degrees of it.
 pub const FACING_TOL_DEG: f64 = 30.0;
+
+/// A sit starts standing this far in front of the seat point (metres; the pelvis moves about as far back as it sits).
+pub const SIT_FRONT_M: f64 = 0.3;
+
+/// A reach starts with the pelvis this far from the point horizontally (metres).
+pub const REACH_FRONT_M: f64 = 0.3;
 
 /// A sit starts with a turn when the body faces more than this many degrees away from the way the seat faces.
 pub const SIT_TURN_DEG: f64 = 60.0;
@@ -544,6 +557,12 @@ impl Synth<'_> {
     }
 
     fn walk(&mut self, route: &[[f64; 2]]) -> Result<f64> {
+        self.walk_with(route, true)
+    }
+
+    /// [`Synth::walk`], against the 2D clearance as well as φ (`clearance`), or against φ only (a step off the
+    /// walkable cells, up to a seat's front).
+    fn walk_with(&mut self, route: &[[f64; 2]], clearance: bool) -> Result<f64> {
         let nj = self.model.layout.joints;
         let total = length(route);
         let goal = route.last().copied().unwrap_or([0.0, 0.0]);
@@ -574,7 +593,7 @@ impl Synth<'_> {
                 if let Some(h) = heading {
                     l += facing_term(j, &mut grad, nj, h, 0.5 * o.w_progress);
                 }
-                l += collision(j, &mut grad, map, o, true);
+                l += collision(j, &mut grad, map, o, clearance);
                 (l, grad)
             };
             let text = if near { &idle } else { &walk };
@@ -597,11 +616,11 @@ impl Synth<'_> {
             let x = s.state.frames.last().map_or(DVec3::ZERO, |f| f.joints[j]);
             ((x.x - goal[0]).hypot(x.y - goal[1]), (x.z - goal[2]).abs())
         };
-        // A touch: the joint's closest distance to the goal over the step's frames.
         let from = self.state.frames.len();
-        let closest = |s: &Self| {
-            s.state.frames[from..].iter().map(|f| (f.joints[j] - DVec3::from_array(goal)).length()).fold(f64::INFINITY, f64::min)
-        };
+        // A touch: the joint's closest distance to its point (a reach's script point, not the goal lifted out of the
+        // surface, so it ends by the rule `aha eval` judges it by).
+        let touch_at = DVec3::from_array(hand.map_or(goal, |h| h.1));
+        let closest = |s: &Self| s.state.frames[from..].iter().map(|f| (f.joints[j] - touch_at).length()).fold(f64::INFINITY, f64::min);
         // A transition with a facing also has to face it (a turn standing still is otherwise done before it starts).
         let facing_ok = |s: &Self| {
             target.facing.is_none_or(|f| s.state.frames.last().is_some_and(|fr| facing_error_deg(&fr.joints, f) <= FACING_TOL_DEG))
@@ -738,6 +757,14 @@ pub fn synthesise(
                 // The approach walk ends facing the seat: turn round first (the model cannot sit down backwards
                 // and turn half a circle within one transition; untouched, sits ended standing in the sofa facing
                 // its backrest).
+                // Step in from the approach (walkable cells keep the body radius off the seat's front, 0.5-0.9 m
+                // from the seat point) to SIT_FRONT_M in front of it, against φ only: a sit carries the pelvis that
+                // far back, not more.
+                let front = [point[0] + SIT_FRONT_M * facing[0], point[1] + SIT_FRONT_M * facing[1]];
+                let p = s.pelvis();
+                if (p.x - front[0]).hypot(p.y - front[1]) > o.goal_m {
+                    s.walk_with(&[[p.x, p.y], front], false)?;
+                }
                 if s.state.frames.last().is_some_and(|f| facing_error_deg(&f.joints, *facing) > SIT_TURN_DEG) {
                     s.turn(*facing)?;
                 }
@@ -796,6 +823,15 @@ pub fn synthesise(
                     Hand::Right => RIGHT_WRIST,
                 };
                 anchor = Some((joint, *point));
+                // Step in from the walkable cells (the body radius off the table's edge) to REACH_FRONT_M from the
+                // point, against φ only, so the hand reaches it without the body leaning over.
+                let p = s.pelvis();
+                let (dx, dy) = (point[0] - p.x, point[1] - p.y);
+                let n = dx.hypot(dy);
+                if n > REACH_FRONT_M + o.goal_m {
+                    let front = [point[0] - REACH_FRONT_M * dx / n, point[1] - REACH_FRONT_M * dy / n];
+                    s.walk_with(&[[p.x, p.y], front], false)?;
+                }
                 // Face the point while reaching for it.
                 let p = s.pelvis();
                 let (dx, dy) = (point[0] - p.x, point[1] - p.y);
