@@ -391,10 +391,11 @@ fn check_script(jobs: &[Job], records: &Path, inline: Option<&str>) -> Result<()
     Ok(())
 }
 
-/// What a stage's record compares: the program and its version, then the stage's words. (A rebuilt program of the
-/// same version is not told apart: `--force STAGE` after changing the code.)
+/// What a stage's record compares: the program, its version and build (a content id of the sources and embedded data
+/// it was built from, `build.rs`), then the stage's words. A stage run by a differently built `aha` runs again.
 fn params(j: &Job) -> Vec<String> {
-    std::iter::once(format!("aha {}", env!("CARGO_PKG_VERSION"))).chain(j.words.iter().cloned()).collect()
+    let program = format!("aha {} (build {})", env!("CARGO_PKG_VERSION"), env!("AHA_BUILD_ID"));
+    std::iter::once(program).chain(j.words.iter().cloned()).collect()
 }
 
 /// Run (or with `--dry-run` describe) a pipeline. `parse` checks a stage's words as the CLI would, `dispatch` runs
