@@ -35,22 +35,31 @@ fn the_transition_loss_gradient_matches_finite_differences_in_joint_space() {
             p.map(|v| v as f32)
         })
         .collect();
-    let target = Target {
+    let standing = Target {
         joint: PELVIS,
         goal: [s.point[0], s.point[1], s.height + 0.1],
         facing: Some(s.facing),
         pelvis: Some(Posture::standing(s.point, 0.1, 0.5)),
     };
-    let (l0, g) = transition_loss(&joints, nj, &target, &map, &o);
+    // And the seated band of a stay: the pelvis kept between two heights (both bounds active on some frames).
+    let z = s.height + 0.1;
+    let seated = Target { pelvis: Some(Posture { at: s.point, slack: 0.03, min_z: z - 0.03, max_z: z + 0.03 }), ..standing };
+    for target in [standing, seated] {
+        check_gradient(&joints, nj, &target, &map, &o);
+    }
+}
+
+fn check_gradient(joints: &[f32], nj: usize, target: &Target, map: &NavMap, o: &SceneOptions) {
+    let (l0, g) = transition_loss(joints, nj, target, map, o);
     assert!(l0 > 0.0 && g.iter().any(|v| *v != 0.0));
     let (mut checked, mut kinks) = (0, 0);
     let h = 1e-4f32;
     for i in 0..joints.len() {
         // The step as f32 represents it, so the difference quotient divides by the true step.
         let at = |d: f32| {
-            let mut x = joints.clone();
+            let mut x = joints.to_vec();
             x[i] += d;
-            ((x[i] - joints[i]) as f64, transition_loss(&x, nj, &target, &map, &o).0)
+            ((x[i] - joints[i]) as f64, transition_loss(&x, nj, target, map, o).0)
         };
         let ((hp, lp), (hm, lm)) = (at(h), at(-h));
         let (fwd, bwd) = ((lp - l0) / hp, (l0 - lm) / -hm);
