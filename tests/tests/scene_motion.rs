@@ -1,11 +1,13 @@
 //! Motion in a scene: the issue's script (in at the door, around the table to a chair, sit 3 s, stand, reach a
 //! point on the table, walk out) in procedural furnished rooms the finder and controller were not tuned on (seeds
-//! 2000 + k), scored per action against the rooms' truth:
+//! 2000 + k), scored per action by `motion_latent::scene_eval`, the rules `aha eval` applies (the targets are the
+//! plan's: the navmap's found seat, the surface point):
 //!
 //! - walk: the pelvis ends within 0.3 m of the goal (horizontally);
-//! - sit: for at least 1 s, the pelvis within 0.10 m horizontally of the seat point and within ±5 cm of the seated
-//!   pelvis height (seat height + `SEATED_PELVIS_OFFSET`);
-//! - reach: the hand within 5 cm of the point at some frame;
+//! - sit: for at least 1 s over the sit and its stay, the pelvis within 0.10 m horizontally of the seat point and
+//!   within ±5 cm of the seated pelvis height (seat height + `SEATED_PELVIS_OFFSET`);
+//! - stand: within 0.25 m / 8 cm of standing at the approach;
+//! - reach: the wrist within 5 cm of the point at some frame;
 //! - collisions: no joint deeper than 2 cm in the scene (φ);
 //! - skating of the walking frames against a free walk's (the same model, 10 s from its seed, 3 seeds).
 //!
@@ -19,9 +21,10 @@ use std::path::PathBuf;
 use gs_core::procedural::{SeatKind, furnished_room};
 use motion_latent::evaluate::{FEET, motion_quality};
 use motion_latent::prompts::PromptTable;
-use motion_latent::rollout::{GenerateOptions, Sampler, body_motion, read_seed};
-use motion_latent::scene::{LEFT_WRIST, PELVIS, RIGHT_WRIST, SEATED_PELVIS_OFFSET, SceneOptions, synthesise};
-use motion_latent::script::{Hand, Script, Step};
+use motion_latent::rollout::{GenerateOptions, Sampler, read_seed};
+use motion_latent::scene::{PELVIS, SceneOptions, synthesise};
+use motion_latent::scene_eval::evaluate;
+use motion_latent::script::{Script, Step};
 use motion_latent::store::ModelFiles;
 use navmap::{NavParams, RouteOptions};
 
@@ -31,6 +34,17 @@ fn model_dir() -> PathBuf {
 
 fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+/// The tally's name for a verb (a `&'static str` for the map).
+fn verb_key(verb: &str) -> &'static str {
+    match verb {
+        "walk" => "walk",
+        "sit" => "sit",
+        "stand" => "stand",
+        "reach" => "reach",
+        _ => "other",
+    }
 }
 
 #[derive(Default)]
@@ -75,7 +89,6 @@ fn the_issue_script_in_furnished_rooms() {
         let Some(seat) = map.seats.iter().position(|s| (s.point[0] - c.x).hypot(s.point[1] - c.y) < 0.25) else {
             panic!("room {room}: the chair was not found");
         };
-        let seated_z = chair.seat_z + SEATED_PELVIS_OFFSET;
         let text = format!(
             "[start]\nat = [{x}, {y}]\n[[action]]\nsit = \"seat:{seat}\"\n[[action]]\nstay = 3\n[[action]]\nstand = true\n[[action]]\nreach = \"surface:0\"\n[[action]]\nwalk = [{x}, {y}]\n",
             x = out.x,
@@ -101,75 +114,37 @@ fn the_issue_script_in_furnished_rooms() {
                     }
                 }
             }
-            for (s, (_, step)) in m.outcomes.iter().zip(&plan.steps) {
+            for s in &m.outcomes {
                 *timings.entry(s.verb).or_default() += s.seconds;
-                let [a, b] = s.frames;
-                let (ok, err) = match step {
-                    Step::Walk { route, .. } => {
-                        let g = route.last().copied().unwrap_or([0.0; 2]);
-                        let p = pelvis(b - 1);
-                        let q = motion_quality(&body_motion(&m.frames[a..b], model.fps), rest);
-                        walk_skating += q.skating_ratio * (b - a) as f64;
-                        walk_frames += b - a;
-                        let e = (p.x - g[0]).hypot(p.y - g[1]);
-                        (e <= 0.3, e)
-                    }
-                    Step::Reach { point, hand, .. } => {
-                        let j = if *hand == Hand::Left { LEFT_WRIST } else { RIGHT_WRIST };
-                        let e = (a..b)
-                            .map(|f| (m.frames[f].joints[j] - glam::DVec3::from_array(*point)).length())
-                            .fold(f64::INFINITY, f64::min);
-                        (e <= 0.05, e)
-                    }
-                    // Scored below over the sit and the stay together.
-                    _ => continue,
-                };
-                let t = tally.entry(s.verb).or_default();
+            }
+            // Issue 16's rules, as `aha eval` applies them (`motion_latent::scene_eval`): walks within 0.3 m, a sit
+            // 1 s on the seat over the sit and its stay, a reach within 5 cm.
+            let e = evaluate(&m.to_motion(model.fps), &map).unwrap();
+            for step in e.steps.iter().filter(|s| s.success.is_some()) {
+                let ok = step.success == Some(true);
+                let err = step.error_m.unwrap_or(f64::NAN);
+                let t = tally.entry(verb_key(&step.verb)).or_default();
                 t.tried += 1;
                 t.ok += ok as usize;
                 t.errors.push(err);
                 if !ok {
-                    failures.push(format!("room {room} seed {k}: {} off by {err:.3} m", s.verb));
+                    failures.push(format!("room {room} seed {k}: {} off by {err:.3} m (seated {:?} s)", step.verb, step.seated_s));
                 }
             }
-            // Sitting: frames of the sit and the stay with the pelvis on the seat.
-            let Some(Step::Sit { point, .. }) = plan.steps.iter().map(|s| &s.1).find(|s| matches!(s, Step::Sit { .. })) else {
-                unreachable!()
-            };
-            let span: Vec<usize> =
-                m.outcomes.iter().filter(|s| s.verb == "sit" || s.verb == "stay").flat_map(|s| s.frames[0]..s.frames[1]).collect();
-            let on_seat = |t: usize| {
-                let p = pelvis(t);
-                (p.x - point[0]).hypot(p.y - point[1]) <= 0.10 && (p.z - seated_z).abs() <= 0.05
-            };
-            let seated = span.iter().filter(|&&t| on_seat(t)).count();
-            let lowest = span.iter().map(|&t| pelvis(t).z).fold(f64::INFINITY, f64::min);
-            let t = tally.entry("sit").or_default();
-            t.tried += 1;
-            let ok = seated as f64 >= model.fps;
-            t.ok += ok as usize;
-            t.errors.push(lowest - seated_z);
-            if !ok {
-                failures.push(format!(
-                    "room {room} seed {k}: seated {seated} frames; lowest pelvis {lowest:.2} m (seated height {seated_z:.2} m)"
-                ));
-            }
-            let deepest = m
-                .frames
-                .iter()
-                .flat_map(|f| f.joints.iter().filter_map(|j| map.phi(j.to_array()).map(|p| p.0)))
-                .fold(f64::INFINITY, f64::min);
+            let walk_n: usize = e.steps.iter().filter(|s| s.verb == "walk").map(|s| s.frames[1] - s.frames[0]).sum();
+            walk_skating += e.walk_skating_ratio * walk_n as f64;
+            walk_frames += walk_n;
+            let deepest = -e.deepest_m;
             clean_runs += (deepest >= -0.02) as usize;
             deepest_all = deepest_all.min(deepest);
             if deepest < -0.02 {
-                let at = m.outcomes.iter().map(|s| {
-                    let d = m.frames[s.frames[0]..s.frames[1]]
-                        .iter()
-                        .flat_map(|f| f.joints.iter().enumerate().filter_map(|(j, p)| map.phi(p.to_array()).map(|v| (v.0, j))))
-                        .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
-                    format!("{} {:.3} (joint {})", s.verb, d.0, d.1)
-                });
-                failures.push(format!("room {room} seed {k}: deepest per step: {}", at.collect::<Vec<_>>().join(", ")));
+                failures.push(format!(
+                    "room {room} seed {k}: joint {} {:.3} m deep at frame {} ({})",
+                    e.deepest_joint,
+                    e.deepest_m,
+                    e.deepest_frame,
+                    m.labels.get(e.deepest_frame).map_or("", String::as_str)
+                ));
             }
             eprintln!(
                 "room {room} seed {k}: {:.1} s of motion in {secs:.1} s; deepest joint φ {deepest:.3} m; {}",
