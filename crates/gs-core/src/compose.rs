@@ -114,6 +114,19 @@ fn quantile_box(pos: &[[f32; 3]], idx: &[usize], q: f64) -> ([f64; 3], [f64; 3])
     (lo, hi)
 }
 
+/// Indices of opaque Gaussians, and their box `lo`, `hi`.
+type Extent = (Vec<usize>, [f64; 3], [f64; 3]);
+
+/// The opaque, finite Gaussians of `cloud` and their [`EXTENT_QUANTILE`] box; at least 10 of them.
+fn opaque_extent(cloud: &GaussianCloud) -> Result<Extent, PlaceError> {
+    let solid: Vec<usize> = (0..cloud.len()).filter(|&i| opaque(cloud, i) && cloud.positions[i].iter().all(|v| v.is_finite())).collect();
+    if solid.len() < 10 {
+        return Err(PlaceError::TooFewOpaque(solid.len()));
+    }
+    let (lo, hi) = quantile_box(&cloud.positions, &solid, EXTENT_QUANTILE);
+    Ok((solid, lo, hi))
+}
+
 /// Least-squares plane `z = a x + b y + c` through `pts`; `None` when degenerate.
 fn fit_plane(pts: &[DVec3]) -> Option<(f64, f64)> {
     let n = pts.len() as f64;
@@ -153,12 +166,8 @@ pub fn place(object: &GaussianCloud, p: &Placement) -> Result<(GaussianCloud, Pl
     let upright = DQuat::from_rotation_arc(up, DVec3::Z);
     let mut cloud = object.clone();
     Similarity::new(upright, 1.0, DVec3::ZERO).apply_to_cloud(&mut cloud);
-    let solid: Vec<usize> = (0..cloud.len()).filter(|&i| opaque(&cloud, i) && cloud.positions[i].iter().all(|v| v.is_finite())).collect();
-    if solid.len() < 10 {
-        return Err(PlaceError::TooFewOpaque(solid.len()));
-    }
     // 2. Clean.
-    let (lo, hi) = quantile_box(&cloud.positions, &solid, EXTENT_QUANTILE);
+    let (_, lo, hi) = opaque_extent(&cloud)?;
     let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
     if size[2] <= 1e-9 {
         return Err(PlaceError::Flat);
@@ -190,11 +199,7 @@ pub fn place(object: &GaussianCloud, p: &Placement) -> Result<(GaussianCloud, Pl
         Similarity::new(level, 1.0, DVec3::ZERO).apply_to_cloud(&mut cloud);
     }
     // The capture's ground: lowest band, outside the footprint of what stands on it.
-    let solid: Vec<usize> = (0..cloud.len()).filter(|&i| opaque(&cloud, i)).collect();
-    if solid.len() < 10 {
-        return Err(PlaceError::TooFewOpaque(solid.len()));
-    }
-    let (lo, hi) = quantile_box(&cloud.positions, &solid, EXTENT_QUANTILE);
+    let (solid, lo, hi) = opaque_extent(&cloud)?;
     let band = lo[2] + BASE_BAND * (hi[2] - lo[2]);
     let mut ground = 0;
     if !p.keep_ground {
@@ -212,11 +217,7 @@ pub fn place(object: &GaussianCloud, p: &Placement) -> Result<(GaussianCloud, Pl
             ground = before - cloud.len();
         }
     }
-    let solid: Vec<usize> = (0..cloud.len()).filter(|&i| opaque(&cloud, i)).collect();
-    if solid.len() < 10 {
-        return Err(PlaceError::TooFewOpaque(solid.len()));
-    }
-    let (lo, hi) = quantile_box(&cloud.positions, &solid, EXTENT_QUANTILE);
+    let (_, lo, hi) = opaque_extent(&cloud)?;
     // 4. Scale, turn, place.
     let scale = match p.size {
         Size::Height(h) => h / (hi[2] - lo[2]),

@@ -638,6 +638,16 @@ impl Synth<'_> {
         Ok(if touch { closest(self) } else { h.max(v) })
     }
 
+    /// Walk straight to `to` against φ only (off the walkable cells, up to a seat's or a table's front), when the
+    /// pelvis is farther than [`SceneOptions::goal_m`] from it.
+    fn step_in(&mut self, to: [f64; 2]) -> Result<()> {
+        let p = self.pelvis();
+        if (p.x - to[0]).hypot(p.y - to[1]) > self.o.goal_m {
+            self.walk_with(&[[p.x, p.y], to], false)?;
+        }
+        Ok(())
+    }
+
     /// Turn on the spot to face `facing` (within [`FACING_TOL_DEG`]), at most 6 primitives.
     fn turn(&mut self, facing: [f64; 2]) -> Result<f64> {
         let target = Target { facing: Some(facing), ..self.standing_still(0.15) };
@@ -754,17 +764,13 @@ pub fn synthesise(
                 let goal = [point[0], point[1], height + SEATED_PELVIS_OFFSET];
                 seat_goal = Some((goal, *facing));
                 anchor = Some((PELVIS, goal));
-                // The approach walk ends facing the seat: turn round first (the model cannot sit down backwards
-                // and turn half a circle within one transition; untouched, sits ended standing in the sofa facing
-                // its backrest).
                 // Step in from the approach (walkable cells keep the body radius off the seat's front, 0.5-0.9 m
-                // from the seat point) to SIT_FRONT_M in front of it, against φ only: a sit carries the pelvis that
-                // far back, not more.
-                let front = [point[0] + SIT_FRONT_M * facing[0], point[1] + SIT_FRONT_M * facing[1]];
-                let p = s.pelvis();
-                if (p.x - front[0]).hypot(p.y - front[1]) > o.goal_m {
-                    s.walk_with(&[[p.x, p.y], front], false)?;
-                }
+                // from the seat point) to SIT_FRONT_M in front of it: a sit carries the pelvis that far back, not
+                // more.
+                s.step_in([point[0] + SIT_FRONT_M * facing[0], point[1] + SIT_FRONT_M * facing[1]])?;
+                // The approach walk ends facing the seat: turn round (the model cannot sit down backwards and turn
+                // half a circle within one transition; untouched, sits ended standing in the sofa facing its
+                // backrest).
                 if s.state.frames.last().is_some_and(|f| facing_error_deg(&f.joints, *facing) > SIT_TURN_DEG) {
                     s.turn(*facing)?;
                 }
@@ -824,13 +830,12 @@ pub fn synthesise(
                 };
                 anchor = Some((joint, *point));
                 // Step in from the walkable cells (the body radius off the table's edge) to REACH_FRONT_M from the
-                // point, against φ only, so the hand reaches it without the body leaning over.
+                // point, so the hand reaches it without the body leaning over.
                 let p = s.pelvis();
                 let (dx, dy) = (point[0] - p.x, point[1] - p.y);
                 let n = dx.hypot(dy);
-                if n > REACH_FRONT_M + o.goal_m {
-                    let front = [point[0] - REACH_FRONT_M * dx / n, point[1] - REACH_FRONT_M * dy / n];
-                    s.walk_with(&[[p.x, p.y], front], false)?;
+                if n > REACH_FRONT_M {
+                    s.step_in([point[0] - REACH_FRONT_M * dx / n, point[1] - REACH_FRONT_M * dy / n])?;
                 }
                 // Face the point while reaching for it.
                 let p = s.pelvis();
