@@ -13,6 +13,7 @@ mod eval_cmd;
 mod inspect_cmd;
 mod motion_cmd;
 mod nav_cmd;
+mod policy_cmd;
 mod pose_cmd;
 mod refine_cmd;
 mod render_cmd;
@@ -141,6 +142,18 @@ keys (SMPL-X `trans`, axis-angle `poses` of the 22 body joints) plus world `join
         name = "evaluate-model"
     )]
     Evaluate(Box<train_cmd::EvaluateArgs>),
+    /// Train the locomotion policy (PPO in the motion model's latent space, with the walkability grid)
+    #[command(
+        name = "train-policy",
+        long_about = "Train AHA's RL locomotion controller: a policy whose action is the motion model's DDIM start noise (DART's reach-location network plus an encoder of the 16 x 16 egocentric walkability grid), trained by PPO in batches of agents walking A* routes waypoint by waypoint in procedural furnished rooms and corridors (navmaps built by the navmap pipeline). Rewards: progress, waypoint success, collision, foot-floor contact, foot skating, facing, rotation (weights in `motion_latent::locomotion`). Curriculum: routes from --route-min..--route-max growing to --far and start turns from 60 to 180 degrees over the first half. A progress line per iteration; OUT/curve.csv, OUT/checkpoint.safetensors (the same command resumes it), OUT/policy.safetensors at the end."
+    )]
+    TrainPolicy(Box<policy_cmd::TrainPolicyArgs>),
+    /// Walks on held-out rooms by the policy, side by side with the optimisation controller
+    #[command(
+        name = "evaluate-policy",
+        long_about = "Walk held-out procedural rooms (--layouts, alternately furnished rooms and corridors, seeds from --first; never trained on) and any --navmap, --seeds walks each between walkable points --route-min..--route-max m apart by A*, with the policy (and --also policies, e.g. the one without the grid) and the optimisation controller through the same scene controller (`aha motion --script`; the stop at the goal stays optimisation). Per controller: success (pelvis within 0.3 m of the goal at the end), collision frames (pelvis over a blocked cell or a joint deeper than 2 cm in phi), runs with at most 3 % collision frames, the skating ratio on the walks, time to the goal and frames of motion per second of computation."
+    )]
+    EvaluatePolicy(Box<policy_cmd::EvaluatePolicyArgs>),
     /// The AHA demo: a human enters a generated room, sits on the sofa, stands, reaches onto the table (an aha run pipeline)
     #[command(
         long_about = "The first thing to run: on the embedded defaults only (no input files, no network), write OUT/pipeline.toml and run it as `aha run` does: a generated furnished room (`aha scene furnished`, layout --room or the next with a sofa), its navmap, a script in which the default avatar enters through the door, walks to the sofa, sits on it, stays 2 s, stands up and reaches onto the nearest table (the default motion model with the scene controller), the default avatar posed with it, contact refinement against the room, a follow-camera and an orbit-camera render (OUT/render_follow/, OUT/render_orbit/ and OUT/follow.mp4, OUT/orbit.mp4 with ffmpeg, else animated PNGs .apng) and `aha eval`'s OUT/metrics.json. Every artifact stays in OUT; `aha run OUT/pipeline.toml` re-runs only what changed."
@@ -230,6 +243,8 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Motion(args) => motion_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
         Command::Evaluate(args) => train_cmd::evaluate(&args),
+        Command::TrainPolicy(args) => policy_cmd::train_policy(&args),
+        Command::EvaluatePolicy(args) => policy_cmd::evaluate_policy(&args),
         Command::Path(args) => nav_cmd::path(&args),
         Command::Scene(args) => scene_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),

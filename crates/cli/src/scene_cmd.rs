@@ -17,6 +17,8 @@ pub enum SceneKind {
     Furnished,
     /// The fixed test room: walls, a door, a table, a chair and floaters
     TestRoom,
+    /// A random corridor (seeded): 3-5 legs with corners, 1.1-1.6 m wide, walled, sometimes narrowed by boxes
+    Corridor,
     /// The scene file --base, with the --place objects added
     Compose,
 }
@@ -72,6 +74,12 @@ pub fn build(args: &SceneArgs) -> Result<Built> {
         SceneKind::TestRoom => {
             let (cloud, t) = gs_core::procedural::room(300, args.seed);
             Built { cloud, truth: t.to_json(), summary: "the test room".into(), visit: None }
+        }
+        SceneKind::Corridor => {
+            let (cloud, t) = gs_core::procedural::corridor(args.seed);
+            let truth = serde_json::json!({"centreline": t.centreline, "width": t.width,
+                "boxes": t.boxes.iter().map(|b| [b.min, b.max]).collect::<Vec<_>>()});
+            Built { cloud, truth, summary: format!("a corridor of {} legs, {:.2} m wide", t.centreline.len() - 1, t.width), visit: None }
         }
         SceneKind::Compose => {
             let Some(base) = &args.base else { bail!("`aha scene compose` needs --base FILE") };

@@ -193,7 +193,8 @@ pub fn denoiser_config(path: &Path) -> Result<DenoiserConfig> {
     })
 }
 
-type Spec = Vec<(String, Vec<usize>)>;
+/// Tensor names and shapes of an architecture.
+pub type Spec = Vec<(String, Vec<usize>)>;
 
 fn layer_keys(spec: &mut Spec, p: &str, d: usize, ff: usize) {
     let mut add = |k: &str, s: &[usize]| spec.push((format!("{p}.{k}"), s.to_vec()));

@@ -160,7 +160,6 @@ impl MotionModel {
         ddpm_rng: Option<&mut SplitMix64>,
         floor: Option<&FloorTracking>,
     ) -> Vec<f64> {
-        let (w, h, f) = (self.layout.width(), self.vae.cfg.history, self.vae.cfg.future);
         let history_norm = self.normalizer.normalize(&state.history);
         let c = Condition { history: &history_norm, text, guidance };
         let x0 = match ddpm_rng {
@@ -168,6 +167,32 @@ impl MotionModel {
             Some(rng) => ddpm(&self.denoiser, &self.schedule, noise, &c, rng),
         };
         let future = self.normalizer.denormalize(&self.vae.decode(&x0, &history_norm));
+        self.advance(state, future, floor)
+    }
+
+    /// [`MotionModel::step`] (DDIM) for many rollouts at once: every denoiser pass and the decoder run as one batch
+    /// over all of them (`texts` and `noises` one per state), so each weight panel is read once per pass for the
+    /// whole batch. Each state ends as [`MotionModel::step`] would leave it from the same noise.
+    pub fn step_many(
+        &self,
+        states: &mut [RolloutState],
+        texts: &[&[f32]],
+        noises: &[Vec<f32>],
+        guidance: f32,
+        floor: Option<&FloorTracking>,
+    ) -> Vec<Vec<f64>> {
+        let norms: Vec<Vec<f32>> = states.iter().map(|s| self.normalizer.normalize(&s.history)).collect();
+        let conds: Vec<Condition> = norms.iter().zip(texts).map(|(h, t)| Condition { history: h, text: t, guidance }).collect();
+        let x0 = crate::diffusion::ddim_many(&self.denoiser, &self.schedule, noises, &conds);
+        let inputs: Vec<(&[f32], &[f32])> = x0.iter().zip(&norms).map(|(z, h)| (&z[..], &h[..])).collect();
+        let decoded = self.vae.decode_many(&inputs);
+        states.iter_mut().zip(decoded).map(|(s, d)| self.advance(s, self.normalizer.denormalize(&d), floor)).collect()
+    }
+
+    /// Place a decoded primitive (denormalised `future` features) after `state`: the world frames (with the seam
+    /// blend when on), floor tracking, and the next re-canonicalised history. Returns `future`.
+    fn advance(&self, state: &mut RolloutState, future: Vec<f64>, floor: Option<&FloorTracking>) -> Vec<f64> {
+        let (w, h, f) = (self.layout.width(), self.vae.cfg.history, self.vae.cfg.future);
         // What is shown: the decoding, or with the seam blend its first frames faded onto the history; the model's
         // next history is always the decoding itself.
         let mut shown = None;

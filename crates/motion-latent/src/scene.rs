@@ -457,6 +457,17 @@ struct Synth<'a> {
     seat_contact: Vec<bool>,
     hand_contact: Vec<[bool; 2]>,
     standing_pelvis: f64,
+    controller: Controller<'a>,
+}
+
+/// What chooses a walk's start noises: latent optimisation, or a trained policy ([`crate::policy`]) observing the
+/// route's next waypoint (the route resampled every [`crate::locomotion::EnvConfig::waypoint_m`]) — the walk's
+/// stop at its goal and every transition stay optimisation.
+#[derive(Clone, Copy, Debug)]
+pub enum Controller<'a> {
+    Optimise,
+    /// The policy's mean action (no sampling: the same plan gives the same motion).
+    Policy(&'a crate::policy::Policy),
 }
 
 impl Synth<'_> {
@@ -520,8 +531,17 @@ impl Synth<'_> {
                 z[k] -= (self.o.lr as f64 * mh / (vh.sqrt() + 1e-8)) as f32;
             }
         }
+        self.append(&best_z, text, label, seat, hand);
+        self.warm = best_z;
+        Ok(best)
+    }
+
+    /// Append the primitive of start noise `z`, labelled `label`, with the contacts it achieves (see
+    /// [`Synth::primitive`]).
+    fn append(&mut self, z: &[f32], text: &[f32], label: &str, seat: Option<[f64; 3]>, hand: Option<(usize, [f64; 3])>) {
+        let m = self.model;
         let before = self.state.frames.len();
-        m.step(&mut self.state, text, &best_z, self.o.guidance, None, Some(&self.floor));
+        m.step(&mut self.state, text, z, self.o.guidance, None, Some(&self.floor));
         let added = self.state.frames.len() - before;
         self.labels.extend(std::iter::repeat_n(label.to_string(), added));
         for f in &self.state.frames[before..] {
@@ -533,8 +553,22 @@ impl Synth<'_> {
             self.seat_contact.push(on_seat);
             self.hand_contact.push([touch(LEFT_WRIST), touch(RIGHT_WRIST)]);
         }
-        self.warm = best_z;
-        Ok(best)
+    }
+
+    /// One walking primitive from the policy's mean action toward `waypoint`.
+    fn policy_primitive(&mut self, policy: &crate::policy::Policy, text: &[f32], waypoint: [f64; 2]) -> Result<()> {
+        let pc = &policy.cfg;
+        let ob = crate::locomotion::Observer { pc, model: self.model, map: self.map, text, ego: navmap::ego::EgoSpec::default() };
+        let mut row = vec![0.0f32; pc.obs_dim()];
+        ob.fill(&mut row, &self.state, waypoint);
+        let (out, _) = policy.forward(&row)?;
+        if out.mean.iter().any(|v| !v.is_finite()) {
+            return Err(MotionError::NotFinite("the policy's action is not finite".into()));
+        }
+        self.append(&out.mean, text, "walk", None, None);
+        // The optimiser that takes over near the goal starts from the policy's last noise.
+        self.warm = out.mean;
+        Ok(())
     }
 
     fn pelvis(&self) -> DVec3 {
@@ -570,6 +604,12 @@ impl Synth<'_> {
         let idle = self.text(&["idle"])?;
         let budget = (total / 0.15).ceil() as usize + 12;
         let (map, o) = (self.map, self.o);
+        let policy = match self.controller {
+            Controller::Policy(p) if clearance => Some(p),
+            _ => None,
+        };
+        let waypoints = crate::locomotion::resample(route, crate::locomotion::EnvConfig::default().waypoint_m);
+        let mut next = 0;
         for _ in 0..budget {
             let p = self.pelvis();
             let s = project(route, [p.x, p.y]);
@@ -578,6 +618,14 @@ impl Synth<'_> {
             let near = left < o.goal_m + 0.4;
             if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
                 break;
+            }
+            if let (Some(pol), false) = (policy, near) {
+                let success_m = crate::locomotion::EnvConfig::default().success_m;
+                while next + 1 < waypoints.len() && (p.x - waypoints[next][0]).hypot(p.y - waypoints[next][1]) < success_m {
+                    next += 1;
+                }
+                self.policy_primitive(pol, &walk, waypoints[next.min(waypoints.len().saturating_sub(1))])?;
+                continue;
             }
             let target = if near { goal } else { point_at(route, s + o.step_m) };
             let g = [target[0], target[1], 0.0];
@@ -708,7 +756,8 @@ impl Synth<'_> {
     }
 }
 
-/// Roll `plan` out in `map` with `model` from the standing `seed` frames (see the module notes).
+/// Roll `plan` out in `map` with `model` from the standing `seed` frames (see the module notes), every start noise
+/// by latent optimisation.
 pub fn synthesise(
     model: &MotionModel,
     prompts: &PromptTable,
@@ -717,6 +766,34 @@ pub fn synthesise(
     map: &NavMap,
     o: &SceneOptions,
 ) -> Result<SceneMotion> {
+    synthesise_with(model, prompts, seed, plan, map, o, Controller::Optimise)
+}
+
+/// [`synthesise`] with the walks' start noises chosen by `controller`.
+pub fn synthesise_with(
+    model: &MotionModel,
+    prompts: &PromptTable,
+    seed: &[BodyFrame],
+    plan: &Plan,
+    map: &NavMap,
+    o: &SceneOptions,
+    controller: Controller,
+) -> Result<SceneMotion> {
+    if let Controller::Policy(p) = controller {
+        let c = p.cfg;
+        let (h, nf, td, lat) = (
+            model.vae.cfg.history,
+            model.vae.cfg.nfeats,
+            model.denoiser.cfg.clip_dim,
+            model.vae.cfg.latent_tokens * model.vae.cfg.latent_width,
+        );
+        if (c.history, c.nfeats, c.text_dim, c.action) != (h, nf, td, lat) {
+            return Err(MotionError::Shape(format!(
+                "the policy is for a model of {} history frames of {} features, text {} and latent {}; this model has {h}, {nf}, {td}, {lat}",
+                c.history, c.nfeats, c.text_dim, c.action
+            )));
+        }
+    }
     if model.layout.joints != 22 {
         return Err(MotionError::Shape(format!("motion in a scene needs the 22-joint body; the model has {}", model.layout.joints)));
     }
@@ -744,6 +821,7 @@ pub fn synthesise(
         seat_contact: Vec::new(),
         hand_contact: Vec::new(),
         standing_pelvis,
+        controller,
     };
     let mut outcomes = Vec::new();
     // The seated pelvis goal of the last sit (for the stay that follows it).

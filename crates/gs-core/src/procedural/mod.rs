@@ -9,16 +9,20 @@
 //!   every seat's point, height and facing and every table top ([`furnished::FurnishedTruth`]), for seat finding and
 //!   motion in a scene; [`furnished::furnished_room_detailed`]: the same layout built finer and textured
 //!   ([`detail`]);
+//! - [`corridor::corridor`]: seeded corridors with corners and narrowings ([`corridor::CorridorTruth`]), for the
+//!   locomotion policy;
 //! - [`default_room::default_room`]: the furnished default room of the demo, a detailed layout with two real captures
 //!   (a houseplant, a box of tarot cards; CC-BY-4.0) placed in it.
 //!
 //! Surfaces are tiled with flat Gaussians (in-plane σ about 0.6 of the spacing, normal σ 5 mm) jittered by a seeded
 //! generator, in metres, z up, floor at z = 0; every Gaussian is opaque (opacity 0.9) unless it is a floater.
 
+pub mod corridor;
 pub mod default_room;
 pub mod detail;
 pub mod furnished;
 
+pub use corridor::{CorridorTruth, corridor};
 pub use default_room::{DefaultRoomError, ObjectTruth, default_room};
 pub use detail::{Detail, Material};
 pub use furnished::{FurnishedTruth, SeatKind, SeatTruth, SurfaceTruth, furnished_room, furnished_room_detailed};

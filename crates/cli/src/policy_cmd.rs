@@ -1,0 +1,213 @@
+//! `aha train-policy` and `aha evaluate-policy`: the command lines of `motion_latent::policy_train` (rooms, PPO
+//! run, walk evaluation). Progress lines and tables are printed here.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use motion_latent::locomotion::EnvConfig;
+use motion_latent::policy::Policy;
+use motion_latent::policy_train::{HELD_OUT_FIRST, TrainOptions, build_rooms, evaluate_walks, room_specs, summary, train};
+use motion_latent::ppo::PpoConfig;
+use motion_latent::prompts::PromptTable;
+use motion_latent::rollout::read_seed;
+use motion_latent::scene::Controller;
+use motion_latent::store::ModelFiles;
+
+#[derive(clap::Args)]
+pub struct TrainPolicyArgs {
+    /// The motion model the policy drives (a model folder); the embedded default model by default
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// Output folder: checkpoint.safetensors, curve.csv, policy.safetensors. A folder holding a checkpoint of the
+    /// same settings is resumed
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// PPO iterations (each: every agent rolls out --steps primitives, then --epochs passes of minibatches)
+    #[arg(long, default_value_t = 150)]
+    pub iterations: usize,
+    /// Stop after this many iterations of this run (with a checkpoint); run the same command again to go on
+    #[arg(long)]
+    pub stop_after: Option<usize>,
+    #[arg(long, default_value_t = 64)]
+    pub agents: usize,
+    /// Primitives per agent per iteration (the episode length)
+    #[arg(long, default_value_t = 32)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 512)]
+    pub minibatch: usize,
+    #[arg(long, default_value_t = 10)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 3e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Training rooms: this many, alternately furnished rooms and corridors, seeds from 1000
+    #[arg(long, default_value_t = 24)]
+    pub rooms: usize,
+    /// Hidden width of the policy's encoders and heads
+    #[arg(long, default_value_t = 256)]
+    pub hidden: usize,
+    /// Train without the walkability grid input (the ablation)
+    #[arg(long)]
+    pub no_grid: bool,
+    /// Route lengths at the start of the curriculum (metres), and the farthest, reached half-way
+    #[arg(long, default_value_t = 1.0)]
+    pub route_min: f64,
+    #[arg(long, default_value_t = 4.0)]
+    pub route_max: f64,
+    #[arg(long, default_value_t = 8.0)]
+    pub far: f64,
+    /// Weight of the collision reward (DART's env has none)
+    #[arg(long, default_value_t = 1.0)]
+    pub w_collision: f64,
+    #[arg(long, default_value_t = 5)]
+    pub checkpoint_every: usize,
+    /// Keep the policy of every N iterations as OUT/policy_iterNNNNN.safetensors (0: never)
+    #[arg(long, default_value_t = 0)]
+    pub snapshot_every: usize,
+}
+
+#[derive(clap::Args)]
+pub struct EvaluatePolicyArgs {
+    /// The motion model (a model folder); the embedded default model by default
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// The policy (policy.safetensors, or a DART .pth for a DART model)
+    #[arg(long, value_name = "FILE")]
+    pub policy: PathBuf,
+    /// Also evaluate this policy (e.g. the one trained without the grid), named by its file stem
+    #[arg(long, value_name = "FILE")]
+    pub also: Vec<PathBuf>,
+    /// Held-out rooms: this many, alternately furnished rooms and corridors, seeds from --first
+    #[arg(long, default_value_t = 50)]
+    pub layouts: usize,
+    #[arg(long, default_value_t = HELD_OUT_FIRST)]
+    pub first: u64,
+    /// Navmaps to evaluate in as well (e.g. a real capture's)
+    #[arg(long, value_name = "FILE")]
+    pub navmap: Vec<PathBuf>,
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// A* route lengths of the walks (metres)
+    #[arg(long, default_value_t = 3.0)]
+    pub route_min: f64,
+    #[arg(long, default_value_t = 8.0)]
+    pub route_max: f64,
+    /// Leave out the optimisation controller (slow) from the comparison
+    #[arg(long)]
+    pub no_optimise: bool,
+    /// Write every walk's figures as JSON
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+pub fn train_policy(args: &TrainPolicyArgs) -> Result<()> {
+    if !(args.route_min > 0.0 && args.route_min < args.route_max && args.route_max <= args.far) {
+        bail!("need 0 < --route-min < --route-max <= --far, not {} / {} / {}", args.route_min, args.route_max, args.far);
+    }
+    if args.agents == 0 || args.steps == 0 || args.iterations == 0 || args.rooms == 0 || args.hidden == 0 {
+        bail!("--agents, --steps, --iterations, --rooms and --hidden must be at least 1");
+    }
+    let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
+    let model = ModelFiles::read(&dir)?.build()?;
+    let prompts = PromptTable::read(&dir.join("labels.json"))?;
+    let seed = read_seed(&dir.join("seed.npz"))?;
+    let text = prompts.embedding("walk").context("the model has no `walk` label")?;
+    let specs = room_specs(1000, args.rooms);
+    let clock = std::time::Instant::now();
+    let rooms = build_rooms(&specs)?;
+    eprintln!("aha: {} training rooms (navmaps) in {:.1} s", rooms.len(), clock.elapsed().as_secs_f64());
+    let mut env =
+        EnvConfig { agents: args.agents, primitives: args.steps, route_m: [args.route_min, args.route_max], ..EnvConfig::default() };
+    env.weights.collision = args.w_collision;
+    let opts = TrainOptions {
+        ppo: PpoConfig {
+            iterations: args.iterations,
+            steps: args.steps,
+            minibatch: args.minibatch,
+            epochs: args.epochs,
+            lr: args.lr,
+            seed: args.seed,
+            ..PpoConfig::default()
+        },
+        env,
+        far_m: args.far,
+        hidden: args.hidden,
+        grid: !args.no_grid,
+        checkpoint_every: args.checkpoint_every,
+        snapshot_every: args.snapshot_every,
+        rooms: specs,
+    };
+    let clock = std::time::Instant::now();
+    let state = train(&model, &seed, &text, &rooms, &opts, &args.out, args.stop_after, &mut |l, saved| {
+        eprintln!(
+            "aha: iteration {:>4}: reward {:>7.3}, success {:>5.1}% of {:>3} episodes, collision {:>5.2}%, {:>6.1} steps/s, kl {:.4}, std {:.3}, {:.1} s{}",
+            l.iteration,
+            l.reward,
+            100.0 * l.success,
+            l.episodes,
+            100.0 * l.collision,
+            l.steps_per_s,
+            l.approx_kl,
+            l.std,
+            l.seconds,
+            if saved { " (checkpoint)" } else { "" }
+        );
+    })?;
+    if state.iteration < args.iterations {
+        eprintln!(
+            "aha: stopped after iteration {} ({:.1} s); the same command goes on from {}",
+            state.iteration,
+            clock.elapsed().as_secs_f64(),
+            args.out.join("checkpoint.safetensors").display()
+        );
+    } else {
+        eprintln!(
+            "aha: {} iterations ({:.1} s this run); wrote {}",
+            state.iteration,
+            clock.elapsed().as_secs_f64(),
+            args.out.join("policy.safetensors").display()
+        );
+    }
+    Ok(())
+}
+
+pub fn evaluate_policy(args: &EvaluatePolicyArgs) -> Result<()> {
+    if !(args.route_min > 0.0 && args.route_min < args.route_max) {
+        bail!("need 0 < --route-min < --route-max");
+    }
+    let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
+    let model = ModelFiles::read(&dir)?.build()?;
+    let prompts = PromptTable::read(&dir.join("labels.json"))?;
+    let seed = read_seed(&dir.join("seed.npz"))?;
+    let h = model.vae.cfg.history;
+    let main = Policy::read(&args.policy, h)?;
+    let others: Vec<(String, Policy)> = args
+        .also
+        .iter()
+        .map(|p| Ok((p.file_stem().map_or("other".into(), |s| s.to_string_lossy().into_owned()), Policy::read(p, h)?)))
+        .collect::<Result<_>>()?;
+    let specs = room_specs(args.first, args.layouts);
+    let mut maps = build_rooms(&specs)?;
+    let mut names: Vec<String> = specs.iter().map(|s| s.name()).collect();
+    for p in &args.navmap {
+        maps.push(navmap::NavMap::read(p)?);
+        names.push(p.display().to_string());
+    }
+    let mut controllers: Vec<(String, Controller)> = vec![("policy".into(), Controller::Policy(&main))];
+    for (n, p) in &others {
+        controllers.push((n.clone(), Controller::Policy(p)));
+    }
+    if !args.no_optimise {
+        controllers.push(("optimise".into(), Controller::Optimise));
+    }
+    let seeds: Vec<u64> = (0..args.seeds).collect();
+    let rows = evaluate_walks(&model, &prompts, &seed, &maps, &names, &seeds, [args.route_min, args.route_max], &controllers)?;
+    print!("{}", summary(&rows));
+    if let Some(out) = &args.out {
+        let text = serde_json::to_string_pretty(&rows)?;
+        gs_core::write_atomically(out, |w| std::io::Write::write_all(w, text.as_bytes()))?;
+        eprintln!("aha: wrote {}", out.display());
+    }
+    Ok(())
+}
