@@ -169,3 +169,34 @@ fn dart_architecture_and_bad_files() {
     assert!(e.contains(&tmp.display().to_string()), "{e}");
     let _ = std::fs::remove_file(&tmp);
 }
+
+/// One batched primitive over several rollouts ends each where its own `step` from the same noise does.
+#[test]
+fn batched_step_matches_single_steps() {
+    let f = fixture();
+    let text = f.prompts.embedding("walk").unwrap();
+    let placed = motion_latent::scene::place_seed(&f.seed, [0.0, 0.0], [1.0, 0.0], f.model.pelvis_delta);
+    let (history, start) = motion_latent::geometry::features_from_frames(&placed, f.model.layout, f.model.pelvis_delta).unwrap();
+    let floor = motion_latent::rollout::FloorTracking::for_seed(&placed, f.model.fps);
+    let mut rng = gs_core::linalg::SplitMix64::new(9);
+    let noises: Vec<Vec<f32>> = (0..3).map(|_| motion_latent::diffusion::normal(&mut rng, 64)).collect();
+    let mut batch: Vec<_> = (0..3).map(|_| f.model.start_state(&history, start).unwrap()).collect();
+    let texts: Vec<&[f32]> = vec![&text[..]; 3];
+    for _ in 0..2 {
+        f.model.step_many(&mut batch, &texts, &noises, 5.0, Some(&floor));
+    }
+    for (k, noise) in noises.iter().enumerate() {
+        let mut one = f.model.start_state(&history, start).unwrap();
+        for _ in 0..2 {
+            f.model.step(&mut one, &text, noise, 5.0, None, Some(&floor));
+        }
+        assert_eq!(one.frames.len(), batch[k].frames.len());
+        let worst = one
+            .frames
+            .iter()
+            .zip(&batch[k].frames)
+            .flat_map(|(a, b)| a.joints.iter().zip(&b.joints).map(|(p, q)| (*p - *q).length()))
+            .fold(0.0f64, f64::max);
+        assert!(worst < 1e-5, "rollout {k}: joints differ by {worst} m");
+    }
+}

@@ -64,6 +64,14 @@ pub struct MotionArgs {
     /// Motion in a scene: Adam steps of the latent optimisation per primitive
     #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().iterations)]
     pub iterations: usize,
+    /// Motion in a scene: what chooses the walks' start noises — `optimise` (latent optimisation) or `policy` (the
+    /// trained locomotion policy, --policy); transitions and the stop at a walk's goal are always optimised
+    #[arg(long, value_enum, default_value_t = ControllerChoice::Optimise, requires = "script")]
+    pub controller: ControllerChoice,
+    /// With --controller policy: the policy file (`aha train-policy`'s policy.safetensors); the shipped default
+    /// policy of the default model by default
+    #[arg(long, value_name = "FILE")]
+    pub policy: Option<PathBuf>,
     /// Output motion.npz
     #[arg(long)]
     pub out: PathBuf,
@@ -89,6 +97,13 @@ pub struct MotionArgs {
     /// (overrides the header's frame time)
     #[arg(long)]
     pub fps: Option<f64>,
+}
+
+/// What chooses a scripted walk's start noises.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerChoice {
+    Optimise,
+    Policy,
 }
 
 /// `--from-bvh`: read, retarget onto the default body, write.
@@ -166,11 +181,31 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     if table.dim != den_cfg.clip_dim {
         bail!("{}: embeddings have {} values; the denoiser expects {}", prompts.display(), table.dim, den_cfg.clip_dim);
     }
+    if args.policy.is_some() && args.controller != ControllerChoice::Policy {
+        bail!("--policy is for --controller policy");
+    }
+    let policy = match args.controller {
+        ControllerChoice::Optimise => None,
+        ControllerChoice::Policy => {
+            let path = match &args.policy {
+                Some(p) => p.clone(),
+                None if args.model.is_none() && args.dart_vae.is_none() => motion_latent::default_model::policy_path()?,
+                None => bail!(
+                    "--controller policy with --model or a DART model needs --policy FILE (the default policy drives the default model)"
+                ),
+            };
+            Some(motion_latent::policy::Policy::read(&path, model.vae.cfg.history)?)
+        }
+    };
     if let Some((map, plan)) = &scene {
         let seed = read_seed(&seed_motion)?;
         let o = SceneOptions { seed: args.seed, guidance: args.guidance, iterations: args.iterations, ..SceneOptions::default() };
         let clock = std::time::Instant::now();
-        let m = motion_latent::scene::synthesise(&model, &table, &seed, plan, map, &o)?;
+        let controller = match &policy {
+            Some(p) => motion_latent::scene::Controller::Policy(p),
+            None => motion_latent::scene::Controller::Optimise,
+        };
+        let m = motion_latent::scene::synthesise_with(&model, &table, &seed, plan, map, &o, controller)?;
         let motion = m.to_motion(model.fps);
         gs_core::write_atomically(&args.out, |w| motion.write(w))?;
         for line in m.summary().lines() {

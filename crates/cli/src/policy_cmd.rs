@@ -58,8 +58,13 @@ pub struct TrainPolicyArgs {
     #[arg(long, default_value_t = 8.0)]
     pub far: f64,
     /// Weight of the collision reward (DART's env has none)
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = motion_latent::locomotion::RewardWeights::default().collision)]
     pub w_collision: f64,
+    /// Weights of the foot-floor and foot-skating rewards (DART: 100 and 100)
+    #[arg(long, default_value_t = motion_latent::locomotion::RewardWeights::default().foot_floor)]
+    pub w_foot_floor: f64,
+    #[arg(long, default_value_t = motion_latent::locomotion::RewardWeights::default().skate)]
+    pub w_skate: f64,
     #[arg(long, default_value_t = 5)]
     pub checkpoint_every: usize,
     /// Keep the policy of every N iterations as OUT/policy_iterNNNNN.safetensors (0: never)
@@ -120,6 +125,8 @@ pub fn train_policy(args: &TrainPolicyArgs) -> Result<()> {
     let mut env =
         EnvConfig { agents: args.agents, primitives: args.steps, route_m: [args.route_min, args.route_max], ..EnvConfig::default() };
     env.weights.collision = args.w_collision;
+    env.weights.foot_floor = args.w_foot_floor;
+    env.weights.skate = args.w_skate;
     let opts = TrainOptions {
         ppo: PpoConfig {
             iterations: args.iterations,

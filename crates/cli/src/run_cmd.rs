@@ -227,11 +227,14 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
     };
     let motion = p.at("motion.npz");
     let mut inputs = vec![nav.clone(), script.clone()];
-    if let Some(toml::Value::String(m)) = p.tables.get("motion").and_then(|t| t.get("model")) {
-        let m = p.path(m);
-        inputs.push(m.clone());
-        if let Some(t) = p.tables.get_mut("motion") {
-            t.insert("model".into(), toml::Value::String(show(&m)));
+    // A model folder and a policy file are resolved relative to the pipeline file and become inputs.
+    for key in ["model", "policy"] {
+        if let Some(toml::Value::String(m)) = p.tables.get("motion").and_then(|t| t.get(key)) {
+            let m = p.path(m);
+            inputs.push(m.clone());
+            if let Some(t) = p.tables.get_mut("motion") {
+                t.insert(key.into(), toml::Value::String(show(&m)));
+            }
         }
     }
     let mut w = words(&["motion", "--navmap", &show(&nav), "--script", &show(&script), "--out", &show(&motion)]);

@@ -51,3 +51,10 @@ pub fn or_default(model: Option<&Path>) -> Result<PathBuf> {
         None => dir(),
     }
 }
+
+/// The default locomotion policy of the default model (`policy.safetensors` beside it, `aha train-policy`'s
+/// output; see `data/models/default/POLICY.md`).
+pub fn policy_path() -> Result<PathBuf> {
+    let p = dir()?.join("policy.safetensors");
+    if p.exists() { Ok(p) } else { Err(MotionError::file(&p, "this build ships no default policy; give --policy FILE")) }
+}

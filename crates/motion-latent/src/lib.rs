@@ -31,6 +31,13 @@
 //!   experiments.
 //! - [`scene_eval`]: how a scripted motion went in its scene (`aha eval`): each step against its target by issue 16's
 //!   rules (walk goal, seated 1 s, standing, reach), the deepest joint in the scene, skating on the walks, jerk.
+//! - [`policy`]: the locomotion policy (DART's reach-location network, `dart_motion.md` §2.1, plus an encoder of
+//!   DIMOS's egocentric walkability grid), forward, hand-written reverse mode, Gaussian actions, DART state dicts;
+//!   [`locomotion`]: its environment (batches of agents walking A* routes waypoint by waypoint in procedural rooms
+//!   and corridors, one batched primitive per step, DART's rewards plus collision); [`ppo`]: PPO (cleanRL's
+//!   algorithm as DART trains with it) with exact resume; [`policy_train`]: rooms, a whole training run, and walks
+//!   on held-out rooms against the optimisation controller (`aha train-policy`, `aha evaluate-policy`). The
+//!   policy plugs into [`scene`] as [`scene::Controller::Policy`].
 //! - [`seam`]: the inference-time seam blend (each decoded primitive's first shown frames faded onto the history
 //!   carried on, planted feet held, the model's own history untouched; on by default, `--no-seam-blend`).
 //! - [`error`]: [`MotionError`], the one error type of the crate.

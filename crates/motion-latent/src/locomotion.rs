@@ -11,7 +11,10 @@
 //! facing is the route's first direction turned by up to ±[`EnvConfig::start_turn_deg`].
 //!
 //! Rewards per step, with F future frames, pelvis p, feet = joints 10/11, heights above the seed's standing
-//! contact height (weights [`RewardWeights`], DART's unless named):
+//! contact height (weights [`RewardWeights`]: DART's, except foot–floor 10 and skating 20 where DART has 100 and
+//! 100, and collision 2, which DART lacks. With DART's weights this model's feet, ~9 mm off the floor on average
+//! where DART's are on it, made the foot–floor term −0.6 to −0.9 per step against +0.06 to +0.12 of progress, and
+//! 50 PPO iterations learnt to keep the feet down while the waypoint success fell from 12 % to 8 %):
 //! - progress `d(p_old, w) − d(p_new, w)` to the waypoint `w` current before the step;
 //! - success 1 for each waypoint reached;
 //! - collision −(the share of frames in collision: the pelvis over a blocked cell of the 2D map, or any joint
@@ -50,9 +53,18 @@ pub struct RewardWeights {
     pub rotation: f64,
 }
 
+/// The reward terms, in the order of [`StepResult::terms`] and [`RewardWeights::as_array`].
+pub const TERMS: [&str; 7] = ["progress", "success", "collision", "foot_floor", "skate", "facing", "rotation"];
+
+impl RewardWeights {
+    pub fn as_array(&self) -> [f64; 7] {
+        [self.progress, self.success, self.collision, self.foot_floor, self.skate, self.facing, self.rotation]
+    }
+}
+
 impl Default for RewardWeights {
     fn default() -> Self {
-        RewardWeights { progress: 1.0, success: 1.0, collision: 1.0, foot_floor: 100.0, skate: 100.0, facing: 0.1, rotation: 10.0 }
+        RewardWeights { progress: 1.0, success: 1.0, collision: 2.0, foot_floor: 10.0, skate: 20.0, facing: 0.1, rotation: 10.0 }
     }
 }
 
@@ -318,7 +330,7 @@ impl<'a> Env<'a> {
             let success = if reached { 1.0 } else { 0.0 };
             let collision = -(collided as f64) / f as f64;
             let terms = [progress, success, collision, foot_floor, skate, facing, rotation];
-            let weights = [wt.progress, wt.success, wt.collision, wt.foot_floor, wt.skate, wt.facing, wt.rotation];
+            let weights = wt.as_array();
             res.reward[i] = terms.iter().zip(&weights).map(|(t, w)| t * w).sum();
             for (s, t) in res.terms.iter_mut().zip(&terms) {
                 *s += t;

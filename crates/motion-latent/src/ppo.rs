@@ -110,15 +110,17 @@ pub struct IterLog {
     pub seconds: f64,
     /// Mean of the action standard deviations.
     pub std: f64,
+    /// Each reward term's weighted contribution per agent step ([`crate::locomotion::TERMS`] order).
+    pub terms: [f64; 7],
 }
 
 impl IterLog {
-    pub const HEADER: &'static str =
-        "iteration,reward,episodes,success,collision,policy_loss,value_loss,approx_kl,clip_frac,steps_per_s,seconds,std";
+    pub const HEADER: &'static str = "iteration,reward,episodes,success,collision,policy_loss,value_loss,approx_kl,clip_frac,steps_per_s,seconds,std,r_progress,r_success,r_collision,r_foot_floor,r_skate,r_facing,r_rotation";
 
     pub fn csv(&self) -> String {
+        let terms: Vec<String> = self.terms.iter().map(|t| format!("{t:.5}")).collect();
         format!(
-            "{},{:.5},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.4},{:.1},{:.2},{:.4}",
+            "{},{:.5},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.4},{:.1},{:.2},{:.4},{}",
             self.iteration,
             self.reward,
             self.episodes,
@@ -130,12 +132,13 @@ impl IterLog {
             self.clip_frac,
             self.steps_per_s,
             self.seconds,
-            self.std
+            self.std,
+            terms.join(",")
         )
     }
 
-    fn to_array(self) -> [f64; 12] {
-        [
+    fn to_array(self) -> Vec<f64> {
+        let mut v = vec![
             self.iteration as f64,
             self.reward,
             self.episodes as f64,
@@ -148,10 +151,14 @@ impl IterLog {
             self.steps_per_s,
             self.seconds,
             self.std,
-        ]
+        ];
+        v.extend(self.terms);
+        v
     }
 
     fn from_array(a: &[f64]) -> IterLog {
+        let mut terms = [0.0; 7];
+        terms.copy_from_slice(&a[12..19]);
         IterLog {
             iteration: a[0] as usize,
             reward: a[1],
@@ -165,6 +172,7 @@ impl IterLog {
             steps_per_s: a[9],
             seconds: a[10],
             std: a[11],
+            terms,
         }
     }
 }
@@ -187,7 +195,7 @@ impl PpoState {
     /// Write the state (atomically); `run` is a description of the run's settings that [`PpoState::load`] checks.
     pub fn save(&self, path: &Path, run: &str) -> Result<()> {
         let mut meta = ArtifactMeta::new(PPO_CHECKPOINT_FORMAT, PPO_CHECKPOINT_VERSION);
-        let log: Vec<[f64; 12]> = self.log.iter().map(|l| l.to_array()).collect();
+        let log: Vec<Vec<f64>> = self.log.iter().map(|l| l.to_array()).collect();
         let log = serde_json::to_string(&log).map_err(|e| MotionError::file(path, format!("cannot serialise the log: {e}")))?;
         meta.set("iteration", self.iteration)
             .set("adam_t", self.adam.t)
@@ -217,8 +225,8 @@ impl PpoState {
             return Err(MotionError::file(path, format!("the checkpoint is of another run ({saved}); this run is {run}")));
         }
         let raw: Vec<Vec<f64>> = serde_json::from_str(&get("log")?).map_err(|e| MotionError::file(path, format!("the log: {e}")))?;
-        if raw.iter().any(|r| r.len() != 12) {
-            return Err(MotionError::file(path, "the log rows do not have 12 values"));
+        if raw.iter().any(|r| r.len() != 19) {
+            return Err(MotionError::file(path, "the log rows do not have 19 values"));
         }
         let log = raw.iter().map(|r| IterLog::from_array(r)).collect();
         let mut weights = Weights::new();
@@ -289,6 +297,7 @@ fn collect(
     let mut rewards = Vec::with_capacity(steps * n);
     let mut dones = Vec::with_capacity(steps * n);
     let (mut wins, mut coll) = (0usize, 0.0f64);
+    let weights = env.cfg.weights.as_array();
     for _ in 0..steps {
         let obs = env.observe(&pc);
         let (out, _) = policy.forward(&obs)?;
@@ -303,6 +312,9 @@ fn collect(
         b.values.extend(out.value.iter().map(|v| *v as f64));
         rewards.extend_from_slice(&r.reward);
         dones.extend(r.done.iter().map(|d| *d as u8 as f64));
+        for ((t, s), w) in log.terms.iter_mut().zip(&r.terms).zip(&weights) {
+            *t += s * w / (steps * n) as f64;
+        }
         for (won, _, _, c) in &r.finished {
             wins += *won as usize;
             coll += c;
