@@ -211,6 +211,8 @@ pub fn evaluate_policy(args: &EvaluatePolicyArgs) -> Result<()> {
     let seeds: Vec<u64> = (0..args.seeds).collect();
     let rows = evaluate_walks(&model, &prompts, &seed, &maps, &names, &seeds, [args.route_min, args.route_max], &controllers)?;
     print!("{}", summary(&rows));
+    let free = motion_latent::policy_train::free_walk_skating(&model, &prompts, &seed, &[0, 1, 2])?;
+    println!("free walk (10 s from the standing seed, 3 seeds): skating ratio {free:.3}");
     if let Some(out) = &args.out {
         let text = serde_json::to_string_pretty(&rows)?;
         gs_core::write_atomically(out, |w| std::io::Write::write_all(w, text.as_bytes()))?;

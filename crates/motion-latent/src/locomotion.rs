@@ -6,8 +6,10 @@
 //!
 //! Goals: a start and a goal on walkable cells of one component whose A* route length is within the curriculum's
 //! range; the route is resampled every [`EnvConfig::waypoint_m`] and the waypoint moves on when the pelvis comes
-//! within [`EnvConfig::success_m`] of it (on any frame of the primitive, as DART's success test); reaching the last
-//! one ends the episode as a success, otherwise it is truncated after [`EnvConfig::primitives`] steps. The start
+//! within [`EnvConfig::pass_m`] of it (on any frame of the primitive, as DART's success test), the last one within
+//! [`EnvConfig::success_m`], which ends the episode as a success (a body that misses an intermediate waypoint by
+//! more than a step hardly turns back: with 0.3 m for every waypoint as DART has, the first 50 iterations kept a
+//! negative mean progress while their success rose to 31 %), otherwise it is truncated after [`EnvConfig::primitives`] steps. The start
 //! facing is the route's first direction turned by up to ±[`EnvConfig::start_turn_deg`].
 //!
 //! Rewards per step, with F future frames, pelvis p, feet = joints 10/11, heights above the seed's standing
@@ -75,6 +77,8 @@ pub struct EnvConfig {
     /// Steps (primitives) before an episode is truncated.
     pub primitives: usize,
     pub success_m: f64,
+    /// An intermediate waypoint is passed this close (metres).
+    pub pass_m: f64,
     pub waypoint_m: f64,
     /// A* route length range of the goals drawn (metres).
     pub route_m: [f64; 2],
@@ -91,6 +95,7 @@ impl Default for EnvConfig {
             agents: 64,
             primitives: 32,
             success_m: 0.3,
+            pass_m: 0.6,
             waypoint_m: 1.0,
             route_m: [1.0, 4.0],
             start_turn_deg: 60.0,
@@ -303,7 +308,8 @@ impl<'a> Env<'a> {
             let d = |p: DVec3| (p.x - w[0]).hypot(p.y - w[1]);
             let p_new = frames[f - 1].joints[PELVIS];
             let progress = d(*p_old) - d(p_new);
-            let reached = frames.iter().any(|fr| d(fr.joints[PELVIS]) < self.cfg.success_m);
+            let radius = if a.next + 1 == a.waypoints.len() { self.cfg.success_m } else { self.cfg.pass_m };
+            let reached = frames.iter().any(|fr| d(fr.joints[PELVIS]) < radius);
             let collided = frames.iter().filter(|fr| in_collision(map, &fr.joints, 0.0)).count();
             let mut foot_floor = 0.0;
             let mut skate = 0.0;

@@ -296,3 +296,22 @@ pub fn summary(rows: &[WalkEval]) -> String {
     }
     out
 }
+
+/// The skating ratio of free walks (the model's `walk` label for 10 s from its standing seed, floor tracking on,
+/// one per seed), measured as [`crate::scene_eval`] measures a script's walks (each foot's rest height its lowest
+/// in the motion): the reference the policy's walks are held to (≤ 1.5x).
+pub fn free_walk_skating(model: &MotionModel, prompts: &PromptTable, seed: &[BodyFrame], seeds: &[u64]) -> Result<f64> {
+    let walk = prompts.embedding("walk")?;
+    let primitives = (10.0 * model.fps / model.vae.cfg.future as f64).ceil() as usize;
+    let mut sum = 0.0;
+    for &s in seeds {
+        let how = crate::rollout::GenerateOptions { seed: s, guidance: 5.0, sampler: crate::rollout::Sampler::Ddim, floor_tracking: true };
+        let m = model.generate(&vec![walk.clone(); primitives], seed, &how)?;
+        let joints = m.joints.as_deref().ok_or_else(|| MotionError::Invalid("the free walk has no joints".into()))?;
+        let (t, nj) = (m.frame_count(), m.joint_count());
+        let feet = crate::evaluate::FEET;
+        let rest: Vec<f64> = feet.iter().map(|&j| (0..t).map(|f| joints[f * nj + j][2]).fold(f64::INFINITY, f64::min)).collect();
+        sum += crate::quality::quality(joints, nj, model.fps, &feet, &rest, 0).skating_ratio;
+    }
+    Ok(sum / seeds.len().max(1) as f64)
+}

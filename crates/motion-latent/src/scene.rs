@@ -620,8 +620,8 @@ impl Synth<'_> {
                 break;
             }
             if let (Some(pol), false) = (policy, near) {
-                let success_m = crate::locomotion::EnvConfig::default().success_m;
-                while next + 1 < waypoints.len() && (p.x - waypoints[next][0]).hypot(p.y - waypoints[next][1]) < success_m {
+                let pass_m = crate::locomotion::EnvConfig::default().pass_m;
+                while next + 1 < waypoints.len() && (p.x - waypoints[next][0]).hypot(p.y - waypoints[next][1]) < pass_m {
                     next += 1;
                 }
                 self.policy_primitive(pol, &walk, waypoints[next.min(waypoints.len().saturating_sub(1))])?;
