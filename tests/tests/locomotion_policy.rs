@@ -124,7 +124,8 @@ fn policy_drives_the_scene_controller() {
     let specs = vec![RoomSpec { kind: RoomKind::Corridor, seed: 1002 }];
     let rooms = build_rooms(&specs).unwrap();
     let map = &rooms[0];
-    let (from, to, _, _) = motion_latent::policy_train::eval_walk(map, 0, 0, [2.0, 4.0]).unwrap();
+    let walk = motion_latent::policy_train::eval_walk(map, 0, 0, [2.0, 4.0]).unwrap();
+    let (from, to) = (walk.from, walk.to);
     let text = format!("[start]\nat = [{}, {}]\n[[action]]\nwalk = [{}, {}]\n", from[0], from[1], to[0], to[1]);
     let plan = Script::parse(&text).unwrap().plan(map, &navmap::RouteOptions::default()).unwrap();
     let pc = PolicyConfig { history: 2, nfeats: 276, text_dim: 7, action: 64, hidden: 16, grid: 16 };

@@ -45,7 +45,8 @@ fn main() {
                 let obs = env.observe(&pc);
                 let (out, _) = policy.forward(&obs).unwrap();
                 let eps = normal(&mut rng, out.mean.len());
-                let acts: Vec<Vec<f32>> = out.mean.iter().zip(&eps).map(|(m, e)| m + e).collect::<Vec<f32>>().chunks(64).map(<[f32]>::to_vec).collect();
+                let acts: Vec<Vec<f32>> =
+                    out.mean.iter().zip(&eps).map(|(m, e)| m + e).collect::<Vec<f32>>().chunks(64).map(<[f32]>::to_vec).collect();
                 env.step(&acts).unwrap();
                 t.elapsed().as_secs_f64() * 1e3
             })
@@ -69,7 +70,13 @@ fn main() {
                 adam.step(&mut p.weights, &g, 1e-4);
             }
         }
-        println!("{:<60} {:>9.1} {:>10} {:>12}", "PPO update: 2048 rows x 10 epochs, minibatch 512", t.elapsed().as_secs_f64() * 1e3, "-", "-");
+        println!(
+            "{:<60} {:>9.1} {:>10} {:>12}",
+            "PPO update: 2048 rows x 10 epochs, minibatch 512",
+            t.elapsed().as_secs_f64() * 1e3,
+            "-",
+            "-"
+        );
     }
     // One optimised walking primitive (the scene controller's walk: 6 iterations of forward + backward, then the step).
     {

@@ -133,7 +133,7 @@ impl PolicyConfig {
         let m = shape("motion_encoder.layers.0.weight")?;
         let t = shape("text_encoder.layers.0.weight")?;
         let a = shape("actor.out_fc.weight")?;
-        if m.len() != 2 || t.len() != 2 || a.len() != 2 || history == 0 || m[1] % history != 0 {
+        if m.len() != 2 || t.len() != 2 || a.len() != 2 || history == 0 || !m[1].is_multiple_of(history) {
             return Err(MotionError::Weights(format!(
                 "the policy's encoder shapes {m:?} / {t:?} / {a:?} do not fit {history} history frames"
             )));
@@ -349,7 +349,7 @@ impl Policy {
     pub fn forward(&self, obs: &[f32]) -> Result<(Output, Tape)> {
         let c = self.cfg;
         let (dim, h) = (c.obs_dim(), c.hidden);
-        if obs.len() % dim != 0 {
+        if !obs.len().is_multiple_of(dim) {
             return Err(MotionError::Shape(format!("{} observation values are not rows of {dim}", obs.len())));
         }
         let rows = obs.len() / dim;

@@ -189,9 +189,18 @@ pub struct WalkEval {
     pub frames_per_s: f64,
 }
 
-/// Start, goal and facing of the evaluation walk of `room` under `seed`: walkable points whose A* route is
-/// `route_m` long (drawn with a generator keyed by the room index and seed).
-pub fn eval_walk(map: &NavMap, room: usize, seed: u64, route_m: [f64; 2]) -> Result<([f64; 2], [f64; 2], [f64; 2], f64)> {
+/// An evaluation walk: start, goal, start facing and the A* route's length.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EvalWalk {
+    pub from: [f64; 2],
+    pub to: [f64; 2],
+    pub facing: [f64; 2],
+    pub route_m: f64,
+}
+
+/// The evaluation walk of `room` under `seed`: walkable points whose A* route is `route_m` long, a random start
+/// facing (drawn with a generator keyed by the room index and seed).
+pub fn eval_walk(map: &NavMap, room: usize, seed: u64, route_m: [f64; 2]) -> Result<EvalWalk> {
     let cells: Vec<usize> = (0..map.walkable.len()).filter(|&i| map.walkable[i] == 1).collect();
     if cells.is_empty() {
         return Err(MotionError::Invalid(format!("room {room} has no walkable cell")));
@@ -206,7 +215,7 @@ pub fn eval_walk(map: &NavMap, room: usize, seed: u64, route_m: [f64; 2]) -> Res
             continue;
         }
         let ang = rng.unit() * std::f64::consts::TAU;
-        return Ok((from, to, [ang.cos(), ang.sin()], r.length_m));
+        return Ok(EvalWalk { from, to, facing: [ang.cos(), ang.sin()], route_m: r.length_m });
     }
     Err(MotionError::Invalid(format!("room {room}: no start and goal {:.1}-{:.1} m apart by A* in 500 draws", route_m[0], route_m[1])))
 }
@@ -227,7 +236,7 @@ pub fn evaluate_walks(
     let mut rows = Vec::new();
     for (ri, map) in maps.iter().enumerate() {
         for &seed in seeds {
-            let (from, to, facing, len) = eval_walk(map, ri, seed, route_m)?;
+            let EvalWalk { from, to, facing, route_m: len } = eval_walk(map, ri, seed, route_m)?;
             let text = format!(
                 "[start]\nat = [{}, {}]\nfacing = [{}, {}]\n[[action]]\nwalk = [{}, {}]\n",
                 from[0], from[1], facing[0], facing[1], to[0], to[1]

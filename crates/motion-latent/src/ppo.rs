@@ -117,24 +117,10 @@ pub struct IterLog {
 impl IterLog {
     pub const HEADER: &'static str = "iteration,reward,episodes,success,collision,policy_loss,value_loss,approx_kl,clip_frac,steps_per_s,seconds,std,r_progress,r_success,r_collision,r_foot_floor,r_skate,r_facing,r_rotation";
 
+    /// The row of [`IterLog::HEADER`].
     pub fn csv(&self) -> String {
-        let terms: Vec<String> = self.terms.iter().map(|t| format!("{t:.5}")).collect();
-        format!(
-            "{},{:.5},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.4},{:.1},{:.2},{:.4},{}",
-            self.iteration,
-            self.reward,
-            self.episodes,
-            self.success,
-            self.collision,
-            self.policy_loss,
-            self.value_loss,
-            self.approx_kl,
-            self.clip_frac,
-            self.steps_per_s,
-            self.seconds,
-            self.std,
-            terms.join(",")
-        )
+        const DECIMALS: [usize; 19] = [0, 5, 0, 4, 4, 5, 5, 5, 4, 1, 2, 4, 5, 5, 5, 5, 5, 5, 5];
+        self.to_array().iter().zip(DECIMALS).map(|(v, d)| format!("{v:.d$}")).collect::<Vec<_>>().join(",")
     }
 
     fn to_array(self) -> Vec<f64> {

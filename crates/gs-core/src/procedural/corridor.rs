@@ -36,7 +36,7 @@ fn overlaps(p: [f64; 4], q: [f64; 4]) -> bool {
 
 /// A corridor (see the module notes).
 pub fn corridor(seed: u64) -> (GaussianCloud, CorridorTruth) {
-    let mut b = Builder::new(seed ^ 0xC0_441D_0E);
+    let mut b = Builder::new(seed ^ 0xC044_1D0E);
     let width = 1.1 + 0.5 * b.rng.unit();
     let legs = 3 + b.rng.below(3);
     let mut line = vec![[0.0, 0.0]];
