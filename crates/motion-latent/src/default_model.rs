@@ -1,4 +1,4 @@
-//! The default motion model (`data/models/default/`), embedded in the program so `aha motion` and `aha demo` work
+//! The default motion model (`data/models/default/`) and its locomotion policy, embedded in the program so `aha motion` and `aha demo` work
 //! on a fresh machine. Its files are unpacked once into a cache folder named by their content hash (the model
 //! reader works on files), written atomically so an interrupted unpacking is never used.
 
@@ -6,11 +6,12 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{MotionError, Result};
 
-const FILES: [(&str, &[u8]); 4] = [
+const FILES: [(&str, &[u8]); 5] = [
     ("model.safetensors", include_bytes!("../../../data/models/default/model.safetensors")),
     ("config.json", include_bytes!("../../../data/models/default/config.json")),
     ("labels.json", include_bytes!("../../../data/models/default/labels.json")),
     ("seed.npz", include_bytes!("../../../data/models/default/seed.npz")),
+    ("policy.safetensors", include_bytes!("../../../data/models/default/policy.safetensors")),
 ];
 
 /// FNV-1a over all the files: names the cache folder, so another build's model never shadows this one.

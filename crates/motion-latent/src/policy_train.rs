@@ -220,7 +220,8 @@ pub fn eval_walk(map: &NavMap, room: usize, seed: u64, route_m: [f64; 2]) -> Res
     Err(MotionError::Invalid(format!("room {room}: no start and goal {:.1}-{:.1} m apart by A* in 500 draws", route_m[0], route_m[1])))
 }
 
-/// Evaluate walks in `maps` (named by `names`) over `seeds`, with each controller.
+/// Evaluate walks in `maps` (named by `names`) over `seeds`, with each controller; rows in room, seed,
+/// controller order. Controllers are `Sync` references, so walks run in parallel.
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate_walks(
     model: &MotionModel,
@@ -233,15 +234,20 @@ pub fn evaluate_walks(
     controllers: &[(String, Controller)],
 ) -> Result<Vec<WalkEval>> {
     let success_m = EnvConfig::default().success_m;
-    let mut rows = Vec::new();
-    for (ri, map) in maps.iter().enumerate() {
-        for &seed in seeds {
+    let jobs: Vec<(usize, u64)> = (0..maps.len()).flat_map(|r| seeds.iter().map(move |&s| (r, s))).collect();
+    // Walks run two at a time (rayon), each walk's own computation single-threaded in effect (batch 1), so its
+    // seconds are its own.
+    let per_job: Vec<Result<Vec<WalkEval>>> = jobs
+        .par_iter()
+        .map(|&(ri, seed)| {
+            let map = &maps[ri];
             let EvalWalk { from, to, facing, route_m: len } = eval_walk(map, ri, seed, route_m)?;
             let text = format!(
                 "[start]\nat = [{}, {}]\nfacing = [{}, {}]\n[[action]]\nwalk = [{}, {}]\n",
                 from[0], from[1], facing[0], facing[1], to[0], to[1]
             );
             let plan = Script::parse(&text)?.plan(map, &RouteOptions::default())?;
+            let mut rows = Vec::new();
             for (cname, c) in controllers {
                 let o = SceneOptions { seed, ..SceneOptions::default() };
                 let clock = Instant::now();
@@ -269,7 +275,12 @@ pub fn evaluate_walks(
                     frames_per_s: n as f64 / secs.max(1e-9),
                 });
             }
-        }
+            Ok(rows)
+        })
+        .collect();
+    let mut rows = Vec::new();
+    for r in per_job {
+        rows.extend(r?);
     }
     Ok(rows)
 }
