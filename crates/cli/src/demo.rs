@@ -34,6 +34,7 @@ seed = {room}
 [motion]
 script = "visit.toml"           # door -> sofa, sit, stay, stand, reach onto the table
 seed = {seed}
+controller = "policy"           # walks by the shipped locomotion policy; "optimise" for latent optimisation
 
 [refine]
 off = false
