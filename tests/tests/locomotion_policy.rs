@@ -201,3 +201,24 @@ fn batched_step_matches_single_steps() {
         assert!(worst < 1e-5, "rollout {k}: joints differ by {worst} m");
     }
 }
+
+/// A first walk whose goal is at the nav origin walks (the controller once took the origin for the body before its
+/// first primitive and ended such a walk before it began, with no frames).
+#[test]
+fn a_first_walk_to_the_nav_origin_walks() {
+    let f = fixture();
+    let specs: Vec<RoomSpec> = (1000..1012).map(|seed| RoomSpec { kind: RoomKind::Furnished, seed }).collect();
+    let rooms = build_rooms(&specs).unwrap();
+    let Some(map) = rooms.iter().find(|m| m.nearest_walkable(0.0, 0.0).is_some_and(|p| p[0].hypot(p[1]) < 0.1)) else {
+        panic!("none of the rooms has walkable ground at its nav origin");
+    };
+    let goal = map.nearest_walkable(0.0, 0.0).unwrap();
+    let walk = motion_latent::policy_train::eval_walk(map, 0, 0, [2.0, 5.0]).unwrap();
+    let text = format!("[start]\nat = [{}, {}]\n[[action]]\nwalk = [{}, {}]\n", walk.from[0], walk.from[1], goal[0], goal[1]);
+    let plan = Script::parse(&text).unwrap().plan(map, &navmap::RouteOptions::default()).unwrap();
+    let p = Policy::read(&motion_latent::default_model::policy_path().unwrap(), 2).unwrap();
+    let m = synthesise_with(&f.model, &f.prompts, &f.seed, &plan, map, &SceneOptions::default(), Controller::Policy(&p)).unwrap();
+    assert!(m.frames.len() > 30, "{} frames", m.frames.len());
+    let end = m.frames.last().unwrap().joints[PELVIS];
+    assert!((end.x - goal[0]).hypot(end.y - goal[1]) < 0.5, "ends at ({:.2}, {:.2}), goal ({:.2}, {:.2})", end.x, end.y, goal[0], goal[1]);
+}

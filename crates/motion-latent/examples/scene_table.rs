@@ -9,12 +9,13 @@
 //! the table; `--json FILE` writes every run.
 //!
 //! `cargo run --release -p motion-latent --example scene_table -- [--layouts 20] [--seeds 3] [--first 3000]
-//! [--iterations N] [--model DIR] [--trace VERBS] [--json FILE]`
+//! [--iterations N] [--model DIR] [--policy FILE|default] [--trace VERBS] [--json FILE]` (`--policy`: the walks by a
+//! locomotion policy, `default` the shipped one)
 
 use gs_core::procedural::{SeatKind, furnished_room};
 use motion_latent::prompts::PromptTable;
 use motion_latent::rollout::read_seed;
-use motion_latent::scene::{SceneOptions, synthesise};
+use motion_latent::scene::{Controller, SceneOptions, synthesise_with};
 use motion_latent::scene_eval::evaluate;
 use motion_latent::script::Script;
 use motion_latent::seam::SeamBlend;
@@ -91,6 +92,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(n) = arg("--iterations").and_then(|v| v.parse().ok()) {
         opts.iterations = n;
     }
+    // `--policy FILE` (or `--policy default`): the walks by a locomotion policy.
+    let policy = match arg("--policy") {
+        None => None,
+        Some(p) => {
+            let path = if p == "default" { motion_latent::default_model::policy_path()? } else { std::path::PathBuf::from(p) };
+            Some(motion_latent::policy::Policy::read(&path, model.vae.cfg.history)?)
+        }
+    };
     let mut runs = Vec::new();
     for layout in first..first + layouts as u64 {
         let (cloud, truth) = furnished_room(layout);
@@ -131,7 +140,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 seconds: 0.0,
                 error: None,
             };
-            match synthesise(&model, &prompts, &seed_frames, &plan, &map, &o) {
+            let controller = match &policy {
+                Some(p) => Controller::Policy(p),
+                None => Controller::Optimise,
+            };
+            match synthesise_with(&model, &prompts, &seed_frames, &plan, &map, &o, controller) {
                 Err(e) => run.error = Some(e.to_string()),
                 Ok(m) => {
                     run.seconds_of_motion = m.frames.len() as f64 / model.fps;

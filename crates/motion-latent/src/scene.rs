@@ -457,6 +457,8 @@ struct Synth<'a> {
     seat_contact: Vec<bool>,
     hand_contact: Vec<[bool; 2]>,
     standing_pelvis: f64,
+    /// The placed seed's last pelvis: where the body is before the first primitive.
+    start_pelvis: DVec3,
     controller: Controller<'a>,
 }
 
@@ -571,8 +573,11 @@ impl Synth<'_> {
         Ok(())
     }
 
+    /// The pelvis now: the last frame's, or before the first primitive the placed seed's (the nav origin stood in
+    /// for it, and a first walk whose goal lay within [`SceneOptions::goal_m`] of the origin ended before it began,
+    /// with no frames; one of 150 held-out policy-evaluation walks did).
     fn pelvis(&self) -> DVec3 {
-        self.state.frames.last().map_or(DVec3::ZERO, |f| f.joints[PELVIS])
+        self.state.frames.last().map_or(self.start_pelvis, |f| f.joints[PELVIS])
     }
 
     /// Stand where the pelvis is, at the standing height, within `slack` metres of here.
@@ -821,6 +826,7 @@ pub fn synthesise_with(
         seat_contact: Vec::new(),
         hand_contact: Vec::new(),
         standing_pelvis,
+        start_pelvis: placed.last().map_or(DVec3::ZERO, |f| f.joints[PELVIS]),
         controller,
     };
     let mut outcomes = Vec::new();
