@@ -3,14 +3,13 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use motion_latent::locomotion::EnvConfig;
 use motion_latent::policy::Policy;
-use motion_latent::policy_train::{HELD_OUT_FIRST, TrainOptions, build_rooms, evaluate_walks, room_specs, summary, train};
+use motion_latent::policy_train::{Comparison, HELD_OUT_FIRST, TrainOptions, build_rooms, evaluate_policies, room_specs, summary, train};
 use motion_latent::ppo::PpoConfig;
 use motion_latent::prompts::PromptTable;
 use motion_latent::rollout::read_seed;
-use motion_latent::scene::Controller;
 use motion_latent::store::ModelFiles;
 
 #[derive(clap::Args)]
@@ -107,21 +106,6 @@ pub struct EvaluatePolicyArgs {
 }
 
 pub fn train_policy(args: &TrainPolicyArgs) -> Result<()> {
-    if !(args.route_min > 0.0 && args.route_min < args.route_max && args.route_max <= args.far) {
-        bail!("need 0 < --route-min < --route-max <= --far, not {} / {} / {}", args.route_min, args.route_max, args.far);
-    }
-    if args.agents == 0 || args.steps == 0 || args.iterations == 0 || args.rooms == 0 || args.hidden == 0 {
-        bail!("--agents, --steps, --iterations, --rooms and --hidden must be at least 1");
-    }
-    let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
-    let model = ModelFiles::read(&dir)?.build()?;
-    let prompts = PromptTable::read(&dir.join("labels.json"))?;
-    let seed = read_seed(&dir.join("seed.npz"))?;
-    let text = prompts.embedding("walk").context("the model has no `walk` label")?;
-    let specs = room_specs(1000, args.rooms);
-    let clock = std::time::Instant::now();
-    let rooms = build_rooms(&specs)?;
-    eprintln!("aha: {} training rooms (navmaps) in {:.1} s", rooms.len(), clock.elapsed().as_secs_f64());
     let mut env =
         EnvConfig { agents: args.agents, primitives: args.steps, route_m: [args.route_min, args.route_max], ..EnvConfig::default() };
     env.weights.collision = args.w_collision;
@@ -143,8 +127,18 @@ pub fn train_policy(args: &TrainPolicyArgs) -> Result<()> {
         grid: !args.no_grid,
         checkpoint_every: args.checkpoint_every,
         snapshot_every: args.snapshot_every,
-        rooms: specs,
+        rooms: room_specs(1000, args.rooms),
     };
+    // The settings are checked before the model is loaded and the rooms are built.
+    opts.check()?;
+    let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
+    let model = ModelFiles::read(&dir)?.build()?;
+    let prompts = PromptTable::read(&dir.join("labels.json"))?;
+    let seed = read_seed(&dir.join("seed.npz"))?;
+    let text = prompts.embedding("walk").context("the model has no `walk` label")?;
+    let clock = std::time::Instant::now();
+    let rooms = build_rooms(&opts.rooms)?;
+    eprintln!("aha: {} training rooms (navmaps) in {:.1} s", rooms.len(), clock.elapsed().as_secs_f64());
     let clock = std::time::Instant::now();
     let state = train(&model, &seed, &text, &rooms, &opts, &args.out, args.stop_after, &mut |l, saved| {
         eprintln!(
@@ -180,38 +174,27 @@ pub fn train_policy(args: &TrainPolicyArgs) -> Result<()> {
 }
 
 pub fn evaluate_policy(args: &EvaluatePolicyArgs) -> Result<()> {
-    if !(args.route_min > 0.0 && args.route_min < args.route_max) {
-        bail!("need 0 < --route-min < --route-max");
-    }
     let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
     let model = ModelFiles::read(&dir)?.build()?;
     let prompts = PromptTable::read(&dir.join("labels.json"))?;
     let seed = read_seed(&dir.join("seed.npz"))?;
     let h = model.vae.cfg.history;
-    let main = Policy::read(&args.policy, h)?;
-    let others: Vec<(String, Policy)> = args
-        .also
-        .iter()
-        .map(|p| Ok((p.file_stem().map_or("other".into(), |s| s.to_string_lossy().into_owned()), Policy::read(p, h)?)))
-        .collect::<Result<_>>()?;
-    let specs = room_specs(args.first, args.layouts);
-    let mut maps = build_rooms(&specs)?;
-    let mut names: Vec<String> = specs.iter().map(|s| s.name()).collect();
-    for p in &args.navmap {
-        maps.push(navmap::NavMap::read(p)?);
-        names.push(p.display().to_string());
+    let mut policies = vec![("policy".to_string(), Policy::read(&args.policy, h)?)];
+    for p in &args.also {
+        policies.push((p.file_stem().map_or("other".into(), |s| s.to_string_lossy().into_owned()), Policy::read(p, h)?));
     }
-    let mut controllers: Vec<(String, Controller)> = vec![("policy".into(), Controller::Policy(&main))];
-    for (n, p) in &others {
-        controllers.push((n.clone(), Controller::Policy(p)));
-    }
-    if !args.no_optimise {
-        controllers.push(("optimise".into(), Controller::Optimise));
-    }
+    let navmaps = args.navmap.iter().map(|p| Ok((p.display().to_string(), navmap::NavMap::read(p)?))).collect::<Result<_>>()?;
     let seeds: Vec<u64> = (0..args.seeds).collect();
-    let rows = evaluate_walks(&model, &prompts, &seed, &maps, &names, &seeds, [args.route_min, args.route_max], &controllers)?;
+    let c = Comparison {
+        policies: &policies,
+        optimise: !args.no_optimise,
+        rooms: &room_specs(args.first, args.layouts),
+        navmaps,
+        seeds: &seeds,
+        route_m: [args.route_min, args.route_max],
+    };
+    let (rows, free) = evaluate_policies(&model, &prompts, &seed, c)?;
     print!("{}", summary(&rows));
-    let free = motion_latent::policy_train::free_walk_skating(&model, &prompts, &seed, &[0, 1, 2])?;
     println!("free walk (10 s from the standing seed, 3 seeds): skating ratio {free:.3}");
     if let Some(out) = &args.out {
         let text = serde_json::to_string_pretty(&rows)?;

@@ -70,6 +70,12 @@ impl Default for RewardWeights {
     }
 }
 
+/// Waypoint spacing along a route, the radius an intermediate waypoint is passed within and the one the last is
+/// reached within (metres): the environment's defaults and what the scene controller deploys a policy with.
+pub const WAYPOINT_M: f64 = 1.0;
+pub const PASS_M: f64 = 0.6;
+pub const SUCCESS_M: f64 = 0.3;
+
 /// How episodes are drawn.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EnvConfig {
@@ -94,9 +100,9 @@ impl Default for EnvConfig {
         EnvConfig {
             agents: 64,
             primitives: 32,
-            success_m: 0.3,
-            pass_m: 0.6,
-            waypoint_m: 1.0,
+            success_m: SUCCESS_M,
+            pass_m: PASS_M,
+            waypoint_m: WAYPOINT_M,
             route_m: [1.0, 4.0],
             start_turn_deg: 60.0,
             ego: EgoSpec::default(),

@@ -83,6 +83,19 @@ impl PolicyConfig {
     /// DART's released policy: H 2 × 276 features, CLIP 512, latent 256, hidden 512, no grid.
     pub const DART: PolicyConfig = PolicyConfig { history: 2, nfeats: 276, text_dim: 512, action: 256, hidden: 512, grid: 0 };
 
+    /// The sizes of a policy of hidden width `hidden` (and a `grid`-side walkability grid, 0 for none) driving
+    /// `model`: its history, features, text width and latent.
+    pub fn for_model(model: &crate::rollout::MotionModel, hidden: usize, grid: usize) -> PolicyConfig {
+        PolicyConfig {
+            history: model.vae.cfg.history,
+            nfeats: model.vae.cfg.nfeats,
+            text_dim: model.denoiser.cfg.clip_dim,
+            action: model.vae.cfg.latent_tokens * model.vae.cfg.latent_width,
+            hidden,
+            grid,
+        }
+    }
+
     /// Values of one input.
     pub fn width(&self, i: Input) -> usize {
         match i {
@@ -457,8 +470,7 @@ impl Policy {
         let dls: Vec<f32> =
             ls.iter().zip(d_logstd).map(|(v, g)| if *v > LOGSTD_RANGE[0] && *v < LOGSTD_RANGE[1] { *g } else { 0.0 }).collect();
         put.push(("actor_logstd".into(), dls));
-        g.extend(put);
-        g
+        put.into_iter().collect()
     }
 
     /// Read a policy: a safetensors file written by [`Policy::write`], or a DART `.pt` / `.pth` checkpoint (its

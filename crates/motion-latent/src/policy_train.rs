@@ -94,14 +94,19 @@ pub struct TrainOptions {
 impl TrainOptions {
     /// The sizes of the policy for `model`.
     pub fn policy_config(&self, model: &MotionModel) -> PolicyConfig {
-        PolicyConfig {
-            history: model.vae.cfg.history,
-            nfeats: model.vae.cfg.nfeats,
-            text_dim: model.denoiser.cfg.clip_dim,
-            action: model.vae.cfg.latent_tokens * model.vae.cfg.latent_width,
-            hidden: self.hidden,
-            grid: if self.grid { self.env.ego.n } else { 0 },
+        PolicyConfig::for_model(model, self.hidden, if self.grid { self.env.ego.n } else { 0 })
+    }
+
+    /// Refuse settings a run cannot use: empty batches, no rooms, a route range that is not `0 < min < max ≤ far`.
+    pub fn check(&self) -> Result<()> {
+        let [lo, hi] = self.env.route_m;
+        if !(lo > 0.0 && lo < hi && hi <= self.far_m) {
+            return Err(MotionError::Invalid(format!("need 0 < route min < route max <= farthest, not {lo} / {hi} / {}", self.far_m)));
         }
+        if self.env.agents == 0 || self.ppo.steps == 0 || self.ppo.iterations == 0 || self.rooms.is_empty() || self.hidden == 0 {
+            return Err(MotionError::Invalid("agents, steps, iterations, rooms and the hidden width must be at least 1".into()));
+        }
+        Ok(())
     }
 
     /// A description of everything that shapes the run; a checkpoint resumes only a run with the same one.
@@ -135,6 +140,7 @@ pub fn train(
     stop_after: Option<usize>,
     progress: &mut dyn FnMut(&IterLog, bool),
 ) -> Result<PpoState> {
+    opts.check()?;
     std::fs::create_dir_all(out).map_err(|e| MotionError::file(out, e))?;
     let pc = opts.policy_config(model);
     let run = opts.describe(&pc);
@@ -233,7 +239,7 @@ pub fn evaluate_walks(
     route_m: [f64; 2],
     controllers: &[(String, Controller)],
 ) -> Result<Vec<WalkEval>> {
-    let success_m = EnvConfig::default().success_m;
+    let success_m = crate::locomotion::SUCCESS_M;
     let jobs: Vec<(usize, u64)> = (0..maps.len()).flat_map(|r| seeds.iter().map(move |&s| (r, s))).collect();
     // Walks run two at a time (rayon), each walk's own computation single-threaded in effect (batch 1), so its
     // seconds are its own.
@@ -285,11 +291,42 @@ pub fn evaluate_walks(
     Ok(rows)
 }
 
+/// What [`evaluate_policies`] compares: named policies, the optimisation controller or not, held-out rooms and
+/// other named navmaps, seeds and the walks' A* route lengths.
+pub struct Comparison<'a> {
+    pub policies: &'a [(String, Policy)],
+    pub optimise: bool,
+    pub rooms: &'a [RoomSpec],
+    pub navmaps: Vec<(String, NavMap)>,
+    pub seeds: &'a [u64],
+    pub route_m: [f64; 2],
+}
+
+/// Every walk of `c` with each controller ([`evaluate_walks`]), and the free walk's skating over seeds 0-2
+/// ([`free_walk_skating`]).
+pub fn evaluate_policies(model: &MotionModel, prompts: &PromptTable, seed: &[BodyFrame], c: Comparison) -> Result<(Vec<WalkEval>, f64)> {
+    let [lo, hi] = c.route_m;
+    if !(lo > 0.0 && lo < hi) {
+        return Err(MotionError::Invalid(format!("need 0 < route min < route max, not {lo} / {hi}")));
+    }
+    let mut maps = build_rooms(c.rooms)?;
+    let mut names: Vec<String> = c.rooms.iter().map(RoomSpec::name).collect();
+    for (n, m) in c.navmaps {
+        names.push(n);
+        maps.push(m);
+    }
+    let mut controllers: Vec<(String, Controller)> = c.policies.iter().map(|(n, p)| (n.clone(), Controller::Policy(p))).collect();
+    if c.optimise {
+        controllers.push(("optimise".into(), Controller::Optimise));
+    }
+    let rows = evaluate_walks(model, prompts, seed, &maps, &names, c.seeds, c.route_m, &controllers)?;
+    Ok((rows, free_walk_skating(model, prompts, seed, &[0, 1, 2])?))
+}
+
 /// Per controller: runs, success share, mean collision share, share of runs with at most 3 % collision frames,
 /// mean skating ratio, mean time to goal of the successes, frames of motion per second of computation.
 pub fn summary(rows: &[WalkEval]) -> String {
     let mut names: Vec<&str> = rows.iter().map(|r| r.controller.as_str()).collect();
-    names.dedup();
     names.sort();
     names.dedup();
     let mut out = format!(

@@ -463,7 +463,7 @@ struct Synth<'a> {
 }
 
 /// What chooses a walk's start noises: latent optimisation, or a trained policy ([`crate::policy`]) observing the
-/// route's next waypoint (the route resampled every [`crate::locomotion::EnvConfig::waypoint_m`]) — the walk's
+/// route's next waypoint (the route resampled every [`crate::locomotion::WAYPOINT_M`]) — the walk's
 /// stop at its goal and every transition stay optimisation.
 #[derive(Clone, Copy, Debug)]
 pub enum Controller<'a> {
@@ -613,7 +613,7 @@ impl Synth<'_> {
             Controller::Policy(p) if clearance => Some(p),
             _ => None,
         };
-        let waypoints = crate::locomotion::resample(route, crate::locomotion::EnvConfig::default().waypoint_m);
+        let waypoints = crate::locomotion::resample(route, crate::locomotion::WAYPOINT_M);
         let mut next = 0;
         for _ in 0..budget {
             let p = self.pelvis();
@@ -625,7 +625,7 @@ impl Synth<'_> {
                 break;
             }
             if let (Some(pol), false) = (policy, near) {
-                let pass_m = crate::locomotion::EnvConfig::default().pass_m;
+                let pass_m = crate::locomotion::PASS_M;
                 while next + 1 < waypoints.len() && (p.x - waypoints[next][0]).hypot(p.y - waypoints[next][1]) < pass_m {
                     next += 1;
                 }
@@ -785,17 +785,11 @@ pub fn synthesise_with(
     controller: Controller,
 ) -> Result<SceneMotion> {
     if let Controller::Policy(p) = controller {
-        let c = p.cfg;
-        let (h, nf, td, lat) = (
-            model.vae.cfg.history,
-            model.vae.cfg.nfeats,
-            model.denoiser.cfg.clip_dim,
-            model.vae.cfg.latent_tokens * model.vae.cfg.latent_width,
-        );
-        if (c.history, c.nfeats, c.text_dim, c.action) != (h, nf, td, lat) {
+        let (c, want) = (p.cfg, crate::policy::PolicyConfig::for_model(model, p.cfg.hidden, p.cfg.grid));
+        if c != want {
             return Err(MotionError::Shape(format!(
-                "the policy is for a model of {} history frames of {} features, text {} and latent {}; this model has {h}, {nf}, {td}, {lat}",
-                c.history, c.nfeats, c.text_dim, c.action
+                "the policy is for a model of {} history frames of {} features, text {} and latent {}; this model has {}, {}, {}, {}",
+                c.history, c.nfeats, c.text_dim, c.action, want.history, want.nfeats, want.text_dim, want.action
             )));
         }
     }
