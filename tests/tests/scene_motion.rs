@@ -189,3 +189,32 @@ fn the_issue_script_in_furnished_rooms() {
     assert!(3 * w.ok >= 2 * w.tried, "walks: {} of {}", w.ok, w.tried);
     assert!(deepest_all >= -0.06, "a joint went {deepest_all:.3} m into the scene");
 }
+
+/// An optimised walk to a table stays on the floor. The φ term's gradient beside furniture points up as well as
+/// out, and at the switch from walking to the idle stop the warm-started walking noise rose 0.4 m in two primitives
+/// that six Adam steps did not undo: in held-out layout 3000, seed 0, the walk to the reach point lifted the pelvis to
+/// 1.62 m and the lowest joint 0.97 m off the floor (before `START_CANDIDATES` and the walking ceiling).
+#[test]
+fn an_optimised_walk_to_a_table_stays_on_the_floor() {
+    let dir = model_dir();
+    let mut model = ModelFiles::read(&dir).unwrap().build().unwrap();
+    // As `aha motion` runs it: with the seam blend.
+    model.seam = Some(motion_latent::seam::SeamBlend { fps: model.fps, ..Default::default() });
+    let prompts = PromptTable::read(&dir.join("labels.json")).unwrap();
+    let seed = read_seed(&dir.join("seed.npz")).unwrap();
+    let (cloud, truth) = furnished_room(3000);
+    let map = navmap::build(&cloud, &NavParams::default()).unwrap();
+    // The visit script's start (the door) and its last action, the reach onto the table (a walk there, then the reach).
+    let visit = motion_latent::visit::visit_script(&truth).unwrap();
+    let (head, tail) = (visit.split("[[action]]").next().unwrap(), visit.rsplit("[[action]]").next().unwrap());
+    let plan = Script::parse(&format!("{head}[[action]]{tail}")).unwrap().plan(&map, &RouteOptions::default()).unwrap();
+    assert!(plan.steps.iter().any(|s| matches!(s.1, Step::Reach { .. })));
+    let m = synthesise(&model, &prompts, &seed, &plan, &map, &SceneOptions::default()).unwrap();
+    let standing = m.frames[0].joints[PELVIS].z;
+    for (t, f) in m.frames.iter().enumerate() {
+        let pelvis = f.joints[PELVIS].z;
+        let lowest = f.joints.iter().map(|j| j.z).fold(f64::INFINITY, f64::min);
+        assert!(pelvis < standing + 0.2, "frame {t} ({}): pelvis {pelvis:.2} m, standing {standing:.2} m", m.labels[t]);
+        assert!(lowest < 0.3, "frame {t} ({}): the lowest joint {lowest:.2} m off the floor", m.labels[t]);
+    }
+}

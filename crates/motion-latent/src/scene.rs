@@ -79,6 +79,22 @@ pub const SEATED_PELVIS_OFFSET: f64 = 0.10;
 /// How far above its standing height the pelvis may rise in a standing transition ([`Posture`]).
 pub const STANDING_SLACK_M: f64 = 0.03;
 
+/// How far above its standing height the pelvis may rise while walking ([`Posture::ceiling`]): the real walks' pelvis
+/// swings 0.81-0.92 m about a standing 0.86-0.90 m.
+pub const WALKING_SLACK_M: f64 = 0.06;
+
+/// The walking ceiling's weight, in units of [`SceneOptions::w_posture`] (at the transitions' weight a pelvis 0.3 m
+/// too high cost 0.9, less than a foot 7 cm inside a chair by φ).
+pub const WALKING_CEILING_WEIGHT: f64 = 10.0;
+
+/// Starts tried per optimised primitive: the warm start and fresh draws, the one of lowest loss optimised
+/// ([`SceneOptions::iterations`] Adam steps from it). With the warm start alone the optimised walks climbed: at the
+/// switch from walking to the idle stop the walking noise, under the idle label, lifted the body 0.4 m in two
+/// primitives that six Adam steps did not undo (best losses 10.7 and 35.1, the ceiling violated), and over 6 held-out
+/// layouts x 2 seeds a walk to a table reached a pelvis of 1.25-1.65 m with the lowest joint 0.43-0.97 m off the floor
+/// in 3 of 12 (the ceiling alone, at 1x or 10x its weight, left one); with 4 starts the pelvis stays below 1.01 m in all 12.
+pub const START_CANDIDATES: usize = 4;
+
 /// A seated stay keeps the pelvis this close to its seated goal, horizontally and in height (metres).
 pub const SEATED_HOLD_M: f64 = 0.03;
 
@@ -372,6 +388,11 @@ impl Posture {
     pub fn standing(at: [f64; 2], slack: f64, max_z: f64) -> Posture {
         Posture { at, slack, min_z: f64::NEG_INFINITY, max_z }
     }
+
+    /// Anywhere horizontally, no higher than `max_z` (a walk).
+    pub fn ceiling(max_z: f64) -> Posture {
+        Posture { at: [0.0, 0.0], slack: f64::INFINITY, min_z: f64::NEG_INFINITY, max_z }
+    }
 }
 
 /// `w/F Σ_t ([‖p_t − at‖ − slack]₊² + [z_t − max_z]₊² + [min_z − z_t]₊²)` over the pelvis `p_t` of each of the `F` frames.
@@ -498,12 +519,28 @@ impl Synth<'_> {
         let d = self.warm.len();
         let fresh = normal(&mut self.rng, d);
         // Warm start: the previous solution, refreshed with a little new noise so a rollout does not lock in.
-        let mut z: Vec<f32> = self.warm.iter().zip(&fresh).map(|(w, f)| 0.8 * w + 0.6 * f).collect();
+        let warm: Vec<f32> = self.warm.iter().zip(&fresh).map(|(w, f)| 0.8 * w + 0.6 * f).collect();
         let history_norm = m.normalizer.normalize(&self.state.history);
         let rot = self.state.placement.rotation;
         let rot9 =
             [rot.x_axis.x, rot.y_axis.x, rot.z_axis.x, rot.x_axis.y, rot.y_axis.y, rot.z_axis.y, rot.x_axis.z, rot.y_axis.z, rot.z_axis.z];
         let tr = self.state.placement.translation;
+        // The start: the warm start or one of [`START_CANDIDATES`] − 1 fresh draws, whichever has the lowest loss (a
+        // warm start carried across a change of label or target can sit where a few Adam steps do not get out).
+        let mut candidates = vec![warm];
+        candidates.extend((1..START_CANDIDATES).map(|_| normal(&mut self.rng, d)));
+        let conds: Vec<Condition> =
+            candidates.iter().map(|_| Condition { history: &history_norm, text, guidance: self.o.guidance }).collect();
+        let (features, _) = self.grad.forward(&candidates, &conds);
+        let start_loss = |f: &[f32], z: &[f32]| {
+            let joints = world_joints(f, &m.normalizer, m.layout, &rot9, tr);
+            loss(&joints).0 + z.iter().map(|v| (*v as f64).powi(2)).sum::<f64>() * self.o.w_prior / d as f64
+        };
+        let pick = (0..candidates.len())
+            .map(|i| (i, start_loss(&features[i], &candidates[i])))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(0, |(i, _)| i);
+        let mut z = candidates.swap_remove(pick);
         let (mut am, mut av) = (vec![0.0f64; d], vec![0.0f64; d]);
         let (mut best, mut best_z) = (f64::INFINITY, z.clone());
         for it in 0..=iterations {
@@ -614,6 +651,7 @@ impl Synth<'_> {
             _ => None,
         };
         let waypoints = crate::locomotion::resample(route, crate::locomotion::WAYPOINT_M);
+        let ceiling = Posture::ceiling(self.standing_pelvis + WALKING_SLACK_M);
         let mut next = 0;
         for _ in 0..budget {
             let p = self.pelvis();
@@ -646,6 +684,7 @@ impl Synth<'_> {
                 if let Some(h) = heading {
                     l += facing_term(j, &mut grad, nj, h, 0.5 * o.w_progress);
                 }
+                l += posture(j, &mut grad, nj, &ceiling, WALKING_CEILING_WEIGHT * o.w_posture);
                 l += collision(j, &mut grad, map, o, clearance);
                 (l, grad)
             };
