@@ -525,6 +525,8 @@ impl Synth<'_> {
         let rot9 =
             [rot.x_axis.x, rot.y_axis.x, rot.z_axis.x, rot.x_axis.y, rot.y_axis.y, rot.z_axis.y, rot.x_axis.z, rot.y_axis.z, rot.z_axis.z];
         let tr = self.state.placement.translation;
+        let w_prior = self.o.w_prior;
+        let prior = |z: &[f32]| z.iter().map(|v| (*v as f64).powi(2)).sum::<f64>() * w_prior / d as f64;
         // The start: the warm start or one of [`START_CANDIDATES`] − 1 fresh draws, whichever has the lowest loss (a
         // warm start carried across a change of label or target can sit where a few Adam steps do not get out).
         let mut candidates = vec![warm];
@@ -534,7 +536,7 @@ impl Synth<'_> {
         let (features, _) = self.grad.forward(&candidates, &conds);
         let start_loss = |f: &[f32], z: &[f32]| {
             let joints = world_joints(f, &m.normalizer, m.layout, &rot9, tr);
-            loss(&joints).0 + z.iter().map(|v| (*v as f64).powi(2)).sum::<f64>() * self.o.w_prior / d as f64
+            loss(&joints).0 + prior(z)
         };
         let pick = (0..candidates.len())
             .map(|i| (i, start_loss(&features[i], &candidates[i])))
@@ -548,8 +550,7 @@ impl Synth<'_> {
             let (features, tape) = self.grad.forward(std::slice::from_ref(&z), std::slice::from_ref(&cond));
             let joints = world_joints(&features[0], &m.normalizer, m.layout, &rot9, tr);
             let (mut l, dj) = loss(&joints);
-            let prior: f64 = z.iter().map(|v| (*v as f64).powi(2)).sum::<f64>() * self.o.w_prior / d as f64;
-            l += prior;
+            l += prior(&z);
             if !l.is_finite() {
                 return Err(MotionError::NotFinite(format!("the {label} loss is not finite")));
             }
