@@ -52,32 +52,23 @@ elevation = 60                  # the orbit camera looks down into the room
     )
 }
 
-/// The refinement off | on still: the frame of the sit and the stay after it where the pelvis is lowest, of OUT's
-/// posed and refined tracks over the room, from a close-up in front of the sofa. `None` when the motion has no sit.
+/// The refinement off | on still ([`splat_render::compare::off_on_still`]) at the seated frame of OUT's motion
+/// ([`gs_core::motion::Motion::seated_frame`]), seen from in front of the sofa. `None` when the motion has no sit.
 fn refine_still(out: &Path, truth: &FurnishedTruth, still: &Path) -> Result<Option<usize>> {
     let motion = gs_core::motion::Motion::read(&out.join("motion.npz"), |_| None)?;
-    let (nj, joints) = (motion.joint_count(), motion.joints.clone().unwrap_or_default());
-    let steps = motion.steps.unwrap_or_default();
-    let Some(k) = steps.iter().position(|s| s.verb == "sit") else { return Ok(None) };
-    let end = steps.get(k + 1).filter(|s| s.verb == "stay").map_or(steps[k].frames[1], |s| s.frames[1]);
-    let pelvis_z = |t: usize| joints.get(t * nj).map_or(f64::INFINITY, |p| p[2]);
-    let Some(frame) = (steps[k].frames[0]..end).min_by(|a, b| pelvis_z(*a).total_cmp(&pelvis_z(*b))) else { return Ok(None) };
+    let Some(frame) = motion.seated_frame() else { return Ok(None) };
     let posed = gs_core::Track::open(&out.join("posed_gaussians.bin"))?;
     let refined = gs_core::Track::open(&out.join("refined_gaussians.bin"))?;
     let scene = gs_core::read_scene(&out.join("scene.ply"), &gs_core::ReadOptions::default())?.cloud;
-    let body = refined.frame_cloud(frame)?;
-    let n = body.len().max(1) as f64;
-    let centre = body.positions.iter().fold(glam::DVec3::ZERO, |a, p| a + glam::DVec3::from(p.map(f64::from))) / n;
     let facing = truth.seats.iter().find(|s| s.kind == gs_core::procedural::SeatKind::Sofa).and_then(|s| s.facing).unwrap_or([0.0, 1.0]);
-    let camera = splat_render::compare::close_up(
-        centre,
-        glam::DVec3::new(facing[0], facing[1], 0.0),
-        glam::DVec3::Z,
-        splat_render::compare::CloseUp::default(),
-        (640, 480),
-    )?;
     let opts = splat_render::RenderOptions { background: [0.85, 0.9, 0.97], ..Default::default() };
-    splat_render::compare::side_by_side(Some(&scene), [&posed, &refined], frame, &camera, &opts, still)?;
+    let view = splat_render::compare::StillView {
+        facing: glam::DVec3::new(facing[0], facing[1], 0.0),
+        up: glam::DVec3::Z,
+        size: (640, 480),
+        close_up: Default::default(),
+    };
+    splat_render::compare::off_on_still(&scene, [&posed, &refined], frame, &view, &opts, still)?;
     Ok(Some(frame))
 }
 

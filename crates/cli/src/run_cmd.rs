@@ -1,5 +1,7 @@
-//! `aha run pipeline.toml`: every stage (scene, navmap, motion, avatar, pose, refine, render, eval) from one file, each skipped when its recorded inputs (by content) and
-//! parameters are unchanged (`gs_core::stage`).
+//! `aha run pipeline.toml`: every stage (scene, navmap, motion, avatar, pose, refine, render, eval) from one file,
+//! each skipped when its recorded inputs (by content) and parameters are unchanged. The file's tables, their keys as
+//! options and the runner that skips, runs and records stages are `gs_core::pipeline`'s; this module is the plan:
+//! which stages with which words, files in and files out.
 //!
 //! The file names the scene (a file, or `generate = "furnished"` with a seed), the motion script (a file, or an
 //! inline `[motion.script]` table in the script format), and per stage any option of that stage's subcommand by its
@@ -10,13 +12,12 @@
 //! that does not parse fails first, naming the stage and key; and the script is planned against the scene's navmap
 //! (read when up to date, else built in memory), so a script the scene cannot satisfy fails before any stage runs.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Parser;
-use gs_core::stage::{StageRecord, stamp_all};
+use gs_core::pipeline::{Event, Job, PipelineFile, Runner};
 
 /// The stages in order; `--force` and `--until` name them.
 pub const STAGES: [&str; 8] = ["scene", "navmap", "motion", "avatar", "pose", "refine", "render", "eval"];
@@ -39,110 +40,6 @@ pub struct RunArgs {
     pub dry_run: bool,
 }
 
-/// One stage instance: its stage name, a record name (`render-follow` for one camera), the subcommand words, the
-/// files it reads and those it writes.
-struct Job {
-    stage: &'static str,
-    name: String,
-    words: Vec<String>,
-    inputs: Vec<PathBuf>,
-    outputs: Vec<PathBuf>,
-}
-
-/// The tables of the pipeline file, read with the keys aha run itself uses taken out; what is left of each table
-/// becomes that stage's options.
-struct Pipeline {
-    base: PathBuf,
-    out: PathBuf,
-    tables: BTreeMap<String, toml::Table>,
-}
-
-const TOP_KEYS: [&str; 9] = ["out", "scene", "navmap", "motion", "avatar", "pose", "refine", "render", "eval"];
-
-impl Pipeline {
-    fn read(path: &Path, out: Option<&Path>) -> Result<Pipeline> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read the pipeline file {}", path.display()))?;
-        let doc: toml::Table = text.parse().map_err(|e| anyhow!("{}: not valid TOML: {e}", path.display()))?;
-        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let mut tables = BTreeMap::new();
-        let mut out_key = None;
-        for (k, v) in doc {
-            match (k.as_str(), v) {
-                ("out", toml::Value::String(s)) => out_key = Some(s),
-                ("out", _) => bail!("{}: `out` must be a folder path (a string)", path.display()),
-                (name, toml::Value::Table(t)) if TOP_KEYS.contains(&name) => {
-                    tables.insert(name.to_string(), t);
-                }
-                (name, _) if TOP_KEYS.contains(&name) => bail!("{}: `{name}` must be a table ([{name}])", path.display()),
-                (name, _) => bail!("{}: unknown key `{name}` (known: {})", path.display(), TOP_KEYS.join(", ")),
-            }
-        }
-        let out = match (out, out_key) {
-            (Some(o), _) => o.to_path_buf(),
-            (None, Some(o)) => base.join(o),
-            (None, None) => base.join("out"),
-        };
-        Ok(Pipeline { base, out, tables })
-    }
-
-    fn take(&mut self, table: &str, key: &str) -> Option<toml::Value> {
-        self.tables.get_mut(table).and_then(|t| t.remove(key))
-    }
-
-    fn take_str(&mut self, table: &str, key: &str) -> Result<Option<String>> {
-        match self.take(table, key) {
-            None => Ok(None),
-            Some(toml::Value::String(s)) => Ok(Some(s)),
-            Some(v) => bail!("[{table}] {key} must be a string, not {v}"),
-        }
-    }
-
-    /// A user path: relative to the pipeline file's folder.
-    fn path(&self, p: &str) -> PathBuf {
-        self.base.join(p)
-    }
-
-    fn at(&self, name: &str) -> PathBuf {
-        self.out.join(name)
-    }
-
-    /// The rest of `[table]` as command-line words, refusing the keys aha run sets.
-    fn options(&mut self, table: &str, managed: &[&str]) -> Result<Vec<String>> {
-        let Some(t) = self.tables.remove(table) else { return Ok(Vec::new()) };
-        let mut words = Vec::new();
-        for (k, v) in t {
-            if managed.contains(&k.as_str()) {
-                bail!("[{table}] {k}: aha run sets this itself (stage files live under the output folder)");
-            }
-            let flag = format!("--{}", k.replace('_', "-"));
-            let scalar = |v: &toml::Value| -> Result<String> {
-                Ok(match v {
-                    toml::Value::String(s) => s.clone(),
-                    toml::Value::Integer(i) => i.to_string(),
-                    toml::Value::Float(f) => f.to_string(),
-                    other => bail!("[{table}] {k}: a string, number or list of them, not {other}"),
-                })
-            };
-            match &v {
-                toml::Value::Boolean(true) => words.push(flag),
-                toml::Value::Boolean(false) => {}
-                // `--flag=value`, so a value that starts with '-' (`up = "-y"`) is not taken for a flag.
-                toml::Value::Array(items) if items.iter().all(|i| i.is_str()) => {
-                    for i in items {
-                        words.push(format!("{flag}={}", scalar(i)?));
-                    }
-                }
-                toml::Value::Array(items) => {
-                    let parts: Result<Vec<String>> = items.iter().map(scalar).collect();
-                    words.push(format!("{flag}={}", parts?.join(",")));
-                }
-                other => words.push(format!("{flag}={}", scalar(other)?)),
-            }
-        }
-        Ok(words)
-    }
-}
-
 fn words(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
 }
@@ -152,7 +49,7 @@ fn show(p: &Path) -> String {
 }
 
 /// The jobs of a pipeline file, in order, and the inline script to write (if any).
-fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
+fn plan(p: &mut PipelineFile) -> Result<(Vec<Job>, Option<String>)> {
     let mut jobs = Vec::new();
     // scene
     let scene = match (p.take_str("scene", "file")?, p.take_str("scene", "generate")?) {
@@ -163,10 +60,10 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
             if !f.is_file() {
                 bail!("[scene] file: {} does not exist", f.display());
             }
-            if let Some(t) = p.tables.get("scene").filter(|t| !t.is_empty()) {
+            if let Some(t) = p.table("scene").filter(|t| !t.is_empty()) {
                 bail!("[scene]: unknown key `{}` beside `file`", t.keys().next().map_or("", |k| k.as_str()));
             }
-            p.tables.remove("scene");
+            p.remove("scene");
             f
         }
         (None, Some(kind)) => {
@@ -229,10 +126,10 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
     let mut inputs = vec![nav.clone(), script.clone()];
     // A model folder and a policy file are resolved relative to the pipeline file and become inputs.
     for key in ["model", "policy"] {
-        if let Some(toml::Value::String(m)) = p.tables.get("motion").and_then(|t| t.get(key)) {
+        if let Some(toml::Value::String(m)) = p.table("motion").and_then(|t| t.get(key)) {
             let m = p.path(m);
             inputs.push(m.clone());
-            if let Some(t) = p.tables.get_mut("motion") {
+            if let Some(t) = p.table_mut("motion") {
                 t.insert(key.into(), toml::Value::String(show(&m)));
             }
         }
@@ -334,9 +231,7 @@ fn plan(p: &mut Pipeline) -> Result<(Vec<Job>, Option<String>)> {
         inputs: vec![motion, nav, refined, scene, avatar],
         outputs: vec![metrics],
     });
-    if let Some((k, _)) = p.tables.iter().find(|(_, t)| !t.is_empty()) {
-        bail!("[{k}]: left unused");
-    }
+    p.check_all_used()?;
     Ok((jobs, inline))
 }
 
@@ -352,34 +247,20 @@ struct SceneWords {
     args: crate::scene_cmd::SceneArgs,
 }
 
-fn record_path(j: &Job, records: &Path) -> PathBuf {
-    records.join(format!("{}.json", j.name))
-}
-
-/// The stage's record when it shows the stage up to date; else why the stage must run.
-fn record_if_current(j: &Job, records: &Path) -> Result<StageRecord, String> {
-    let r = StageRecord::read(&record_path(j, records)).ok_or("it has not run yet")?;
-    r.check(&params(j), &j.inputs, &j.outputs).map_err(|s| s.to_string())?;
-    Ok(r)
-}
-
-fn up_to_date(j: &Job, records: &Path) -> bool {
-    record_if_current(j, records).is_ok()
-}
-
 /// Plan the motion script against the scene's navmap before any stage runs, so a script the scene cannot satisfy
 /// (a seat that is not there, an unreachable goal) fails first. The navmap is read when its stage is up to date,
 /// else built in memory (from the scene generated in memory when the scene stage would run): the navmap stage's
 /// own code, run once more on a first run (a fraction of a second for a generated room).
-fn check_script(jobs: &[Job], records: &Path, inline: Option<&str>) -> Result<()> {
+fn check_script(jobs: &[Job], runner: &Runner, inline: Option<&str>) -> Result<()> {
     let (Some(nav), Some(motion)) = (jobs.iter().find(|j| j.stage == "navmap"), jobs.iter().find(|j| j.stage == "motion")) else {
         return Ok(());
     };
-    let map = if up_to_date(nav, records) {
+    let up_to_date = |j: &Job| runner.current(j).is_ok();
+    let map = if up_to_date(nav) {
         navmap::NavMap::read(&nav.outputs[0])?
     } else {
         let words = NavWords::try_parse_from(&nav.words).map_err(|e| anyhow!("{e}"))?;
-        let cloud = match jobs.iter().find(|j| j.stage == "scene").filter(|j| !up_to_date(j, records)) {
+        let cloud = match jobs.iter().find(|j| j.stage == "scene").filter(|j| !up_to_date(j)) {
             Some(scene) => crate::scene_cmd::build(&SceneWords::try_parse_from(&scene.words).map_err(|e| anyhow!("{e}"))?.args)?.cloud,
             None => gs_core::read_scene(&words.args.scene, &gs_core::ReadOptions { drop_invalid: words.args.drop_invalid })?.cloud,
         };
@@ -394,17 +275,16 @@ fn check_script(jobs: &[Job], records: &Path, inline: Option<&str>) -> Result<()
     Ok(())
 }
 
-/// What a stage's record compares: the program, its version and build (a content id of the sources and embedded data
-/// it was built from, `build.rs`), then the stage's words. A stage run by a differently built `aha` runs again.
-fn params(j: &Job) -> Vec<String> {
-    let program = format!("aha {} (build {})", env!("CARGO_PKG_VERSION"), env!("AHA_BUILD_ID"));
-    std::iter::once(program).chain(j.words.iter().cloned()).collect()
+/// What a stage's record compares besides its words: the program, its version and build (a content id of the sources
+/// and embedded data it was built from, `build.rs`). A stage run by a differently built `aha` runs again.
+fn program() -> String {
+    format!("aha {} (build {})", env!("CARGO_PKG_VERSION"), env!("AHA_BUILD_ID"))
 }
 
 /// Run (or with `--dry-run` describe) a pipeline. `parse` checks a stage's words as the CLI would, `dispatch` runs
 /// them in this process.
 pub fn run(args: &RunArgs, parse: impl Fn(&[String]) -> Result<()>, dispatch: impl Fn(&[String]) -> Result<()>) -> Result<()> {
-    let mut p = Pipeline::read(&args.pipeline, args.out.as_deref())?;
+    let mut p = PipelineFile::read(&args.pipeline, args.out.as_deref(), &STAGES)?;
     let file = args.pipeline.display().to_string();
     let (jobs, inline) = plan(&mut p).map_err(|e| anyhow!("{file}: {e:#}"))?;
     for j in &jobs {
@@ -412,65 +292,28 @@ pub fn run(args: &RunArgs, parse: impl Fn(&[String]) -> Result<()>, dispatch: im
     }
     let last = args.until.as_deref().and_then(|u| STAGES.iter().position(|s| *s == u)).unwrap_or(STAGES.len());
     let jobs: Vec<Job> = jobs.into_iter().filter(|j| STAGES.iter().position(|s| *s == j.stage).is_some_and(|i| i <= last)).collect();
-    let records = p.out.join(".aha");
-    check_script(&jobs, &records, inline.as_deref()).map_err(|e| anyhow!("{file}: {e:#}"))?;
-    if !args.dry_run {
-        std::fs::create_dir_all(&records).with_context(|| format!("cannot create {}", records.display()))?;
-        if let Some(text) = &inline {
-            gs_core::write_text_if_changed(&p.at("script.toml"), text)?;
-        }
+    let runner = Runner { records: p.out.join(".aha"), program: program(), force: args.force.clone(), dry_run: args.dry_run };
+    check_script(&jobs, &runner, inline.as_deref()).map_err(|e| anyhow!("{file}: {e:#}"))?;
+    if !args.dry_run
+        && let Some(text) = &inline
+    {
+        std::fs::create_dir_all(&p.out).with_context(|| format!("cannot create {}", p.out.display()))?;
+        gs_core::write_text_if_changed(&p.at("script.toml"), text)?;
     }
     let total = Instant::now();
-    // Stages that will run in a dry run: their outputs count as changed downstream.
-    let mut rebuilt: Vec<PathBuf> = Vec::new();
-    // Stamps of the outputs so far: a stage's inputs are its upstream's outputs, not hashed again.
-    let mut known: Vec<gs_core::stage::FileStamp> = Vec::new();
-    let n = jobs.len();
-    for (i, j) in jobs.iter().enumerate() {
-        let record_path = record_path(j, &records);
-        let status = if args.force.iter().any(|f| f == j.stage) {
-            Err("forced".to_string())
-        } else if let Some(up) = j.inputs.iter().find(|i| rebuilt.contains(i)).filter(|_| args.dry_run) {
-            Err(format!("its input {} is rebuilt first", up.display()))
-        } else {
-            record_if_current(j, &records)
-        };
-        let tag = format!("[{}/{n}] {}", i + 1, j.name);
-        match status {
-            Ok(r) => {
-                eprintln!("aha run: {tag}: up to date");
-                known.extend(r.outputs);
+    let tag = |index: usize, total: usize, job: &Job| format!("[{index}/{total}] {}", job.name);
+    runner.run(
+        &jobs,
+        |j| dispatch(&j.words),
+        |event| match event {
+            Event::UpToDate { index, total, job } => eprintln!("aha run: {}: up to date", tag(index, total, job)),
+            Event::WouldRun { index, total, job, why } => {
+                println!("{}: would run ({why}): aha {}", tag(index, total, job), job.words.join(" "))
             }
-            Err(why) if args.dry_run => {
-                println!("{tag}: would run ({why}): aha {}", j.words.join(" "));
-                rebuilt.extend(j.outputs.iter().flat_map(|o| gs_core::stage::files_of(o).unwrap_or_else(|_| vec![o.clone()])));
-                rebuilt.extend(j.outputs.iter().cloned());
-            }
-            Err(why) => {
-                eprintln!("aha run: {tag}: running ({why})");
-                // No record while the stage runs: an interrupted stage runs again next time. An output folder (a
-                // render's frames) starts empty, so frames of an earlier or interrupted run (and the temporary file
-                // a killed write leaves) do not stay beside the new ones.
-                let _ = std::fs::remove_file(&record_path);
-                for o in j.outputs.iter().filter(|o| o.is_dir()) {
-                    std::fs::remove_dir_all(o).with_context(|| format!("cannot clear {}", o.display()))?;
-                }
-                let clock = Instant::now();
-                gs_core::artifact::set_command_line(Some(std::iter::once("aha".to_string()).chain(j.words.iter().cloned()).collect()));
-                let done = dispatch(&j.words);
-                gs_core::artifact::set_command_line(None);
-                done.with_context(|| format!("stage {} failed", j.name))?;
-                let inputs = stamp_all(&j.inputs, &known).with_context(|| format!("stage {}: cannot read its inputs", j.name))?;
-                let outputs = stamp_all(&j.outputs, &[]).with_context(|| format!("stage {}: an output is missing after it ran", j.name))?;
-                let seconds = clock.elapsed().as_secs_f64();
-                known.extend(outputs.iter().cloned());
-                StageRecord { stage: j.name.clone(), params: params(j), inputs, outputs, seconds }
-                    .write(&record_path)
-                    .with_context(|| format!("cannot write {}", record_path.display()))?;
-                eprintln!("aha run: {tag}: done in {seconds:.1} s");
-            }
-        }
-    }
+            Event::Running { index, total, job, why } => eprintln!("aha run: {}: running ({why})", tag(index, total, job)),
+            Event::Done { index, total, job, seconds } => eprintln!("aha run: {}: done in {seconds:.1} s", tag(index, total, job)),
+        },
+    )?;
     if !args.dry_run {
         eprintln!("aha run: finished in {:.1} s; outputs in {}", total.elapsed().as_secs_f64(), p.out.display());
     }

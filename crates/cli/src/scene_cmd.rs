@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use gs_core::compose::{PlaceSpec, place_file};
+use gs_core::compose::{PlaceSpec, place_all};
 
 /// Which scene.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -77,9 +77,7 @@ pub fn build(args: &SceneArgs) -> Result<Built> {
         }
         SceneKind::Corridor => {
             let (cloud, t) = gs_core::procedural::corridor(args.seed);
-            let truth = serde_json::json!({"centreline": t.centreline, "width": t.width,
-                "boxes": t.boxes.iter().map(|b| [b.min, b.max]).collect::<Vec<_>>()});
-            Built { cloud, truth, summary: format!("a corridor of {} legs, {:.2} m wide", t.centreline.len() - 1, t.width), visit: None }
+            Built { cloud, truth: t.to_json(), summary: t.summary(), visit: None }
         }
         SceneKind::Compose => {
             let Some(base) = &args.base else { bail!("`aha scene compose` needs --base FILE") };
@@ -90,17 +88,7 @@ pub fn build(args: &SceneArgs) -> Result<Built> {
     if args.base.is_some() && args.kind != SceneKind::Compose {
         bail!("--base is for `aha scene compose`");
     }
-    let mut placed = Vec::new();
-    for spec in &args.place {
-        let info = place_file(&mut built.cloud, spec)?;
-        placed.push(serde_json::json!({"file": spec.file, "min": info.min, "max": info.max, "kept": info.kept,
-            "floaters": info.floaters, "ground": info.ground, "levelled_deg": info.levelled_deg}));
-    }
-    if !placed.is_empty()
-        && let Some(t) = built.truth.as_object_mut()
-    {
-        t.insert("placed".into(), serde_json::Value::Array(placed));
-    }
+    place_all(&mut built.cloud, &args.place, &mut built.truth)?;
     Ok(built)
 }
 

@@ -276,6 +276,31 @@ pub fn place_file(scene: &mut GaussianCloud, spec: &PlaceSpec) -> Result<Placed,
     Ok(info)
 }
 
+/// Place every spec's object into `scene` ([`place_file`], in order) and note them in the scene's `truth` (a JSON
+/// object) as `placed`: per object its file, its box in the scene and what cleaning kept and dropped. Nothing is
+/// noted when `specs` is empty.
+pub fn place_all(scene: &mut GaussianCloud, specs: &[PlaceSpec], truth: &mut serde_json::Value) -> Result<(), ComposeError> {
+    let mut placed = Vec::with_capacity(specs.len());
+    for spec in specs {
+        let info = place_file(scene, spec)?;
+        placed.push(info.to_json(&spec.file));
+    }
+    if !placed.is_empty()
+        && let Some(t) = truth.as_object_mut()
+    {
+        t.insert("placed".into(), serde_json::Value::Array(placed));
+    }
+    Ok(())
+}
+
+impl Placed {
+    /// How the scene's truth records the object placed from `file`.
+    pub fn to_json(&self, file: &std::path::Path) -> serde_json::Value {
+        serde_json::json!({"file": file, "min": self.min, "max": self.max, "kept": self.kept,
+            "floaters": self.floaters, "ground": self.ground, "levelled_deg": self.levelled_deg})
+    }
+}
+
 /// A `--place` argument: `FILE@X,Y,Z[:height=H | :metres-per-unit=M][:yaw=D][:up=AXIS][:keep-ground]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlaceSpec {

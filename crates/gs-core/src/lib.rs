@@ -13,7 +13,8 @@
 //! - [`motion`]: `motion.npz` (AMASS-style skeletal motion); [`bvh`]: BVH motion-capture files and their forward
 //!   kinematics; [`npz`]: numpy `.npz` reading and writing.
 //! - [`stage`]: stage records (parameters and SHA-256-stamped input and output files) that let `aha run` skip a
-//!   stage whose inputs and parameters are unchanged.
+//!   stage whose inputs and parameters are unchanged; [`pipeline`]: a pipeline file's per-stage tables turned into
+//!   stage command lines, and the runner that runs stages in order, each skipped while its record is current.
 //! - [`compose`]: captured objects stood upright, levelled, cleaned of floaters and of the ground they were
 //!   captured on, scaled and placed into another scene (`aha scene --place FILE@X,Y,Z`).
 //! - [`procedural`]: the home of procedural scenes (rooms, benchmark fields, the demo floor) with their ground truth.
@@ -35,6 +36,7 @@ pub mod io;
 pub mod linalg;
 pub mod motion;
 pub mod npz;
+pub mod pipeline;
 pub mod procedural;
 pub mod sh;
 pub mod stage;

@@ -158,6 +158,16 @@ impl Motion {
         self.joint_names.len()
     }
 
+    /// The seated frame of a scripted motion: over its first `sit` step and the `stay` right after it, the frame
+    /// whose root joint is lowest (`z`, the nav frame's up). `None` without steps, a sit or joint positions.
+    pub fn seated_frame(&self) -> Option<usize> {
+        let (nj, joints, steps) = (self.joint_count(), self.joints.as_ref()?, self.steps.as_ref()?);
+        let k = steps.iter().position(|s| s.verb == "sit")?;
+        let end = steps.get(k + 1).filter(|s| s.verb == "stay").map_or(steps[k].frames[1], |s| s.frames[1]);
+        let root_z = |t: usize| joints.get(t * nj).map_or(f64::INFINITY, |p| p[2]);
+        (steps[k].frames[0]..end).min_by(|a, b| root_z(*a).total_cmp(&root_z(*b)))
+    }
+
     /// Frames `start..start + n` (clamped to the motion's length), contacts included.
     pub fn slice(&self, start: usize, n: usize) -> Motion {
         let (j, end) = (self.joint_count(), (start + n).min(self.frame_count()));

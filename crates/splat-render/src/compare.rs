@@ -2,7 +2,8 @@
 //! over the same scene, from the same camera, written as one PNG, left | right, with a 4-pixel dark divider.
 //!
 //! [`close_up`] is the camera such a still wants: it looks at a body's centre from in front of it (the way it
-//! faces) and a little to the side and above, close enough that contact with a seat or the floor is visible.
+//! faces) and a little to the side and above, close enough that contact with a seat or the floor is visible;
+//! [`off_on_still`] is the two together for a refinement off | on comparison (`aha demo`'s still).
 
 use std::path::Path;
 
@@ -42,6 +43,33 @@ impl Default for CloseUp {
     fn default() -> Self {
         CloseUp { distance: 2.2, height: 0.5, side_deg: 35.0, fov_deg: 45.0 }
     }
+}
+
+/// Where an [`off_on_still`] looks from: the way the body faces (e.g. its seat's facing), the scene's up, the size
+/// of each half in pixels and the close-up's placement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StillView {
+    pub facing: DVec3,
+    pub up: DVec3,
+    pub size: (u32, u32),
+    pub close_up: CloseUp,
+}
+
+/// The refinement off | on still: frame `t` of the `posed` and the `refined` track over `scene`, from a
+/// [`close_up`] of the refined body (its mean position).
+pub fn off_on_still(
+    scene: &GaussianCloud,
+    [posed, refined]: [&Track; 2],
+    t: usize,
+    view: &StillView,
+    opts: &RenderOptions,
+    out: &Path,
+) -> Result<(), RenderError> {
+    let body = refined.frame_cloud(t)?;
+    let n = body.len().max(1) as f64;
+    let centre = body.positions.iter().fold(DVec3::ZERO, |a, p| a + DVec3::from(p.map(f64::from))) / n;
+    let camera = close_up(centre, view.facing, view.up, view.close_up, view.size)?;
+    side_by_side(Some(scene), [posed, refined], t, &camera, opts, out)
 }
 
 /// Render frame `t` of `left` and of `right` over `scene` with `camera` and write them side by side to `out`.

@@ -21,6 +21,19 @@ pub struct CorridorTruth {
     pub boxes: Vec<Box3>,
 }
 
+impl CorridorTruth {
+    /// The truth as JSON (what `aha scene corridor --truth` writes): centreline, width and boxes (min, max).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({"centreline": self.centreline, "width": self.width,
+            "boxes": self.boxes.iter().map(|b| [b.min, b.max]).collect::<Vec<_>>()})
+    }
+
+    /// One line for people.
+    pub fn summary(&self) -> String {
+        format!("a corridor of {} legs, {:.2} m wide", self.centreline.len().saturating_sub(1), self.width)
+    }
+}
+
 const CELL: f64 = 0.1;
 const WALL_H: f64 = 2.2;
 
