@@ -87,3 +87,29 @@ fn a_script_in_a_furnished_room() {
     let o = aha(&["eval", "--motion", p(&free), "--navmap", p(&nav), "--out", p(&metrics)]);
     assert!(!o.status.success() && text(&o).contains("free.npz") && text(&o).contains("no steps"), "{}", text(&o));
 }
+
+/// The demo's motion (`aha demo`'s scene, navmap and motion stages, at its defaults: the default room of layout 0,
+/// the visit script, seed 0, the policy walking): both walks reach their goals. The walk from the sofa to the table
+/// passes a stool beside its route; the policy hovered in front of it until the walk's budget ran out (1.05 m short)
+/// until a stalled policy walk was handed to the optimiser for a few primitives (`motion_latent::scene::STALL_M`).
+#[test]
+fn the_demos_walks_reach_their_goals() {
+    let dir = aha_testkit::scratch_dir("cli-demo-walks");
+    let (scene, script, nav, motion, metrics) =
+        (dir.join("scene.ply"), dir.join("visit.toml"), dir.join("navmap.bin"), dir.join("motion.npz"), dir.join("metrics.json"));
+    for words in [
+        vec!["scene", "room", "--seed", "0", "--out", p(&scene), "--script", p(&script)],
+        vec!["navmap", "--scene", p(&scene), "--out", p(&nav)],
+        vec!["motion", "--navmap", p(&nav), "--script", p(&script), "--seed", "0", "--controller", "policy", "--out", p(&motion)],
+        vec!["eval", "--motion", p(&motion), "--navmap", p(&nav), "--out", p(&metrics)],
+    ] {
+        let o = aha(&words);
+        assert!(o.status.success(), "aha {}: {}", words.join(" "), text(&o));
+    }
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&metrics).unwrap()).unwrap();
+    let walks: Vec<&serde_json::Value> = m["scene_motion"]["steps"].as_array().unwrap().iter().filter(|s| s["verb"] == "walk").collect();
+    assert_eq!(walks.len(), 2);
+    for w in walks {
+        assert_eq!(w["success"], true, "a walk of the demo missed its goal: {w}");
+    }
+}

@@ -87,6 +87,15 @@ pub const WALKING_SLACK_M: f64 = 0.06;
 /// too high cost 0.9, less than a foot 7 cm inside a chair by φ).
 pub const WALKING_CEILING_WEIGHT: f64 = 10.0;
 
+/// A policy walk has stalled when its pelvis moved less than [`STALL_M`] over its last `STALL_PRIMITIVES`
+/// primitives (2.1 s): the optimiser then walks the route for [`STALL_TAKEOVER`] primitives, which the walk's budget
+/// gains (up to twice the budget in all), and gives it back. The
+/// policy hovers so where an obstacle stands close beside its route ahead of it (the demo's walk from the sofa past a
+/// stool); a turn on the spot from a random start facing moves the pelvis more than this in that time.
+pub const STALL_PRIMITIVES: usize = 8;
+pub const STALL_M: f64 = 0.3;
+pub const STALL_TAKEOVER: usize = 6;
+
 /// Starts tried per optimised primitive: the warm start and fresh draws, the one of lowest loss optimised
 /// ([`SceneOptions::iterations`] Adam steps from it). With the warm start alone the optimised walks climbed: at the
 /// switch from walking to the idle stop the walking noise, under the idle label, lifted the body 0.4 m in two
@@ -645,7 +654,8 @@ impl Synth<'_> {
         let goal = route.last().copied().unwrap_or([0.0, 0.0]);
         let walk = self.text(&["walk"])?;
         let idle = self.text(&["idle"])?;
-        let budget = (total / 0.15).ceil() as usize + 12;
+        let mut budget = (total / 0.15).ceil() as usize + 12;
+        let most = 2 * budget;
         let (map, o) = (self.map, self.o);
         let policy = match self.controller {
             Controller::Policy(p) if clearance => Some(p),
@@ -654,7 +664,12 @@ impl Synth<'_> {
         let waypoints = crate::locomotion::resample(route, crate::locomotion::WAYPOINT_M);
         let ceiling = Posture::ceiling(self.standing_pelvis + WALKING_SLACK_M);
         let mut next = 0;
-        for _ in 0..budget {
+        // The pelvis after each policy primitive since the last takeover, and how many primitives the optimiser
+        // still has (see [`STALL_PRIMITIVES`]).
+        let (mut trail, mut takeover) = (Vec::new(), 0usize);
+        let mut used = 0;
+        while used < budget {
+            used += 1;
             let p = self.pelvis();
             let s = project(route, [p.x, p.y]);
             let on_route = point_at(route, s);
@@ -663,14 +678,24 @@ impl Synth<'_> {
             if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
                 break;
             }
-            if let (Some(pol), false) = (policy, near) {
-                let pass_m = crate::locomotion::PASS_M;
-                while next + 1 < waypoints.len() && (p.x - waypoints[next][0]).hypot(p.y - waypoints[next][1]) < pass_m {
-                    next += 1;
-                }
+            let pass_m = crate::locomotion::PASS_M;
+            while next + 1 < waypoints.len() && (p.x - waypoints[next][0]).hypot(p.y - waypoints[next][1]) < pass_m {
+                next += 1;
+            }
+            if let (Some(pol), false, 0) = (policy, near, takeover) {
                 self.policy_primitive(pol, &walk, waypoints[next.min(waypoints.len().saturating_sub(1))])?;
+                let q = self.pelvis();
+                trail.push([q.x, q.y]);
+                if let Some(back) = trail.len().checked_sub(STALL_PRIMITIVES + 1).map(|k| trail[k])
+                    && (q.x - back[0]).hypot(q.y - back[1]) < STALL_M
+                {
+                    trail.clear();
+                    takeover = STALL_TAKEOVER;
+                    budget = (budget + STALL_TAKEOVER).min(most);
+                }
                 continue;
             }
+            takeover = takeover.saturating_sub(1);
             let target = if near { goal } else { point_at(route, s + o.step_m) };
             let g = [target[0], target[1], 0.0];
             // Heading: toward the route 0.8 m ahead (turns start before the corner), while walking.
