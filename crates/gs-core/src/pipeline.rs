@@ -335,10 +335,7 @@ mod tests {
     use super::*;
 
     fn dir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("aha-pipeline-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
+        aha_testkit::scratch_dir(&format!("gs-core-pipeline-{name}"))
     }
 
     #[test]
@@ -356,7 +353,6 @@ mod tests {
         std::fs::write(&file, "[navmap]\nwobble = 1\n").unwrap();
         let mut p = PipelineFile::read(&file, Some(&d.join("o")), &["navmap"]).unwrap();
         assert_eq!((p.out.clone(), p.take_str("navmap", "wobble").is_err()), (d.join("o"), true));
-        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]
@@ -397,6 +393,5 @@ mod tests {
         })
         .unwrap();
         assert_eq!(why, ["it has not run yet"]);
-        let _ = std::fs::remove_dir_all(&d);
     }
 }
