@@ -89,9 +89,9 @@ pub const WALKING_CEILING_WEIGHT: f64 = 10.0;
 
 /// A policy walk has stalled when its pelvis moved less than [`STALL_M`] over its last `STALL_PRIMITIVES`
 /// primitives (2.1 s): the optimiser then walks the route for [`STALL_TAKEOVER`] primitives, which the walk's budget
-/// gains (up to twice the budget in all), and gives it back. The
-/// policy hovers so where an obstacle stands close beside its route ahead of it (the demo's walk from the sofa past a
-/// stool); a turn on the spot from a random start facing moves the pelvis more than this in that time.
+/// gains (up to twice the budget in all), and gives it back. The policy hovers so where an obstacle stands close
+/// beside its route (the demo's walk from the sofa past a stool); on the 150 held-out walks of POLICY.md it fires in
+/// 2, and changes no walk's outcome.
 pub const STALL_PRIMITIVES: usize = 8;
 pub const STALL_M: f64 = 0.3;
 pub const STALL_TAKEOVER: usize = 6;
