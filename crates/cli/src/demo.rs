@@ -7,18 +7,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use gs_core::procedural::{FurnishedTruth, furnished_room};
-
-/// The first layout from `from` on with a sofa and a table (every generated room has a table; most have a sofa).
-fn layout_with_sofa(from: u64) -> Result<(u64, FurnishedTruth)> {
-    for seed in from..from + 64 {
-        let (_, truth) = furnished_room(seed);
-        if motion_latent::visit::visit_script(&truth).is_some() {
-            return Ok((seed, truth));
-        }
-    }
-    bail!("no furnished layout from {from} to {} has a sofa and a table", from + 63)
-}
+use gs_core::procedural::FurnishedTruth;
 
 /// The demo's pipeline file for layout `room`, motion seed `seed`, image size `size`; its script is `visit.toml`
 /// beside it ([`motion_latent::visit`]).
@@ -74,7 +63,9 @@ fn refine_still(out: &Path, truth: &FurnishedTruth, still: &Path) -> Result<Opti
 
 /// Write OUT/pipeline.toml and run it with `run_pipeline`.
 pub fn run(out: &Path, size: &str, seed: u64, room: u64, run_pipeline: impl Fn(&Path) -> Result<()>) -> Result<()> {
-    let (room, truth) = layout_with_sofa(room)?;
+    let Some((room, truth)) = motion_latent::visit::first_visitable(room, 64) else {
+        bail!("no furnished layout from {room} to {} has a sofa and a table", room + 63)
+    };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let script = motion_latent::visit::visit_script(&truth).context("the layout has no sofa and table to visit")?;
     let file = out.join("pipeline.toml");

@@ -174,16 +174,6 @@ pub fn train_policy(args: &TrainPolicyArgs) -> Result<()> {
     Ok(())
 }
 
-/// An --also policy's name in the table and the JSON: its file stem, or when that is taken
-/// (`runs/nogrid/policy.safetensors` beside the shipped `policy`, or the `optimise` row) its folder and stem, then a
-/// count; so no two rows share a name and their walks are never pooled.
-fn also_name(p: &std::path::Path, taken: &[&str]) -> String {
-    let stem = p.file_stem().map_or("other".into(), |s| s.to_string_lossy().into_owned());
-    let folder = p.parent().and_then(|d| d.file_name()).map(|d| format!("{}/{stem}", d.to_string_lossy()));
-    let free = |n: &str| n != "optimise" && !taken.contains(&n);
-    std::iter::once(stem.clone()).chain(folder).chain((2..).map(|k| format!("{stem}#{k}"))).find(|n| free(n)).unwrap_or(stem)
-}
-
 pub fn evaluate_policy(args: &EvaluatePolicyArgs) -> Result<()> {
     let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
     let model = ModelFiles::read(&dir)?.build()?;
@@ -192,7 +182,7 @@ pub fn evaluate_policy(args: &EvaluatePolicyArgs) -> Result<()> {
     let h = model.vae.cfg.history;
     let mut policies = vec![("policy".to_string(), Policy::read(&args.policy, h)?)];
     for p in &args.also {
-        let name = also_name(p, &policies.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>());
+        let name = motion_latent::policy_train::comparison_name(p, &policies.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>());
         policies.push((name, Policy::read(p, h)?));
     }
     let navmaps = args.navmap.iter().map(|p| Ok((p.display().to_string(), navmap::NavMap::read(p)?))).collect::<Result<_>>()?;
@@ -214,17 +204,4 @@ pub fn evaluate_policy(args: &EvaluatePolicyArgs) -> Result<()> {
         eprintln!("aha: wrote {}", out.display());
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use std::path::Path;
-
-    #[test]
-    fn also_policies_never_share_a_name() {
-        assert_eq!(super::also_name(Path::new("runs/nogrid/policy_iter00400.safetensors"), &["policy"]), "policy_iter00400");
-        assert_eq!(super::also_name(Path::new("runs/nogrid/policy.safetensors"), &["policy"]), "nogrid/policy");
-        assert_eq!(super::also_name(Path::new("runs/nogrid/policy.safetensors"), &["policy", "nogrid/policy"]), "policy#2");
-        assert_eq!(super::also_name(Path::new("optimise.safetensors"), &["policy"]), "optimise#2");
-    }
 }

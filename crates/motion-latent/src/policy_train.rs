@@ -372,3 +372,26 @@ pub fn free_walk_skating(model: &MotionModel, prompts: &PromptTable, seed: &[Bod
     }
     Ok(sum / seeds.len().max(1) as f64)
 }
+
+/// An `aha evaluate-policy --also` policy's name in the table and the JSON: its file stem, or when that is taken
+/// (`runs/nogrid/policy.safetensors` beside the shipped `policy`, or the `optimise` row) its folder and stem, then a
+/// count; so no two rows share a name and their walks are never pooled.
+pub fn comparison_name(p: &std::path::Path, taken: &[&str]) -> String {
+    let stem = p.file_stem().map_or("other".into(), |s| s.to_string_lossy().into_owned());
+    let folder = p.parent().and_then(|d| d.file_name()).map(|d| format!("{}/{stem}", d.to_string_lossy()));
+    let free = |n: &str| n != "optimise" && !taken.contains(&n);
+    std::iter::once(stem.clone()).chain(folder).chain((2..).map(|k| format!("{stem}#{k}"))).find(|n| free(n)).unwrap_or(stem)
+}
+
+#[cfg(test)]
+mod naming_tests {
+    use std::path::Path;
+
+    #[test]
+    fn compared_policies_never_share_a_name() {
+        assert_eq!(super::comparison_name(Path::new("runs/nogrid/policy_iter00400.safetensors"), &["policy"]), "policy_iter00400");
+        assert_eq!(super::comparison_name(Path::new("runs/nogrid/policy.safetensors"), &["policy"]), "nogrid/policy");
+        assert_eq!(super::comparison_name(Path::new("runs/nogrid/policy.safetensors"), &["policy", "nogrid/policy"]), "policy#2");
+        assert_eq!(super::comparison_name(Path::new("optimise.safetensors"), &["policy"]), "optimise#2");
+    }
+}

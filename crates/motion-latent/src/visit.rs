@@ -17,6 +17,14 @@ fn point(p: [f64; 2]) -> String {
     format!("[{:.3}, {:.3}]", p[0], p[1])
 }
 
+/// The first furnished layout of `tries` from seed `from` on that has a visit script (a sofa and a table; every
+/// generated room has a table, most have a sofa), with its truth (`aha demo`'s room).
+pub fn first_visitable(from: u64, tries: u64) -> Option<(u64, FurnishedTruth)> {
+    (from..from.saturating_add(tries))
+        .map(|seed| (seed, gs_core::procedural::furnished_room(seed).1))
+        .find(|(_, t)| visit_script(t).is_some())
+}
+
 /// The visit script (`script.toml` text) of a room, or `None` when the room has no sofa with a facing or no table.
 pub fn visit_script(t: &FurnishedTruth) -> Option<String> {
     let sofa = t.seats.iter().find(|s| s.kind == SeatKind::Sofa)?;
