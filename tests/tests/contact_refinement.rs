@@ -373,3 +373,93 @@ fn a_walk_in_the_bonsai_room_is_refined_against_the_capture() {
     assert!(r.after.penetration_share <= r.before.penetration_share + 1e-3);
     assert!(r.after.displacement_max_outside_zones_m <= 1e-3);
 }
+
+/// The demo's sitting, reduced: a CMU sitter on the default room's sofa, placed so that its knees reach just past
+/// the seat's front edge and its shins pass into the sofa's base. Refinement frees the feet forward; it must not
+/// lift them. Before the seal band φ read the base as hollow (the shins unseen), and before the spread neighbours
+/// moved by under half the part's translation were left out of the penetration term, a knee pressing the seat's
+/// edge at weight 0.25 lifted the whole foot 24 cm in the demo (25 cm with the seal alone).
+#[test]
+fn a_sitter_whose_shins_pass_into_a_sofa_base_is_freed_not_lifted() {
+    use gs_avatar::parts::ContactPart;
+    use gs_core::procedural::{SeatKind, default_room};
+    let whole = aha_testkit::shared_or_skip!(cmu_clip("14_31.bvh.gz"));
+    let avatar = default_avatar(&gs_avatar::BodyModel::default_body(), 20_000, 0).unwrap();
+    let labels = avatar.contact_parts().unwrap();
+    // The seated stretch of the clip: the frames around its lowest pelvis within 3 cm of it.
+    let low = (0..whole.frame_count()).min_by(|&a, &b| whole.trans[a][2].total_cmp(&whole.trans[b][2])).unwrap();
+    let seated = |t: usize| whole.trans[t][2] < whole.trans[low][2] + 0.03;
+    let first = (0..=low).rev().take_while(|&t| seated(t)).last().unwrap();
+    let end = (low..whole.frame_count()).take_while(|&t| seated(t)).last().unwrap() + 1;
+    let clip = whole.slice(first, end - first);
+    let sit = low - first;
+    let posed_at = |m: &Motion| {
+        let map = JointMap::new(&avatar, m).unwrap();
+        avatar.pose_with(&map.rotations(m, sit), glam::DVec3::from(m.trans[sit])).means
+    };
+    let centroid = |means: &[[f32; 3]], part: ContactPart| {
+        let pts: Vec<glam::DVec3> =
+            means.iter().zip(&labels).filter(|(_, l)| **l == Some(part)).map(|(p, _)| glam::DVec3::from(p.map(|v| v as f64))).collect();
+        pts.iter().copied().sum::<glam::DVec3>() / pts.len() as f64
+    };
+    let (cloud, truth) = default_room(0).unwrap();
+    let sofa = truth.seats.iter().find(|s| s.kind == SeatKind::Sofa).unwrap();
+    let facing = glam::DVec3::new(sofa.facing.unwrap()[0], sofa.facing.unwrap()[1], 0.0);
+    // Turn the sitter to face the way the sofa does (its feet are in front of its buttocks).
+    let means = posed_at(&clip);
+    let d = centroid(&means, ContactPart::LeftSole) + centroid(&means, ContactPart::RightSole) - 2.0 * centroid(&means, ContactPart::Seat);
+    let clip = turned(&clip, facing.y.atan2(facing.x) - d.y.atan2(d.x), avatar.rest_joints[0]);
+    let means = posed_at(&clip);
+    let seat: Vec<f64> = means.iter().zip(&labels).filter(|(_, l)| **l == Some(ContactPart::Seat)).map(|(p, _)| p[2] as f64).collect();
+    let mut sz = seat.clone();
+    sz.sort_by(f64::total_cmp);
+    let natural = sz[sz.len() / 10];
+    // The front of the knees: the farthest forward of the Gaussians 5-25 cm above the buttocks.
+    let knees = means
+        .iter()
+        .filter(|p| (natural + 0.05..natural + 0.25).contains(&(p[2] as f64)))
+        .map(|p| glam::DVec3::from(p.map(|v| v as f64)).dot(facing))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let [x0, x1, y0, y1] = sofa.top;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let half_depth = (facing.x * (x1 - x0) / 2.0).abs() + (facing.y * (y1 - y0) / 2.0).abs();
+    let front = glam::DVec3::new(cx, cy, 0.0) + facing * half_depth;
+    let case = Case::new("refine-sofa-shins", &cloud, &NavParams::default(), &avatar);
+    let to_nav = NavMap::read(&case.navmap).unwrap().scene_to_nav;
+    // Knees 15 cm past the front edge (the demo's were 9-19), the buttocks on the seat, centred along the sofa; in the nav frame.
+    let along = glam::DVec3::new(-facing.y, facing.x, 0.0);
+    let body = centroid(&means, ContactPart::Seat);
+    let target = along * glam::DVec3::new(cx, cy, 0.0).dot(along) + facing * (front.dot(facing) + 0.15 - knees + body.dot(facing));
+    let shift = to_nav.apply_point(glam::DVec3::new(target.x, target.y, sofa.seat_z)) - glam::DVec3::new(body.x, body.y, natural);
+    let (r, posed, refined) = case.run("sit", &translated(&clip, shift.to_array()), &RefineParams::default());
+    show("sofa sitter", &r);
+    // The soles' largest rise, and how far forward they moved, over the frames seated within 2 cm.
+    let (a, b) = (Track::open(&posed).unwrap(), Track::open(&refined).unwrap());
+    let lowest = clip.trans[sit][2];
+    let mut rise = 0.0f64;
+    let mut forward = 0.0f64;
+    for t in (0..clip.frame_count()).filter(|&t| clip.trans[t][2] < lowest + 0.02) {
+        let (fa, fb) = (a.frame(t).unwrap(), b.frame(t).unwrap());
+        for (i, l) in labels.iter().enumerate() {
+            if matches!(l, Some(ContactPart::LeftSole | ContactPart::RightSole)) {
+                let dv = glam::DVec3::from(fb.means[i].map(|v| v as f64)) - glam::DVec3::from(fa.means[i].map(|v| v as f64));
+                rise = rise.max(dv.z);
+                forward = forward.max(dv.dot(to_nav.rotation * facing));
+            }
+        }
+    }
+    eprintln!(
+        "sofa sitter: seated frames' soles rise at most {rise:.3} m and move forward at most {forward:.3} m; penetration {:.4} -> {:.4}",
+        r.before.penetration_share, r.after.penetration_share
+    );
+    // Measured: 6.9 % -> 3.9 % of the body's Gaussians inside the scene, the feet 10 cm forward and not raised,
+    // the soles 7.0 -> 5.4 cm from the floor. Without the weight rule: 3.3 %, but the soles raised 17 cm and
+    // 9.5 cm from the floor after.
+    assert!(r.before.penetration_share > 0.02, "the shins inside the base are seen: {}", r.before.penetration_share);
+    assert!(r.after.penetration_share < 0.7 * r.before.penetration_share, "and freed");
+    assert!(forward > 0.05, "the feet come out forward: {forward:.3} m");
+    assert!(rise < 0.05, "the feet are not lifted: {rise:.3} m");
+    let soles = |m: &contact_refine::metrics::TrackMetrics| sole_distance(m, "left_sole") + sole_distance(m, "right_sole");
+    assert!(soles(&r.after) <= soles(&r.before), "the soles do not leave the floor: {:.4} -> {:.4}", soles(&r.before), soles(&r.after));
+    assert!(r.after.displacement_max_outside_zones_m <= 1e-3);
+}

@@ -64,6 +64,10 @@ pub struct NavmapArgs {
     /// Height of the top of the φ volume above the floor, metres
     #[arg(long, default_value_t = 2.2, value_name = "M")]
     pub sdf_top: f64,
+    /// Height over the floor within which φ closes the bottom of shells of surface Gaussians (a sofa's base whose
+    /// walls stop a few centimetres above the floor is solid, not hollow), metres; 0 leaves them open
+    #[arg(long, default_value_t = 0.08, value_name = "M")]
+    pub sdf_seal: f64,
     /// Heights of the seats to find above the floor, metres: LOW,HIGH
     #[arg(long, default_value = "0.35,0.65", value_name = "LOW,HIGH", value_parser = parse_pair)]
     pub seat_band: [f64; 2],
@@ -125,6 +129,7 @@ pub fn build(args: &NavmapArgs, cloud: &gs_core::GaussianCloud) -> Result<NavMap
         seed: args.seed,
         sdf_voxel_m: args.sdf_voxel,
         sdf_top_m: args.sdf_top,
+        sdf_seal_m: args.sdf_seal,
         seats: SeatParams { seat_band: args.seat_band, surface_band: args.surface_band, ..SeatParams::default() },
     };
     params.validate()?;

@@ -16,7 +16,10 @@
 //!   from the rest of the shoe).
 //! - [`Mode::Spread`] (the default): each part has one `T_{p,t}`, solved on a sample of its Gaussians, and spreads
 //!   to its neighbours with a smooth falloff in canonical space, `w = 1 − smoothstep(d/R)`, off the limbs it must
-//!   not drag (a sole's zone leaves the other leg alone), so the foot moves as a whole.
+//!   not drag (a sole's zone leaves the other leg alone), so the foot moves as a whole. The penetration term counts
+//!   only the neighbours with `w ≥` [`PEN_MIN_WEIGHT`] (½): what the part's translation moves by less than half of
+//!   it, freeing it would take more than twice its depth of motion of the whole part (a knee at the seat's edge
+//!   lifted a foot 24 cm).
 //!
 //! At a contact frame only the Gaussians whose posed centre has a scene centre within `g + 3 cm` (the detection
 //! gate plus a margin) and lies outside the scene (φ > −1 cm) are pulled to it: the touching part of a seat or of a
@@ -338,6 +341,12 @@ fn members(parts: &[Option<ContactPart>]) -> [Vec<usize>; 5] {
 /// Gaussians per part whose `d_β` the metrics sample at each contact frame.
 const METRIC_SAMPLES: usize = 48;
 
+/// Spread neighbours that a part's translation moves by less than this share of it are left out of its
+/// penetration term: freeing a Gaussian moved by `w·T` takes `T = depth / w`, so a knee pressing into a seat's
+/// front edge at `w` = 0.25 lifted the whole foot 24 cm in the demo's sitting (frames 491-504; the sole itself was
+/// clear). What a part's small translation cannot free is the motion's to avoid.
+pub const PEN_MIN_WEIGHT: f64 = 0.5;
+
 /// Every `len / n`-th index of `v` (at most `n`), deterministic.
 fn stride_sample(v: &[usize], n: usize) -> Vec<usize> {
     if v.len() <= n {
@@ -525,6 +534,8 @@ enum Touch {
 struct Problem<'a> {
     contact_samples: Vec<usize>,
     pen_samples: Vec<(usize, f64)>,
+    /// The stride the penetration samples were drawn from (the term's mean is over it).
+    pen_count: usize,
     /// Per frame: contact, and the snap target of each contact sample.
     contact: Vec<bool>,
     targets: Vec<Vec<DVec3>>,
@@ -596,7 +607,7 @@ impl Problem<'_> {
                 }
             }
         }
-        let np = self.pen_samples.len().max(1) as f64;
+        let np = self.pen_count.max(1) as f64;
         let wp = (p.lambda_pen / np).sqrt();
         if wp > 0.0 {
             for &(slot, w) in &self.pen_samples {
@@ -611,6 +622,12 @@ impl Problem<'_> {
     }
 }
 
+/// The penetration term's samples `(Gaussian, spread weight)` and the size of the stride they were kept from.
+struct Penetration {
+    samples: Vec<(usize, f64)>,
+    count: usize,
+}
+
 /// One frame of a [`Problem`]: snap targets, what each sample touches, where the clearance term can act, and the
 /// d_β neighbourhoods of the samples that will be queried.
 struct FrameProblem {
@@ -623,7 +640,7 @@ struct FrameProblem {
 /// Build the problem of the contact samples `samples` (Gaussian indices) of part `k`.
 fn problem<'a>(
     samples: &[usize],
-    pen: Vec<(usize, f64)>,
+    pen: Penetration,
     k: usize,
     contacts: &Contacts,
     pos: &'a Positions,
@@ -682,8 +699,8 @@ fn problem<'a>(
         near.push(fp.near);
         hoods.push(fp.hoods);
     }
-    let pen_samples = pen.into_iter().map(|(i, w)| (pos.slot_of[i], w)).collect();
-    Problem { contact_samples, pen_samples, contact, targets, near, touching, hoods, pos }
+    let pen_samples = pen.samples.into_iter().map(|(i, w)| (pos.slot_of[i], w)).collect();
+    Problem { contact_samples, pen_samples, pen_count: pen.count, contact, targets, near, touching, hoods, pos }
 }
 
 /// Refine `inputs` and write the refined track to `out`; returns the report with both tracks' metrics.
@@ -728,10 +745,14 @@ fn refine_with(
         Mode::Spread => parts.clone().map(|m| stride_sample(&m, params.samples_per_part)),
         Mode::Paper => parts.clone(),
     };
-    let pen_samples: [Vec<(usize, f64)>; 5] = weights.clone().map(|w| {
+    // The penetration samples: a stride over the whole zone, of which those the part moves by less than
+    // PEN_MIN_WEIGHT of its translation are dropped; the term stays a mean over the whole stride.
+    let pen_strides: [Vec<(usize, f64)>; 5] = weights.clone().map(|w| {
         let idx: Vec<usize> = (0..w.len()).collect();
         stride_sample(&idx, 4 * params.samples_per_part).into_iter().map(|k| w[k]).collect()
     });
+    let pen_counts: [usize; 5] = [0, 1, 2, 3, 4].map(|k| pen_strides[k].len());
+    let pen_samples: [Vec<(usize, f64)>; 5] = pen_strides.map(|v| v.into_iter().filter(|s| s.1 >= PEN_MIN_WEIGHT).collect());
     let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, METRIC_SAMPLES));
     let mut needed: Vec<usize> = contact_samples.iter().flatten().copied().chain(pen_samples.iter().flatten().map(|p| p.0)).collect();
     needed.sort_unstable();
@@ -748,7 +769,8 @@ fn refine_with(
         }
         match params.mode {
             Mode::Spread => {
-                let pr = problem(&contact_samples[k], pen_samples[k].clone(), k, &contacts, &pos, &scene, params);
+                let pen = Penetration { samples: pen_samples[k].clone(), count: pen_counts[k] };
+                let pr = problem(&contact_samples[k], pen, k, &contacts, &pos, &scene, params);
                 let eval = |t: usize, tr: DVec3| pr.terms(t, tr, &scene, params);
                 let s = gauss_newton(vec![DVec3::ZERO; frames], &eval, &params.solve, true);
                 check_finite(&s.translations, part)?;
@@ -768,7 +790,8 @@ fn refine_with(
                 let results: Vec<(usize, crate::solve::Solution)> = parts[k]
                     .par_iter()
                     .map(|&i| {
-                        let pr = problem(&[i], vec![(i, 1.0)], k, &contacts, &pos, &scene, params);
+                        let pen = Penetration { samples: vec![(i, 1.0)], count: 1 };
+                        let pr = problem(&[i], pen, k, &contacts, &pos, &scene, params);
                         let eval = |t: usize, tr: DVec3| pr.terms(t, tr, &scene, params);
                         (i, gauss_newton(vec![DVec3::ZERO; frames], &eval, &params.solve, false))
                     })

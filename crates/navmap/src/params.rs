@@ -38,6 +38,11 @@ pub struct NavParams {
     /// Top of the φ volume above the floor (it starts 0.1 m below the floor).
     #[serde(default = "default_sdf_top")]
     pub sdf_top_m: f64,
+    /// Height over the floor below which φ's flood fill treats free voxels as closed
+    /// ([`crate::volume::SdfVolume::build`]): a shell of surface Gaussians whose walls stop within it of the floor
+    /// (a box, a sofa's base) is solid, not hollow. Maps written before it existed read as 0 (no seal).
+    #[serde(default)]
+    pub sdf_seal_m: f64,
     /// What makes a seat or a surface ([`crate::seats`]); maps written before seats existed read the defaults.
     #[serde(default)]
     pub seats: crate::SeatParams,
@@ -100,6 +105,7 @@ impl Default for NavParams {
             seed: 0,
             sdf_voxel_m: 0.04,
             sdf_top_m: default_sdf_top(),
+            sdf_seal_m: 0.08,
             seats: crate::SeatParams::default(),
         }
     }
@@ -132,6 +138,7 @@ impl NavParams {
             ("--margin", self.margin_m),
             ("--outlier-sigma", self.outlier_sigma),
             ("--sdf-voxel", self.sdf_voxel_m),
+            ("--sdf-seal", self.sdf_seal_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(NavError::Parameter(format!("{name} must be zero or positive, not {v}")));

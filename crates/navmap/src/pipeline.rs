@@ -306,7 +306,7 @@ pub fn build(cloud: &GaussianCloud, params: &NavParams) -> Result<NavMap, NavErr
         let is_floor =
             |c: &[f32; 3], s: &[f32; 6]| (c[2] as f64).abs() <= params.floor_band_m && 2.0 * (s[5] as f64).sqrt() <= params.floor_band_m;
         let (centres, covariances) = g.centres.iter().zip(&g.covariances).filter(|(c, s)| !is_floor(c, s)).map(|(c, s)| (*c, *s)).unzip();
-        SdfVolume::build(spec3, &grid::NavGaussians { centres, covariances }, &floor_column)
+        SdfVolume::build(spec3, &grid::NavGaussians { centres, covariances }, &floor_column, params.sdf_seal_m)
     });
     profile.mark("sdf");
     profile.print();

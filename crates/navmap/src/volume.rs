@@ -9,8 +9,14 @@
 //!    point of the voxel nearest to the Gaussian's mean (so a Gaussian thinner than a voxel, such as a flat disc of
 //!    a seat, still marks the voxel it lies in).
 //! 2. Inside: occupied voxels, and free voxels that a 6-connected flood fill from the volume's top and sides cannot
-//!    reach while the ground (voxels below z = 0 over floor cells) blocks it — the enclosed interior of a shell,
-//!    e.g. a box of surface Gaussians standing on the floor.
+//!    reach while the ground (voxels below z = 0 over floor cells) and a seal band over it (free voxels whose
+//!    centre is below `seal` above floor cells, 8 cm by default) block it — the enclosed interior of a shell, e.g. a
+//!    box of surface Gaussians standing on the floor. The ground is never inside; a band voxel is inside where the
+//!    voxel just above the band is (the shell's base reaches down to the floor). The band closes the gap a shell's
+//!    walls leave above the floor: the lowest wall splats of the default room's sofa lie in the floor band and count
+//!    as floor support, so in φ its walls stop 6 cm above the floor, and without the band the fill ran in under
+//!    them and made the base hollow (φ = +0.2 m at its centre, a two-voxel panel at −2 cm with no gradient): seated
+//!    shins passed into it unseen, and refinement lifted a foot 24 cm to free a knee.
 //! 3. Distance: the exact Euclidean distance transform (Felzenszwalb-Huttenlocher, one pass per axis) from outside
 //!    voxels to the inside ones and back; `φ = d_out·h − h/2` outside, `−(d_in·h − h/2)` inside, so φ = 0 half-way
 //!    between an inside voxel centre and an outside neighbour. Its resolution is the voxel (4 cm by default): away
@@ -240,8 +246,9 @@ pub fn squared_distance_3d(spec: &VolumeSpec, mask: &[bool]) -> Vec<f32> {
 
 impl SdfVolume {
     /// φ of the object Gaussians `objects` on `spec` (see the module notes); `floor_column(ix, iy)` says whether
-    /// there is floor under the voxel column.
-    pub fn build(spec: VolumeSpec, objects: &NavGaussians, floor_column: &(dyn Fn(usize, usize) -> bool + Sync)) -> SdfVolume {
+    /// there is floor under the voxel column; free voxels over floor whose centre is below `seal` (metres above the
+    /// floor) close the flood fill without being inside.
+    pub fn build(spec: VolumeSpec, objects: &NavGaussians, floor_column: &(dyn Fn(usize, usize) -> bool + Sync), seal: f64) -> SdfVolume {
         let (nx, ny) = (spec.nx, spec.ny);
         let columns: Vec<bool> = (0..ny).flat_map(|iy| (0..nx).map(move |ix| (ix, iy))).map(|(ix, iy)| floor_column(ix, iy)).collect();
         let ground: Vec<bool> = (0..spec.len())
@@ -250,11 +257,24 @@ impl SdfVolume {
                 columns[i % (nx * ny)] && spec.origin[2] + (iz + 1) as f64 * spec.voxel <= 0.0
             })
             .collect();
-        let mut blocked = occupancy(&spec, objects);
-        for (b, g) in blocked.iter_mut().zip(&ground) {
-            *b |= *g;
+        let sealed: Vec<bool> = (0..spec.len())
+            .map(|i| {
+                let iz = i / (nx * ny);
+                columns[i % (nx * ny)] && spec.origin[2] + (iz as f64 + 0.5) * spec.voxel < seal
+            })
+            .collect();
+        let occupied = occupancy(&spec, objects);
+        let blocked: Vec<bool> = occupied.iter().zip(&ground).zip(&sealed).map(|((&o, &g), &s)| o || g || s).collect();
+        let mut inside: Vec<bool> = inside(&spec, &blocked).iter().zip(&ground).map(|(&v, &g)| v && !g).collect();
+        // A band voxel is inside under an inside voxel (the base of a shell reaches the floor), else outside.
+        let plane = nx * ny;
+        for c in 0..plane {
+            let Some(top) = (0..spec.nz).map(|iz| iz * plane + c).find(|&i| !ground[i] && !sealed[i]) else { continue };
+            let under = inside[top];
+            for i in (0..spec.nz).map(|iz| iz * plane + c).take_while(|&i| i < top).filter(|&i| sealed[i] && !ground[i]) {
+                inside[i] = under || occupied[i];
+            }
         }
-        let inside: Vec<bool> = inside(&spec, &blocked).iter().zip(&ground).map(|(&i, &g)| i && !g).collect();
         let outside: Vec<bool> = inside.iter().map(|&b| !b).collect();
         let to_inside = squared_distance_3d(&spec, &inside);
         let to_outside = squared_distance_3d(&spec, &outside);
@@ -355,7 +375,7 @@ mod tests {
             }
             u += 0.02;
         }
-        let vol = SdfVolume::build(spec, &g, &|_, _| true);
+        let vol = SdfVolume::build(spec, &g, &|_, _| true, 0.0);
         // The cube's centre is inside (the flood fill cannot reach it), about 0.2 m from its faces.
         let (c, _) = vol.sample([0.5, 0.5, 0.5]);
         assert!((-0.24..-0.14).contains(&c), "centre {c}");
@@ -375,10 +395,10 @@ mod tests {
                 open.covariances.push(*cov);
             }
         }
-        let standing = SdfVolume::build(spec, &open, &|_, _| true);
+        let standing = SdfVolume::build(spec, &open, &|_, _| true, 0.0);
         assert!(standing.sample([0.5, 0.5, 0.2]).0 < -0.1, "{}", standing.sample([0.5, 0.5, 0.2]).0);
         // Without floor there is no ground: the same open box is hollow, reachable from below.
-        let hollow = SdfVolume::build(spec, &open, &|_, _| false);
+        let hollow = SdfVolume::build(spec, &open, &|_, _| false, 0.0);
         assert!(hollow.sample([0.5, 0.5, 0.2]).0 > 0.0);
         // The gradient is the derivative of the interpolant.
         let p = [0.52, 0.47, 0.83];
@@ -389,6 +409,58 @@ mod tests {
             let fd = (vol.sample(q).0 - v) / 1e-5;
             assert!((fd - g[a]).abs() < 1e-3, "axis {a}: {fd} vs {}", g[a]);
         }
+    }
+
+    /// A 0.4 m box of surface discs over x, y in [0.3, 0.7] whose walls rise from `z0` to a top at 0.4, and a
+    /// table-like top alone at 0.4 (`walls: false`).
+    fn shell(z0: f32, walls: bool) -> NavGaussians {
+        let mut g = NavGaussians { centres: Vec::new(), covariances: Vec::new() };
+        let (t, n) = (0.03f32.powi(2), 0.004f32.powi(2));
+        let steps = |a: f32, b: f32| (0..).map(move |k| a + 0.02 * k as f32).take_while(move |v| *v <= b + 1e-4);
+        for u in steps(0.3, 0.7) {
+            for v in steps(0.3, 0.7) {
+                g.centres.push([u, v, 0.4]);
+                g.covariances.push([t, 0.0, 0.0, t, 0.0, n]);
+            }
+            for v in steps(z0, 0.4).filter(|_| walls) {
+                for (c, cov) in [
+                    ([0.3, u, v], [n, 0.0, 0.0, t, 0.0, t]),
+                    ([0.7, u, v], [n, 0.0, 0.0, t, 0.0, t]),
+                    ([u, 0.3, v], [t, 0.0, 0.0, n, 0.0, t]),
+                    ([u, 0.7, v], [t, 0.0, 0.0, n, 0.0, t]),
+                ] {
+                    g.centres.push(c);
+                    g.covariances.push(cov);
+                }
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn a_shell_whose_walls_stop_above_the_floor_is_sealed_and_a_table_stays_open() {
+        let spec = VolumeSpec { origin: [-0.02, -0.02, -0.1], voxel: 0.04, nx: 26, ny: 26, nz: 20 };
+        // Walls from 0.14 m: their 2σ discs reach 0.08 m, so the voxels centred at 0.00 and 0.04 m are free all
+        // round, as under the default room's sofa.
+        let raised = shell(0.14, true);
+        let open = SdfVolume::build(spec, &raised, &|_, _| true, 0.0);
+        let (hollow, _) = open.sample([0.5, 0.5, 0.22]);
+        assert!(hollow > 0.05, "without the seal the fill runs in under the walls: {hollow}");
+        let sealed = SdfVolume::build(spec, &raised, &|_, _| true, 0.08);
+        let (solid, grad) = sealed.sample([0.5, 0.5, 0.22]);
+        assert!(solid < -0.1, "sealed, the box is solid: {solid}");
+        // Just inside a wall, φ points out through it (the gradient a seated shin needs).
+        let (phi, g) = sealed.sample([0.5, 0.64, 0.22]);
+        assert!(phi < 0.0 && g[1] > 0.7, "{phi} {g:?} (centre gradient {grad:?})");
+        // Under the box the band is inside too (the base reaches the floor); beside it, φ is the floor's height.
+        assert!(sealed.sample([0.5, 0.5, 0.05]).0 < -0.02, "{}", sealed.sample([0.5, 0.5, 0.05]).0);
+        assert!((sealed.sample([0.1, 0.12, 0.013]).0 - 0.013).abs() < 1e-6, "{}", sealed.sample([0.1, 0.12, 0.013]).0);
+        // A top on no walls (a table) stays open underneath: the fill reaches it from the sides above the band.
+        let table = SdfVolume::build(spec, &shell(0.14, false), &|_, _| true, 0.08);
+        assert!(table.sample([0.5, 0.5, 0.22]).0 > 0.1, "{}", table.sample([0.5, 0.5, 0.22]).0);
+        // Over no floor there is no band: the raised box stays open.
+        let unfloored = SdfVolume::build(spec, &raised, &|_, _| false, 0.08);
+        assert!(unfloored.sample([0.5, 0.5, 0.22]).0 > 0.05);
     }
 
     #[test]

@@ -387,3 +387,38 @@ fn object_captures_get_plausible_up_axes() {
         assert!(angle.to_degrees() < 15.0, "{rel}: up {up:?} is {:.1} degrees from {expected:?}", angle.to_degrees());
     }
 }
+
+/// φ in the default room (the demo's): the sofa's base is solid, so a seated shin that passes into it is inside
+/// and pushed out through its front; the space under the table is free. The base's lowest wall splats lie in the
+/// floor band and count as floor support, so its walls stop 6 cm above the floor in φ; without the seal band
+/// (`--sdf-seal 0`, as before it existed) the flood fill ran in under them and the base read +0.2 m at its centre.
+#[test]
+fn the_default_rooms_sofa_base_is_solid_and_the_table_stands_over_free_space() {
+    use gs_core::procedural::{SeatKind, default_room};
+    let (cloud, truth) = default_room(0).unwrap();
+    let sofa = truth.seats.iter().find(|s| s.kind == SeatKind::Sofa).expect("the default room has a sofa");
+    let table = truth.surfaces.first().expect("the default room has a table");
+    let nav = |map: &NavMap, x: f64, y: f64, z: f64| map.scene_to_nav.apply_point(DVec3::new(x, y, z)).to_array();
+    let [x0, x1, y0, y1] = sofa.top;
+    let facing = sofa.facing.expect("a sofa faces somewhere");
+    // The seat's front edge, and a point 6 cm behind it at shin height.
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let half_depth = (facing[0] * (x1 - x0) / 2.0).abs() + (facing[1] * (y1 - y0) / 2.0).abs();
+    let front = [cx + facing[0] * half_depth, cy + facing[1] * half_depth];
+    let shin = [front[0] - facing[0] * 0.06, front[1] - facing[1] * 0.06];
+    let map = navmap::build(&cloud, &NavParams::default()).unwrap();
+    let phi = |map: &NavMap, p: [f64; 3]| map.phi(p).unwrap();
+    let (centre, _) = phi(&map, nav(&map, cx, cy, sofa.seat_z / 2.0));
+    let (inside, g) = phi(&map, nav(&map, shin[0], shin[1], 0.25));
+    let [tx0, tx1, ty0, ty1] = table.top;
+    let (under, _) = phi(&map, nav(&map, (tx0 + tx1) / 2.0, (ty0 + ty1) / 2.0, 0.35));
+    eprintln!("sofa base centre φ {centre:.3} m, 6 cm behind its front φ {inside:.3} m ∇φ {g:?}; under the table φ {under:.3} m");
+    assert!(centre < -0.15, "the sofa's base is solid: φ {centre:.3} at its centre");
+    let out = g[0] * facing[0] + g[1] * facing[1];
+    assert!(inside < -0.02 && out > 0.7, "a shin behind the front is inside and pushed out through it: φ {inside:.3}, ∇φ {g:?}");
+    assert!(under > 0.2, "the table stands over free space: φ {under:.3}");
+    // Without the seal the base is hollow (what the flood fill did before the band).
+    let open = navmap::build(&cloud, &NavParams { sdf_seal_m: 0.0, ..NavParams::default() }).unwrap();
+    let (hollow, _) = phi(&open, nav(&open, cx, cy, sofa.seat_z / 2.0));
+    assert!(hollow > 0.0, "without the seal the fill runs in under the walls: φ {hollow:.3}");
+}
