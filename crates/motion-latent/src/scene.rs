@@ -10,8 +10,9 @@
 //!   `w_v‖p_F − p_{F−1}‖²` until the pelvis stands still at the goal.
 //! - **transitions** (sit, stand, reach, turn, stay): the paper's `L = L_reach + λ_v L_stop + λ_coll L_coll +
 //!   λ_s L_smooth` with `L_reach = ‖x_F(j*) − g‖²` on the anchor joint (pelvis for sitting and standing, the hand
-//!   for reaching), `L_stop = ‖x_F(j*) − x_{F−1}(j*)‖²`, `L_coll` the φ term above (not the 2D clearance: a
-//!   sitter and a reaching hand must enter a footprint the top-down map blocks whole) and `L_smooth` the pelvis's squared
+//!   for reaching), `L_stop = ‖x_F(j*) − x_{F−1}(j*)‖²`, `L_coll` the φ term above less each joint's body radius,
+//!   `w_φ Σ [r_j − φ(j)]₊²` ([`BODY_RADII_M`]; not the 2D clearance: a sitter and a reaching hand must enter a
+//!   footprint the top-down map blocks whole) and `L_smooth` the pelvis's squared
 //!   acceleration over the primitive; labels `sit down` / `seated` / `stand up` when the model has them (else
 //!   `sit-stand`), `pick-reach`, `turn`, `idle`. `L_start` is implicit: each primitive starts from the history the
 //!   last one left, so the motion is continuous by construction.
@@ -273,13 +274,31 @@ fn length(route: &[[f64; 2]]) -> f64 {
     route.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
 }
 
-/// The scene terms: φ of each joint, and with `clearance` (walks) the 2D clearance of each joint's footprint too.
-/// Transitions pay φ alone: a sitter's legs and a reaching hand must enter a seat's or a table's footprint (which
-/// the top-down map blocks whole) without entering the furniture itself.
-fn collision(joints: &[f32], grad: &mut [f32], map: &NavMap, o: &SceneOptions, clearance: bool) -> f64 {
+/// How far (metres) each of the 22 SMPL joints keeps from the scene in transitions' φ term (a joint pays once φ
+/// falls below it): a lower bound on the body's flesh round the joint, so a seated pelvis rests on the seat instead
+/// of sinking into it. Well under the joints' heights over their support in the default body (a CMU sitter whose
+/// buttocks rest on a seat has its pelvis 0.11 m and its hips 0.09 m above it; standing, the ankles are 7-8 cm over
+/// the floor); the feet's (toe) joints stand on the floor and keep 0. With joints alone (before), the demo's sit,
+/// stay and stand-up let the pelvis down to 0.42 m on a 0.446 m seat: the hips 2-6 cm inside it on 4 % of the
+/// frames. Twice these radii (0.09 m at the pelvis) kept the demo's sitter off the seat's front edge and its sit
+/// failed (0.141 m from its goal).
+pub const BODY_RADII_M: [f64; 22] =
+    [0.05, 0.04, 0.04, 0.05, 0.03, 0.03, 0.05, 0.03, 0.03, 0.05, 0.0, 0.0, 0.04, 0.04, 0.04, 0.08, 0.04, 0.04, 0.03, 0.03, 0.03, 0.03];
+
+/// [`BODY_RADII_M`] for a model of the 22 SMPL joints, else none.
+fn radii(nj: usize) -> &'static [f64] {
+    if nj == BODY_RADII_M.len() { &BODY_RADII_M } else { &[] }
+}
+
+/// The scene terms: φ of each joint (less its body radius, `radii[j]` for joint `j` of `radii.len()` per frame; none
+/// when `radii` is empty), and with `clearance` (walks) the 2D clearance of each joint's footprint too. Transitions
+/// pay φ alone: a sitter's legs and a reaching hand must enter a seat's or a table's footprint (which the top-down map
+/// blocks whole) without entering the furniture itself.
+fn collision(joints: &[f32], grad: &mut [f32], map: &NavMap, o: &SceneOptions, clearance: bool, radii: &[f64]) -> f64 {
     let mut loss = 0.0;
-    for (j, g) in joints.chunks_exact(3).zip(grad.chunks_exact_mut(3)) {
+    for (k, (j, g)) in joints.chunks_exact(3).zip(grad.chunks_exact_mut(3)).enumerate() {
         let p = [j[0] as f64, j[1] as f64, j[2] as f64];
+        let r = if radii.is_empty() { 0.0 } else { radii[k % radii.len()] };
         let (c, cg) = if clearance { map.sdf(p[0], p[1]) } else { (f64::INFINITY, [0.0; 2]) };
         if c < o.clearance_m {
             let d = o.clearance_m - c;
@@ -287,7 +306,7 @@ fn collision(joints: &[f32], grad: &mut [f32], map: &NavMap, o: &SceneOptions, c
             g[0] -= (2.0 * o.w_clearance * d * cg[0]) as f32;
             g[1] -= (2.0 * o.w_clearance * d * cg[1]) as f32;
         }
-        if let Some((phi, pg)) = map.phi(p)
+        if let Some((phi, pg)) = map.phi(p).map(|(v, g)| (v - r, g))
             && phi < 0.0
         {
             loss += o.w_phi * phi * phi;
@@ -448,7 +467,7 @@ pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &
     if let Some(q) = &t.pelvis {
         l += posture(joints, &mut grad, nj, q, o.w_posture);
     }
-    l += collision(joints, &mut grad, map, o, false);
+    l += collision(joints, &mut grad, map, o, false, radii(nj));
     (l, grad)
 }
 
@@ -711,7 +730,7 @@ impl Synth<'_> {
                     l += facing_term(j, &mut grad, nj, h, 0.5 * o.w_progress);
                 }
                 l += posture(j, &mut grad, nj, &ceiling, WALKING_CEILING_WEIGHT * o.w_posture);
-                l += collision(j, &mut grad, map, o, clearance);
+                l += collision(j, &mut grad, map, o, clearance, &[]);
                 (l, grad)
             };
             let text = if near { &idle } else { &walk };
@@ -816,7 +835,7 @@ impl Synth<'_> {
                 let mut grad = vec![0.0f32; x.len()];
                 let reach = Reach { joint: PELVIS, goal, axes: &[0, 1, 2], w: 4.0 * o.w_progress, w_stop: o.w_stop };
                 let mut l = reach_and_stop(x, &mut grad, nj, &reach);
-                l += collision(x, &mut grad, map, o, false);
+                l += collision(x, &mut grad, map, o, false, radii(nj));
                 (l, grad)
             };
             self.primitive(o.iterations, &text, &loss, label, None, None)?;
