@@ -269,9 +269,11 @@ impl SdfVolume {
         // A band voxel is inside under an inside voxel (the base of a shell reaches the floor), else outside.
         let plane = nx * ny;
         for c in 0..plane {
-            let Some(top) = (0..spec.nz).map(|iz| iz * plane + c).find(|&i| !ground[i] && !sealed[i]) else { continue };
-            let under = inside[top];
-            for i in (0..spec.nz).map(|iz| iz * plane + c).take_while(|&i| i < top).filter(|&i| sealed[i] && !ground[i]) {
+            // The band is the column's lowest voxels (below `seal`), over the ground; with nothing above it (a seal
+            // as high as the volume) it is outside.
+            let column = (0..spec.nz).map(|iz| iz * plane + c);
+            let under = column.clone().find(|&i| !ground[i] && !sealed[i]).is_some_and(|top| inside[top]);
+            for i in column.filter(|&i| sealed[i] && !ground[i]) {
                 inside[i] = under || occupied[i];
             }
         }
@@ -461,6 +463,9 @@ mod tests {
         // Over no floor there is no band: the raised box stays open.
         let unfloored = SdfVolume::build(spec, &raised, &|_, _| false, 0.08);
         assert!(unfloored.sample([0.5, 0.5, 0.22]).0 > 0.05);
+        // A seal above the whole volume closes nothing it should not: the air beside the box stays outside.
+        let high = SdfVolume::build(spec, &raised, &|_, _| true, 10.0);
+        assert!(high.sample([0.1, 0.1, 0.5]).0 > 0.05, "{}", high.sample([0.1, 0.1, 0.5]).0);
     }
 
     #[test]
