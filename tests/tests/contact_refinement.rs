@@ -411,7 +411,7 @@ fn a_sitter_whose_shins_pass_into_a_sofa_base_is_freed_not_lifted() {
     let clip = turned(&clip, facing.y.atan2(facing.x) - d.y.atan2(d.x), avatar.rest_joints[0]);
     let means = posed_at(&clip);
     let seat: Vec<f64> = means.iter().zip(&labels).filter(|(_, l)| **l == Some(ContactPart::Seat)).map(|(p, _)| p[2] as f64).collect();
-    let mut sz = seat.clone();
+    let mut sz = seat;
     sz.sort_by(f64::total_cmp);
     let natural = sz[sz.len() / 10];
     // The front of the knees: the farthest forward of the Gaussians 5-25 cm above the buttocks.
@@ -420,10 +420,8 @@ fn a_sitter_whose_shins_pass_into_a_sofa_base_is_freed_not_lifted() {
         .filter(|p| (natural + 0.05..natural + 0.25).contains(&(p[2] as f64)))
         .map(|p| glam::DVec3::from(p.map(|v| v as f64)).dot(facing))
         .fold(f64::NEG_INFINITY, f64::max);
-    let [x0, x1, y0, y1] = sofa.top;
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let half_depth = (facing.x * (x1 - x0) / 2.0).abs() + (facing.y * (y1 - y0) / 2.0).abs();
-    let front = glam::DVec3::new(cx, cy, 0.0) + facing * half_depth;
+    let [cx, cy] = sofa.point;
+    let front = glam::DVec3::new(cx, cy, 0.0) + facing * sofa.front_depth().unwrap();
     let case = Case::new("refine-sofa-shins", &cloud, &NavParams::default(), &avatar);
     let to_nav = NavMap::read(&case.navmap).unwrap().scene_to_nav;
     // Knees 15 cm past the front edge (the demo's were 9-19), the buttocks on the seat, centred along the sofa; in the nav frame.

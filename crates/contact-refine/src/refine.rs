@@ -623,6 +623,7 @@ impl Problem<'_> {
 }
 
 /// The penetration term's samples `(Gaussian, spread weight)` and the size of the stride they were kept from.
+#[derive(Clone)]
 struct Penetration {
     samples: Vec<(usize, f64)>,
     count: usize,
@@ -747,14 +748,14 @@ fn refine_with(
     };
     // The penetration samples: a stride over the whole zone, of which those the part moves by less than
     // PEN_MIN_WEIGHT of its translation are dropped; the term stays a mean over the whole stride.
-    let pen_strides: [Vec<(usize, f64)>; 5] = weights.clone().map(|w| {
+    let pens: [Penetration; 5] = weights.clone().map(|w| {
         let idx: Vec<usize> = (0..w.len()).collect();
-        stride_sample(&idx, 4 * params.samples_per_part).into_iter().map(|k| w[k]).collect()
+        let stride = stride_sample(&idx, 4 * params.samples_per_part);
+        Penetration { count: stride.len(), samples: stride.into_iter().map(|k| w[k]).filter(|s| s.1 >= PEN_MIN_WEIGHT).collect() }
     });
-    let pen_counts: [usize; 5] = [0, 1, 2, 3, 4].map(|k| pen_strides[k].len());
-    let pen_samples: [Vec<(usize, f64)>; 5] = pen_strides.map(|v| v.into_iter().filter(|s| s.1 >= PEN_MIN_WEIGHT).collect());
     let metric_samples: [Vec<usize>; 5] = parts.clone().map(|m| stride_sample(&m, METRIC_SAMPLES));
-    let mut needed: Vec<usize> = contact_samples.iter().flatten().copied().chain(pen_samples.iter().flatten().map(|p| p.0)).collect();
+    let mut needed: Vec<usize> =
+        contact_samples.iter().flatten().copied().chain(pens.iter().flat_map(|p| &p.samples).map(|p| p.0)).collect();
     needed.sort_unstable();
     needed.dedup();
     let pos = read_positions(track, &scene.to_nav, &needed, inputs.paths.track)?;
@@ -769,8 +770,7 @@ fn refine_with(
         }
         match params.mode {
             Mode::Spread => {
-                let pen = Penetration { samples: pen_samples[k].clone(), count: pen_counts[k] };
-                let pr = problem(&contact_samples[k], pen, k, &contacts, &pos, &scene, params);
+                let pr = problem(&contact_samples[k], pens[k].clone(), k, &contacts, &pos, &scene, params);
                 let eval = |t: usize, tr: DVec3| pr.terms(t, tr, &scene, params);
                 let s = gauss_newton(vec![DVec3::ZERO; frames], &eval, &params.solve, true);
                 check_finite(&s.translations, part)?;

@@ -37,11 +37,7 @@ pub fn visit_script(t: &FurnishedTruth) -> Option<String> {
     let table =
         t.surfaces.iter().min_by(|a, b| d(near(a.top, sofa.point), sofa.point).total_cmp(&d(near(b.top, sofa.point), sofa.point)))?;
     let reach = near(table.top, sofa.point);
-    let top = sofa.top;
-    let front = [[top[0], top[2]], [top[1], top[2]], [top[0], top[3]], [top[1], top[3]]]
-        .iter()
-        .map(|c| (c[0] - sofa.point[0]) * facing[0] + (c[1] - sofa.point[1]) * facing[1])
-        .fold(f64::NEG_INFINITY, f64::max);
+    let front = sofa.front_depth()?;
     let back = (front - SIT_BEHIND_EDGE_M).max(0.0);
     let sit = [sofa.point[0] + back * facing[0], sofa.point[1] + back * facing[1]];
     Some(format!(

@@ -247,7 +247,7 @@ pub fn squared_distance_3d(spec: &VolumeSpec, mask: &[bool]) -> Vec<f32> {
 impl SdfVolume {
     /// φ of the object Gaussians `objects` on `spec` (see the module notes); `floor_column(ix, iy)` says whether
     /// there is floor under the voxel column; free voxels over floor whose centre is below `seal` (metres above the
-    /// floor) close the flood fill without being inside.
+    /// floor) close the flood fill, and are inside only under an inside voxel.
     pub fn build(spec: VolumeSpec, objects: &NavGaussians, floor_column: &(dyn Fn(usize, usize) -> bool + Sync), seal: f64) -> SdfVolume {
         let (nx, ny) = (spec.nx, spec.ny);
         let columns: Vec<bool> = (0..ny).flat_map(|iy| (0..nx).map(move |ix| (ix, iy))).map(|(ix, iy)| floor_column(ix, iy)).collect();

@@ -399,12 +399,11 @@ fn the_default_rooms_sofa_base_is_solid_and_the_table_stands_over_free_space() {
     let sofa = truth.seats.iter().find(|s| s.kind == SeatKind::Sofa).expect("the default room has a sofa");
     let table = truth.surfaces.first().expect("the default room has a table");
     let nav = |map: &NavMap, x: f64, y: f64, z: f64| map.scene_to_nav.apply_point(DVec3::new(x, y, z)).to_array();
-    let [x0, x1, y0, y1] = sofa.top;
     let facing = sofa.facing.expect("a sofa faces somewhere");
     // The seat's front edge, and a point 6 cm behind it at shin height.
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let half_depth = (facing[0] * (x1 - x0) / 2.0).abs() + (facing[1] * (y1 - y0) / 2.0).abs();
-    let front = [cx + facing[0] * half_depth, cy + facing[1] * half_depth];
+    let [cx, cy] = sofa.point;
+    let depth = sofa.front_depth().unwrap();
+    let front = [cx + facing[0] * depth, cy + facing[1] * depth];
     let shin = [front[0] - facing[0] * 0.06, front[1] - facing[1] * 0.06];
     let map = navmap::build(&cloud, &NavParams::default()).unwrap();
     let phi = |map: &NavMap, p: [f64; 3]| map.phi(p).unwrap();

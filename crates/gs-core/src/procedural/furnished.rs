@@ -38,6 +38,18 @@ pub struct SeatTruth {
     pub facing: Option<[f64; 2]>,
 }
 
+impl SeatTruth {
+    /// How far the front edge of the seat's top lies from its `point` along its facing (metres), or `None` for a
+    /// seat that faces no way.
+    pub fn front_depth(&self) -> Option<f64> {
+        let (f, t, p) = (self.facing?, self.top, self.point);
+        [[t[0], t[2]], [t[1], t[2]], [t[0], t[3]], [t[1], t[3]]]
+            .iter()
+            .map(|c| (c[0] - p[0]) * f[0] + (c[1] - p[1]) * f[1])
+            .reduce(f64::max)
+    }
+}
+
 /// A table top `[x0, x1, y0, y1]` at height `top_z`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SurfaceTruth {
