@@ -51,7 +51,9 @@ impl RoomSpec {
     }
 
     /// The room's navmap, built from its Gaussians with the default navmap parameters and the generator's up axis
-    /// (+z) given: the automatic up test takes a long many-legged corridor for a standing object.
+    /// (+z) given (the automatic up test took a long many-legged corridor for a standing object until 2026-12-22;
+    /// it finds +z in every training and evaluation corridor now, but the given axis keeps the rooms the shipped
+    /// policy was trained in).
     pub fn navmap(&self) -> Result<NavMap> {
         let cloud = match self.kind {
             RoomKind::Furnished => gs_core::procedural::furnished_room(self.seed).0,

@@ -3,7 +3,9 @@
 //! Automatic choice of the up line, in order:
 //! 1. A scene much longer along one principal axis than the others (standard deviations in a ratio of at least
 //!    [`TALL_RATIO`]) is a standing object (a person, a guitar): up is that axis, pointing away from its wider end
-//!    (objects stand on their broad base).
+//!    (objects stand on their broad base) — unless its dominant plane (step 2) is a long floor: at least
+//!    [`LONG_FLOOR_SHARE`] of the centres, running along the long axis, the scene on one side (a corridor, whose
+//!    length makes it as elongated as a standing person; before this check corridors were stood on end).
 //! 2. Otherwise dominant planes are extracted by sequential RANSAC. A plane scores `inliers x (majority side
 //!    share)^2`: floors are large and have the scene on one side; table tops are large but have mass on both sides.
 //!    Up is the best plane's normal, turned toward the side the scene lies on.
@@ -228,16 +230,19 @@ fn away_from_base(pts: &[DVec3], axis: DVec3) -> DVec3 {
     if spread(&|x| x <= lo) >= spread(&|x| x >= hi) { axis } else { -axis }
 }
 
-/// Choose the up direction automatically; returns it with a description.
-fn auto_up(pts: &[DVec3], sd: [f64; 3], axes: [DVec3; 3], ext: f64, rng: &mut SplitMix64) -> (DVec3, String) {
-    if sd[0] >= TALL_RATIO * sd[1] {
-        let up = away_from_base(pts, axes[0]);
-        return (up, format!("standing object: long principal axis (spread ratio {:.1}), away from its wider end", sd[0] / sd[1]));
-    }
+/// The best of up to 5 dominant planes by sequential RANSAC (see the module notes): the normal turned toward the side
+/// the scene lies on, its share of the centres and the share of the off-plane centres on that side.
+struct Dominant {
+    up: DVec3,
+    share: f64,
+    side: f64,
+}
+
+fn dominant_plane(pts: &[DVec3], ext: f64, rng: &mut SplitMix64) -> Option<Dominant> {
     let thr = 0.005 * ext;
     let margin = 0.03 * ext;
     let mut remaining: Vec<DVec3> = pts.to_vec();
-    let mut best: Option<(f64, DVec3, f64)> = None;
+    let mut best: Option<(f64, Dominant)> = None;
     for _ in 0..5 {
         let Some(plane) = ransac_plane(&remaining, thr, 400, rng, None, |_| true) else { break };
         let plane = refine_plane(&remaining, plane, thr);
@@ -258,13 +263,48 @@ fn auto_up(pts: &[DVec3], sd: [f64; 3], axes: [DVec3; 3], ext: f64, rng: &mut Sp
         let side = if above + below == 0 { 0.5 } else { major / (above + below) as f64 };
         let score = share * side * side;
         let up = if above >= below { plane.normal } else { -plane.normal };
-        if best.is_none_or(|b| score > b.0) {
-            best = Some((score, up, share));
+        if best.as_ref().is_none_or(|b| score > b.0) {
+            best = Some((score, Dominant { up, share, side }));
         }
         remaining.retain(|p| (plane.normal.dot(*p) - plane.offset).abs() > thr);
     }
-    if let Some((_, up, share)) = best {
-        return (up, format!("dominant plane ({:.0}% of centres) with the scene on its upper side", 100.0 * share));
+    best.map(|b| b.1)
+}
+
+/// A scene long along one axis is a long floor (a corridor, a street), not a standing object, when its dominant
+/// plane holds at least this share of the centres, runs along the long axis (normal within [`LONG_FLOOR_TILT_DEG`]
+/// of perpendicular to it) and has at least [`LONG_FLOOR_SIDE`] of the off-plane centres on one side.
+pub const LONG_FLOOR_SHARE: f64 = 0.15;
+/// See [`LONG_FLOOR_SHARE`].
+pub const LONG_FLOOR_TILT_DEG: f64 = 15.0;
+/// See [`LONG_FLOOR_SHARE`]. A floor has nothing under it; the front of the guitar capture in the shared scenes (a
+/// standing object, 37 % of its centres on its face, the scene behind it) has 2.5 % of the off-plane centres on the
+/// other side, the generated corridors that are this elongated under 0.05 %.
+pub const LONG_FLOOR_SIDE: f64 = 0.995;
+
+/// Choose the up direction automatically; returns it with a description.
+fn auto_up(pts: &[DVec3], sd: [f64; 3], axes: [DVec3; 3], ext: f64, rng: &mut SplitMix64) -> (DVec3, String) {
+    if sd[0] >= TALL_RATIO * sd[1] {
+        // Probe with a copy of the random stream, so a standing object's floor fit draws what it drew before.
+        let mut probe = rng.clone();
+        if let Some(d) = dominant_plane(pts, ext, &mut probe).filter(|d| {
+            d.share >= LONG_FLOOR_SHARE && d.side >= LONG_FLOOR_SIDE && d.up.dot(axes[0]).abs() <= LONG_FLOOR_TILT_DEG.to_radians().sin()
+        }) {
+            *rng = probe;
+            return (
+                d.up,
+                format!(
+                    "dominant plane ({:.0}% of centres) along the scene's long axis (spread ratio {:.1}) with the scene on its upper side: a long floor",
+                    100.0 * d.share,
+                    sd[0] / sd[1]
+                ),
+            );
+        }
+        let up = away_from_base(pts, axes[0]);
+        return (up, format!("standing object: long principal axis (spread ratio {:.1}), away from its wider end", sd[0] / sd[1]));
+    }
+    if let Some(d) = dominant_plane(pts, ext, rng) {
+        return (d.up, format!("dominant plane ({:.0}% of centres) with the scene on its upper side", 100.0 * d.share));
     }
     let axis = axes[2];
     let h: Vec<f64> = pts.iter().map(|p| axis.dot(*p)).collect();

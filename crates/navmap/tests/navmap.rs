@@ -421,3 +421,22 @@ fn the_default_rooms_sofa_base_is_solid_and_the_table_stands_over_free_space() {
     let (hollow, _) = phi(&open, nav(&open, cx, cy, sofa.seat_z / 2.0));
     assert!(hollow > 0.0, "without the seal the fill runs in under the walls: φ {hollow:.3}");
 }
+
+/// Long corridors are as elongated as a standing person (principal spreads in a ratio of 3.0-3.3 for corridors 1001
+/// and 1005), and the automatic up test stood them on end: up along the corridor, no floor, nothing walkable. Their
+/// floor is a dominant plane along the long axis with the scene above it, which now wins; every generated corridor of
+/// the training and evaluation seeds finds +z and the same walkable floor as with `--up z`.
+#[test]
+fn long_corridors_lie_on_their_floor() {
+    let given = NavParams { up: UpChoice::Axis(DVec3::Z), ..NavParams::default() };
+    for seed in (1000..1012).chain(5000..5012) {
+        let (cloud, _) = gs_core::procedural::corridor(seed);
+        let auto = navmap::build(&cloud, &NavParams::default()).unwrap();
+        let r = &auto.report;
+        let angle = DVec3::from_array(r.up_scene).angle_between(DVec3::Z).to_degrees();
+        assert!(angle < 2.0 && r.floor_found, "corridor {seed}: up {:?} ({}), {angle:.1} degrees from +z", r.up_scene, r.up_method);
+        let fixed = navmap::build(&cloud, &given).unwrap().report.walkable_cells as f64;
+        let w = r.walkable_cells as f64;
+        assert!(w > 0.0 && (w - fixed).abs() <= 0.02 * fixed, "corridor {seed}: {w} walkable cells by auto up, {fixed} with +z given");
+    }
+}
