@@ -623,7 +623,6 @@ impl Problem<'_> {
 }
 
 /// The penetration term's samples `(Gaussian, spread weight)` and the size of the stride they were kept from.
-#[derive(Clone)]
 struct Penetration {
     samples: Vec<(usize, f64)>,
     count: usize,
@@ -641,7 +640,7 @@ struct FrameProblem {
 /// Build the problem of the contact samples `samples` (Gaussian indices) of part `k`.
 fn problem<'a>(
     samples: &[usize],
-    pen: Penetration,
+    pen: &Penetration,
     k: usize,
     contacts: &Contacts,
     pos: &'a Positions,
@@ -700,7 +699,7 @@ fn problem<'a>(
         near.push(fp.near);
         hoods.push(fp.hoods);
     }
-    let pen_samples = pen.samples.into_iter().map(|(i, w)| (pos.slot_of[i], w)).collect();
+    let pen_samples = pen.samples.iter().map(|&(i, w)| (pos.slot_of[i], w)).collect();
     Problem { contact_samples, pen_samples, pen_count: pen.count, contact, targets, near, touching, hoods, pos }
 }
 
@@ -770,7 +769,7 @@ fn refine_with(
         }
         match params.mode {
             Mode::Spread => {
-                let pr = problem(&contact_samples[k], pens[k].clone(), k, &contacts, &pos, &scene, params);
+                let pr = problem(&contact_samples[k], &pens[k], k, &contacts, &pos, &scene, params);
                 let eval = |t: usize, tr: DVec3| pr.terms(t, tr, &scene, params);
                 let s = gauss_newton(vec![DVec3::ZERO; frames], &eval, &params.solve, true);
                 check_finite(&s.translations, part)?;
@@ -791,7 +790,7 @@ fn refine_with(
                     .par_iter()
                     .map(|&i| {
                         let pen = Penetration { samples: vec![(i, 1.0)], count: 1 };
-                        let pr = problem(&[i], pen, k, &contacts, &pos, &scene, params);
+                        let pr = problem(&[i], &pen, k, &contacts, &pos, &scene, params);
                         let eval = |t: usize, tr: DVec3| pr.terms(t, tr, &scene, params);
                         (i, gauss_newton(vec![DVec3::ZERO; frames], &eval, &params.solve, false))
                     })
