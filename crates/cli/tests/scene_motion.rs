@@ -55,6 +55,16 @@ fn a_script_in_a_furnished_room() {
     let t = text(&o);
     assert!(o.status.success(), "{t}");
     assert!(t.contains("action 0 walk") && t.contains("action 1 stop"), "{t}");
+    // The same motion on the AVX2 kernels as on the best this CPU has (on an AVX-512 machine the latent
+    // optimisation's gradients once came out in another summation order, and the motion with them).
+    let avx2 = dir.join("motion_avx2.npz");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_aha"))
+        .args(["motion", "--navmap", p(&nav), "--script", p(&script), "--out", p(&avx2), "--iterations", "3", "--no-seam-blend"])
+        .env("AHA_KERNEL", "avx2")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(std::fs::read(&out).unwrap() == std::fs::read(&avx2).unwrap(), "AHA_KERNEL=avx2 changed the motion");
     let m = Motion::read(&out, |_| None).unwrap();
     let actions = m.actions.clone().unwrap();
     assert_eq!(actions.len(), m.frame_count());

@@ -1,8 +1,10 @@
 //! The SIMD kernels of [`crate::nn::Linear`]: products of activation rows with weights packed in panels of
 //! [`PANEL`] output columns (forward, with bias and an optional fused GELU) and the products that carry gradients
-//! back to the inputs, in an AVX-512 micro-kernel (12 rows × 2 vectors of accumulators), an AVX2 + FMA build of the
-//! portable kernel, and the portable kernel (no FMA), chosen once per process by [`gs_core::cpu::isa`]. Every
-//! variant computes the same sums in the same order per output, so results differ only by FMA rounding.
+//! back to the inputs: the forward product in an AVX-512 micro-kernel (12 rows × 2 vectors of accumulators), an AVX2
+//! + FMA build of the portable kernel, and the portable kernel (no FMA); the backward product in the AVX2 + FMA build
+//! (on AVX-512 CPUs too) and the portable one; chosen once per process by [`gs_core::cpu::isa`]. Every variant
+//! computes the same sums in the same order per output, so an AVX2 and an AVX-512 machine give the same bits and the
+//! portable kernel differs only by FMA rounding.
 
 use gs_core::cpu::Isa;
 
@@ -202,107 +204,11 @@ fn isa() -> Isa {
 /// Input rows per block of the backward kernels (two inputs × this many rows of accumulators).
 const BACK_ROWS: usize = 10;
 
-/// `dx[r, k..k+KK] = Σ_o dy[r, o]·W[o, k..k+KK]` for `R` rows, reading `W` in its forward panel layout: the
-/// reduction runs over the 32 outputs of each panel in two 16-lane vectors, and each accumulator is summed across
-/// lanes once at the end. `dy` rows are padded to whole panels (`stride = panels·PANEL`).
-///
-/// # Safety
-/// AVX-512F must be present; `dy` must hold `R` rows of `stride`, `packed` the whole weight, and `out` must own
-/// columns `k..k+KK` of `R` rows with row stride `out_stride`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn back_rows_avx512<const R: usize, const KK: usize>(
-    dy: &[f32],
-    stride: usize,
-    packed: &[f32],
-    n: usize,
-    k: usize,
-    out: *mut f32,
-    out_stride: usize,
-) {
-    use std::arch::x86_64::*;
-    let panels = stride / PANEL;
-    debug_assert!(dy.len() >= R * stride && packed.len() >= panels * n * PANEL && k + KK <= n);
-    let mut acc = [[_mm512_setzero_ps(); KK]; R];
-    let (dp, wp) = (dy.as_ptr(), packed.as_ptr());
-    for p in 0..panels {
-        // SAFETY: p < panels and k + KK <= n keep every read inside `packed`; rows r < R inside `dy`.
-        unsafe {
-            let base = wp.add((p * n + k) * PANEL);
-            let w: [[__m512; 2]; KK] =
-                std::array::from_fn(|kk| [_mm512_loadu_ps(base.add(kk * PANEL)), _mm512_loadu_ps(base.add(kk * PANEL + 16))]);
-            for (r, a) in acc.iter_mut().enumerate() {
-                let d0 = _mm512_loadu_ps(dp.add(r * stride + p * PANEL));
-                let d1 = _mm512_loadu_ps(dp.add(r * stride + p * PANEL + 16));
-                for kk in 0..KK {
-                    a[kk] = _mm512_fmadd_ps(d1, w[kk][1], _mm512_fmadd_ps(d0, w[kk][0], a[kk]));
-                }
-            }
-        }
-    }
-    for (r, a) in acc.iter().enumerate() {
-        for (kk, v) in a.iter().enumerate() {
-            // SAFETY: `out` owns these columns (caller).
-            unsafe { *out.add(r * out_stride + k + kk) = _mm512_reduce_add_ps(*v) };
-        }
-    }
-}
-
-/// Columns `k0..k1` of `dx = dy · W` for all rows, in blocks of [`BACK_ROWS`] rows and pairs of columns.
-///
-/// # Safety
-/// AVX-512F must be present; as [`back_rows_avx512`] for every block.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn back_columns_avx512(
-    dy: &[f32],
-    stride: usize,
-    rows: usize,
-    packed: &[f32],
-    n: usize,
-    cols: std::ops::Range<usize>,
-    out: *mut f32,
-) {
-    macro_rules! rows_block {
-        ($kk:literal, $left:expr, $dy:expr, $k:expr, $o:expr) => {
-            // SAFETY: forwarded from the caller.
-            unsafe {
-                match $left {
-                    1 => back_rows_avx512::<1, $kk>($dy, stride, packed, n, $k, $o, n),
-                    2 => back_rows_avx512::<2, $kk>($dy, stride, packed, n, $k, $o, n),
-                    3 => back_rows_avx512::<3, $kk>($dy, stride, packed, n, $k, $o, n),
-                    4 => back_rows_avx512::<4, $kk>($dy, stride, packed, n, $k, $o, n),
-                    5 => back_rows_avx512::<5, $kk>($dy, stride, packed, n, $k, $o, n),
-                    6 => back_rows_avx512::<6, $kk>($dy, stride, packed, n, $k, $o, n),
-                    7 => back_rows_avx512::<7, $kk>($dy, stride, packed, n, $k, $o, n),
-                    8 => back_rows_avx512::<8, $kk>($dy, stride, packed, n, $k, $o, n),
-                    9 => back_rows_avx512::<9, $kk>($dy, stride, packed, n, $k, $o, n),
-                    _ => back_rows_avx512::<BACK_ROWS, $kk>($dy, stride, packed, n, $k, $o, n),
-                }
-            }
-        };
-    }
-    let mut r = 0;
-    while r < rows {
-        let left = (rows - r).min(BACK_ROWS);
-        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
-        let mut k = cols.start;
-        while k + 2 <= cols.end {
-            rows_block!(2, left, d, k, o);
-            k += 2;
-        }
-        if k < cols.end {
-            rows_block!(1, left, d, k, o);
-        }
-        r += left;
-    }
-}
-
-/// The portable form of [`back_rows_avx512`]: `R` rows × `KK` columns of 8-lane accumulators (vectorised by the
-/// compiler; one column of 10 rows keeps 10 accumulators and a panel row in AVX2's 16 registers, and each weight is
-/// streamed once for all ten rows).
+/// `dx[r, k..k+KK] = Σ_o dy[r, o]·W[o, k..k+KK]` for `R` rows, reading `W` in its forward panel layout: `R` rows ×
+/// `KK` columns of 8-lane accumulators (vectorised by the compiler; one column of 10 rows keeps 10 accumulators and a
+/// panel row in AVX2's 16 registers, and each weight is streamed once for all ten rows). Lane `l` sums outputs `l,
+/// l+8, l+16, l+24` of each panel in turn, and the lanes are added in a fixed tree at the end: this order is the
+/// same on every CPU (see [`back_columns`]).
 #[inline(always)]
 fn back_rows_portable<const R: usize, const KK: usize, const FUSED: bool>(
     dy: &[f32],
@@ -405,12 +311,13 @@ pub(crate) unsafe fn back_columns(
     out: *mut f32,
 ) {
     match isa() {
+        // AVX-512 CPUs run the AVX2 kernel here. The AVX-512 form this replaced summed each panel in 16 lanes and
+        // reduced them with `_mm512_reduce_add_ps`, i.e. the same products in another order, so the gradients, and
+        // with them every latent optimisation and PPO step, differed between AVX2 and AVX-512 machines (the same
+        // commit's demo motion: 930 frames on an AVX-512 VM, 882 on an AVX2 one).
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `isa` found AVX-512F; the caller's contract covers `out`.
-        Isa::Avx512 => unsafe { back_columns_avx512(dy, stride, rows, packed, n, cols, out) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `isa` found AVX2 and FMA; the caller's contract covers `out`.
-        Isa::Avx2 => unsafe { back_columns_avx2(dy, stride, rows, packed, n, cols, out) },
+        // SAFETY: `isa` found AVX2 and FMA (AVX-512 CPUs have both); the caller's contract covers `out`.
+        Isa::Avx2 | Isa::Avx512 => unsafe { back_columns_avx2(dy, stride, rows, packed, n, cols, out) },
         _ => back_columns_portable::<false>(dy, stride, rows, packed, n, cols, out),
     }
 }
