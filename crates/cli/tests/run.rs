@@ -107,6 +107,10 @@ fn a_pipeline_reruns_only_what_changed_and_resumes_an_interrupted_render() {
     let times: Vec<_> = first.keys().map(|f| std::fs::metadata(f).unwrap().modified().unwrap()).collect();
     assert_eq!(run(&file, &[]), (vec![], all.clone()));
     assert_eq!(times, first.keys().map(|f| std::fs::metadata(f).unwrap().modified().unwrap()).collect::<Vec<_>>());
+    // Nor when the file is named another way, from its own folder (the records once held the words as spelled).
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_aha")).args(["run", "./pipeline.toml"]).current_dir(&dir).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(ran(&text(&o)), (vec![], all.clone()));
 
     // A refinement parameter: refine and render only; back to the old value: the first run's bytes.
     std::fs::write(&file, PIPELINE.replace("lambda_reg = 0.01", "lambda_reg = 0.02")).unwrap();

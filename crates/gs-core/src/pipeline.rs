@@ -58,12 +58,28 @@ pub struct PipelineFile {
     tables: BTreeMap<String, toml::Table>,
 }
 
+/// `p` absolute (against the working folder) and canonical (`.`, `..` and links resolved) as far as it exists, the
+/// rest appended; as given when even that fails (an unreadable working folder).
+fn absolute(p: &Path) -> PathBuf {
+    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    if let Ok(c) = std::fs::canonicalize(&abs) {
+        return c;
+    }
+    match (abs.parent(), abs.file_name()) {
+        (Some(parent), Some(name)) => absolute(parent).join(name),
+        _ => abs,
+    }
+}
+
 impl PipelineFile {
     /// Read `path`, whose top level holds `out` and tables named in `known`.
     pub fn read(path: &Path, out_arg: Option<&Path>, known: &[&str]) -> Result<PipelineFile, PipelineError> {
         let text = std::fs::read_to_string(path).map_err(|source| PipelineError::Read { path: path.into(), source })?;
         let doc: toml::Table = text.parse().map_err(|e| PipelineError::Toml { path: path.into(), message: format!("{e}") })?;
-        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        // Absolute and canonical: the stage records compare the output paths in the stages' words, so
+        // `aha run demo/pipeline.toml`, `aha run ./demo/pipeline.toml` and `cd demo && aha run pipeline.toml` must
+        // name the same files the same way (each used to re-run every stage of the others' runs).
+        let base = absolute(path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")));
         let mut tables = BTreeMap::new();
         let mut out_key = None;
         for (k, v) in doc {
@@ -80,11 +96,11 @@ impl PipelineFile {
                 }
             }
         }
-        let out = match (out_arg, out_key) {
+        let out = absolute(&match (out_arg, out_key) {
             (Some(o), _) => o.to_path_buf(),
             (None, Some(o)) => base.join(o),
             (None, None) => base.join("out"),
-        };
+        });
         Ok(PipelineFile { base, out, tables })
     }
 
@@ -353,6 +369,14 @@ mod tests {
         std::fs::write(&file, "[navmap]\nwobble = 1\n").unwrap();
         let mut p = PipelineFile::read(&file, Some(&d.join("o")), &["navmap"]).unwrap();
         assert_eq!((p.out.clone(), p.take_str("navmap", "wobble").is_err()), (d.join("o"), true));
+        // However the file is named, the stage files are named the same way (the records compare them).
+        std::fs::write(&file, "out = \"./run/.\"\n").unwrap();
+        let spelled = [file.clone(), d.join(".").join("p.toml"), d.join("..").join(d.file_name().unwrap()).join("p.toml")];
+        let run = std::fs::canonicalize(&d).unwrap().join("run");
+        for f in &spelled {
+            let p = PipelineFile::read(f, None, &[]).unwrap();
+            assert_eq!((p.out.clone(), p.at("scene.ply")), (run.clone(), run.join("scene.ply")), "{}", f.display());
+        }
     }
 
     #[test]
