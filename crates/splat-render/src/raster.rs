@@ -226,6 +226,9 @@ impl Renderer {
         let entries = bin_by_tile(&self.rects, tiles, &mut self.tile_offsets, &mut self.tile_entries);
 
         phase("sort and binning");
+        if profile {
+            eprintln!("render: {visible} of {total} Gaussians visible, {entries} (Gaussian, tile) pairs");
+        }
         // 3. Blend, one band of tile rows per task.
         frame.width = cam.width;
         frame.height = cam.height;
