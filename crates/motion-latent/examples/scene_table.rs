@@ -63,15 +63,23 @@ fn trace(m: &motion_latent::scene::SceneMotion, map: &navmap::NavMap) {
                     (deep, at) = (d, k);
                 }
             }
+            // A step anchored on another joint (a reach's wrist): that joint's offset from the target too.
+            let anchor = match o.joint {
+                Some(j) if j != 0 => {
+                    let w = m.frames[f].joints[j];
+                    format!(" | joint {j} ({:+.2}, {:+.2}, {:+.2})", w.x - t[0], w.y - t[1], w.z - t[2])
+                }
+                _ => String::new(),
+            };
             println!(
-                "    {f} {} pelvis ({:.2}, {:.2}, {:.2}) off {:.2} dz {:+.2} | min phi {deep:+.3} joint {at} | facing {:?}",
+                "    {f} {} pelvis ({:.2}, {:.2}, {:.2}) off {:.2} dz {:+.2} | min phi {deep:+.3} joint {at} | facing {:?}{anchor}",
                 m.labels[f],
                 p.x,
                 p.y,
                 p.z,
                 (p.x - t[0]).hypot(p.y - t[1]),
                 p.z - t[2],
-                motion_latent::scene::facing_of(&m.frames[f].joints).map(|v| (v * 100.0).round() / 100.0)
+                motion_latent::scene::facing_of(&m.frames[f].joints).map(|v| (v * 100.0).round() / 100.0),
             );
         }
     }

@@ -14,8 +14,10 @@
 //!   `w_φ Σ [r_j − φ(j)]₊²` ([`BODY_RADII_M`]; not the 2D clearance: a sitter and a reaching hand must enter a
 //!   footprint the top-down map blocks whole) and `L_smooth` the pelvis's squared
 //!   acceleration over the primitive; labels `sit down` / `seated` / `stand up` when the model has them (else
-//!   `sit-stand`), `pick-reach`, `turn`, `idle`. `L_start` is implicit: each primitive starts from the history the
-//!   last one left, so the motion is continuous by construction.
+//!   `sit-stand`), `turn`, `idle`, and for a reach [`REACH_LABELS`]. `L_start` is implicit: each primitive starts
+//!   from the history the last one left, so the motion is continuous by construction. A reach is a touch: its
+//!   `L_reach` is the hand's distance on the primitive's closest frame ([`Target::touch`]), not squared at the
+//!   last frame with a stop term, since the reach ends on the first frame within 5 cm.
 //!
 //! Standing transitions (reach, stand, turn, stop) add a posture term `w_q/F Σ_t [‖p_t − a‖ − r]₊² + [z_t −
 //! z_max]₊²` that keeps the pelvis within `r` of where it stands and no higher than standing ([`Posture`]); a
@@ -199,6 +201,12 @@ pub const FACING_TOL_DEG: f64 = 30.0;
 /// A sit starts standing this far in front of the seat point (metres; the pelvis moves about as far back as it sits).
 pub const SIT_FRONT_M: f64 = 0.3;
 
+/// The labels a reach's primitives are drawn with (the first the model knows). The default model's `pick-reach`
+/// primitives keep the wrist 9-35 cm from points on table tops at 0.72-0.78 m, mostly above them (the clips are
+/// reaches at chest height): 0 of 6 reaches within 5 cm on the scene table's layouts 3000-3005; its `sit-stand`
+/// primitives bend the knees and lower the body, and with them 3 of 6 are (the others 7-11 cm).
+pub const REACH_LABELS: &[&str] = &["sit-stand", "pick-reach"];
+
 /// A reach starts with the pelvis this far from the point horizontally (metres).
 pub const REACH_FRONT_M: f64 = 0.3;
 
@@ -351,6 +359,29 @@ fn reach_and_stop(joints: &[f32], grad: &mut [f32], nj: usize, r: &Reach) -> f64
     loss
 }
 
+/// The weight of [`touch_term`], in units of [`SceneOptions::w_progress`].
+pub const TOUCH_WEIGHT: f64 = 4.0;
+
+/// `w min_t ‖x_t(j) − g‖`: the distance (not squared, so its pull does not fade as the joint closes in) of joint `j`
+/// on the primitive's frame closest to `g`; the gradient goes to that frame.
+fn touch_term(joints: &[f32], grad: &mut [f32], nj: usize, j: usize, goal: [f64; 3], w: f64) -> f64 {
+    let frames = joints.len() / (3 * nj);
+    let at = |f: usize| (f * nj + j) * 3;
+    let dist = |f: usize| {
+        let i = at(f);
+        let d = [joints[i] as f64 - goal[0], joints[i + 1] as f64 - goal[1], joints[i + 2] as f64 - goal[2]];
+        (d, (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt())
+    };
+    let Some(best) = (0..frames).min_by(|&a, &b| dist(a).1.total_cmp(&dist(b).1)) else { return 0.0 };
+    let (d, n) = dist(best);
+    if n > 1e-9 {
+        for a in 0..3 {
+            grad[at(best) + a] += (w * d[a] / n) as f32;
+        }
+    }
+    w * n
+}
+
 /// `w Σ_t ‖x_{t+1} − 2x_t + x_{t−1}‖²` of joint `j`.
 fn smooth(joints: &[f32], grad: &mut [f32], nj: usize, j: usize, w: f64) -> f64 {
     let frames = joints.len() / (3 * nj);
@@ -398,6 +429,9 @@ pub struct Target {
     pub goal: [f64; 3],
     pub facing: Option<[f64; 2]>,
     pub pelvis: Option<Posture>,
+    /// A touch (a reach): the joint has to come to the goal on some frame of the primitive, not rest there at the
+    /// last one ([`touch_term`] instead of the reach-and-stop term).
+    pub touch: bool,
 }
 
 /// Where a transition or a hold keeps the pelvis: within `slack` metres horizontally of `at` and between `min_z` and
@@ -458,8 +492,12 @@ fn posture(joints: &[f32], grad: &mut [f32], nj: usize, q: &Posture, w: f64) -> 
 /// w_v L_stop + w_s L_smooth (pelvis) + w_p L_facing + w_q L_posture + L_coll` (see the module notes).
 pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &SceneOptions) -> (f64, Vec<f32>) {
     let mut grad = vec![0.0f32; joints.len()];
-    let reach = Reach { joint: t.joint, goal: t.goal, axes: &[0, 1, 2], w: 4.0 * o.w_progress, w_stop: o.w_stop };
-    let mut l = reach_and_stop(joints, &mut grad, nj, &reach);
+    let mut l = if t.touch {
+        touch_term(joints, &mut grad, nj, t.joint, t.goal, TOUCH_WEIGHT * o.w_progress)
+    } else {
+        let reach = Reach { joint: t.joint, goal: t.goal, axes: &[0, 1, 2], w: 4.0 * o.w_progress, w_stop: o.w_stop };
+        reach_and_stop(joints, &mut grad, nj, &reach)
+    };
     l += smooth(joints, &mut grad, nj, PELVIS, o.w_smooth);
     if let Some(f) = t.facing {
         l += facing_term(joints, &mut grad, nj, f, o.w_progress);
@@ -473,12 +511,11 @@ pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &
 
 /// One transition: the labels to use (the first the model has), those to settle with once the anchor is within
 /// tolerance but still moving (empty: the same), the label its frames get, its target, the tolerance (horizontal,
-/// vertical, metres) that ends it, at most `max` primitives, and the contacts it intends. A `touch` transition (a
+/// vertical, metres) that ends it, at most `max` primitives, and the contacts it intends. A touch transition (a
 /// reach) ends as soon as one frame is within tolerance and reports its closest frame; the others end within
 /// tolerance and still, and report their last frame.
 #[derive(Clone, Copy)]
 struct Transition<'a> {
-    touch: bool,
     names: &'a [&'a str],
     settle: &'a [&'a str],
     label: &'a str,
@@ -650,7 +687,7 @@ impl Synth<'_> {
     fn standing_still(&self, slack: f64) -> Target {
         let p = self.pelvis();
         let pelvis = Some(Posture::standing([p.x, p.y], slack, self.standing_pelvis + STANDING_SLACK_M));
-        Target { joint: PELVIS, goal: [p.x, p.y, self.standing_pelvis], facing: None, pelvis }
+        Target { joint: PELVIS, goal: [p.x, p.y, self.standing_pelvis], facing: None, pelvis, touch: false }
     }
 
     fn pelvis_speed(&self) -> f64 {
@@ -743,7 +780,8 @@ impl Synth<'_> {
     /// Primitives of the transition's labels toward its target until the joint is within tolerance and still, at
     /// most `max` of them (see [`Transition`]).
     fn transition(&mut self, tr: Transition) -> Result<f64> {
-        let Transition { touch, names, settle, label, target, tol, max, seat, hand } = tr;
+        let Transition { names, settle, label, target, tol, max, seat, hand } = tr;
+        let touch = target.touch;
         let (j, goal) = (target.joint, target.goal);
         let nj = self.model.layout.joints;
         let text = self.text(names)?;
@@ -789,7 +827,6 @@ impl Synth<'_> {
     fn turn(&mut self, facing: [f64; 2]) -> Result<f64> {
         let target = Target { facing: Some(facing), ..self.standing_still(0.15) };
         self.transition(Transition {
-            touch: false,
             names: &["turn", "idle"],
             settle: &["idle"],
             label: "turn",
@@ -812,7 +849,7 @@ impl Synth<'_> {
         let (map, o) = (self.map, self.o);
         let pelvis =
             Some(Posture { at: [goal[0], goal[1]], slack: SEATED_HOLD_M, min_z: goal[2] - SEATED_HOLD_M, max_z: goal[2] + SEATED_HOLD_M });
-        let target = Target { joint: PELVIS, goal, facing: Some(facing), pelvis };
+        let target = Target { joint: PELVIS, goal, facing: Some(facing), pelvis, touch: false };
         let n = (seconds / f).ceil().max(1.0) as usize;
         for _ in 0..n {
             let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
@@ -936,12 +973,11 @@ pub fn synthesise_with(
                 if s.state.frames.last().is_some_and(|f| facing_error_deg(&f.joints, *facing) > SIT_TURN_DEG) {
                     s.turn(*facing)?;
                 }
-                let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None };
+                let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None, touch: false };
                 let max = o.max_transition_primitives;
                 (
                     "sit",
                     s.transition(Transition {
-                        touch: false,
                         names: &["sit down", "sit-stand"],
                         settle: &["seated", "sit-stand"],
                         label: "sit",
@@ -967,13 +1003,12 @@ pub fn synthesise_with(
                 let p = s.pelvis();
                 let slack = (p.x - to[0]).hypot(p.y - to[1]) + 0.15;
                 let pelvis = Some(Posture::standing(*to, slack, s.standing_pelvis + STANDING_SLACK_M));
-                let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None, pelvis };
+                let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None, pelvis, touch: false };
                 anchor = Some((PELVIS, target.goal));
                 let max = o.max_transition_primitives;
                 (
                     "stand",
                     s.transition(Transition {
-                        touch: false,
                         names: &["stand up", "sit-stand"],
                         settle: &["idle"],
                         label: "stand",
@@ -1006,12 +1041,11 @@ pub fn synthesise_with(
                 let facing = (n > 0.05).then(|| [dx / n, dy / n]);
                 // The feet stay where they are, the pelvis no higher than standing.
                 let pelvis = Some(Posture::standing([p.x, p.y], 0.2, s.standing_pelvis + STANDING_SLACK_M));
-                let target = Target { joint, goal: wrist_goal(map, *point), facing, pelvis };
+                let target = Target { joint, goal: wrist_goal(map, *point), facing, pelvis, touch: true };
                 let max = o.max_transition_primitives;
                 let start = s.state.frames.len();
                 s.transition(Transition {
-                    touch: true,
-                    names: &["pick-reach"],
+                    names: REACH_LABELS,
                     settle: &[],
                     label: "reach",
                     target,
@@ -1026,7 +1060,6 @@ pub fn synthesise_with(
                 // Back to standing.
                 let target = s.standing_still(0.1);
                 s.transition(Transition {
-                    touch: false,
                     names: &["idle"],
                     settle: &[],
                     label: "reach",
@@ -1049,7 +1082,6 @@ pub fn synthesise_with(
                 (
                     "stop",
                     s.transition(Transition {
-                        touch: false,
                         names: &["idle"],
                         settle: &[],
                         label: "stop",

@@ -40,11 +40,14 @@ fn the_transition_loss_gradient_matches_finite_differences_in_joint_space() {
         goal: [s.point[0], s.point[1], s.height + 0.1],
         facing: Some(s.facing),
         pelvis: Some(Posture::standing(s.point, 0.1, 0.5)),
+        touch: false,
     };
     // And the seated band of a stay: the pelvis kept between two heights (both bounds active on some frames).
     let z = s.height + 0.1;
     let seated = Target { pelvis: Some(Posture { at: s.point, slack: 0.03, min_z: z - 0.03, max_z: z + 0.03 }), ..standing };
-    for target in [standing, seated] {
+    // And a reach's touch: the right wrist's distance on its closest frame.
+    let touching = Target { joint: 21, goal: [s.point[0], s.point[1], s.height + 0.3], touch: true, ..standing };
+    for target in [standing, seated, touching] {
         check_gradient(&joints, nj, &target, &map, &o);
     }
 }
@@ -107,6 +110,7 @@ fn the_whole_chain_gradient_matches_finite_differences_on_the_tiny_checkpoint() 
         goal: [centre[0] + 0.4, centre[1], 0.6],
         facing: Some([0.0, 1.0]),
         pelvis: Some(Posture::standing([centre[0], centre[1]], 0.1, 0.5)),
+        touch: false,
     };
     let cond = Condition { history: &t.history, text: &t.text[..512], guidance: 5.0 };
     // Finite differences of the f32 chain drown in its rounding (see tests/gradients.rs): the loss is taken on the
