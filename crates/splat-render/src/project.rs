@@ -92,23 +92,7 @@ pub(crate) fn project_one(job: &Projection<'_>, i: usize, k3: usize) -> Option<(
     if o < ALPHA_THRESHOLD {
         return None;
     }
-    // Σ = M Mᵀ with M = R(q) diag(s), then Σc = W Σ Wᵀ.
-    let rq = quat_to_mat(q);
     let s = [log_scale[0].exp(), log_scale[1].exp(), log_scale[2].exp()];
-    let m = [
-        [rq[0][0] * s[0], rq[0][1] * s[1], rq[0][2] * s[2]],
-        [rq[1][0] * s[0], rq[1][1] * s[1], rq[1][2] * s[2]],
-        [rq[2][0] * s[0], rq[2][1] * s[1], rq[2][2] * s[2]],
-    ];
-    // W M, then Σc = (W M)(W M)ᵀ.
-    let mut wm = [[0.0f32; 3]; 3];
-    for (i, out) in wm.iter_mut().enumerate() {
-        for (j, o) in out.iter_mut().enumerate() {
-            *o = r[i][0] * m[0][j] + r[i][1] * m[1][j] + r[i][2] * m[2][j];
-        }
-    }
-    let sc = |i: usize, j: usize| wm[i][0] * wm[j][0] + wm[i][1] * wm[j][1] + wm[i][2] * wm[j][2];
-    let (c00, c01, c02, c11, c12, c22) = (sc(0, 0), sc(0, 1), sc(0, 2), sc(1, 1), sc(1, 2), sc(2, 2));
     let (w, h) = (cam.width as f32, cam.height as f32);
     let tan_fovx = 0.5 * w / cam.fx;
     let tan_fovy = 0.5 * h / cam.fy;
@@ -125,6 +109,33 @@ pub(crate) fn project_one(job: &Projection<'_>, i: usize, k3: usize) -> Option<(
     let j02 = -cam.fx * tx * rz2;
     let j11 = cam.fy * rz;
     let j12 = -cam.fy * ty * rz2;
+    let mean = [cam.fx * x * rz + cam.cx, cam.fy * y * rz + cam.cy];
+    // Off screen whatever its shape: Σc's largest eigenvalue is the largest scale squared, so Σ₂[0][0] ≤ (j00² +
+    // j02²)·s²max + 0.3 (and Σ₂[1][1] likewise), and the extent below is at most 3.33 of its square root. A Gaussian
+    // whose centre lies farther off screen than that bound (plus a pixel against rounding) is culled by the exact test
+    // below as well, so culling it here, before its covariance, changes nothing.
+    let s2 = s[0].max(s[1]).max(s[2]).powi(2);
+    let rx_max = (GAUSSIAN_EXTEND * ((j00 * j00 + j02 * j02) * s2 + EPS_2D).sqrt()).ceil() + 1.0;
+    let ry_max = (GAUSSIAN_EXTEND * ((j11 * j11 + j12 * j12) * s2 + EPS_2D).sqrt()).ceil() + 1.0;
+    if mean[0] + rx_max <= 0.0 || mean[0] - rx_max >= w || mean[1] + ry_max <= 0.0 || mean[1] - ry_max >= h {
+        return None;
+    }
+    // Σ = M Mᵀ with M = R(q) diag(s), then Σc = W Σ Wᵀ.
+    let rq = quat_to_mat(q);
+    let m = [
+        [rq[0][0] * s[0], rq[0][1] * s[1], rq[0][2] * s[2]],
+        [rq[1][0] * s[0], rq[1][1] * s[1], rq[1][2] * s[2]],
+        [rq[2][0] * s[0], rq[2][1] * s[1], rq[2][2] * s[2]],
+    ];
+    // W M, then Σc = (W M)(W M)ᵀ.
+    let mut wm = [[0.0f32; 3]; 3];
+    for (i, out) in wm.iter_mut().enumerate() {
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = r[i][0] * m[0][j] + r[i][1] * m[1][j] + r[i][2] * m[2][j];
+        }
+    }
+    let sc = |i: usize, j: usize| wm[i][0] * wm[j][0] + wm[i][1] * wm[j][1] + wm[i][2] * wm[j][2];
+    let (c00, c01, c02, c11, c12, c22) = (sc(0, 0), sc(0, 1), sc(0, 2), sc(1, 1), sc(1, 2), sc(2, 2));
     // Σ₂ = J Σc Jᵀ
     let a = j00 * (j00 * c00 + j02 * c02) + j02 * (j00 * c02 + j02 * c22) + EPS_2D;
     let b = j00 * (j11 * c01 + j12 * c02) + j02 * (j11 * c12 + j12 * c22);
@@ -135,7 +146,6 @@ pub(crate) fn project_one(job: &Projection<'_>, i: usize, k3: usize) -> Option<(
     }
     let inv = 1.0 / det;
     let conic = [c * inv, -b * inv, a * inv];
-    let mean = [cam.fx * x * rz + cam.cx, cam.fy * y * rz + cam.cy];
     let bound = (o / ALPHA_THRESHOLD).ln();
     let extend = GAUSSIAN_EXTEND.min((2.0 * bound).sqrt());
     let rx = (extend * a.sqrt()).ceil();
