@@ -202,9 +202,9 @@ pub const FACING_TOL_DEG: f64 = 30.0;
 pub const SIT_FRONT_M: f64 = 0.3;
 
 /// The labels a reach's primitives are drawn with (the first the model knows). The default model's `pick-reach`
-/// primitives keep the wrist 9-35 cm from points on table tops at 0.72-0.78 m, mostly above them (the clips are
-/// reaches at chest height): 0 of 6 reaches within 5 cm on the scene table's layouts 3000-3005; its `sit-stand`
-/// primitives bend the knees and lower the body, and with them 3 of 6 are (the others 7-11 cm).
+/// primitives keep the wrist 8-39 cm from points on table tops at 0.72-0.78 m, mostly 11-13 cm above them: 0 of 12
+/// reaches within 5 cm on the scene table's layouts 3000-3011 (seed 0); its `sit-stand` primitives bend the knees
+/// and lower the body, and with them 6 of 12 are (the others 5-11 cm).
 pub const REACH_LABELS: &[&str] = &["sit-stand", "pick-reach"];
 
 /// A reach starts with the pelvis this far from the point horizontally (metres).
