@@ -1,10 +1,10 @@
 //! The SIMD kernels of [`crate::nn::Linear`]: products of activation rows with weights packed in panels of
 //! [`PANEL`] output columns (forward, with bias and an optional fused GELU) and the products that carry gradients
-//! back to the inputs: the forward product in an AVX-512 micro-kernel (12 rows × 2 vectors of accumulators), an AVX2
-//! + FMA build of the portable kernel, and the portable kernel (no FMA); the backward product in the AVX2 + FMA build
-//! (on AVX-512 CPUs too) and the portable one; chosen once per process by [`gs_core::cpu::isa`]. Every variant
-//! computes the same sums in the same order per output, so an AVX2 and an AVX-512 machine give the same bits and the
-//! portable kernel differs only by FMA rounding.
+//! back to the inputs. The forward product runs in an AVX-512 micro-kernel (12 rows × 2 vectors of accumulators), an
+//! AVX2-and-FMA build of the portable kernel, or the portable kernel (no FMA); the backward product in the AVX2 build
+//! (on AVX-512 CPUs too) or the portable one; chosen once per process by [`gs_core::cpu::isa`]. Every variant computes
+//! the same sums in the same order per output, so an AVX2 and an AVX-512 machine give the same bits and the portable
+//! kernel differs only by FMA rounding.
 
 use gs_core::cpu::Isa;
 
