@@ -111,6 +111,11 @@ fn a_pipeline_reruns_only_what_changed_and_resumes_an_interrupted_render() {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_aha")).args(["run", "./pipeline.toml"]).current_dir(&dir).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(ran(&text(&o)), (vec![], all.clone()));
+    // Nor when the output folder was moved: the records name its files relative to it.
+    let moved = dir.join("moved");
+    std::fs::rename(&out, &moved).unwrap();
+    assert_eq!(run(&file, &["--out", p(&moved)]), (vec![], all.clone()));
+    std::fs::rename(&moved, &out).unwrap();
 
     // A refinement parameter: refine and render only; back to the old value: the first run's bytes.
     std::fs::write(&file, PIPELINE.replace("lambda_reg = 0.01", "lambda_reg = 0.02")).unwrap();

@@ -233,6 +233,7 @@ pub enum Event<'a> {
 }
 
 /// Runs jobs in order, skipping those up to date.
+#[derive(Clone, Debug)]
 pub struct Runner {
     /// Where the stage records live (`OUT/.aha`).
     pub records: PathBuf,
@@ -249,14 +250,34 @@ impl Runner {
         self.records.join(format!("{}.json", j.name))
     }
 
-    /// What a job's record compares: the program, then the job's words.
-    pub fn params(&self, j: &Job) -> Vec<String> {
-        std::iter::once(self.program.clone()).chain(j.words.iter().cloned()).collect()
+    /// The output folder the records sit in (`OUT` of `OUT/.aha`): records name its files relative to it, so a
+    /// moved output folder (`mv`, or `cp -a`, which keeps modification times) is still up to date where it is.
+    fn root(&self) -> &Path {
+        self.records.parent().unwrap_or(Path::new(""))
     }
 
-    /// The job's record when it shows the job up to date; else why it must run.
+    /// `p` as a record names it: relative to [`Runner::root`] when under it, else as it is.
+    fn relative(&self, p: &Path) -> PathBuf {
+        p.strip_prefix(self.root()).map_or_else(|_| p.to_path_buf(), Path::to_path_buf)
+    }
+
+    /// What a job's record compares: the program, then the job's words, those that are paths in the output folder
+    /// relative to it.
+    pub fn params(&self, j: &Job) -> Vec<String> {
+        let word = |w: &String| match Path::new(w).strip_prefix(self.root()) {
+            Ok(rest) if self.root().is_absolute() => rest.to_string_lossy().into_owned(),
+            _ => w.clone(),
+        };
+        std::iter::once(self.program.clone()).chain(j.words.iter().map(word)).collect()
+    }
+
+    /// The job's record when it shows the job up to date (its files named as the job names them); else why it must
+    /// run.
     pub fn current(&self, j: &Job) -> Result<StageRecord, Stale> {
-        let r = StageRecord::read(&self.record_path(j)).ok_or(Stale::NoRecord)?;
+        let mut r = StageRecord::read(&self.record_path(j)).ok_or(Stale::NoRecord)?;
+        for f in r.inputs.iter_mut().chain(r.outputs.iter_mut()) {
+            f.path = self.root().join(&f.path);
+        }
         r.check(&self.params(j), &j.inputs, &j.outputs)?;
         Ok(r)
     }
@@ -339,7 +360,8 @@ impl Runner {
         let outputs = stamp_all(&job.outputs, &[]).map_err(|e| files("an output is missing after it ran", e))?;
         let seconds = clock.elapsed().as_secs_f64();
         known.extend(outputs.iter().cloned());
-        StageRecord { stage: job.name.clone(), params: self.params(job), inputs, outputs, seconds }
+        let named = |stamps: Vec<FileStamp>| stamps.into_iter().map(|f| FileStamp { path: self.relative(&f.path), ..f }).collect();
+        StageRecord { stage: job.name.clone(), params: self.params(job), inputs: named(inputs), outputs: named(outputs), seconds }
             .write(&record)
             .map_err(|source| PipelineError::Io { what: "write", path: record, source })?;
         Ok(seconds)
@@ -400,6 +422,19 @@ mod tests {
         };
         assert_eq!(ran(&runner), [true, false]);
         assert_eq!(ran(&runner), [false]);
+        // The record names the folder's files relative to it: moved (times kept), the folder is still up to date.
+        let text = std::fs::read_to_string(d.join(".aha/copy.json")).unwrap();
+        assert!(text.contains("\"in.txt\"") && !text.contains(d.to_str().unwrap()), "{text}");
+        let moved = d.with_file_name("gs-core-pipeline-runner-moved");
+        let _ = std::fs::remove_dir_all(&moved);
+        std::fs::rename(&d, &moved).unwrap();
+        let at = |p: &Path| moved.join(p.strip_prefix(&d).unwrap());
+        let there = Job { inputs: vec![at(&input)], outputs: vec![at(&output)], ..job.clone() };
+        let runner_there = Runner { records: moved.join(".aha"), ..runner.clone() };
+        let mut events = Vec::new();
+        runner_there.run(std::slice::from_ref(&there), copy, |e| events.push(matches!(e, Event::Running { .. }))).unwrap();
+        assert_eq!(events, [false]);
+        std::fs::rename(&moved, &d).unwrap();
         std::fs::write(&input, "b").unwrap();
         assert_eq!(ran(&runner), [true, false]);
         assert_eq!(std::fs::read_to_string(&output).unwrap(), "b");

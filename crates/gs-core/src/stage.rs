@@ -7,7 +7,9 @@
 //! Content decides, not time: an input rewritten with the same bytes (a stage upstream re-run to the same result)
 //! does not make the stage stale. A file whose size and modification time equal its stamp's is taken to have the
 //! stamp's hash without reading it ([`stamp`]), so checking a whole pipeline that has not changed reads no content.
-//! A folder stands for every file under it (sorted, stamped one by one).
+//! A folder stands for every file under it (sorted, stamped one by one). [`crate::pipeline::Runner`] writes the
+//! paths of its output folder's files relative to that folder (in the stamps and in the words), and resolves them
+//! when it reads a record back.
 
 use std::fs;
 use std::path::{Path, PathBuf};
