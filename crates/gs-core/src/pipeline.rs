@@ -264,10 +264,7 @@ impl Runner {
     /// What a job's record compares: the program, then the job's words, those that are paths in the output folder
     /// relative to it.
     pub fn params(&self, j: &Job) -> Vec<String> {
-        let word = |w: &String| match Path::new(w).strip_prefix(self.root()) {
-            Ok(rest) if self.root().is_absolute() => rest.to_string_lossy().into_owned(),
-            _ => w.clone(),
-        };
+        let word = |w: &String| self.relative(Path::new(w)).to_string_lossy().into_owned();
         std::iter::once(self.program.clone()).chain(j.words.iter().map(word)).collect()
     }
 

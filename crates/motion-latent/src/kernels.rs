@@ -201,45 +201,33 @@ fn isa() -> Isa {
     gs_core::cpu::isa()
 }
 
-/// Input rows per block of the backward kernels (two inputs × this many rows of accumulators).
+/// Input rows per block of the backward kernel (this many rows of accumulators for one input column).
 const BACK_ROWS: usize = 10;
 
-/// `dx[r, k..k+KK] = Σ_o dy[r, o]·W[o, k..k+KK]` for `R` rows, reading `W` in its forward panel layout: `R` rows ×
-/// `KK` columns of 8-lane accumulators (vectorised by the compiler; one column of 10 rows keeps 10 accumulators and a
-/// panel row in AVX2's 16 registers, and each weight is streamed once for all ten rows). Lane `l` sums outputs `l,
-/// l+8, l+16, l+24` of each panel in turn, and the lanes are added in a fixed tree at the end: this order is the
-/// same on every CPU (see [`back_columns`]).
+/// `dx[r, k] = Σ_o dy[r, o]·W[o, k]` for `R` rows, reading `W` in its forward panel layout: `R` 8-lane accumulators
+/// (vectorised by the compiler; 10 rows keep 10 accumulators and a panel row in AVX2's 16 registers, and each weight
+/// is streamed once for all ten rows). Lane `l` sums outputs `l, l+8, l+16, l+24` of each panel in turn, and the
+/// lanes are added in a fixed tree at the end: this order is the same on every CPU (see [`back_columns`]).
 #[inline(always)]
-fn back_rows_portable<const R: usize, const KK: usize, const FUSED: bool>(
-    dy: &[f32],
-    stride: usize,
-    packed: &[f32],
-    n: usize,
-    k: usize,
-    out: *mut f32,
-) {
+fn back_rows_portable<const R: usize, const FUSED: bool>(dy: &[f32], stride: usize, packed: &[f32], n: usize, k: usize, out: *mut f32) {
     let panels = stride / PANEL;
-    let mut acc = [[[0.0f32; 8]; KK]; R];
+    let mut acc = [[0.0f32; 8]; R];
     for p in 0..panels {
         let base = (p * n + k) * PANEL;
-        let w: [&[f32]; KK] = std::array::from_fn(|kk| &packed[base + kk * PANEL..base + (kk + 1) * PANEL]);
+        let w = &packed[base..base + PANEL];
         for (r, a) in acc.iter_mut().enumerate() {
             let d = &dy[r * stride + p * PANEL..r * stride + (p + 1) * PANEL];
-            for kk in 0..KK {
-                for c in 0..PANEL / 8 {
-                    for l in 0..8 {
-                        let (x, y) = (d[c * 8 + l], w[kk][c * 8 + l]);
-                        a[kk][l] = if FUSED { x.mul_add(y, a[kk][l]) } else { a[kk][l] + x * y };
-                    }
+            for c in 0..PANEL / 8 {
+                for l in 0..8 {
+                    let (x, y) = (d[c * 8 + l], w[c * 8 + l]);
+                    a[l] = if FUSED { x.mul_add(y, a[l]) } else { a[l] + x * y };
                 }
             }
         }
     }
-    for (r, a) in acc.iter().enumerate() {
-        for (kk, v) in a.iter().enumerate() {
-            // SAFETY: `out` owns columns k..k+KK of these rows (see `Linear::backward_input`).
-            unsafe { *out.add(r * n + k + kk) = ((v[0] + v[4]) + (v[1] + v[5])) + ((v[2] + v[6]) + (v[3] + v[7])) };
-        }
+    for (r, v) in acc.iter().enumerate() {
+        // SAFETY: `out` owns column k of these rows (see `Linear::backward_input`).
+        unsafe { *out.add(r * n + k) = ((v[0] + v[4]) + (v[1] + v[5])) + ((v[2] + v[6]) + (v[3] + v[7])) };
     }
 }
 
@@ -261,16 +249,16 @@ fn back_columns_portable<const FUSED: bool>(
         let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
         for k in cols.clone() {
             match left {
-                1 => back_rows_portable::<1, 1, FUSED>(d, stride, packed, n, k, o),
-                2 => back_rows_portable::<2, 1, FUSED>(d, stride, packed, n, k, o),
-                3 => back_rows_portable::<3, 1, FUSED>(d, stride, packed, n, k, o),
-                4 => back_rows_portable::<4, 1, FUSED>(d, stride, packed, n, k, o),
-                5 => back_rows_portable::<5, 1, FUSED>(d, stride, packed, n, k, o),
-                6 => back_rows_portable::<6, 1, FUSED>(d, stride, packed, n, k, o),
-                7 => back_rows_portable::<7, 1, FUSED>(d, stride, packed, n, k, o),
-                8 => back_rows_portable::<8, 1, FUSED>(d, stride, packed, n, k, o),
-                9 => back_rows_portable::<9, 1, FUSED>(d, stride, packed, n, k, o),
-                _ => back_rows_portable::<BACK_ROWS, 1, FUSED>(d, stride, packed, n, k, o),
+                1 => back_rows_portable::<1, FUSED>(d, stride, packed, n, k, o),
+                2 => back_rows_portable::<2, FUSED>(d, stride, packed, n, k, o),
+                3 => back_rows_portable::<3, FUSED>(d, stride, packed, n, k, o),
+                4 => back_rows_portable::<4, FUSED>(d, stride, packed, n, k, o),
+                5 => back_rows_portable::<5, FUSED>(d, stride, packed, n, k, o),
+                6 => back_rows_portable::<6, FUSED>(d, stride, packed, n, k, o),
+                7 => back_rows_portable::<7, FUSED>(d, stride, packed, n, k, o),
+                8 => back_rows_portable::<8, FUSED>(d, stride, packed, n, k, o),
+                9 => back_rows_portable::<9, FUSED>(d, stride, packed, n, k, o),
+                _ => back_rows_portable::<BACK_ROWS, FUSED>(d, stride, packed, n, k, o),
             }
         }
         r += left;

@@ -367,13 +367,12 @@ pub const TOUCH_WEIGHT: f64 = 4.0;
 fn touch_term(joints: &[f32], grad: &mut [f32], nj: usize, j: usize, goal: [f64; 3], w: f64) -> f64 {
     let frames = joints.len() / (3 * nj);
     let at = |f: usize| (f * nj + j) * 3;
-    let dist = |f: usize| {
+    let offset = |f: usize| {
         let i = at(f);
         let d = [joints[i] as f64 - goal[0], joints[i + 1] as f64 - goal[1], joints[i + 2] as f64 - goal[2]];
-        (d, (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt())
+        (f, d, (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt())
     };
-    let Some(best) = (0..frames).min_by(|&a, &b| dist(a).1.total_cmp(&dist(b).1)) else { return 0.0 };
-    let (d, n) = dist(best);
+    let Some((best, d, n)) = (0..frames).map(offset).min_by(|a, b| a.2.total_cmp(&b.2)) else { return 0.0 };
     if n > 1e-9 {
         for a in 0..3 {
             grad[at(best) + a] += (w * d[a] / n) as f32;
