@@ -44,6 +44,24 @@ const SLACK: f32 = 0.05;
 /// Gaussians whose per-group work is gathered before blending (bounds the work done past full coverage).
 pub(crate) const BATCH: usize = 128;
 
+/// How many of a tile's splats ahead the blend asks the cache for. A tile's splats are a sparse subsequence of the
+/// depth-sorted array (tens of MB for a room), so without the hint a quarter of the blend's time went to waiting for
+/// each splat's cache line (`perf annotate`: the load of `sp.xy`).
+const PREFETCH_AHEAD: usize = 8;
+
+/// Ask the cache for splat `id`'s line (a hint: no effect on results).
+#[inline(always)]
+fn prefetch(splats: &[Splat], id: Option<&u32>) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(s) = id.and_then(|&g| splats.get(g as usize)) {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        // SAFETY: a prefetch never faults and changes no state the program can observe; SSE is baseline on x86_64.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>((s as *const Splat).cast::<i8>()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (splats, id);
+}
+
 /// One Gaussian's contribution to one pixel group: everything the inner loop needs, packed together.
 #[derive(Clone, Copy, Default)]
 pub(crate) struct GroupEntry {
@@ -151,8 +169,9 @@ fn blend_tile_impl<const N: usize, const FUSED: bool>(job: TileJob<'_>, scratch:
     let mut counts = [0usize; TILE * 2];
     let (mut evaluated, mut blended) = (0u64, 0u64);
     let (fx0, fy0) = (x0 as f32 + 0.5, y0 as f32 + 0.5);
-    for batch in ids.chunks(BATCH) {
-        for &g in batch {
+    for (bi, batch) in ids.chunks(BATCH).enumerate() {
+        for (k, &g) in batch.iter().enumerate() {
+            prefetch(p, ids.get(bi * BATCH + k + PREFETCH_AHEAD));
             let sp = &p[g as usize];
             let [mx, my] = sp.xy;
             let [a, b, c] = sp.conic;
