@@ -49,9 +49,11 @@ impl DisjointWrites {
 }
 
 /// Per-tile lists (CSR: `offsets[t]..offsets[t+1]` of `entries`) of the splats whose rectangles cover each tile, in
-/// splat order. Counting and filling run in parallel over contiguous chunks of splats; chunk `c`'s entries of tile
-/// `t` go after those of chunks `< c`, so every list keeps the splats' (depth) order.
-pub(crate) fn bin_by_tile(rects: &[[u16; 4]], tiles: (u32, u32), offsets: &mut Vec<u32>, entries: &mut Vec<u32>) -> usize {
+/// the order of `rects` (depth order), each entry the splat's id: the low 32 bits of its word in `order` (`rects[k]`
+/// is the rectangle of splat `order[k]`), so blending reads the projected splats where they are instead of a sorted
+/// copy. Counting and filling run in parallel over contiguous chunks of splats; chunk `c`'s entries of tile `t` go
+/// after those of chunks `< c`, so every list keeps the depth order.
+pub(crate) fn bin_by_tile(rects: &[[u16; 4]], order: &[u64], tiles: (u32, u32), offsets: &mut Vec<u32>, entries: &mut Vec<u32>) -> usize {
     let n_tiles = tiles.0 as usize * tiles.1 as usize;
     let chunk_len = rects.len().div_ceil(4 * rayon::current_num_threads()).max(4096);
     let chunks: Vec<&[[u16; 4]]> = rects.chunks(chunk_len).collect();
@@ -90,7 +92,7 @@ pub(crate) fn bin_by_tile(rects: &[[u16; 4]], tiles: (u32, u32), offsets: &mut V
     let out = DisjointWrites(entries.as_mut_ptr());
     chunks.par_iter().zip(counts.par_iter_mut()).enumerate().for_each(|(ci, (chunk, cursor))| {
         for (j, r) in chunk.iter().enumerate() {
-            let g = (ci * chunk_len + j) as u32;
+            let g = (order[ci * chunk_len + j] & 0xffff_ffff) as u32;
             each_tile(r, &mut |t| {
                 // SAFETY: cursor[t] walks this chunk's own range of tile t's list, which no other chunk writes, and
                 // stays below `total` (the length of `entries`).

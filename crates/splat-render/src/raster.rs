@@ -131,7 +131,6 @@ pub struct Renderer {
     /// One slot per input Gaussian; culled ones keep an empty rectangle.
     projected: Vec<Splat>,
     projected_rects: Vec<[u16; 4]>,
-    splats: Vec<Splat>,
     rects: Vec<[u16; 4]>,
     order: Vec<u64>,
     scratch: Vec<u64>,
@@ -220,10 +219,9 @@ impl Renderer {
         );
         let visible = self.order.len();
         radix_sort_by_high(&mut self.order, &mut self.scratch);
-        let (projected, projected_rects) = (&self.projected, &self.projected_rects);
-        self.order.par_iter().map(|w| projected[(*w & 0xffff_ffff) as usize]).collect_into_vec(&mut self.splats);
+        let projected_rects = &self.projected_rects;
         self.order.par_iter().map(|w| projected_rects[(*w & 0xffff_ffff) as usize]).collect_into_vec(&mut self.rects);
-        let entries = bin_by_tile(&self.rects, tiles, &mut self.tile_offsets, &mut self.tile_entries);
+        let entries = bin_by_tile(&self.rects, &self.order, tiles, &mut self.tile_offsets, &mut self.tile_entries);
 
         phase("sort and binning");
         if profile {
@@ -237,9 +235,11 @@ impl Renderer {
         frame.alpha.resize(width * height, 0.0);
         frame.depth.resize(width * height, 0.0);
         let bg = opts.background;
-        let p = &self.splats;
+        let p = &self.projected;
         let kern = kernel();
-        let mean_half_width = p.iter().map(|sp| sp.half_width as f64).sum::<f64>() / p.len().max(1) as f64;
+        // Over the visible splats, in input order (only the kernel's speed depends on it).
+        let half_widths = p.iter().zip(&self.projected_rects).filter(|(_, r)| r[0] < r[2]).map(|(sp, _)| sp.half_width as f64);
+        let mean_half_width = half_widths.sum::<f64>() / visible.max(1) as f64;
         let wide = mean_half_width as f32 >= WIDE_SPLATS;
         if profile {
             eprintln!("render: mean splat half-width {mean_half_width:.1} px, {} kernel", if wide { "wide" } else { "narrow" });
