@@ -7,7 +7,8 @@
 //! - [`camera`]: pinhole cameras (OpenCV convention, world-to-camera), intrinsics from a field of view;
 //!   [`paths`]: orbit and follow paths and camera files (aha JSON, nerfstudio `transforms.json`, COLMAP models).
 //! - [`raster`]: the rasteriser's constants (gsplat's, each named), public types and the [`Renderer`], which runs
-//!   [`project`] (EWA projection, SH colour), [`binning`] (depth sort, per-tile lists) and [`blend`] (front-to-back
+//!   [`project`] (EWA projection, SH colour; a static scene's camera-independent part, [`Prepared`], once per
+//!   path), [`binning`] (depth sort, per-tile lists) and [`blend`] (front-to-back
 //!   blending in SIMD pixel groups; AVX-512 / AVX2 / portable kernels chosen by `gs_core::cpu`).
 //! - [`output`]: PNG, EXR (RGBA + depth) and video (ffmpeg) output; [`sequence`]: camera paths from a description
 //!   and a whole rendered sequence of a scene with tracks (what `aha render` runs); [`compare`]: one frame of two
@@ -26,7 +27,7 @@ pub mod raster;
 pub mod sequence;
 
 pub use camera::{Camera, Intrinsics};
-pub use raster::{Frame, GaussianView, RenderOptions, RenderStats, Renderer, render_cloud};
+pub use raster::{Frame, GaussianView, Prepared, RenderOptions, RenderStats, Renderer, render_cloud};
 
 use std::path::PathBuf;
 

@@ -65,6 +65,65 @@ fn quat_to_mat(q: [f32; 4]) -> [[f32; 3]; 3] {
     ]
 }
 
+/// `e^{log s}` per axis: a Gaussian's scales.
+#[inline(always)]
+fn scales_of(log_scale: [f32; 3]) -> [f32; 3] {
+    [log_scale[0].exp(), log_scale[1].exp(), log_scale[2].exp()]
+}
+
+/// The largest scale, squared.
+#[inline(always)]
+fn max_scale_sq(s: [f32; 3]) -> f32 {
+    s[0].max(s[1]).max(s[2]).powi(2)
+}
+
+/// `M = R(q) diag(s)`, so `Σ = M Mᵀ`.
+#[inline(always)]
+fn factor_of(q: [f32; 4], s: [f32; 3]) -> [[f32; 3]; 3] {
+    let rq = quat_to_mat(q);
+    [
+        [rq[0][0] * s[0], rq[0][1] * s[1], rq[0][2] * s[2]],
+        [rq[1][0] * s[0], rq[1][1] * s[1], rq[1][2] * s[2]],
+        [rq[2][0] * s[0], rq[2][1] * s[1], rq[2][2] * s[2]],
+    ]
+}
+
+/// What projection derives from a Gaussian alone, whatever the camera: its opacity `sigmoid(logit)`, its largest
+/// scale squared and the covariance factor `M = R(q) diag(s)`. A static scene rendered along a camera path is
+/// prepared once ([`Prepared::of`]) instead of once a frame; the values are computed by the same operations as the
+/// unprepared path, so frames are bit-identical either way.
+#[derive(Clone, Debug, Default)]
+pub struct Prepared {
+    opacity: Vec<f32>,
+    max_scale_sq: Vec<f32>,
+    factor: Vec<[[f32; 3]; 3]>,
+}
+
+impl Prepared {
+    /// Prepare every Gaussian of `view` (in parallel).
+    pub fn of(view: &GaussianView<'_>) -> Prepared {
+        use rayon::prelude::*;
+        let n = view.len();
+        let mut p = Prepared { opacity: vec![0.0; n], max_scale_sq: vec![0.0; n], factor: vec![[[0.0; 3]; 3]; n] };
+        p.opacity.par_iter_mut().zip(view.opacity_logits).for_each(|(o, l)| *o = sigmoid(*l));
+        p.max_scale_sq.par_iter_mut().zip(p.factor.par_iter_mut()).enumerate().for_each(|(i, (m2, f))| {
+            let s = scales_of(view.log_scales[i]);
+            *m2 = max_scale_sq(s);
+            *f = factor_of(view.rotations[i], s);
+        });
+        p
+    }
+
+    /// How many Gaussians it was prepared for.
+    pub fn len(&self) -> usize {
+        self.opacity.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.opacity.is_empty()
+    }
+}
+
 /// What projecting one source's Gaussians needs: the camera, the options, the tile grid and the source.
 #[derive(Clone, Copy)]
 pub(crate) struct Projection<'a> {
@@ -88,11 +147,21 @@ pub(crate) fn project_one(job: &Projection<'_>, i: usize, k3: usize) -> Option<(
     if !(z >= opts.near && z <= opts.far) {
         return None;
     }
-    let o = sigmoid(opacity_logit);
+    let prepared = s.prepared;
+    let o = match prepared {
+        Some(pr) => pr.opacity[i],
+        None => sigmoid(opacity_logit),
+    };
     if o < ALPHA_THRESHOLD {
         return None;
     }
-    let s = [log_scale[0].exp(), log_scale[1].exp(), log_scale[2].exp()];
+    let (scales, s2) = match prepared {
+        Some(pr) => ([0.0; 3], pr.max_scale_sq[i]),
+        None => {
+            let s = scales_of(log_scale);
+            (s, max_scale_sq(s))
+        }
+    };
     let (w, h) = (cam.width as f32, cam.height as f32);
     let tan_fovx = 0.5 * w / cam.fx;
     let tan_fovy = 0.5 * h / cam.fy;
@@ -114,19 +183,16 @@ pub(crate) fn project_one(job: &Projection<'_>, i: usize, k3: usize) -> Option<(
     // j02²)·s²max + 0.3 (and Σ₂[1][1] likewise), and the extent below is at most 3.33 of its square root. A Gaussian
     // whose centre lies farther off screen than that bound (plus a pixel against rounding) is culled by the exact test
     // below as well, so culling it here, before its covariance, changes nothing.
-    let s2 = s[0].max(s[1]).max(s[2]).powi(2);
     let rx_max = (GAUSSIAN_EXTEND * ((j00 * j00 + j02 * j02) * s2 + EPS_2D).sqrt()).ceil() + 1.0;
     let ry_max = (GAUSSIAN_EXTEND * ((j11 * j11 + j12 * j12) * s2 + EPS_2D).sqrt()).ceil() + 1.0;
     if mean[0] + rx_max <= 0.0 || mean[0] - rx_max >= w || mean[1] + ry_max <= 0.0 || mean[1] - ry_max >= h {
         return None;
     }
     // Σ = M Mᵀ with M = R(q) diag(s), then Σc = W Σ Wᵀ.
-    let rq = quat_to_mat(q);
-    let m = [
-        [rq[0][0] * s[0], rq[0][1] * s[1], rq[0][2] * s[2]],
-        [rq[1][0] * s[0], rq[1][1] * s[1], rq[1][2] * s[2]],
-        [rq[2][0] * s[0], rq[2][1] * s[1], rq[2][2] * s[2]],
-    ];
+    let m = match prepared {
+        Some(pr) => pr.factor[i],
+        None => factor_of(q, scales),
+    };
     // W M, then Σc = (W M)(W M)ᵀ.
     let mut wm = [[0.0f32; 3]; 3];
     for (i, out) in wm.iter_mut().enumerate() {

@@ -23,6 +23,7 @@ use crate::RenderError;
 use crate::binning::{bin_by_tile, radix_sort_by_high};
 use crate::blend::{BATCH, GroupEntry, TileJob, WIDE_SPLATS, blend_tile};
 use crate::camera::Camera;
+pub use crate::project::Prepared;
 use crate::project::{CameraF32, Projection, Splat};
 use gs_core::GaussianCloud;
 use rayon::prelude::*;
@@ -66,6 +67,8 @@ pub struct GaussianView<'a> {
     /// `[N, (degree+1)², 3]`.
     pub sh: &'a [f32],
     pub sh_degree: u8,
+    /// The camera-independent part of the projection, computed once ([`GaussianView::with_prepared`]).
+    pub prepared: Option<&'a Prepared>,
 }
 
 impl<'a> From<&'a GaussianCloud> for GaussianView<'a> {
@@ -77,22 +80,32 @@ impl<'a> From<&'a GaussianCloud> for GaussianView<'a> {
             opacity_logits: &c.opacity_logits,
             sh: &c.sh,
             sh_degree: c.sh_degree,
+            prepared: None,
         }
     }
 }
 
-impl GaussianView<'_> {
+impl<'a> GaussianView<'a> {
     pub fn len(&self) -> usize {
         self.positions.len()
     }
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
     }
+    /// The same Gaussians with their camera-independent projection data, `prepared` from this view by
+    /// [`Prepared::of`] (a static scene rendered along a path prepares once). Checked by length when rendered.
+    pub fn with_prepared(self, prepared: &'a Prepared) -> Self {
+        GaussianView { prepared: Some(prepared), ..self }
+    }
+
     fn check(&self) -> Result<(), RenderError> {
         let n = self.len();
         let k3 = gs_core::sh::coeff_count(self.sh_degree) * 3;
         if self.rotations.len() != n || self.log_scales.len() != n || self.opacity_logits.len() != n || self.sh.len() != n * k3 {
             return Err(RenderError::InvalidScene("Gaussian arrays of different lengths".into()));
+        }
+        if self.prepared.is_some_and(|p| p.len() != n) {
+            return Err(RenderError::InvalidScene("prepared projection data for another number of Gaussians".into()));
         }
         Ok(())
     }
@@ -386,5 +399,12 @@ mod tests {
         assert!(e_d < 1e-3, "depth {e_d}");
         // Rendering is deterministic.
         assert_eq!(render_cloud(&cam, &cloud, &opts).unwrap(), got);
+        // The prepared scene (a path's static scene) gives the same bits.
+        let prepared = Prepared::of(&GaussianView::from(&cloud));
+        let view = GaussianView::from(&cloud).with_prepared(&prepared);
+        assert_eq!(Renderer::new().render(&cam, &[view], &opts).unwrap().0, got);
+        let other = Prepared::of(&GaussianView::from(&GaussianCloud::with_capacity(0, 1)));
+        let wrong = GaussianView::from(&cloud).with_prepared(&other);
+        assert!(Renderer::new().render(&cam, &[wrong], &opts).is_err(), "prepared for another cloud is refused");
     }
 }

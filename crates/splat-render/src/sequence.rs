@@ -170,6 +170,8 @@ pub fn render_sequence(seq: &Sequence, progress: &mut dyn FnMut(usize, usize, f6
     let cams_json = seq.out.join("cameras.json");
     gs_core::write_atomically(&cams_json, |w| serde_json::to_writer_pretty(w, &cameras_to_json(cameras)).map_err(std::io::Error::other))
         .map_err(RenderError::Write)?;
+    // The scene does not move: its camera-independent projection data once, not once a frame.
+    let prepared = seq.scene.map(|s| crate::Prepared::of(&GaussianView::from(s)));
     let mut renderer = Renderer::new();
     let mut frame = Frame { width: 0, height: 0, rgb: Vec::new(), alpha: Vec::new(), depth: Vec::new() };
     let start = Instant::now();
@@ -177,8 +179,8 @@ pub fn render_sequence(seq: &Sequence, progress: &mut dyn FnMut(usize, usize, f6
         let frames: Vec<GaussianCloud> =
             seq.tracks.iter().map(|tr| tr.frame_cloud(t.min(tr.frame_count.saturating_sub(1)))).collect::<Result<_, _>>()?;
         let mut views: Vec<GaussianView> = Vec::with_capacity(1 + frames.len());
-        if let Some(s) = seq.scene {
-            views.push(GaussianView::from(s));
+        if let (Some(s), Some(p)) = (seq.scene, &prepared) {
+            views.push(GaussianView::from(s).with_prepared(p));
         }
         views.extend(frames.iter().map(GaussianView::from));
         renderer.render_into(&cameras[t], &views, &seq.opts, &mut frame)?;
