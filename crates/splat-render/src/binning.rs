@@ -3,46 +3,71 @@
 
 use rayon::prelude::*;
 
-/// Stable LSD radix sort of `(key << 32 | value)` words by their high 32 bits.
+/// Stable LSD radix sort of `(key << 32 | value)` words by their high 32 bits, 8 bits a pass. Each pass counts
+/// digits per contiguous chunk of words in parallel and scatters the chunks in parallel, chunk `c`'s words of a digit
+/// after those of chunks `< c`, so the order is the sequential sort's (stable), whatever the number of threads.
 pub(crate) fn radix_sort_by_high(words: &mut Vec<u64>, scratch: &mut Vec<u64>) {
+    let n = words.len();
     scratch.clear();
-    scratch.resize(words.len(), 0);
+    scratch.resize(n, 0);
+    let chunk_len = n.div_ceil(4 * rayon::current_num_threads()).max(1 << 14);
     for pass in 0..4 {
         let shift = 32 + pass * 8;
-        let mut counts = [0usize; 256];
-        for w in words.iter() {
-            counts[((w >> shift) & 0xff) as usize] += 1;
-        }
-        if counts.contains(&words.len()) {
+        let digit = |w: u64| ((w >> shift) & 0xff) as usize;
+        let mut counts: Vec<[usize; 256]> = words
+            .par_chunks(chunk_len)
+            .map(|chunk| {
+                let mut c = [0usize; 256];
+                for &w in chunk {
+                    c[digit(w)] += 1;
+                }
+                c
+            })
+            .collect();
+        // One digit for every word: this pass would not move any.
+        if (0..256).any(|d| counts.iter().map(|c| c[d]).sum::<usize>() == n) {
             continue;
         }
+        // Each chunk's write cursor per digit: all smaller digits, then this digit's words of the chunks before.
         let mut sum = 0;
-        for c in counts.iter_mut() {
-            let n = *c;
-            *c = sum;
-            sum += n;
+        for d in 0..256 {
+            for c in counts.iter_mut() {
+                let k = c[d];
+                c[d] = sum;
+                sum += k;
+            }
         }
-        for &w in words.iter() {
-            let d = ((w >> shift) & 0xff) as usize;
-            scratch[counts[d]] = w;
-            counts[d] += 1;
-        }
+        let out = DisjointWrites(scratch.as_mut_ptr());
+        words.par_chunks(chunk_len).zip(counts.par_iter_mut()).for_each(|(chunk, cursor)| {
+            for &w in chunk {
+                let d = digit(w);
+                // SAFETY: cursor[d] walks this chunk's own range of digit d's places, which no other chunk writes,
+                // and stays below `n` (the length of `scratch`).
+                unsafe { *out.at(cursor[d]) = w };
+                cursor[d] += 1;
+            }
+        });
         std::mem::swap(words, scratch);
     }
 }
 
 /// A raw pointer that may be shared across rayon tasks which write provably disjoint elements.
-#[derive(Clone, Copy)]
-struct DisjointWrites(*mut u32);
-// SAFETY: only used by `bin_by_tile`, whose tasks write disjoint index ranges.
-unsafe impl Send for DisjointWrites {}
+struct DisjointWrites<T>(*mut T);
+impl<T> Clone for DisjointWrites<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for DisjointWrites<T> {}
+// SAFETY: only used by `bin_by_tile` and `radix_sort_by_high`, whose tasks write disjoint index ranges.
+unsafe impl<T: Send> Send for DisjointWrites<T> {}
 // SAFETY: as above; no task reads what another writes.
-unsafe impl Sync for DisjointWrites {}
+unsafe impl<T: Send> Sync for DisjointWrites<T> {}
 
-impl DisjointWrites {
+impl<T> DisjointWrites<T> {
     /// # Safety
     /// `i` must be in bounds of the buffer and written by one task only.
-    unsafe fn at(self, i: usize) -> *mut u32 {
+    unsafe fn at(self, i: usize) -> *mut T {
         // SAFETY: guaranteed by the caller.
         unsafe { self.0.add(i) }
     }
@@ -102,4 +127,29 @@ pub(crate) fn bin_by_tile(rects: &[[u16; 4]], order: &[u64], tiles: (u32, u32), 
         }
     });
     total as usize
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_radix_sort_is_the_stable_sort_by_the_high_half() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        // Many chunks, repeated keys (ties keep input order), keys spread over every byte and keys sharing bytes.
+        for (n, key_mask) in [(0usize, u32::MAX), (1, u32::MAX), (1000, 0xff), (200_000, u32::MAX), (200_000, 0x00ff_0f00)] {
+            let words: Vec<u64> = (0..n as u64).map(|i| (((next() as u32 & key_mask) as u64) << 32) | i).collect();
+            let mut want = words.clone();
+            want.sort_by_key(|w| w >> 32);
+            let (mut got, mut scratch) = (words, Vec::new());
+            radix_sort_by_high(&mut got, &mut scratch);
+            assert_eq!(got, want, "n {n}, mask {key_mask:#x}");
+        }
+    }
 }

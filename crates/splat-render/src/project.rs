@@ -71,6 +71,13 @@ fn scales_of(log_scale: [f32; 3]) -> [f32; 3] {
     [log_scale[0].exp(), log_scale[1].exp(), log_scale[2].exp()]
 }
 
+/// `ln(255 o)` and the extent in standard deviations it allows, `min(3.33, √(2 ln(255 o)))`.
+#[inline(always)]
+fn bound_of(o: f32) -> (f32, f32) {
+    let bound = (o / ALPHA_THRESHOLD).ln();
+    (bound, GAUSSIAN_EXTEND.min((2.0 * bound).sqrt()))
+}
+
 /// The largest scale, squared.
 #[inline(always)]
 fn max_scale_sq(s: [f32; 3]) -> f32 {
@@ -88,13 +95,15 @@ fn factor_of(q: [f32; 4], s: [f32; 3]) -> [[f32; 3]; 3] {
     ]
 }
 
-/// What projection derives from a Gaussian alone, whatever the camera: its opacity `sigmoid(logit)`, its largest
-/// scale squared and the covariance factor `M = R(q) diag(s)`. A static scene rendered along a camera path is
+/// What projection derives from a Gaussian alone, whatever the camera: its opacity `sigmoid(logit)`, with the
+/// `ln(255 o)` bound and extent it implies, its largest scale squared and the covariance factor `M = R(q) diag(s)`. A static scene rendered along a camera path is
 /// prepared once ([`Prepared::of`]) instead of once a frame; the values are computed by the same operations as the
 /// unprepared path, so frames are bit-identical either way.
 #[derive(Clone, Debug, Default)]
 pub struct Prepared {
     opacity: Vec<f32>,
+    /// `(ln(255 o), extent)`, see [`bound_of`].
+    bound: Vec<(f32, f32)>,
     max_scale_sq: Vec<f32>,
     factor: Vec<[[f32; 3]; 3]>,
 }
@@ -104,8 +113,12 @@ impl Prepared {
     pub fn of(view: &GaussianView<'_>) -> Prepared {
         use rayon::prelude::*;
         let n = view.len();
-        let mut p = Prepared { opacity: vec![0.0; n], max_scale_sq: vec![0.0; n], factor: vec![[[0.0; 3]; 3]; n] };
-        p.opacity.par_iter_mut().zip(view.opacity_logits).for_each(|(o, l)| *o = sigmoid(*l));
+        let mut p =
+            Prepared { opacity: vec![0.0; n], bound: vec![(0.0, 0.0); n], max_scale_sq: vec![0.0; n], factor: vec![[[0.0; 3]; 3]; n] };
+        p.opacity.par_iter_mut().zip(p.bound.par_iter_mut()).zip(view.opacity_logits).for_each(|((o, b), l)| {
+            *o = sigmoid(*l);
+            *b = bound_of(*o);
+        });
         p.max_scale_sq.par_iter_mut().zip(p.factor.par_iter_mut()).enumerate().for_each(|(i, (m2, f))| {
             let s = scales_of(view.log_scales[i]);
             *m2 = max_scale_sq(s);
@@ -212,8 +225,10 @@ pub(crate) fn project_one(job: &Projection<'_>, i: usize, k3: usize) -> Option<(
     }
     let inv = 1.0 / det;
     let conic = [c * inv, -b * inv, a * inv];
-    let bound = (o / ALPHA_THRESHOLD).ln();
-    let extend = GAUSSIAN_EXTEND.min((2.0 * bound).sqrt());
+    let (bound, extend) = match prepared {
+        Some(pr) => pr.bound[i],
+        None => bound_of(o),
+    };
     let rx = (extend * a.sqrt()).ceil();
     let ry = (extend * c.sqrt()).ceil();
     if !(rx > 0.0 && ry > 0.0) || mean[0] + rx <= 0.0 || mean[0] - rx >= w || mean[1] + ry <= 0.0 || mean[1] - ry >= h {

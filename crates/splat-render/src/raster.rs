@@ -222,9 +222,9 @@ impl Renderer {
         // 2. Depth order of the visible ones (positive floats sort as their bits; the sort is stable, so ties keep
         //    input order), then per-tile lists in that order.
         self.order.clear();
-        self.order.extend(
+        self.order.par_extend(
             self.projected_rects
-                .iter()
+                .par_iter()
                 .zip(&self.projected)
                 .enumerate()
                 .filter(|(_, (r, _))| r[0] < r[2])
