@@ -11,6 +11,11 @@
 //!   exactly the stage it was in. An output folder (a render's frames) is cleared before its stage runs, so frames
 //!   of an earlier or interrupted run do not stay beside the new ones. A dry run prints nothing itself: it reports
 //!   what would run and why through [`Event`], counting a stage that would run as changing what reads its outputs.
+//! - [`plan`]: which stages `aha run` runs for a pipeline file, with which words, inputs and outputs.
+
+pub mod plan;
+
+pub use plan::{Plan, PlanHooks, STAGES, ScriptSource, plan};
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -31,6 +36,9 @@ pub enum PipelineError {
     NotTable { path: PathBuf, key: String },
     #[error("{path}: unknown key `{key}` (known: {known})")]
     UnknownKey { path: PathBuf, key: String, known: String },
+    /// A table that is missing or inconsistent as a whole.
+    #[error("[{table}]: {message}")]
+    Table { table: String, message: String },
     /// A key with a value of the wrong kind.
     #[error("[{table}] {key}: {message}")]
     Value { table: String, key: String, message: String },
