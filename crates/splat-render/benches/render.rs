@@ -2,12 +2,13 @@
 //!
 //! (a) a seeded synthetic 1,000,000-Gaussian room (10 x 10 x 3 m box: 85% of the Gaussians on the floor, walls and
 //!     ceiling, 15% inside; log-normal scales with a median of 2 cm; opacities uniform in [0.05, 1]; SH degree 3)
-//!     seen from inside at 1920x1080; (b) the biker at 1280x720 and (c) at 640x360 (from `../shared`, if present).
+//!     seen from inside at 1920x1080, also with the room prepared once (`splat_render::Prepared`, as `aha render`
+//!     renders a path's static scene); (b) the biker at 1280x720 and (c) at 640x360 (from `../shared`, if present).
 //! Prints ms per frame (best and median of the runs), Gaussians/s, blends/s, work counters and peak memory.
 
 use glam::DVec3;
 use gs_core::{GaussianCloud, ReadOptions, read_scene};
-use splat_render::{Camera, GaussianView, Intrinsics, RenderOptions, RenderStats, Renderer};
+use splat_render::{Camera, GaussianView, Intrinsics, Prepared, RenderOptions, RenderStats, Renderer};
 use std::time::Instant;
 
 struct Rng(u64);
@@ -67,10 +68,16 @@ fn peak_rss_mb() -> f64 {
 const FLOPS_PER_BLEND: f64 = 30.0;
 const FLOPS_PER_EVAL: f64 = 17.0;
 
-fn bench(name: &str, cloud: &GaussianCloud, cam: &Camera, runs: usize) {
+/// Render `cloud` from `cam` `runs` times; `prepared`: with its camera-independent projection data computed once
+/// beforehand, as a camera path's static scene is rendered.
+fn bench(name: &str, cloud: &GaussianCloud, cam: &Camera, runs: usize, prepared: bool) {
     let mut r = Renderer::new();
     let opts = RenderOptions::default();
-    let src = [GaussianView::from(cloud)];
+    let data = prepared.then(|| Prepared::of(&GaussianView::from(cloud)));
+    let src = [match &data {
+        Some(d) => GaussianView::from(cloud).with_prepared(d),
+        None => GaussianView::from(cloud),
+    }];
     let mut times = Vec::new();
     let mut stats = RenderStats::default();
     let (mut frame, _) = r.render(cam, &src, &opts).expect("render");
@@ -121,7 +128,8 @@ fn main() {
     let k = Intrinsics::from_fov_y(1920, 1080, 60.0);
     let cam = Camera::look_at(DVec3::new(5.0, 2.0, 1.6), DVec3::new(5.0, 10.0, 1.2), DVec3::Z, k).expect("camera");
     if wanted("(a)") {
-        bench("(a) room 1M SH3 1920x1080", &room, &cam, 5);
+        bench("(a) room 1M SH3 1920x1080", &room, &cam, 5, false);
+        bench("(a) room, prepared (a path)", &room, &cam, 5, true);
     }
     drop(room);
     let path = aha_testkit::shared_or_skip!("data/scenes/playcanvas_engine/biker.compressed.ply");
@@ -134,6 +142,6 @@ fn main() {
         let k = Intrinsics::from_fov_y(w, h, 60.0);
         let cam =
             Camera::look_at(DVec3::new(0.0, -1.9, -4.7), DVec3::new(-0.06, -1.6, 0.05), DVec3::new(0.0, -1.0, 0.0), k).expect("camera");
-        bench(label, &biker, &cam, 15);
+        bench(label, &biker, &cam, 15, false);
     }
 }
