@@ -135,13 +135,8 @@ mod tests {
 
     #[test]
     fn the_radix_sort_is_the_stable_sort_by_the_high_half() {
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut rng = gs_core::linalg::SplitMix64::new(7);
+        let mut next = || rng.next_u64();
         // Many chunks, repeated keys (ties keep input order), keys spread over every byte and keys sharing bytes.
         for (n, key_mask) in [(0usize, u32::MAX), (1, u32::MAX), (1000, 0xff), (200_000, u32::MAX), (200_000, 0x00ff_0f00)] {
             let words: Vec<u64> = (0..n as u64).map(|i| (((next() as u32 & key_mask) as u64) << 32) | i).collect();
