@@ -1,6 +1,7 @@
 //! Step 1 of the rasteriser, per Gaussian: camera transform and near/far cull, `Σ = R S Sᵀ Rᵀ`, the EWA
 //! projection with gsplat's 1.3·tan(fov/2) clamp and `+0.3` low-pass, the conic, the opacity-aware extent and tile
-//! rectangle, and the SH colour toward the camera (see [`crate::raster`] for the constants).
+//! rectangle, and the SH colour toward the camera (see [`crate::raster`] for the constants). [`Prepared`] holds the
+//! camera-independent part for a scene rendered from many cameras.
 
 use gs_core::cloud::sigmoid;
 use gs_core::cpu::Isa;
@@ -96,9 +97,9 @@ fn factor_of(q: [f32; 4], s: [f32; 3]) -> [[f32; 3]; 3] {
 }
 
 /// What projection derives from a Gaussian alone, whatever the camera: its opacity `sigmoid(logit)`, with the
-/// `ln(255 o)` bound and extent it implies, its largest scale squared and the covariance factor `M = R(q) diag(s)`. A static scene rendered along a camera path is
-/// prepared once ([`Prepared::of`]) instead of once a frame; the values are computed by the same operations as the
-/// unprepared path, so frames are bit-identical either way.
+/// `ln(255 o)` bound and extent it implies, its largest scale squared and the covariance factor `M = R(q) diag(s)`.
+/// A static scene rendered along a camera path is prepared once ([`Prepared::of`]) instead of once a frame; the
+/// values are computed by the same operations as the unprepared path, so frames are bit-identical either way.
 #[derive(Clone, Debug, Default)]
 pub struct Prepared {
     opacity: Vec<f32>,
