@@ -11,7 +11,7 @@
 //!   exactly the stage it was in. An output folder (a render's frames) is cleared before its stage runs, so frames
 //!   of an earlier or interrupted run do not stay beside the new ones. A dry run prints nothing itself: it reports
 //!   what would run and why through [`Event`], counting a stage that would run as changing what reads its outputs.
-//! - [`plan`]: which stages `aha run` runs for a pipeline file, with which words, inputs and outputs.
+//! - [`mod@plan`]: which stages `aha run` runs for a pipeline file, with which words, inputs and outputs.
 
 pub mod plan;
 
