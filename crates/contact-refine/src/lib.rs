@@ -11,7 +11,7 @@
 //! - [`proximity`]: the paper's soft distance `d_β(x) = −(1/β) log Σ_j exp(−β‖x − μ_j‖)` over the scene centres
 //!   the navmap kept (same floater filters), with its gradient, summed over the centres a k-d tree finds within a
 //!   margin that bounds what the dropped ones change.
-//! - [`refine`]: the energy — snap to the nearest scene centre, `d_β²` at contact, `max(0, r − d_β)²` elsewhere,
+//! - [`mod@refine`]: the energy — snap to the nearest scene centre, `d_β²` at contact, `max(0, r − d_β)²` elsewhere,
 //!   `‖T‖²`, temporal smoothness, plus a penetration term on the navmap's φ — per Gaussian as the paper
 //!   ([`refine::Mode::Paper`]) or per part with a smooth spread to its neighbours ([`refine::Mode::Spread`], the
 //!   default), solved by [`solve`] (Gauss-Newton, block-tridiagonal over frames) to a step tolerance.

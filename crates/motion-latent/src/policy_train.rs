@@ -3,7 +3,7 @@
 //! walks on held-out rooms side by side with the optimisation controller (`aha evaluate-policy`).
 //!
 //! Rooms are named `furnished:SEED` ([`gs_core::procedural::furnished_room`]) and `corridor:SEED`
-//! ([`gs_core::procedural::corridor`]); training uses seeds below [`HELD_OUT_FIRST`], evaluation seeds from it.
+//! ([`fn@gs_core::procedural::corridor`]); training uses seeds below [`HELD_OUT_FIRST`], evaluation seeds from it.
 //!
 //! Outputs of a run in its folder: `checkpoint.safetensors` (every `checkpoint_every` iterations and at the end;
 //! a run started again in the same folder with the same settings resumes from it), `curve.csv` (one row per

@@ -359,7 +359,7 @@ fn reach_and_stop(joints: &[f32], grad: &mut [f32], nj: usize, r: &Reach) -> f64
     loss
 }
 
-/// The weight of [`touch_term`], in units of [`SceneOptions::w_progress`].
+/// The weight of `touch_term`, in units of [`SceneOptions::w_progress`].
 pub const TOUCH_WEIGHT: f64 = 4.0;
 
 /// `w min_t ‖x_t(j) − g‖`: the distance (not squared, so its pull does not fade as the joint closes in) of joint `j`
@@ -429,7 +429,7 @@ pub struct Target {
     pub facing: Option<[f64; 2]>,
     pub pelvis: Option<Posture>,
     /// A touch (a reach): the joint has to come to the goal on some frame of the primitive, not rest there at the
-    /// last one ([`touch_term`] instead of the reach-and-stop term).
+    /// last one (`touch_term` instead of the reach-and-stop term).
     pub touch: bool,
 }
 

@@ -1,10 +1,10 @@
 //! `navmap.bin`: the `aha.navmap` artifact (version 3; version 1 files, which lack φ, and version 2 files, which
 //! lack seats, still read).
 //!
-//! Tensors: `scene_to_nav` F64 [4, 4] (row-major, `p_nav = M · [p_scene, 1]`), `origin` F64 [2] (nav xy of the
+//! Tensors: `scene_to_nav` F64 [4, 4] (row-major, `p_nav = M · [p_scene, 1]`), `origin` F64 \[2\] (nav xy of the
 //! grid's corner), `floor`, `blocked`, `walkable` U8 [H, W], `clearance` and `body_distance` F32 [H, W] (metres),
 //! `floaters_xy` F32 [M, 2]; since version 2, when built with a volume, `sdf` F32 [NZ, NY, NX] (φ in metres at
-//! voxel centres) with `sdf_origin` F64 [3] (nav corner of the volume); since version 3, `seats` F64 [S, 11]
+//! voxel centres) with `sdf_origin` F64 \[3\] (nav corner of the volume); since version 3, `seats` F64 [S, 11]
 //! (per seat: x, y, height, facing x, facing y, backrest 0/1, approach x, approach y, size along, size across,
 //! area m²) and `surfaces` F64 [T, 10] (centre x, y, height, axis x, axis y, half extents along and across,
 //! approach x, y, area m²), nav frame, metres. Metadata: `cell_size_m`, `params` and

@@ -1,7 +1,7 @@
 //! `navmap`: where a body can walk in a 3DGS scene, from the scene's Gaussians alone (no mesh), as the AHA!
 //! method's "Gaussian-aligned" navigation cues.
 //!
-//! 1. [`align`]: up axis and floor plane from opacity-filtered centres (principal axes, sequential RANSAC planes
+//! 1. [`mod@align`]: up axis and floor plane from opacity-filtered centres (principal axes, sequential RANSAC planes
 //!    scored by size and one-sidedness, a floor fit on the low side) and the scene-to-nav similarity: nav is z-up,
 //!    metres, floor at z = 0 (the AMASS/DART frame).
 //! 2. [`filter`]: floaters removed by opacity, by a robust statistical outlier test on k-nearest-neighbour
@@ -21,7 +21,7 @@
 //!    backrest) and table-height surfaces, found from the Gaussians.
 //!
 //! [`pipeline::build`] runs these steps on a scene with [`NavParams`] ([`params`]) into a [`NavMap`] ([`map`]: the
-//! grids and their queries); it is stored as the `aha.navmap` artifact ([`file`], which also reads a map's
+//! grids and their queries); it is stored as the `aha.navmap` artifact ([`mod@file`], which also reads a map's
 //! `scene_to_nav` alone for the stages that only place things in the scene); [`preview`] draws it. Procedural test
 //! scenes live in `gs_core::procedural`.
 

@@ -115,7 +115,7 @@ impl Default for NavParams {
 pub const MAX_GRID_SIDE: usize = 8192;
 
 impl NavParams {
-    /// [`NavMap::body_distance`] is exact below this (τ + one cell) and holds this value beyond.
+    /// [`crate::NavMap::body_distance`] is exact below this (τ + one cell) and holds this value beyond.
     pub fn body_distance_cap(&self) -> f64 {
         self.radius_m + self.cell_m
     }

@@ -1,7 +1,7 @@
 //! Building a recorded procedural scene again, finer and textured, without changing its layout.
 //!
-//! A [`super::Builder`] with its log switched on records every surface it tiles ([`Call::Surface`]: the rectangle,
-//! spacing, colour and [`Material`]) and every loose Gaussian ([`Call::Point`]). [`Detail::rebuild`] tiles the same
+//! A `Builder` with its log switched on records every surface it tiles (`Call::Surface`: the rectangle,
+//! spacing, colour and [`Material`]) and every loose Gaussian (`Call::Point`). `Detail::rebuild` tiles the same
 //! rectangles at `spacing × detail.spacing` with a second seeded generator, so the layout (drawn from the first
 //! generator, whose draws depend on the coarse tiling) and its ground truth stay those of the plain scene.
 //!

@@ -72,7 +72,7 @@ pub struct FurnishedTruth {
     pub surfaces: Vec<SurfaceTruth>,
     /// Every piece's bounding box (placed objects included).
     pub pieces: Vec<Box3>,
-    /// Captured objects placed in the room ([`super::default_room`]).
+    /// Captured objects placed in the room ([`fn@super::default_room`]).
     pub objects: Vec<super::ObjectTruth>,
 }
 
