@@ -4,13 +4,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use motion_latent::default_model::Loaded;
 use motion_latent::locomotion::EnvConfig;
 use motion_latent::policy::Policy;
 use motion_latent::policy_train::{Comparison, HELD_OUT_FIRST, TrainOptions, build_rooms, evaluate_policies, room_specs, summary, train};
 use motion_latent::ppo::PpoConfig;
-use motion_latent::prompts::PromptTable;
-use motion_latent::rollout::read_seed;
-use motion_latent::store::ModelFiles;
 
 #[derive(clap::Args)]
 pub struct TrainPolicyArgs {
@@ -132,10 +130,7 @@ pub fn train_policy(args: &TrainPolicyArgs) -> Result<()> {
     };
     // The settings are checked before the model is loaded and the rooms are built.
     opts.check()?;
-    let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
-    let model = ModelFiles::read(&dir)?.build()?;
-    let prompts = PromptTable::read(&dir.join("labels.json"))?;
-    let seed = read_seed(&dir.join("seed.npz"))?;
+    let Loaded { model, prompts, seed, .. } = motion_latent::default_model::load(args.model.as_deref())?;
     let text = prompts.embedding("walk").context("the model has no `walk` label")?;
     let clock = std::time::Instant::now();
     let rooms = build_rooms(&opts.rooms)?;
@@ -175,10 +170,7 @@ pub fn train_policy(args: &TrainPolicyArgs) -> Result<()> {
 }
 
 pub fn evaluate_policy(args: &EvaluatePolicyArgs) -> Result<()> {
-    let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
-    let model = ModelFiles::read(&dir)?.build()?;
-    let prompts = PromptTable::read(&dir.join("labels.json"))?;
-    let seed = read_seed(&dir.join("seed.npz"))?;
+    let Loaded { model, prompts, seed, .. } = motion_latent::default_model::load(args.model.as_deref())?;
     let h = model.vae.cfg.history;
     let mut policies = vec![("policy".to_string(), Policy::read(&args.policy, h)?)];
     for p in &args.also {

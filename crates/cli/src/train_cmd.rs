@@ -8,7 +8,6 @@ use anyhow::{Context, Result};
 use gs_core::motion::Motion;
 use motion_latent::evaluate::{EvaluationOptions, FEET, ReferenceClip, evaluate_model};
 use motion_latent::labels::{ClipSpec, LabelsFile, frame_labels};
-use motion_latent::store::ModelFiles;
 use motion_latent::trainer::{ModelSize, TrainEvent, TrainOptions, TrainOutcome, TrainingSet, train};
 
 #[derive(clap::Args)]
@@ -232,12 +231,9 @@ pub fn evaluate(args: &EvaluateArgs) -> Result<()> {
         .zip(&specs)
         .map(|((motion, frame_labels), spec)| ReferenceClip { motion, label: spec.label.clone(), frame_labels })
         .collect();
-    let dir = motion_latent::default_model::or_default(args.model.as_deref())?;
-    let files = ModelFiles::read(&dir)?;
-    let mut model = files.build()?;
+    let motion_latent::default_model::Loaded { files, mut model, prompts: table, seed, .. } =
+        motion_latent::default_model::load(args.model.as_deref())?;
     model.seam = args.seam.blend(model.fps);
-    let table = motion_latent::prompts::PromptTable::read(&dir.join("labels.json"))?;
-    let seed = motion_latent::rollout::read_seed(&dir.join("seed.npz"))?;
     let opts = EvaluationOptions {
         seeds: args.seeds,
         seconds: args.seconds,

@@ -13,13 +13,10 @@
 //! locomotion policy, `default` the shipped one)
 
 use gs_core::procedural::{SeatKind, furnished_room};
-use motion_latent::prompts::PromptTable;
-use motion_latent::rollout::read_seed;
 use motion_latent::scene::{Controller, SceneOptions, synthesise_with};
 use motion_latent::scene_eval::evaluate;
 use motion_latent::script::Script;
 use motion_latent::seam::SeamBlend;
-use motion_latent::store::ModelFiles;
 use navmap::{NavParams, RouteOptions};
 
 fn arg(name: &str) -> Option<String> {
@@ -87,15 +84,10 @@ fn trace(m: &motion_latent::scene::SceneMotion, map: &navmap::NavMap) {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (layouts, seeds, first) = (num("--layouts", 20), num("--seeds", 3), num("--first", 3000) as u64);
-    let dir = match arg("--model") {
-        Some(d) => std::path::PathBuf::from(d),
-        None => motion_latent::default_model::dir()?,
-    };
-    let files = ModelFiles::read(&dir)?;
-    let mut model = files.build()?;
+    let model_dir = arg("--model").map(std::path::PathBuf::from);
+    let motion_latent::default_model::Loaded { mut model, prompts, seed: seed_frames, .. } =
+        motion_latent::default_model::load(model_dir.as_deref())?;
     model.seam = Some(SeamBlend { fps: model.fps, ..SeamBlend::default() });
-    let prompts = PromptTable::read(&dir.join("labels.json"))?;
-    let seed_frames = read_seed(&dir.join("seed.npz"))?;
     let mut opts = SceneOptions::default();
     if let Some(n) = arg("--iterations").and_then(|v| v.parse().ok()) {
         opts.iterations = n;

@@ -59,3 +59,22 @@ pub fn policy_path() -> Result<PathBuf> {
     let p = dir()?.join("policy.safetensors");
     if p.exists() { Ok(p) } else { Err(MotionError::file(&p, "this build ships no default policy; give --policy FILE")) }
 }
+
+/// A model folder ready for rollouts: its files, the model built from them, its label table (`labels.json`) and its
+/// standing seed (`seed.npz`), what `aha train-policy`, `aha evaluate-policy` and `aha evaluate-model` start from.
+pub struct Loaded {
+    pub files: crate::store::ModelFiles,
+    pub model: crate::rollout::MotionModel,
+    pub prompts: crate::prompts::PromptTable,
+    pub seed: Vec<crate::geometry::BodyFrame>,
+}
+
+/// Load the model folder `model`, or the embedded default ([`or_default`]).
+pub fn load(model: Option<&Path>) -> Result<Loaded> {
+    let dir = or_default(model)?;
+    let files = crate::store::ModelFiles::read(&dir)?;
+    let model = files.build()?;
+    let prompts = crate::prompts::PromptTable::read(&dir.join("labels.json"))?;
+    let seed = crate::rollout::read_seed(&dir.join("seed.npz"))?;
+    Ok(Loaded { files, model, prompts, seed })
+}

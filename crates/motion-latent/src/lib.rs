@@ -15,7 +15,8 @@
 //!   re-canonicalisation; [`rollout`]: primitives chained into world frames and `motion.npz`.
 //! - [`diff`]: the same chain on burn tensors with reverse-mode autodiff, for optimising the start noises.
 //! - [`prompts`]: text-embedding tables and DART's prompt scripts; [`store`]: the project's model folder;
-//!   [`default_model`]: the embedded default model, unpacked to a cache folder.
+//!   [`default_model`]: the embedded default model, unpacked to a cache folder, and any model folder loaded for
+//!   rollouts ([`default_model::load`]).
 //!
 //! - [`labels`]: the labels file of a training set and the per-frame labelling rules; [`train`]: datasets of
 //!   canonical primitives, the VAE and denoiser training steps (burn with trainable leaves, AdamW), DART's scheduled
