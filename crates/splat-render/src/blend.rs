@@ -44,9 +44,9 @@ const SLACK: f32 = 0.05;
 /// Gaussians whose per-group work is gathered before blending (bounds the work done past full coverage).
 pub(crate) const BATCH: usize = 128;
 
-/// How many of a tile's splats ahead the blend asks the cache for. A tile's splats are a sparse subsequence of the
-/// depth-sorted array (tens of MB for a room), so without the hint a quarter of the blend's time went to waiting for
-/// each splat's cache line (`perf annotate`: the load of `sp.xy`).
+/// How many of a tile's splats ahead the blend asks the cache for. A tile's splats lie scattered over the projected
+/// array (64 bytes each, tens of MB for a room), so without the hint a quarter of the blend's time went to waiting
+/// for each splat's cache line (`perf annotate`: the load of `sp.xy`).
 const PREFETCH_AHEAD: usize = 8;
 
 /// Ask the cache for splat `id`'s line (a hint: no effect on results).
