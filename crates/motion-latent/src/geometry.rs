@@ -165,6 +165,112 @@ pub fn recanonicalise(history: &[f64], layout: Layout, placement: &Placement) ->
     (out, r, t, new)
 }
 
+/// `a·bᵀ`.
+fn outer(a: DVec3, b: DVec3) -> DMat3 {
+    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
+}
+
+/// The matrix whose first two rows are a 6D gradient (the third row zero): `∂L/∂X` of `matrix_to_rot6d(X)`.
+fn rot6d_grad_matrix(g: &[f64]) -> DMat3 {
+    DMat3::from_cols(DVec3::new(g[0], g[1], g[2]), DVec3::new(g[3], g[4], g[5]), DVec3::ZERO).transpose()
+}
+
+/// Reverse mode of [`rot6d_to_matrix`] (Gram-Schmidt and the cross product): `∂L/∂d` from `∂L/∂M`.
+pub fn rot6d_to_matrix_backward(d: &[f64], g: DMat3) -> [f64; 6] {
+    let a1 = DVec3::new(d[0], d[1], d[2]);
+    let a2 = DVec3::new(d[3], d[4], d[5]);
+    let n1 = a1.length().max(1e-12);
+    let b1 = a1 / n1;
+    let u = a2 - b1.dot(a2) * b1;
+    let nu = u.length().max(1e-12);
+    let b2 = u / nu;
+    let (mut gb1, mut gb2, gb3) = (g.row(0), g.row(1), g.row(2));
+    // b3 = b1 × b2.
+    gb1 += b2.cross(gb3);
+    gb2 += gb3.cross(b1);
+    // b2 = u/|u|, u = a2 − (b1·a2) b1.
+    let gu = (gb2 - b2 * b2.dot(gb2)) / nu;
+    let ga2 = gu - b1 * b1.dot(gu);
+    gb1 -= a2 * b1.dot(gu) + gu * b1.dot(a2);
+    // b1 = a1/|a1|.
+    let ga1 = (gb1 - b1 * b1.dot(gb1)) / n1;
+    [ga1.x, ga1.y, ga1.z, ga2.x, ga2.y, ga2.z]
+}
+
+/// What [`recanonicalise`]'s outputs are worth: `∂L/∂(new history)` (denormalised features, as it returns them)
+/// and `∂L/∂` the new placement's rotation (`∂L/∂R_ij` at `(i, j)`) and translation.
+pub struct RecanonGrad<'a> {
+    pub history: &'a [f64],
+    pub rotation: DMat3,
+    pub translation: DVec3,
+}
+
+/// Reverse mode of [`recanonicalise`] (`pelvis_delta` a constant): `∂L/∂history` and `∂L/∂` the old placement's
+/// rotation and translation from [`RecanonGrad`]. The local frame depends on the first row's joints: the origin on
+/// the pelvis, the angle `θ = atan2(Δy, Δx)` of right hip − left hip.
+pub fn recanonicalise_backward(history: &[f64], layout: Layout, placement: &Placement, g: &RecanonGrad) -> (Vec<f64>, DMat3, DVec3) {
+    let w = layout.width();
+    let first = frame_from_features(&history[..w], layout);
+    let (r, t) = canonical_frame(&first.joints);
+    let rt = r.transpose();
+    let d = placement.pelvis_delta;
+    // The new placement: R' = R·r, t' = R·t + t_old.
+    let g_place_r = g.rotation * rt + outer(g.translation, t);
+    let g_place_t = g.translation;
+    let mut g_r = placement.rotation.transpose() * g.rotation;
+    let mut g_t = placement.rotation.transpose() * g.translation;
+    let mut out = vec![0.0; history.len()];
+    for (row, (f, go)) in history.chunks_exact(w).zip(g.history.chunks_exact(w)).enumerate() {
+        let gi = &mut out[row * w..(row + 1) * w];
+        gi.copy_from_slice(go);
+        // Global orientation: X = rᵀ·G.
+        let p6 = &f[layout.poses_6d()][..6];
+        let gm = rot6d_to_matrix(p6);
+        let gx = rot6d_grad_matrix(&go[layout.poses_6d()][..6]);
+        g_r += gm * gx.transpose();
+        gi[layout.poses_6d()][..6].copy_from_slice(&rot6d_to_matrix_backward(p6, r * gx));
+        // Orientation delta: X = rᵀ·O·r.
+        let o6 = &f[layout.orient_delta()];
+        let om = rot6d_to_matrix(o6);
+        let gx = rot6d_grad_matrix(&go[layout.orient_delta()]);
+        g_r += om * r * gx.transpose() + om.transpose() * r * gx;
+        gi[layout.orient_delta()].copy_from_slice(&rot6d_to_matrix_backward(o6, r * gx * rt));
+        // Vectors: rᵀ(a − o) for an offset o that is t or 0 (plus δ for transl).
+        let mut vector = |range: std::ops::Range<usize>, offset: DVec3, moves: bool, gi: &mut [f64]| {
+            for k in range.step_by(3) {
+                let gv = vec3(&go[k..k + 3]);
+                let a = vec3(&f[k..k + 3]) + offset;
+                g_r += outer(a, gv);
+                let back = r * gv;
+                gi[k..k + 3].copy_from_slice(&back.to_array());
+                if moves {
+                    g_t -= back;
+                }
+            }
+        };
+        vector(layout.transl(), d - t, true, gi);
+        vector(layout.transl_delta(), DVec3::ZERO, false, gi);
+        vector(layout.joints_pos(), -t, true, gi);
+        vector(layout.joints_delta(), DVec3::ZERO, false, gi);
+    }
+    // r = R_z(θ): ∂r/∂θ has columns (−sin θ, cos θ, 0), (−cos θ, −sin θ, 0), 0.
+    let (c, s) = (r.x_axis.x, r.x_axis.y);
+    let dr = DMat3::from_cols(DVec3::new(-s, c, 0.0), DVec3::new(-c, -s, 0.0), DVec3::ZERO);
+    let g_theta = g_r.x_axis.dot(dr.x_axis) + g_r.y_axis.dot(dr.y_axis);
+    let hips = first.joints[2] - first.joints[1];
+    let n2 = hips.x * hips.x + hips.y * hips.y;
+    let (gx, gy) = (-g_theta * hips.y / n2, g_theta * hips.x / n2);
+    let jp = layout.joints_pos().start;
+    out[jp] += g_t.x;
+    out[jp + 1] += g_t.y;
+    out[jp + 2] += g_t.z;
+    out[jp + 3] -= gx;
+    out[jp + 4] -= gy;
+    out[jp + 6] += gx;
+    out[jp + 7] += gy;
+    (out, g_place_r, g_place_t)
+}
+
 /// Features of world `frames` (`calc_features` after `canonicalize`): the frames are expressed in the canonical
 /// frame of the first frame's joints, and deltas are forward differences, so T frames give T − 1 feature rows.
 /// Returns the rows and the placement of that canonical frame.

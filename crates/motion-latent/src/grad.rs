@@ -1,6 +1,6 @@
 //! Hand-written reverse mode through one primitive on the plain f32 path: guided DDIM from the start noise, the
-//! VAE decode and the world placement of the joints, differentiated with respect to the start noise only (the
-//! networks' weights, the history and the text are constants, so no weight gradient is ever formed).
+//! VAE decode and the world placement of the joints, differentiated with respect to the start noise and the history
+//! (the networks' weights and the text are constants, so no weight gradient is ever formed).
 //!
 //! Per DDIM step (η = 0) the update is affine in `x_t` and the guided prediction,
 //! `x_{t−1} = α_t·x̂0 + β_t·x_t` with `α_t = √ᾱ_{t−1} − √(1−ᾱ_{t−1})/√(1/ᾱ_t − 1)` and
@@ -61,9 +61,17 @@ impl<'m> PrimitiveGrad<'m> {
 
     /// `∂L/∂noise` per sample from `∂L/∂features` (normalised future features, as [`Self::forward`] returns them).
     pub fn backward(&self, tape: &PrimitiveTape, d_features: &[Vec<f32>]) -> Vec<Vec<f32>> {
-        let mut dx = self.decoder.backward_latent(&tape.decoder, d_features);
+        self.backward_inputs(tape, d_features).into_iter().map(|(dz, _)| dz).collect()
+    }
+
+    /// `(∂L/∂noise, ∂L/∂history)` per sample from `∂L/∂features`: the history (normalised, as in the sample's
+    /// [`Condition`]) enters the decoder and both branches of every denoiser step, and its gradient is the sum over
+    /// all of them. [`crate::snippet`] chains primitives through it.
+    pub fn backward_inputs(&self, tape: &PrimitiveTape, d_features: &[Vec<f32>]) -> Vec<(Vec<f32>, Vec<f32>)> {
+        let n = tape.samples;
+        let (mut dx, mut dh): (Vec<Vec<f32>>, Vec<Vec<f32>>) = self.decoder.backward_inputs(&tape.decoder, d_features).into_iter().unzip();
         for (den_tape, alpha, beta) in tape.steps.iter().rev() {
-            let mut d_out: Vec<Vec<f32>> = Vec::with_capacity(2 * tape.samples);
+            let mut d_out: Vec<Vec<f32>> = Vec::with_capacity(2 * n);
             for (i, g) in dx.iter().enumerate() {
                 let s = tape.guidance[i] as f64;
                 d_out.push(g.iter().map(|v| (s * alpha * *v as f64) as f32).collect());
@@ -72,14 +80,17 @@ impl<'m> PrimitiveGrad<'m> {
                 let s = tape.guidance[i] as f64;
                 d_out.push(g.iter().map(|v| ((1.0 - s) * alpha * *v as f64) as f32).collect());
             }
-            let through = self.denoiser.backward_noise(den_tape, &d_out);
+            let through = self.denoiser.backward_inputs(den_tape, &d_out);
             for (i, g) in dx.iter_mut().enumerate() {
                 for (k, v) in g.iter_mut().enumerate() {
-                    *v = (*beta * *v as f64) as f32 + through[i][k] + through[tape.samples + i][k];
+                    *v = (*beta * *v as f64) as f32 + through[i].0[k] + through[n + i].0[k];
+                }
+                for (k, v) in dh[i].iter_mut().enumerate() {
+                    *v += through[i].1[k] + through[n + i].1[k];
                 }
             }
         }
-        dx
+        dx.into_iter().zip(dh).collect()
     }
 }
 

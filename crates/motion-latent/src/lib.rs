@@ -9,8 +9,9 @@
 //!   (batched; weights packed in 32-output panels, each panel read once per pass); [`kernels`]: the AVX-512 /
 //!   AVX2 / portable micro-kernels of those products, chosen by `gs_core::cpu`; [`diffusion`]: cosine schedule,
 //!   DDIM/DDPM, classifier-free guidance.
-//! - [`grad`]: hand-written reverse mode of that f32 chain with respect to the start noises (the fast path for
-//!   latent optimisation).
+//! - [`grad`]: hand-written reverse mode of that f32 chain with respect to the start noises and the history (the
+//!   fast path for latent optimisation); [`snippet`]: the same through K chained primitives (re-canonicalisation
+//!   included), for optimising a transition's start noises jointly.
 //! - [`geometry`]: the 12 + 12J feature layout, pytorch3d 6D, canonical frames, world transform and
 //!   re-canonicalisation; [`rollout`]: primitives chained into world frames and `motion.npz`.
 //! - [`diff`]: the same chain on burn tensors with reverse-mode autodiff, for optimising the start noises.
@@ -72,6 +73,7 @@ pub mod scene;
 pub mod scene_eval;
 pub mod script;
 pub mod seam;
+pub mod snippet;
 pub mod store;
 pub mod train;
 pub mod trainer;

@@ -224,6 +224,12 @@ impl VaeDecoder {
     /// `∂L/∂z` per sample (the latent as passed to the decoder, before the `latent_std` scaling) from `∂L/∂(decoded
     /// normalised features)` per sample.
     pub fn backward_latent(&self, tape: &DecoderTape, d_features: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        self.backward_inputs(tape, d_features).into_iter().map(|(dz, _)| dz).collect()
+    }
+
+    /// `(∂L/∂z, ∂L/∂history)` per sample (the latent as for [`Self::backward_latent`], the normalised history
+    /// `[history, nfeats]`) from `∂L/∂(decoded normalised features)` per sample.
+    pub fn backward_inputs(&self, tape: &DecoderTape, d_features: &[Vec<f32>]) -> Vec<(Vec<f32>, Vec<f32>)> {
         let c = &self.cfg;
         let d = c.h_dim;
         let tokens = c.latent_tokens + c.history + c.future;
@@ -235,10 +241,15 @@ impl VaeDecoder {
             dseq[s * tokens * d + skip..(s + 1) * tokens * d].copy_from_slice(&d_fut[s * c.future * d..(s + 1) * c.future * d]);
         }
         let dx = self.decoder.backward(&tape.skip, &dseq);
-        let dlat: Vec<f32> =
-            (0..tape.samples).flat_map(|s| dx[s * tokens * d..(s * tokens + c.latent_tokens) * d].iter().copied()).collect();
-        let dz = self.latent_proj.backward_input(&dlat);
-        dz.chunks_exact(c.latent_tokens * c.latent_width).map(|g| g.iter().map(|v| v * self.latent_std).collect()).collect()
+        let token_rows = |from: usize, n: usize| -> Vec<f32> {
+            (0..tape.samples).flat_map(|s| dx[(s * tokens + from) * d..(s * tokens + from + n) * d].iter().copied()).collect()
+        };
+        let dz = self.latent_proj.backward_input(&token_rows(0, c.latent_tokens));
+        let dh = self.skel_embedding.backward_input(&token_rows(c.latent_tokens, c.history));
+        dz.chunks_exact(c.latent_tokens * c.latent_width)
+            .zip(dh.chunks_exact(c.history * c.nfeats))
+            .map(|(gz, gh)| (gz.iter().map(|v| v * self.latent_std).collect(), gh.to_vec()))
+            .collect()
     }
 
     fn decode_impl(&self, inputs: &[(&[f32], &[f32])], tape: Option<&mut SkipTape>) -> Vec<Vec<f32>> {
@@ -392,6 +403,12 @@ impl Denoiser {
 
     /// `∂L/∂x_t` per sample from `∂L/∂(predicted x0)` per sample, for a taped pass (history and text are constants).
     pub fn backward_noise(&self, tape: &DenoiserTape, d_out: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        self.backward_inputs(tape, d_out).into_iter().map(|(dx, _)| dx).collect()
+    }
+
+    /// `(∂L/∂x_t, ∂L/∂history)` per sample (the normalised history `[history, nfeats]`) from `∂L/∂(predicted x0)`
+    /// per sample, for a taped pass (the text is a constant).
+    pub fn backward_inputs(&self, tape: &DenoiserTape, d_out: &[Vec<f32>]) -> Vec<(Vec<f32>, Vec<f32>)> {
         let d = self.dim;
         let (h, l) = (self.cfg.history, self.cfg.latent_tokens);
         let tokens = 2 + h + l;
@@ -404,9 +421,15 @@ impl Denoiser {
         for (i, layer) in self.layers.iter().enumerate().rev() {
             g = layer.backward(&tape.layers[i], &g);
         }
-        let d_noise_tok: Vec<f32> =
-            (0..tape.samples).flat_map(|s| g[(s * tokens + tokens - l) * d..(s + 1) * tokens * d].iter().copied()).collect();
-        self.embed_noise.backward_input(&d_noise_tok).chunks_exact(l * self.cfg.latent_width).map(|c| c.to_vec()).collect()
+        let token_rows = |from: usize, n: usize| -> Vec<f32> {
+            (0..tape.samples).flat_map(|s| g[(s * tokens + from) * d..(s * tokens + from + n) * d].iter().copied()).collect()
+        };
+        let dn = self.embed_noise.backward_input(&token_rows(tokens - l, l));
+        let dh = self.embed_history.backward_input(&token_rows(2, h));
+        dn.chunks_exact(l * self.cfg.latent_width)
+            .zip(dh.chunks_exact(h * self.cfg.nfeats))
+            .map(|(a, b)| (a.to_vec(), b.to_vec()))
+            .collect()
     }
 
     fn forward_impl(&self, inputs: &[(&[f32], &[f32], &[f32])], t: usize, mut tape: Option<&mut Vec<LayerTape>>) -> Vec<Vec<f32>> {

@@ -192,6 +192,18 @@ impl MotionModel {
     /// Place a decoded primitive (denormalised `future` features) after `state`: the world frames (with the seam
     /// blend when on), floor tracking, and the next re-canonicalised history. Returns `future`.
     fn advance(&self, state: &mut RolloutState, future: Vec<f64>, floor: Option<&FloorTracking>) -> Vec<f64> {
+        self.advance_traced(state, future, floor).0
+    }
+
+    /// [`Self::advance`], also returning what [`crate::snippet`]'s reverse pass needs: the placement the
+    /// re-canonicalisation started from (the primitive's own, its translation moved by the floor tracking and the
+    /// held feet) and the held shift (in the primitive's frame).
+    pub(crate) fn advance_traced(
+        &self,
+        state: &mut RolloutState,
+        future: Vec<f64>,
+        floor: Option<&FloorTracking>,
+    ) -> (Vec<f64>, Placement, DVec3) {
         let (w, h, f) = (self.layout.width(), self.vae.cfg.history, self.vae.cfg.future);
         // What is shown: the decoding, or with the seam blend its first frames faded onto the history; the model's
         // next history is always the decoding itself.
@@ -218,10 +230,11 @@ impl MotionModel {
         }
         state.placement.translation += state.placement.rotation * held;
         let last = &window[window.len() - h * w..];
+        let before = state.placement;
         let (next, _, _, next_place) = recanonicalise(last, self.layout, &state.placement);
         state.history = next;
         state.placement = next_place;
-        future
+        (future, before, held)
     }
 
     /// Roll out from `seed_history` (H denormalised canonical frames) placed at `start`.

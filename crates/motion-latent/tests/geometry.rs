@@ -65,3 +65,62 @@ fn world_transform_and_recanonicalisation_match_dart() {
     );
     assert!(worst.iter().all(|&e| e <= 1e-5), "{worst:?}");
 }
+
+/// The pull-back of re-canonicalisation against central differences, coordinate by coordinate, on two rows of
+/// random features (6D blocks far from orthonormal, so Gram-Schmidt's own derivative is exercised) and a placement
+/// turned about z: every input, and the old placement's rotation and translation.
+#[test]
+fn recanonicalisation_backward_matches_finite_differences() {
+    use glam::DMat3;
+    use gs_core::linalg::SplitMix64;
+    use motion_latent::geometry::{RecanonGrad, recanonicalise_backward};
+    let layout = Layout::DART;
+    let w = layout.width();
+    let mut rng = SplitMix64::new(5);
+    let mut r = |s: f64| s * (2.0 * rng.unit() - 1.0);
+    let history: Vec<f64> = (0..2 * w).map(|_| r(1.0)).collect();
+    let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+    let place = Placement {
+        rotation: DMat3::from_cols(DVec3::new(c, s, 0.0), DVec3::new(-s, c, 0.0), DVec3::Z),
+        translation: DVec3::new(1.0, -2.0, 0.1),
+        pelvis_delta: DVec3::new(0.0, -0.2, 0.05),
+    };
+    let g_hist: Vec<f64> = (0..2 * w).map(|_| r(1.0)).collect();
+    let g_rot = DMat3::from_cols_array(&std::array::from_fn(|_| r(1.0)));
+    let g_trans = DVec3::new(r(1.0), r(1.0), r(1.0));
+    let value = |h: &[f64], p: &Placement| {
+        let (out, _, _, np) = recanonicalise(h, layout, p);
+        let a: f64 = out.iter().zip(&g_hist).map(|(x, y)| x * y).sum();
+        let b: f64 = (0..3).map(|j| np.rotation.col(j).dot(g_rot.col(j))).sum();
+        a + b + np.translation.dot(g_trans)
+    };
+    let g = RecanonGrad { history: &g_hist, rotation: g_rot, translation: g_trans };
+    let (dh, dr, dt) = recanonicalise_backward(&history, layout, &place, &g);
+    let eps = 1e-6;
+    let mut worst = 0.0f64;
+    for i in 0..history.len() {
+        let (mut a, mut b) = (history.clone(), history.clone());
+        a[i] += eps;
+        b[i] -= eps;
+        let fd = (value(&a, &place) - value(&b, &place)) / (2.0 * eps);
+        assert!((fd - dh[i]).abs() <= 1e-6 * (1.0 + fd.abs()), "history[{i}]: finite differences {fd}, backward {}", dh[i]);
+        worst = worst.max((fd - dh[i]).abs());
+    }
+    for j in 0..3 {
+        for i in 0..3 {
+            let mut a = place;
+            let mut b = place;
+            a.rotation.col_mut(j)[i] += eps;
+            b.rotation.col_mut(j)[i] -= eps;
+            let fd = (value(&history, &a) - value(&history, &b)) / (2.0 * eps);
+            assert!((fd - dr.col(j)[i]).abs() <= 1e-6 * (1.0 + fd.abs()), "R[{i}][{j}]: {fd} vs {}", dr.col(j)[i]);
+        }
+        let mut a = place;
+        let mut b = place;
+        a.translation[j] += eps;
+        b.translation[j] -= eps;
+        let fd = (value(&history, &a) - value(&history, &b)) / (2.0 * eps);
+        assert!((fd - dt[j]).abs() <= 1e-6 * (1.0 + fd.abs()), "t[{j}]: {fd} vs {}", dt[j]);
+    }
+    eprintln!("re-canonicalisation backward: worst |fd − backward| over {} inputs {worst:.2e}", history.len());
+}

@@ -196,3 +196,99 @@ fn a_plan_on_the_tiny_checkpoint_converges_identically_twice() {
         a.outcomes.iter().map(|s| (s.verb, s.error_m)).collect::<Vec<_>>()
     );
 }
+
+#[test]
+fn the_snippet_gradient_through_three_chained_primitives_matches_finite_differences_on_the_tiny_checkpoint() {
+    use motion_latent::geometry::{Placement, recanonicalise};
+    use motion_latent::snippet::SnippetGrad;
+    let t = aha_testkit::shared_or_skip!(tiny());
+    let model = t.files.build().unwrap();
+    let map = room();
+    let o = SceneOptions::default();
+    let (lo, hi) = map.spec.bounds();
+    let centre = map.nearest_walkable((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0).unwrap();
+    // Three primitives from the golden history placed at the room's middle, turned 53°; the whole transition loss
+    // (pelvis 0.5 m ahead and 0.3 m down at the snippet's last frame, a facing, a posture band, φ) on all 24 frames.
+    let start = Placement {
+        rotation: glam::DMat3::from_cols(glam::DVec3::new(0.6, 0.8, 0.0), glam::DVec3::new(-0.8, 0.6, 0.0), glam::DVec3::Z),
+        translation: glam::DVec3::new(centre[0], centre[1], 0.0),
+        pelvis_delta: model.pelvis_delta,
+    };
+    let hist0 = model.normalizer.denormalize(&t.history);
+    let state = model.start_state(&hist0, start).unwrap();
+    let p0 = hist0[Layout::DART.joints_pos()].to_vec();
+    let pelvis0 = start.rotation * glam::DVec3::new(p0[0], p0[1], p0[2]) + start.translation;
+    let target = Target {
+        joint: PELVIS,
+        goal: [pelvis0.x + 0.5, pelvis0.y, pelvis0.z - 0.3],
+        facing: Some([0.0, 1.0]),
+        pelvis: Some(Posture::standing([pelvis0.x, pelvis0.y], 0.2, pelvis0.z - 0.1)),
+        touch: false,
+    };
+    let text = &t.text[..512];
+    let k = 3;
+    // The float64 chain on burn: sample, decode, place, re-canonicalise, normalise, again.
+    let m = Maker::cpu_inference(Precision::F64);
+    let f = &t.files;
+    let p = DiffPrimitive::new(
+        &m,
+        DiffDenoiser::load(&m, &f.denoiser, f.den_cfg).unwrap(),
+        DiffDecoder::load(&m, &f.vae, f.vae_cfg).unwrap(),
+        Schedule::cosine(10),
+        &f.normalizer,
+        Layout::DART,
+    );
+    let (mean, std) = (&model.normalizer.mean, &model.normalizer.std);
+    let w = Layout::DART.width();
+    let chain = |zs: &[Vec<f64>]| -> f64 {
+        let (mut hist, mut place) = (hist0.clone(), start);
+        let mut joints = Vec::new();
+        for z in zs {
+            let hn: Vec<f64> = hist.iter().enumerate().map(|(i, v)| (v - mean[i % w] as f64) / std[i % w] as f64).collect();
+            let ht = m.tensor_f64(&hn, [1, 2, w]);
+            let x0 = p.sample(m.tensor_f64(z, [1, 1, 16]), ht.clone(), m.tensor(text, [1, 1, 512]), 5.0);
+            let feats: Vec<f64> =
+                values(p.decoder.decode(x0, ht)).iter().enumerate().map(|(i, v)| v * std[i % w] as f64 + mean[i % w] as f64).collect();
+            for row in feats.chunks_exact(w) {
+                for jt in row[Layout::DART.joints_pos()].chunks_exact(3) {
+                    let q = place.rotation * glam::DVec3::new(jt[0], jt[1], jt[2]) + place.translation;
+                    joints.extend([q.x as f32, q.y as f32, q.z as f32]);
+                }
+            }
+            let window: Vec<f64> = hist.iter().chain(&feats).copied().collect();
+            let (next, _, _, np) = recanonicalise(&window[window.len() - 2 * w..], Layout::DART, &place);
+            (hist, place) = (next, np);
+        }
+        transition_loss(&joints, 22, &target, &map, &o).0
+    };
+    let sg = SnippetGrad::new(&model);
+    let mut rng = SplitMix64::new(21);
+    let zs: Vec<Vec<f32>> = (0..k).map(|_| motion_latent::diffusion::normal(&mut rng, 16)).collect();
+    let texts = vec![text; k];
+    let pass = sg.forward(&state, &texts, &zs, 5.0, None);
+    let all: Vec<f32> = pass.joints.concat();
+    let (l0, dj) = transition_loss(&all, 22, &target, &map, &o);
+    let per = all.len() / k;
+    let d_joints: Vec<Vec<f32>> = dj.chunks_exact(per).map(<[f32]>::to_vec).collect();
+    let g = sg.backward(&pass, &d_joints);
+    // The loss reaches through every link: the first primitive's noise moves the last frame.
+    let norms: Vec<f64> = g.iter().map(|v| v.iter().map(|x| (*x as f64).powi(2)).sum::<f64>().sqrt()).collect();
+    assert!(norms.iter().all(|n| *n > 1e-6), "a primitive's noise has no gradient: {norms:?}");
+    for dir in 0..4 {
+        // Random directions, and (dir 0) one moving the first primitive's noise only.
+        let u: Vec<Vec<f32>> = (0..k)
+            .map(|i| {
+                let v = motion_latent::diffusion::normal(&mut rng, 16);
+                if dir == 0 && i > 0 { vec![0.0; 16] } else { v }
+            })
+            .collect();
+        let h = 1e-2f64;
+        let at = |s: f64| {
+            chain(&zs.iter().zip(&u).map(|(a, b)| a.iter().zip(b).map(|(x, y)| *x as f64 + s * *y as f64).collect()).collect::<Vec<_>>())
+        };
+        let fd = (at(h) - at(-h)) / (2.0 * h);
+        let an: f64 = g.iter().zip(&u).flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| *x as f64 * *y as f64)).sum();
+        eprintln!("direction {dir}: loss {l0:.4}, finite differences {fd:.5}, snippet gradient {an:.5}");
+        assert!((fd - an).abs() <= 0.02 * fd.abs().max(an.abs()) + 1e-4, "direction {dir}: {fd} vs {an}");
+    }
+}
