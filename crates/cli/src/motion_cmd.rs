@@ -64,6 +64,21 @@ pub struct MotionArgs {
     /// Motion in a scene: Adam steps of the latent optimisation per primitive
     #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().iterations)]
     pub iterations: usize,
+    /// Motion in a scene: Adam steps per transition optimisation (sit, stand, reach, turn, stop)
+    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().transition_iterations, requires = "script")]
+    pub transition_iterations: usize,
+    /// Motion in a scene: primitives whose start noises a transition optimises jointly, through the history each
+    /// hands the next (receding horizon: the first --snippet-commit are kept, the rest warm-start the next); 1 = one
+    /// primitive at a time
+    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().snippet, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=16), requires = "script")]
+    pub snippet: usize,
+    /// Motion in a scene: of each jointly optimised snippet, how many primitives are kept
+    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().snippet_commit, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=16), requires = "script")]
+    pub snippet_commit: usize,
+    /// Motion in a scene: a jointly optimised snippet's loss — `each` (the transition loss on every primitive, the
+    /// target at each one's end) or `whole` (on all its frames at once, the target at its last frame: the paper's)
+    #[arg(long, value_enum, default_value_t = SnippetLossChoice::Whole, requires = "script")]
+    pub snippet_loss: SnippetLossChoice,
     /// Motion in a scene: what chooses the walks' start noises — `optimise` (latent optimisation) or `policy` (the
     /// trained locomotion policy, --policy); transitions and the stop at a walk's goal are always optimised
     #[arg(long, value_enum, default_value_t = ControllerChoice::Optimise, requires = "script")]
@@ -104,6 +119,13 @@ pub struct MotionArgs {
 pub enum ControllerChoice {
     Optimise,
     Policy,
+}
+
+/// How a jointly optimised snippet is scored (`motion_latent::scene::SnippetLoss`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SnippetLossChoice {
+    Whole,
+    Each,
 }
 
 /// `--from-bvh`: read, retarget onto the default body, write.
@@ -181,6 +203,9 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     if table.dim != den_cfg.clip_dim {
         bail!("{}: embeddings have {} values; the denoiser expects {}", prompts.display(), table.dim, den_cfg.clip_dim);
     }
+    if args.snippet_commit > args.snippet {
+        bail!("--snippet-commit {} is more than the --snippet {} primitives optimised jointly", args.snippet_commit, args.snippet);
+    }
     if args.policy.is_some() && args.controller != ControllerChoice::Policy {
         bail!("--policy is for --controller policy");
     }
@@ -199,7 +224,19 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     };
     if let Some((map, plan)) = &scene {
         let seed = read_seed(&seed_motion)?;
-        let o = SceneOptions { seed: args.seed, guidance: args.guidance, iterations: args.iterations, ..SceneOptions::default() };
+        let o = SceneOptions {
+            seed: args.seed,
+            guidance: args.guidance,
+            iterations: args.iterations,
+            transition_iterations: args.transition_iterations,
+            snippet: args.snippet,
+            snippet_commit: args.snippet_commit,
+            snippet_loss: match args.snippet_loss {
+                SnippetLossChoice::Whole => motion_latent::scene::SnippetLoss::Whole,
+                SnippetLossChoice::Each => motion_latent::scene::SnippetLoss::EachPrimitive,
+            },
+            ..SceneOptions::default()
+        };
         let clock = std::time::Instant::now();
         let controller = match &policy {
             Some(p) => motion_latent::scene::Controller::Policy(p),

@@ -32,9 +32,14 @@
 //! facing (a transition with a facing ends only within [`FACING_TOL_DEG`] of it). A seated stay keeps the pelvis
 //! within [`SEATED_HOLD_M`] of its seated goal on every frame (a [`Posture`] band with a lower bound).
 //!
-//! Not the paper's: the noises of a transition are optimised one primitive at a time (greedy, each against the
-//! transition's target, warm-started from the previous primitive's solution), not jointly over the snippet, since
-//! [`crate::grad`] differentiates one primitive with its history held fixed.
+//! Joint or greedy ([`SceneOptions::snippet`]): with `snippet = K > 1` a transition optimises the start noises of K
+//! chained primitives jointly, the gradient reaching each noise through every later primitive's history and
+//! placement ([`crate::snippet`]), as the paper optimises all start noises of an f-frame snippet; it keeps the first
+//! [`SceneOptions::snippet_commit`] primitives and optimises the next snippet from where they end (receding horizon;
+//! the noises not kept warm-start it) until the transition's tolerance is met. The snippet's loss is the transition
+//! loss on all K·F frames at once (the paper's: the target at the snippet's last frame), or the sum of the loss on
+//! each primitive ([`SnippetLoss`]). With `snippet = 1` the noises are optimised one
+//! primitive at a time (greedy, each against the transition's target, its history held fixed).
 //!
 //! The optimiser is Adam on the start noise with a prior `λ‖z‖²/D`, [`SceneOptions::iterations`] steps per walking
 //! primitive and [`SceneOptions::transition_iterations`] per transition primitive, keeping the best iterate. The same plan, model, options and seed give the same motion, bit for bit.
@@ -137,6 +142,23 @@ pub struct SceneOptions {
     pub clearance_m: f64,
     /// At most this many primitives per transition.
     pub max_transition_primitives: usize,
+    /// Primitives whose start noises a transition optimises jointly, through the history each hands the next
+    /// ([`crate::snippet`]); 1: one primitive at a time against the transition's target. Of each optimised snippet
+    /// the first `snippet_commit` primitives are kept and the rest warm-start the next snippet (receding horizon).
+    pub snippet: usize,
+    pub snippet_commit: usize,
+    /// How a snippet's frames are scored ([`SnippetLoss`]).
+    pub snippet_loss: SnippetLoss,
+}
+
+/// The loss of a jointly optimised snippet of primitives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SnippetLoss {
+    /// The transition loss on all the snippet's frames at once: the target at its last frame (the paper's).
+    Whole,
+    /// The sum of the transition loss on each primitive's frames: the target at every primitive's last frame, as one
+    /// primitive at a time has it, with each noise's gradient reaching through the later primitives too.
+    EachPrimitive,
 }
 
 impl Default for SceneOptions {
@@ -158,6 +180,9 @@ impl Default for SceneOptions {
             w_posture: 10.0,
             clearance_m: 0.05,
             max_transition_primitives: 12,
+            snippet: 1,
+            snippet_commit: 1,
+            snippet_loss: SnippetLoss::Whole,
         }
     }
 }
@@ -526,6 +551,51 @@ struct Transition<'a> {
     hand: Option<(usize, [f64; 3])>,
 }
 
+/// A transition loss over a snippet's primitives (world joints each), as [`SnippetLoss`] says.
+fn snippet_loss(loss: &JointLoss, joints: &[Vec<f32>], how: SnippetLoss) -> (f64, Vec<Vec<f32>>) {
+    if how == SnippetLoss::EachPrimitive {
+        let (mut l, mut g) = (0.0, Vec::with_capacity(joints.len()));
+        for j in joints {
+            let (li, gi) = loss(j);
+            l += li;
+            g.push(gi);
+        }
+        return (l, g);
+    }
+    let all = joints.concat();
+    let (l, g) = loss(&all);
+    let per = all.len() / joints.len().max(1);
+    (l, g.chunks_exact(per.max(1)).map(<[f32]>::to_vec).collect())
+}
+
+/// Adam (β 0.9 / 0.999, ε 1e-8, step size [`SceneOptions::lr`]) on start noises of `d` values each, with the prior's
+/// gradient `2λz/d` added ([`SceneOptions::w_prior`]); the moments of several noises side by side.
+struct Adam {
+    m: Vec<f64>,
+    v: Vec<f64>,
+    lr: f64,
+    w_prior: f64,
+}
+
+impl Adam {
+    fn new(n: usize, o: &SceneOptions) -> Adam {
+        Adam { m: vec![0.0; n], v: vec![0.0; n], lr: o.lr as f64, w_prior: o.w_prior }
+    }
+
+    /// Step `t` (from 1) on the noise `z` whose moments start at `at`, with the loss's gradient `g`.
+    fn step(&mut self, t: i32, at: usize, z: &mut [f32], g: &[f32]) {
+        let d = z.len();
+        for k in 0..d {
+            let g = g[k] as f64 + 2.0 * self.w_prior * z[k] as f64 / d as f64;
+            let (m, v) = (&mut self.m[at + k], &mut self.v[at + k]);
+            *m = 0.9 * *m + 0.1 * g;
+            *v = 0.999 * *v + 0.001 * g * g;
+            let (mh, vh) = (*m / (1.0 - 0.9f64.powi(t)), *v / (1.0 - 0.999f64.powi(t)));
+            z[k] -= (self.lr * mh / (vh.sqrt() + 1e-8)) as f32;
+        }
+    }
+}
+
 /// Rolls a plan out.
 struct Synth<'a> {
     model: &'a MotionModel,
@@ -536,8 +606,10 @@ struct Synth<'a> {
     state: RolloutState,
     floor: FloorTracking,
     rng: SplitMix64,
-    /// The last primitive's optimised noise (the warm start of the next).
+    /// The last primitive's optimised noise (the warm start of the next), and the optimised noises of a snippet's
+    /// primitives not kept (the warm start of the next snippet's first ones).
     warm: Vec<f32>,
+    warm_rest: Vec<Vec<f32>>,
     labels: Vec<String>,
     seat_contact: Vec<bool>,
     hand_contact: Vec<[bool; 2]>,
@@ -607,7 +679,7 @@ impl Synth<'_> {
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map_or(0, |(i, _)| i);
         let mut z = candidates.swap_remove(pick);
-        let (mut am, mut av) = (vec![0.0f64; d], vec![0.0f64; d]);
+        let mut adam = Adam::new(d, self.o);
         let (mut best, mut best_z) = (f64::INFINITY, z.clone());
         for it in 0..=iterations {
             let cond = Condition { history: &history_norm, text, guidance: self.o.guidance };
@@ -626,17 +698,77 @@ impl Synth<'_> {
             }
             let df = world_joints_backward(&dj, &m.normalizer, m.layout, &rot9);
             let gz = &self.grad.backward(&tape, &[df])[0];
-            let t = (it + 1) as i32;
-            for k in 0..d {
-                let g = gz[k] as f64 + 2.0 * self.o.w_prior * z[k] as f64 / d as f64;
-                am[k] = 0.9 * am[k] + 0.1 * g;
-                av[k] = 0.999 * av[k] + 0.001 * g * g;
-                let (mh, vh) = (am[k] / (1.0 - 0.9f64.powi(t)), av[k] / (1.0 - 0.999f64.powi(t)));
-                z[k] -= (self.o.lr as f64 * mh / (vh.sqrt() + 1e-8)) as f32;
-            }
+            adam.step((it + 1) as i32, 0, &mut z, gz);
         }
         self.append(&best_z, text, label, seat, hand);
         self.warm = best_z;
+        Ok(best)
+    }
+
+    /// Optimise the start noises of `k` chained primitives jointly against `loss` on all their frames (their world
+    /// joints concatenated, `[k·F·J·3]`), through each primitive's history ([`crate::snippet`]), and append the first
+    /// `keep` of them, labelled `label`. Starts as [`Synth::primitive`]: the warm start (the last snippet's noises
+    /// not kept, then the last noise, each refreshed) or fresh draws, whichever has the lowest loss; Adam on all `k`
+    /// noises with the prior on each; the best iterate kept.
+    #[allow(clippy::too_many_arguments)]
+    fn snippet(
+        &mut self,
+        [k, keep]: [usize; 2],
+        iterations: usize,
+        text: &[f32],
+        loss: &JointLoss,
+        label: &str,
+        seat: Option<[f64; 3]>,
+        hand: Option<(usize, [f64; 3])>,
+    ) -> Result<f64> {
+        let m = self.model;
+        let sg = crate::snippet::SnippetGrad::new(m);
+        let d = self.warm.len();
+        let texts = vec![text; k];
+        let w_prior = self.o.w_prior;
+        let prior = |z: &[Vec<f32>]| z.iter().flatten().map(|v| (*v as f64).powi(2)).sum::<f64>() * w_prior / d as f64;
+        let warm: Vec<Vec<f32>> = (0..k)
+            .map(|i| {
+                let fresh = normal(&mut self.rng, d);
+                self.warm_rest.get(i).unwrap_or(&self.warm).iter().zip(&fresh).map(|(w, f)| 0.8 * w + 0.6 * f).collect()
+            })
+            .collect();
+        let mut candidates = vec![warm];
+        candidates.extend((1..START_CANDIDATES).map(|_| (0..k).map(|_| normal(&mut self.rng, d)).collect::<Vec<_>>()));
+        let (mut z, mut best) = (Vec::new(), f64::INFINITY);
+        for c in candidates {
+            let pass = sg.forward(&self.state, &texts, &c, self.o.guidance, Some(&self.floor));
+            let l = snippet_loss(loss, &pass.joints, self.o.snippet_loss).0 + prior(&c);
+            if z.is_empty() || l < best {
+                (z, best) = (c, l);
+            }
+        }
+        let mut adam = Adam::new(k * d, self.o);
+        let (mut best, mut best_z) = (f64::INFINITY, z.clone());
+        for it in 0..=iterations {
+            let pass = sg.forward(&self.state, &texts, &z, self.o.guidance, Some(&self.floor));
+            let (mut l, d_joints) = snippet_loss(loss, &pass.joints, self.o.snippet_loss);
+            l += prior(&z);
+            if !l.is_finite() {
+                return Err(MotionError::NotFinite(format!("the {label} loss is not finite")));
+            }
+            if l < best {
+                (best, best_z) = (l, z.clone());
+            }
+            if it == iterations {
+                break;
+            }
+            let gz = sg.backward(&pass, &d_joints);
+            for (i, (zi, gi)) in z.iter_mut().zip(&gz).enumerate() {
+                adam.step((it + 1) as i32, i * d, zi, gi);
+            }
+        }
+        let keep = keep.clamp(1, k);
+        for zi in &best_z[..keep] {
+            self.append(zi, text, label, seat, hand);
+        }
+        self.warm = best_z[keep - 1].clone();
+        self.warm_rest = best_z.split_off(keep);
         Ok(best)
     }
 
@@ -799,15 +931,25 @@ impl Synth<'_> {
         let facing_ok = |s: &Self| {
             target.facing.is_none_or(|f| s.state.frames.last().is_some_and(|fr| facing_error_deg(&fr.joints, f) <= FACING_TOL_DEG))
         };
-        for _ in 0..max {
+        let mut used = 0;
+        while used < max {
             let (h, v) = error(self);
             let within = h <= tol[0] && v <= tol[1] && facing_ok(self);
             if touch && closest(self) <= tol[0] || !touch && within && self.pelvis_speed() < 0.2 {
                 break;
             }
             let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
-            self.primitive(o.transition_iterations, if within { &settle } else { &text }, &loss, label, seat, hand)?;
+            let text = if within { &settle } else { &text };
+            let (k, keep) = (o.snippet.clamp(1, max - used), o.snippet_commit.clamp(1, o.snippet.max(1)));
+            if k > 1 {
+                self.snippet([k, keep], o.transition_iterations, text, &loss, label, seat, hand)?;
+                used += keep.min(k);
+            } else {
+                self.primitive(o.transition_iterations, text, &loss, label, seat, hand)?;
+                used += 1;
+            }
         }
+        self.warm_rest.clear();
         let (h, v) = error(self);
         Ok(if touch { closest(self) } else { h.max(v) })
     }
@@ -936,6 +1078,7 @@ pub fn synthesise_with(
         floor: FloorTracking::for_seed(&placed, model.fps),
         rng,
         warm,
+        warm_rest: Vec::new(),
         labels: Vec::new(),
         seat_contact: Vec::new(),
         hand_contact: Vec::new(),

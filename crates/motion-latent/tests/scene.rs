@@ -178,23 +178,33 @@ fn a_plan_on_the_tiny_checkpoint_converges_identically_twice() {
             (1, Step::Sit { point: s.point, height: s.height, facing: s.facing, from: s.approach }),
         ],
     };
-    let o = SceneOptions { iterations: 3, max_transition_primitives: 3, ..SceneOptions::default() };
-    let a = synthesise(&model, &prompts, &seed, &plan, &map, &o).unwrap();
-    let b = synthesise(&model, &prompts, &seed, &plan, &map, &o).unwrap();
-    assert!(!a.frames.is_empty() && a.frames.len() == b.frames.len());
-    for (x, y) in a.frames.iter().zip(&b.frames) {
-        assert!(x.joints == y.joints && x.transl == y.transl, "the two runs differ");
-    }
+    // One primitive at a time, and (the second pair) the sit's noises optimised jointly over snippets of 2.
+    let greedy = SceneOptions { iterations: 3, max_transition_primitives: 3, ..SceneOptions::default() };
+    let joint = SceneOptions { snippet: 2, snippet_loss: motion_latent::scene::SnippetLoss::EachPrimitive, ..greedy.clone() };
     let key =
         |m: &motion_latent::scene::SceneMotion| m.outcomes.iter().map(|s| (s.action, s.verb, s.frames, s.error_m)).collect::<Vec<_>>();
-    assert_eq!(key(&a), key(&b));
-    let m = a.to_motion(model.fps);
-    assert_eq!(m.actions.as_ref().map(Vec::len), Some(m.frame_count()));
-    eprintln!(
-        "tiny checkpoint: {} frames, outcomes {:?}",
-        a.frames.len(),
-        a.outcomes.iter().map(|s| (s.verb, s.error_m)).collect::<Vec<_>>()
-    );
+    let mut ends = Vec::new();
+    for o in [greedy, joint] {
+        let a = synthesise(&model, &prompts, &seed, &plan, &map, &o).unwrap();
+        let b = synthesise(&model, &prompts, &seed, &plan, &map, &o).unwrap();
+        assert!(!a.frames.is_empty() && a.frames.len() == b.frames.len());
+        for (x, y) in a.frames.iter().zip(&b.frames) {
+            assert!(x.joints == y.joints && x.transl == y.transl, "the two runs differ (snippet {})", o.snippet);
+        }
+        assert_eq!(key(&a), key(&b));
+        let m = a.to_motion(model.fps);
+        assert_eq!(m.actions.as_ref().map(Vec::len), Some(m.frame_count()));
+        eprintln!(
+            "tiny checkpoint, snippet {}: {} frames, outcomes {:?}",
+            o.snippet,
+            a.frames.len(),
+            a.outcomes.iter().map(|s| (s.verb, s.error_m)).collect::<Vec<_>>()
+        );
+        assert!(a.outcomes.iter().any(|s| s.verb == "sit"));
+        ends.push(a.frames.last().map(|f| f.joints.clone()));
+    }
+    // The joint optimisation is a different motion, not the greedy one under another name.
+    assert_ne!(ends[0], ends[1]);
 }
 
 #[test]
