@@ -64,9 +64,13 @@ pub struct MotionArgs {
     /// Motion in a scene: Adam steps of the latent optimisation per primitive
     #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().iterations)]
     pub iterations: usize,
-    /// Motion in a scene: Adam steps per transition optimisation (sit, stand, reach, turn, stop)
+    /// Motion in a scene: Adam steps per transition primitive optimised alone (with --snippet 1) and per seated
+    /// stay's primitive
     #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().transition_iterations, requires = "script")]
     pub transition_iterations: usize,
+    /// Motion in a scene: Adam steps per jointly optimised snippet of a transition (sit, stand, reach, turn, stop)
+    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().snippet_iterations, requires = "script")]
+    pub snippet_iterations: usize,
     /// Motion in a scene: primitives whose start noises a transition optimises jointly, through the history each
     /// hands the next (receding horizon: the first --snippet-commit are kept, the rest warm-start the next); 1 = one
     /// primitive at a time
@@ -77,7 +81,7 @@ pub struct MotionArgs {
     pub snippet_commit: usize,
     /// Motion in a scene: a jointly optimised snippet's loss — `each` (the transition loss on every primitive, the
     /// target at each one's end) or `whole` (on all its frames at once, the target at its last frame: the paper's)
-    #[arg(long, value_enum, default_value_t = SnippetLossChoice::Whole, requires = "script")]
+    #[arg(long, value_enum, default_value_t = SnippetLossChoice::Each, requires = "script")]
     pub snippet_loss: SnippetLossChoice,
     /// Motion in a scene: what chooses the walks' start noises — `optimise` (latent optimisation) or `policy` (the
     /// trained locomotion policy, --policy); transitions and the stop at a walk's goal are always optimised
@@ -231,6 +235,7 @@ pub fn run(args: &MotionArgs) -> Result<()> {
             transition_iterations: args.transition_iterations,
             snippet: args.snippet,
             snippet_commit: args.snippet_commit,
+            snippet_iterations: args.snippet_iterations,
             snippet_loss: match args.snippet_loss {
                 SnippetLossChoice::Whole => motion_latent::scene::SnippetLoss::Whole,
                 SnippetLossChoice::Each => motion_latent::scene::SnippetLoss::EachPrimitive,

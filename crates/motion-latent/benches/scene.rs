@@ -3,7 +3,8 @@
 //! embedded default model and with DART's full-size architecture (random weights, the default model's feature
 //! normalisation and seed). Prints the motion's length, the total time and the time of each phase.
 //!
-//! `cargo bench -p motion-latent --bench scene [-- default|full]`
+//! `cargo bench -p motion-latent --bench scene [-- default|other|full]` (`other`: the default model with the other
+//! transition optimisation, one primitive at a time or a joint snippet, whichever is not the default)
 
 use std::time::Instant;
 
@@ -13,7 +14,7 @@ use motion_latent::diffusion::{Schedule, normal};
 use motion_latent::model::{Denoiser, DenoiserConfig, VaeConfig, VaeDecoder};
 use motion_latent::prompts::PromptTable;
 use motion_latent::rollout::{MotionModel, read_seed};
-use motion_latent::scene::{SceneOptions, synthesise};
+use motion_latent::scene::{SceneOptions, SnippetLoss, synthesise};
 use motion_latent::script::Script;
 use motion_latent::store::ModelFiles;
 use navmap::{NavParams, RouteOptions};
@@ -41,15 +42,26 @@ fn main() {
     let plan = Script::parse(&text).unwrap().plan(&map, &RouteOptions::default()).unwrap();
     println!("motion-in-a-scene benchmark, {} rayon threads, room 2000, {} plan steps", rayon::current_num_threads(), plan.steps.len());
 
-    let run = |name: &str, model: &MotionModel, prompts: &PromptTable| {
+    let run = |name: &str, model: &MotionModel, prompts: &PromptTable, o: &SceneOptions| {
         let clock = Instant::now();
-        let m = synthesise(model, prompts, &seed, &plan, &map, &SceneOptions::default()).unwrap();
+        let m = synthesise(model, prompts, &seed, &plan, &map, o).unwrap();
         let total = clock.elapsed().as_secs_f64();
         let phases: Vec<String> = m.outcomes.iter().map(|s| format!("{} {:.1} s", s.verb, s.seconds)).collect();
         println!("{name}: {:.1} s of motion in {total:.1} s ({})", m.frames.len() as f64 / model.fps, phases.join(", "));
     };
+    let o = SceneOptions::default();
     if "default".contains(&filter) || filter.is_empty() {
-        run("default model", &default, &prompts);
+        run("default model", &default, &prompts, &o);
+    }
+    // The other transition optimisation: one primitive at a time (the joint snippet when that is the default).
+    let other = if o.snippet > 1 {
+        SceneOptions { snippet: 1, ..o.clone() }
+    } else {
+        SceneOptions { snippet: 3, snippet_loss: SnippetLoss::EachPrimitive, snippet_iterations: 32, ..o.clone() }
+    };
+    if "other".contains(&filter) || filter.is_empty() {
+        let name = format!("default model, snippet {}", other.snippet);
+        run(&name, &default, &prompts, &other);
     }
     if "full".contains(&filter) || filter.is_empty() {
         let (vc, dc) = (VaeConfig::DART, DenoiserConfig::DART);
@@ -70,6 +82,6 @@ fn main() {
         for name in prompts.prompts.keys() {
             table.prompts.insert(name.clone(), normal(&mut rng, 512));
         }
-        run("DART full-size architecture (random weights)", &full, &table);
+        run("DART full-size architecture (random weights)", &full, &table, &o);
     }
 }

@@ -9,7 +9,7 @@
 //! the table; `--json FILE` writes every run.
 //!
 //! `cargo run --release -p motion-latent --example scene_table -- [--layouts 20] [--seeds 3] [--first 3000]
-//! [--iterations N] [--transition-iterations N] [--snippet K] [--snippet-commit C] [--snippet-sum] [--model DIR] [--policy FILE|default] [--trace VERBS] [--json FILE]` (`--policy`: the walks by a
+//! [--iterations N] [--transition-iterations N] [--snippet K] [--snippet-commit C] [--snippet-iterations N] [--snippet-whole] [--model DIR] [--policy FILE|default] [--trace VERBS] [--json FILE]` (`--policy`: the walks by a
 //! locomotion policy, `default` the shipped one)
 
 use gs_core::procedural::{SeatKind, furnished_room};
@@ -98,11 +98,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(n) = arg("--snippet").and_then(|v| v.parse().ok()) {
         opts.snippet = n;
     }
+    if let Some(n) = arg("--snippet-iterations").and_then(|v| v.parse().ok()) {
+        opts.snippet_iterations = n;
+    }
     if let Some(n) = arg("--snippet-commit").and_then(|v| v.parse().ok()) {
         opts.snippet_commit = n;
     }
-    if std::env::args().any(|a| a == "--snippet-sum") {
-        opts.snippet_loss = motion_latent::scene::SnippetLoss::EachPrimitive;
+    if std::env::args().any(|a| a == "--snippet-whole") {
+        opts.snippet_loss = motion_latent::scene::SnippetLoss::Whole;
     }
     // `--policy FILE` (or `--policy default`): the walks by a locomotion policy.
     let policy = match arg("--policy") {

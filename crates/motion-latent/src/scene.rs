@@ -32,17 +32,25 @@
 //! facing (a transition with a facing ends only within [`FACING_TOL_DEG`] of it). A seated stay keeps the pelvis
 //! within [`SEATED_HOLD_M`] of its seated goal on every frame (a [`Posture`] band with a lower bound).
 //!
-//! Joint or greedy ([`SceneOptions::snippet`]): with `snippet = K > 1` a transition optimises the start noises of K
-//! chained primitives jointly, the gradient reaching each noise through every later primitive's history and
+//! Joint or greedy ([`SceneOptions::snippet`]): by default (`snippet = 3`) a transition optimises the start noises of
+//! 3 chained primitives jointly, the gradient reaching each noise through every later primitive's history and
 //! placement ([`crate::snippet`]), as the paper optimises all start noises of an f-frame snippet; it keeps the first
-//! [`SceneOptions::snippet_commit`] primitives and optimises the next snippet from where they end (receding horizon;
-//! the noises not kept warm-start it) until the transition's tolerance is met. The snippet's loss is the transition
-//! loss on all K·F frames at once (the paper's: the target at the snippet's last frame), or the sum of the loss on
-//! each primitive ([`SnippetLoss`]). With `snippet = 1` the noises are optimised one
-//! primitive at a time (greedy, each against the transition's target, its history held fixed).
+//! [`SceneOptions::snippet_commit`] primitive(s) and optimises the next snippet from where they end (receding horizon;
+//! the noises not kept warm-start it) until the transition's tolerance is met. The snippet's loss ([`SnippetLoss`]) is
+//! by default the sum of the transition loss on each of its primitives (the target at every primitive's end), or
+//! the loss on all its frames at once (the paper's: the target at the snippet's last frame). With `snippet = 1` the
+//! noises are optimised one primitive at a time (greedy, each against the transition's target, its history held
+//! fixed). Measured with `scene_table` on 12 held-out layouts (3000-3011) x seed 0, greedy with 16 Adam steps per
+//! primitive against the default (3 primitives, keep 1, each-primitive loss, [`SceneOptions::snippet_iterations`]
+//! 32): sit 5 → 7 of 12, stand 9 → 11, reach 6 → 8, stay 12 and 12, walks 24 → 22 of 32 (the walks are optimised
+//! alike; they start where the transitions left the body), at about 2.3x the time. Greedy with 32 steps (layouts
+//! 3000-3005) did not do the same: sit 3, stand 5, reach 3 of 6 (greedy 16: 2, 5, 3; joint: 4, 6, 4), so the gain is
+//! the look-ahead, not the steps. The paper's whole-snippet loss on layouts 3000-3002: sit 1, reach 0 of 3.
 //!
-//! The optimiser is Adam on the start noise with a prior `λ‖z‖²/D`, [`SceneOptions::iterations`] steps per walking
-//! primitive and [`SceneOptions::transition_iterations`] per transition primitive, keeping the best iterate. The same plan, model, options and seed give the same motion, bit for bit.
+//! The optimiser is Adam on the start noises with a prior `λ‖z‖²/D` on each, [`SceneOptions::iterations`] steps per
+//! walking primitive, [`SceneOptions::snippet_iterations`] per transition snippet ([`SceneOptions::transition_iterations`]
+//! per transition primitive optimised alone and per seated stay's primitive), keeping the best iterate. The same
+//! plan, model, options and seed give the same motion, bit for bit.
 
 use std::time::Instant;
 
@@ -120,8 +128,8 @@ pub const SEATED_HOLD_M: f64 = 0.03;
 pub struct SceneOptions {
     pub seed: u64,
     pub guidance: f32,
-    /// Adam steps per walking or holding primitive, per transition primitive (sit, stand, reach, turn, stop), and
-    /// the step size (in units of the unit-variance noise).
+    /// Adam steps per walking or holding primitive, per transition primitive optimised alone (`snippet = 1`) and per
+    /// seated stay's primitive, and the step size (in units of the unit-variance noise).
     pub iterations: usize,
     pub transition_iterations: usize,
     pub lr: f32,
@@ -147,6 +155,8 @@ pub struct SceneOptions {
     /// the first `snippet_commit` primitives are kept and the rest warm-start the next snippet (receding horizon).
     pub snippet: usize,
     pub snippet_commit: usize,
+    /// Adam steps per jointly optimised snippet.
+    pub snippet_iterations: usize,
     /// How a snippet's frames are scored ([`SnippetLoss`]).
     pub snippet_loss: SnippetLoss,
 }
@@ -180,9 +190,10 @@ impl Default for SceneOptions {
             w_posture: 10.0,
             clearance_m: 0.05,
             max_transition_primitives: 12,
-            snippet: 1,
+            snippet: 3,
             snippet_commit: 1,
-            snippet_loss: SnippetLoss::Whole,
+            snippet_iterations: 32,
+            snippet_loss: SnippetLoss::EachPrimitive,
         }
     }
 }
@@ -942,7 +953,7 @@ impl Synth<'_> {
             let text = if within { &settle } else { &text };
             let (k, keep) = (o.snippet.clamp(1, max - used), o.snippet_commit.clamp(1, o.snippet.max(1)));
             if k > 1 {
-                self.snippet([k, keep], o.transition_iterations, text, &loss, label, seat, hand)?;
+                self.snippet([k, keep], o.snippet_iterations, text, &loss, label, seat, hand)?;
                 used += keep.min(k);
             } else {
                 self.primitive(o.transition_iterations, text, &loss, label, seat, hand)?;
