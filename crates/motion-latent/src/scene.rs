@@ -593,6 +593,36 @@ impl Adam {
         Adam { m: vec![0.0; n], v: vec![0.0; n], lr: o.lr as f64, w_prior: o.w_prior }
     }
 
+    /// `iterations` steps from the noises `z` on `eval` (the loss with its prior, and when asked the gradient of
+    /// each noise), keeping the best iterate: its loss and noises.
+    fn descend(
+        mut self,
+        iterations: usize,
+        mut z: Vec<Vec<f32>>,
+        label: &str,
+        mut eval: impl FnMut(&[Vec<f32>], bool) -> (f64, Vec<Vec<f32>>),
+    ) -> Result<(f64, Vec<Vec<f32>>)> {
+        let (mut best, mut best_z) = (f64::INFINITY, z.clone());
+        for it in 0..=iterations {
+            let last = it == iterations;
+            let (l, g) = eval(&z, !last);
+            if !l.is_finite() {
+                return Err(MotionError::NotFinite(format!("the {label} loss is not finite")));
+            }
+            if l < best {
+                (best, best_z) = (l, z.clone());
+            }
+            if last {
+                break;
+            }
+            let d = z.first().map_or(0, Vec::len);
+            for (i, (zi, gi)) in z.iter_mut().zip(&g).enumerate() {
+                self.step((it + 1) as i32, i * d, zi, gi);
+            }
+        }
+        Ok((best, best_z))
+    }
+
     /// Step `t` (from 1) on the noise `z` whose moments start at `at`, with the loss's gradient `g`.
     fn step(&mut self, t: i32, at: usize, z: &mut [f32], g: &[f32]) {
         let d = z.len();
@@ -689,28 +719,19 @@ impl Synth<'_> {
             .map(|i| (i, start_loss(&features[i], &candidates[i])))
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map_or(0, |(i, _)| i);
-        let mut z = candidates.swap_remove(pick);
-        let mut adam = Adam::new(d, self.o);
-        let (mut best, mut best_z) = (f64::INFINITY, z.clone());
-        for it in 0..=iterations {
+        let z = candidates.swap_remove(pick);
+        let (best, mut best_z) = Adam::new(d, self.o).descend(iterations, vec![z], label, |z, want_grad| {
             let cond = Condition { history: &history_norm, text, guidance: self.o.guidance };
-            let (features, tape) = self.grad.forward(std::slice::from_ref(&z), std::slice::from_ref(&cond));
+            let (features, tape) = self.grad.forward(&z[..1], std::slice::from_ref(&cond));
             let joints = world_joints(&features[0], &m.normalizer, m.layout, &rot9, tr);
-            let (mut l, dj) = loss(&joints);
-            l += prior(&z);
-            if !l.is_finite() {
-                return Err(MotionError::NotFinite(format!("the {label} loss is not finite")));
-            }
-            if l < best {
-                (best, best_z) = (l, z.clone());
-            }
-            if it == iterations {
-                break;
+            let (l, dj) = loss(&joints);
+            if !want_grad {
+                return (l + prior(&z[0]), Vec::new());
             }
             let df = world_joints_backward(&dj, &m.normalizer, m.layout, &rot9);
-            let gz = &self.grad.backward(&tape, &[df])[0];
-            adam.step((it + 1) as i32, 0, &mut z, gz);
-        }
+            (l + prior(&z[0]), self.grad.backward(&tape, &[df]))
+        })?;
+        let best_z = best_z.swap_remove(0);
         self.append(&best_z, text, label, seat, hand);
         self.warm = best_z;
         Ok(best)
@@ -754,26 +775,11 @@ impl Synth<'_> {
                 (z, best) = (c, l);
             }
         }
-        let mut adam = Adam::new(k * d, self.o);
-        let (mut best, mut best_z) = (f64::INFINITY, z.clone());
-        for it in 0..=iterations {
-            let pass = sg.forward(&self.state, &texts, &z, self.o.guidance, Some(&self.floor));
-            let (mut l, d_joints) = snippet_loss(loss, &pass.joints, self.o.snippet_loss);
-            l += prior(&z);
-            if !l.is_finite() {
-                return Err(MotionError::NotFinite(format!("the {label} loss is not finite")));
-            }
-            if l < best {
-                (best, best_z) = (l, z.clone());
-            }
-            if it == iterations {
-                break;
-            }
-            let gz = sg.backward(&pass, &d_joints);
-            for (i, (zi, gi)) in z.iter_mut().zip(&gz).enumerate() {
-                adam.step((it + 1) as i32, i * d, zi, gi);
-            }
-        }
+        let (best, mut best_z) = Adam::new(k * d, self.o).descend(iterations, z, label, |z, want_grad| {
+            let pass = sg.forward(&self.state, &texts, z, self.o.guidance, Some(&self.floor));
+            let (l, d_joints) = snippet_loss(loss, &pass.joints, self.o.snippet_loss);
+            (l + prior(z), if want_grad { sg.backward(&pass, &d_joints) } else { Vec::new() })
+        })?;
         let keep = keep.clamp(1, k);
         for zi in &best_z[..keep] {
             self.append(zi, text, label, seat, hand);
