@@ -86,6 +86,20 @@ struct Tiny {
     text: Vec<f32>,
 }
 
+/// The tiny checkpoint's primitive on burn's float64 path (the reference chain of the gradient tests).
+fn float64_primitive(f: &ModelFiles) -> (Maker, DiffPrimitive) {
+    let m = Maker::cpu_inference(Precision::F64);
+    let p = DiffPrimitive::new(
+        &m,
+        DiffDenoiser::load(&m, &f.denoiser, f.den_cfg).unwrap(),
+        DiffDecoder::load(&m, &f.vae, f.vae_cfg).unwrap(),
+        Schedule::cosine(10),
+        &f.normalizer,
+        Layout::DART,
+    );
+    (m, p)
+}
+
 fn tiny() -> Option<Tiny> {
     let (files, golden) = common::tiny_checkpoint()?;
     let history = golden.read_f32("in.history_normalized").unwrap()[..552].to_vec();
@@ -115,16 +129,7 @@ fn the_whole_chain_gradient_matches_finite_differences_on_the_tiny_checkpoint() 
     let cond = Condition { history: &t.history, text: &t.text[..512], guidance: 5.0 };
     // Finite differences of the f32 chain drown in its rounding (see tests/gradients.rs): the loss is taken on the
     // joints of burn's float64 path, which the gradients test checks against the same chain.
-    let m = Maker::cpu_inference(Precision::F64);
-    let f = &t.files;
-    let p = DiffPrimitive::new(
-        &m,
-        DiffDenoiser::load(&m, &f.denoiser, f.den_cfg).unwrap(),
-        DiffDecoder::load(&m, &f.vae, f.vae_cfg).unwrap(),
-        Schedule::cosine(10),
-        &f.normalizer,
-        Layout::DART,
-    );
+    let (m, p) = float64_primitive(&t.files);
     let loss = |z: &[f64]| {
         let j = values(p.world_joints(
             m.tensor_f64(z, [1, 1, 16]),
@@ -238,16 +243,7 @@ fn the_snippet_gradient_through_three_chained_primitives_matches_finite_differen
     let text = &t.text[..512];
     let k = 3;
     // The float64 chain on burn: sample, decode, place, re-canonicalise, normalise, again.
-    let m = Maker::cpu_inference(Precision::F64);
-    let f = &t.files;
-    let p = DiffPrimitive::new(
-        &m,
-        DiffDenoiser::load(&m, &f.denoiser, f.den_cfg).unwrap(),
-        DiffDecoder::load(&m, &f.vae, f.vae_cfg).unwrap(),
-        Schedule::cosine(10),
-        &f.normalizer,
-        Layout::DART,
-    );
+    let (m, p) = float64_primitive(&t.files);
     let (mean, std) = (&model.normalizer.mean, &model.normalizer.std);
     let w = Layout::DART.width();
     let chain = |zs: &[Vec<f64>]| -> f64 {
