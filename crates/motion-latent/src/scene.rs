@@ -637,6 +637,16 @@ impl Adam {
     }
 }
 
+/// What an optimised primitive is drawn with and appended as: its text embedding, its label, and the contacts it means
+/// (the seated pelvis goal, the reaching wrist with its point; see [`Synth::primitive`]).
+#[derive(Clone, Copy)]
+struct Emit<'t> {
+    text: &'t [f32],
+    label: &'t str,
+    seat: Option<[f64; 3]>,
+    hand: Option<(usize, [f64; 3])>,
+}
+
 /// Rolls a plan out.
 struct Synth<'a> {
     model: &'a MotionModel,
@@ -683,16 +693,8 @@ impl Synth<'_> {
     /// Optimise one primitive's start noise against `loss` and append the primitive, labelled `label`.
     /// The contacts of a frame are those achieved, not only intended: the pelvis within 10 cm horizontally and 8 cm
     /// vertically of its seated goal, a wrist within 5 cm of its reach point.
-    fn primitive(
-        &mut self,
-        iterations: usize,
-        text: &[f32],
-        loss: &JointLoss,
-        label: &str,
-        seat: Option<[f64; 3]>,
-        hand: Option<(usize, [f64; 3])>,
-    ) -> Result<f64> {
-        let m = self.model;
+    fn primitive(&mut self, iterations: usize, loss: &JointLoss, emit: Emit) -> Result<f64> {
+        let (m, text, label) = (self.model, emit.text, emit.label);
         let d = self.warm.len();
         let fresh = normal(&mut self.rng, d);
         // Warm start: the previous solution, refreshed with a little new noise so a rollout does not lock in.
@@ -732,7 +734,7 @@ impl Synth<'_> {
             (l + prior(&z[0]), self.grad.backward(&tape, &[df]))
         })?;
         let best_z = best_z.swap_remove(0);
-        self.append(&best_z, text, label, seat, hand);
+        self.append(&best_z, emit);
         self.warm = best_z;
         Ok(best)
     }
@@ -742,18 +744,8 @@ impl Synth<'_> {
     /// `keep` of them, labelled `label`. Starts as [`Synth::primitive`]: the warm start (the last snippet's noises
     /// not kept, then the last noise, each refreshed) or fresh draws, whichever has the lowest loss; Adam on all `k`
     /// noises with the prior on each; the best iterate kept.
-    #[allow(clippy::too_many_arguments)]
-    fn snippet(
-        &mut self,
-        [k, keep]: [usize; 2],
-        iterations: usize,
-        text: &[f32],
-        loss: &JointLoss,
-        label: &str,
-        seat: Option<[f64; 3]>,
-        hand: Option<(usize, [f64; 3])>,
-    ) -> Result<f64> {
-        let m = self.model;
+    fn snippet(&mut self, [k, keep]: [usize; 2], iterations: usize, loss: &JointLoss, emit: Emit) -> Result<f64> {
+        let (m, text, label) = (self.model, emit.text, emit.label);
         let sg = crate::snippet::SnippetGrad::new(m);
         let d = self.warm.len();
         let texts = vec![text; k];
@@ -782,7 +774,7 @@ impl Synth<'_> {
         })?;
         let keep = keep.clamp(1, k);
         for zi in &best_z[..keep] {
-            self.append(zi, text, label, seat, hand);
+            self.append(zi, emit);
         }
         self.warm = best_z[keep - 1].clone();
         self.warm_rest = best_z.split_off(keep);
@@ -791,7 +783,8 @@ impl Synth<'_> {
 
     /// Append the primitive of start noise `z`, labelled `label`, with the contacts it achieves (see
     /// [`Synth::primitive`]).
-    fn append(&mut self, z: &[f32], text: &[f32], label: &str, seat: Option<[f64; 3]>, hand: Option<(usize, [f64; 3])>) {
+    fn append(&mut self, z: &[f32], emit: Emit) {
+        let Emit { text, label, seat, hand } = emit;
         let m = self.model;
         let before = self.state.frames.len();
         m.step(&mut self.state, text, z, self.o.guidance, None, Some(&self.floor));
@@ -818,7 +811,7 @@ impl Synth<'_> {
         if out.mean.iter().any(|v| !v.is_finite()) {
             return Err(MotionError::NotFinite("the policy's action is not finite".into()));
         }
-        self.append(&out.mean, text, "walk", None, None);
+        self.append(&out.mean, Emit { text, label: "walk", seat: None, hand: None });
         // The optimiser that takes over near the goal starts from the policy's last noise.
         self.warm = out.mean;
         Ok(())
@@ -919,7 +912,7 @@ impl Synth<'_> {
                 (l, grad)
             };
             let text = if near { &idle } else { &walk };
-            self.primitive(o.iterations, text, &loss, if near { "stop" } else { "walk" }, None, None)?;
+            self.primitive(o.iterations, &loss, Emit { text, label: if near { "stop" } else { "walk" }, seat: None, hand: None })?;
         }
         let p = self.pelvis();
         Ok((p.x - goal[0]).hypot(p.y - goal[1]))
@@ -959,10 +952,10 @@ impl Synth<'_> {
             let text = if within { &settle } else { &text };
             let (k, keep) = (o.snippet.clamp(1, max - used), o.snippet_commit.clamp(1, o.snippet.max(1)));
             if k > 1 {
-                self.snippet([k, keep], o.snippet_iterations, text, &loss, label, seat, hand)?;
+                self.snippet([k, keep], o.snippet_iterations, &loss, Emit { text, label, seat, hand })?;
                 used += keep.min(k);
             } else {
-                self.primitive(o.transition_iterations, text, &loss, label, seat, hand)?;
+                self.primitive(o.transition_iterations, &loss, Emit { text, label, seat, hand })?;
                 used += 1;
             }
         }
@@ -1011,7 +1004,7 @@ impl Synth<'_> {
         let n = (seconds / f).ceil().max(1.0) as usize;
         for _ in 0..n {
             let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
-            self.primitive(o.transition_iterations, &text, &loss, "stay seated", Some(goal), None)?;
+            self.primitive(o.transition_iterations, &loss, Emit { text: &text, label: "stay seated", seat: Some(goal), hand: None })?;
         }
         Ok((self.pelvis() - DVec3::from_array(goal)).length())
     }
@@ -1033,7 +1026,7 @@ impl Synth<'_> {
                 l += collision(x, &mut grad, map, o, false, radii(nj));
                 (l, grad)
             };
-            self.primitive(o.iterations, &text, &loss, label, None, None)?;
+            self.primitive(o.iterations, &loss, Emit { text: &text, label, seat: None, hand: None })?;
         }
         let q = self.pelvis();
         Ok((q - DVec3::from_array(goal)).length())
