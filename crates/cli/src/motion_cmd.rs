@@ -81,8 +81,8 @@ pub struct MotionArgs {
     pub snippet_commit: usize,
     /// Motion in a scene: a jointly optimised snippet's loss — `each` (the transition loss on every primitive, the
     /// target at each one's end) or `whole` (on all its frames at once, the target at its last frame: the paper's)
-    #[arg(long, value_enum, default_value_t = SnippetLossChoice::Each, requires = "script")]
-    pub snippet_loss: SnippetLossChoice,
+    #[arg(long, value_enum, default_value_t = motion_latent::scene::SceneOptions::default().snippet_loss, requires = "script")]
+    pub snippet_loss: motion_latent::scene::SnippetLoss,
     /// Motion in a scene: what chooses the walks' start noises — `optimise` (latent optimisation) or `policy` (the
     /// trained locomotion policy, --policy); transitions and the stop at a walk's goal are always optimised
     #[arg(long, value_enum, default_value_t = ControllerChoice::Optimise, requires = "script")]
@@ -123,13 +123,6 @@ pub struct MotionArgs {
 pub enum ControllerChoice {
     Optimise,
     Policy,
-}
-
-/// How a jointly optimised snippet is scored (`motion_latent::scene::SnippetLoss`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum SnippetLossChoice {
-    Whole,
-    Each,
 }
 
 /// `--from-bvh`: read, retarget onto the default body, write.
@@ -207,9 +200,6 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     if table.dim != den_cfg.clip_dim {
         bail!("{}: embeddings have {} values; the denoiser expects {}", prompts.display(), table.dim, den_cfg.clip_dim);
     }
-    if args.snippet_commit > args.snippet {
-        bail!("--snippet-commit {} is more than the --snippet {} primitives optimised jointly", args.snippet_commit, args.snippet);
-    }
     if args.policy.is_some() && args.controller != ControllerChoice::Policy {
         bail!("--policy is for --controller policy");
     }
@@ -236,12 +226,10 @@ pub fn run(args: &MotionArgs) -> Result<()> {
             snippet: args.snippet,
             snippet_commit: args.snippet_commit,
             snippet_iterations: args.snippet_iterations,
-            snippet_loss: match args.snippet_loss {
-                SnippetLossChoice::Whole => motion_latent::scene::SnippetLoss::Whole,
-                SnippetLossChoice::Each => motion_latent::scene::SnippetLoss::EachPrimitive,
-            },
+            snippet_loss: args.snippet_loss,
             ..SceneOptions::default()
         };
+        o.check().context("--snippet / --snippet-commit")?;
         let clock = std::time::Instant::now();
         let controller = match &policy {
             Some(p) => motion_latent::scene::Controller::Policy(p),

@@ -161,14 +161,30 @@ pub struct SceneOptions {
     pub snippet_loss: SnippetLoss,
 }
 
-/// The loss of a jointly optimised snippet of primitives.
+/// The loss of a jointly optimised snippet of primitives (`aha motion --snippet-loss whole|each`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum SnippetLoss {
     /// The transition loss on all the snippet's frames at once: the target at its last frame (the paper's).
     Whole,
     /// The sum of the transition loss on each primitive's frames: the target at every primitive's last frame, as one
     /// primitive at a time has it, with each noise's gradient reaching through the later primitives too.
+    #[cfg_attr(feature = "clap", value(name = "each"))]
     EachPrimitive,
+}
+
+impl SceneOptions {
+    /// The options a rollout can run with: a snippet of at least one primitive, keeping at least one and no more
+    /// than it has.
+    pub fn check(&self) -> Result<()> {
+        if self.snippet == 0 || self.snippet_commit == 0 || self.snippet_commit > self.snippet {
+            return Err(MotionError::Invalid(format!(
+                "snippet_commit {} must be between 1 and the snippet's {} primitives (snippet at least 1)",
+                self.snippet_commit, self.snippet
+            )));
+        }
+        Ok(())
+    }
 }
 
 impl Default for SceneOptions {
@@ -1065,6 +1081,7 @@ pub fn synthesise_with(
             )));
         }
     }
+    o.check()?;
     if model.layout.joints != 22 {
         return Err(MotionError::Shape(format!("motion in a scene needs the 22-joint body; the model has {}", model.layout.joints)));
     }
