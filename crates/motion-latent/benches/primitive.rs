@@ -81,6 +81,28 @@ fn main() {
         println!("{:<58} {b:>9.1} {m:>10.1}", "optimisation iteration, batch 1 (plain f32, hand backward)");
     }
 
+    // The embedded default model (the one every scene transition optimises through): one start noise's forward
+    // and backward, as a snippet's Adam step runs it per primitive.
+    if wanted("default model: optimisation iteration") {
+        let loaded = motion_latent::default_model::load(None).unwrap();
+        let m = &loaded.model;
+        let pg = motion_latent::grad::PrimitiveGrad::new(&m.denoiser, &m.vae, &m.schedule);
+        let (h, l) = (m.vae.cfg.history * m.vae.cfg.nfeats, m.vae.cfg.latent_tokens * m.vae.cfg.latent_width);
+        let hist = normal(&mut rng, h);
+        let txt = normal(&mut rng, m.denoiser.cfg.clip_dim);
+        let z = normal(&mut rng, l);
+        let cond = [Condition { history: &hist, text: &txt, guidance: 5.0 }];
+        let rot = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let (b, md) = time(20, || {
+            let (feats, tape) = pg.forward(std::slice::from_ref(&z), &cond);
+            let j = motion_latent::grad::world_joints(&feats[0], &m.normalizer, m.layout, &rot, glam::DVec3::ZERO);
+            let dj: Vec<f32> = j.iter().map(|v| 2.0 * v).collect();
+            let df = motion_latent::grad::world_joints_backward(&dj, &m.normalizer, m.layout, &rot);
+            std::hint::black_box(pg.backward_inputs(&tape, &[df]));
+        });
+        println!("{:<58} {b:>9.1} {md:>10.1}", "default model: optimisation iteration, batch 1 (+ history)");
+    }
+
     for (label, maker) in [("burn flex, inference", Maker::cpu_inference(Precision::F32))] {
         if !wanted(label) {
             continue;

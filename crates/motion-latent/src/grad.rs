@@ -8,6 +8,12 @@
 //! `∂L/∂x_t = β_t·∂L/∂x_{t−1} + J_∅ᵀ((1−s)·α_t·∂L/∂x_{t−1}) + J_cᵀ(s·α_t·∂L/∂x_{t−1})`. Each `Jᵀv` is one backward
 //! pass through the denoiser recorded in the forward pass (see [`crate::nn::EncoderLayer::backward`]). The same
 //! chain on burn's autodiff is in [`crate::diff`]; this one exists because it is 3-5x faster.
+//!
+//! The two guidance branches of each step run on two rayon threads, forward and backward (`rayon::join`): a
+//! sequence's numbers do not depend on the others in its batch, so the bits are those of one batch of both, and the
+//! one join per step replaces a fork per linear layer of work too small to share (the default model's
+//! optimisation iteration, `cargo bench -p motion-latent --bench primitive -- "default model"`: 26-29 → 16-20 ms on
+//! the 2-vCPU AVX2 VM; one thread 31 ms).
 
 use glam::DVec3;
 
@@ -26,9 +32,9 @@ pub struct PrimitiveGrad<'m> {
 
 /// What a forward pass keeps: one denoiser tape per step with its affine coefficients, and the decoder's tape.
 pub struct PrimitiveTape {
-    samples: usize,
     guidance: Vec<f32>,
-    steps: Vec<(DenoiserTape, f64, f64)>,
+    /// Per step: the conditional and the unconditional branch's tapes, and the step's affine coefficients.
+    steps: Vec<([DenoiserTape; 2], f64, f64)>,
     decoder: DecoderTape,
 }
 
@@ -44,19 +50,25 @@ impl<'m> PrimitiveGrad<'m> {
         let zeros: Vec<Vec<f32>> = conds.iter().map(|c| vec![0.0f32; c.text.len()]).collect();
         let mut steps = Vec::with_capacity(self.schedule.steps());
         for t in (0..self.schedule.steps()).rev() {
-            let (out, tape) = self.denoiser.forward_taped(&crate::diffusion::guided_inputs(&xs, conds, &zeros), t);
+            let inputs = crate::diffusion::guided_inputs(&xs, conds, &zeros);
+            let (cond, uncond) = inputs.split_at(xs.len());
+            // The two guidance branches on two threads (each sequence's numbers do not depend on the others in its
+            // batch, so the bits are those of one batch of both).
+            let ((mut out, tape_c), (out_u, tape_u)) =
+                rayon::join(|| self.denoiser.forward_taped(cond, t), || self.denoiser.forward_taped(uncond, t));
+            out.extend(out_u);
             crate::diffusion::ddim_step_many(self.schedule, t, &mut xs, &out, conds);
             let ab = self.schedule.alphas_cumprod[t];
             let ab_prev = self.schedule.alphas_cumprod_prev[t];
             let (r, rm1) = ((1.0 / ab).sqrt(), (1.0 / ab - 1.0).sqrt());
             let alpha = ab_prev.sqrt() - (1.0 - ab_prev).sqrt() / rm1;
             let beta = (1.0 - ab_prev).sqrt() * r / rm1;
-            steps.push((tape, alpha, beta));
+            steps.push(([tape_c, tape_u], alpha, beta));
         }
         let inputs: Vec<(&[f32], &[f32])> = xs.iter().zip(conds).map(|(z, c)| (&z[..], c.history)).collect();
         let (features, decoder) = self.decoder.decode_taped(&inputs);
         let guidance = conds.iter().map(|c| c.guidance).collect();
-        (features, PrimitiveTape { samples: noises.len(), guidance, steps, decoder })
+        (features, PrimitiveTape { guidance, steps, decoder })
     }
 
     /// `∂L/∂noise` per sample from `∂L/∂features` (normalised future features, as [`Self::forward`] returns them).
@@ -68,25 +80,26 @@ impl<'m> PrimitiveGrad<'m> {
     /// [`Condition`]) enters the decoder and both branches of every denoiser step, and its gradient is the sum over
     /// all of them. [`crate::snippet`] chains primitives through it.
     pub fn backward_inputs(&self, tape: &PrimitiveTape, d_features: &[Vec<f32>]) -> Vec<(Vec<f32>, Vec<f32>)> {
-        let n = tape.samples;
         let (mut dx, mut dh): (Vec<Vec<f32>>, Vec<Vec<f32>>) = self.decoder.backward_inputs(&tape.decoder, d_features).into_iter().unzip();
-        for (den_tape, alpha, beta) in tape.steps.iter().rev() {
-            let mut d_out: Vec<Vec<f32>> = Vec::with_capacity(2 * n);
-            for (i, g) in dx.iter().enumerate() {
-                let s = tape.guidance[i] as f64;
-                d_out.push(g.iter().map(|v| (s * alpha * *v as f64) as f32).collect());
-            }
-            for (i, g) in dx.iter().enumerate() {
-                let s = tape.guidance[i] as f64;
-                d_out.push(g.iter().map(|v| ((1.0 - s) * alpha * *v as f64) as f32).collect());
-            }
-            let through = self.denoiser.backward_inputs(den_tape, &d_out);
+        for ([tape_c, tape_u], alpha, beta) in tape.steps.iter().rev() {
+            let branch = |weight: &dyn Fn(f64) -> f64| -> Vec<Vec<f32>> {
+                dx.iter()
+                    .enumerate()
+                    .map(|(i, g)| {
+                        let w = weight(tape.guidance[i] as f64) * alpha;
+                        g.iter().map(|v| (w * *v as f64) as f32).collect()
+                    })
+                    .collect()
+            };
+            let (d_c, d_u) = (branch(&|s| s), branch(&|s| 1.0 - s));
+            let (through_c, through_u) =
+                rayon::join(|| self.denoiser.backward_inputs(tape_c, &d_c), || self.denoiser.backward_inputs(tape_u, &d_u));
             for (i, g) in dx.iter_mut().enumerate() {
                 for (k, v) in g.iter_mut().enumerate() {
-                    *v = (*beta * *v as f64) as f32 + through[i].0[k] + through[n + i].0[k];
+                    *v = (*beta * *v as f64) as f32 + through_c[i].0[k] + through_u[i].0[k];
                 }
                 for (k, v) in dh[i].iter_mut().enumerate() {
-                    *v += through[i].1[k] + through[n + i].1[k];
+                    *v += through_c[i].1[k] + through_u[i].1[k];
                 }
             }
         }

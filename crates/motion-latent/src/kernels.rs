@@ -1,10 +1,13 @@
 //! The SIMD kernels of [`crate::nn::Linear`]: products of activation rows with weights packed in panels of
 //! [`PANEL`] output columns (forward, with bias and an optional fused GELU) and the products that carry gradients
 //! back to the inputs. The forward product runs in an AVX-512 micro-kernel (12 rows × 2 vectors of accumulators), an
-//! AVX2-and-FMA build of the portable kernel, or the portable kernel (no FMA); the backward product in the AVX2 build
-//! (on AVX-512 CPUs too) or the portable one; chosen once per process by [`gs_core::cpu::isa`]. Every variant computes
-//! the same sums in the same order per output, so an AVX2 and an AVX-512 machine give the same bits and the portable
-//! kernel differs only by FMA rounding.
+//! AVX2 one (6 rows × 2 vectors per half panel), or the portable kernel (no FMA); the backward product in the AVX2 kernel (6 rows ×
+//! 2 input columns; on AVX-512 CPUs too) or the portable one; chosen once per process by [`gs_core::cpu::isa`].
+//! Every variant computes the same sums in the same order per output, so an AVX2 and an AVX-512 machine give the same
+//! bits and the portable kernel differs only by FMA rounding (a test holds the AVX2 kernels to the portable kernel's
+//! FMA build bit for bit). The AVX2 kernels are written in intrinsics: the compiler's build of the portable kernel
+//! spilled accumulators and ran the backward sums on 128-bit halves, 1.5-1.7x slower at the default model's sizes
+//! (10 rows × 256 → 256-768, one thread; `cargo bench -p motion-latent --bench primitive -- "default model"`).
 
 use gs_core::cpu::Isa;
 
@@ -15,8 +18,10 @@ pub const PANEL: usize = 32;
 
 /// Input rows per register block of the AVX-512 kernel: 12 rows × 2 vectors = 24 accumulators of the 32 registers.
 const ROWS_AVX512: usize = 12;
-/// The portable kernel's row block (4 rows × 32 lanes fit AVX2's 16 registers).
+/// The portable kernel's row block.
 const ROWS_PORTABLE: usize = 4;
+/// The AVX2 kernel's row block: 6 rows × 2 vectors of accumulators for each half of a panel.
+const ROWS_AVX2: usize = 6;
 
 #[inline(always)]
 pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
@@ -105,10 +110,73 @@ pub(crate) fn panel_portable<const FUSED: bool>(x: &[f32], n: usize, rows: usize
     }
 }
 
+/// The AVX2 micro-kernel: `R` rows × one half of the panel (16 outputs) in 2R registers, the half panel row's two
+/// vectors loaded once per input and reused for the `R` rows (`R ≤ 6`: 12 accumulators, 2 weights and a broadcast
+/// of AVX2's 16 registers; ten or more independent sums keep both FMA units busy). The compiler's build of the
+/// portable kernel spilled accumulators; this one computes the same fused sums in the same order (so its bits are
+/// the portable FMA kernel's and the AVX-512 kernel's).
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; `x` must hold `R` rows of `n`, `panel` `n · PANEL` values, `half` is 0 or 1, and
+/// `lanes` receives row r's 16 sums at `lanes[r][16·half..]`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn panel_avx2(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
-    panel_portable::<true>(x, n, rows, panel, out)
+unsafe fn panel_half_avx2<const R: usize>(x: &[f32], n: usize, panel: &[f32], half: usize, lanes: &mut [[f32; PANEL]; ROWS_AVX2]) {
+    use std::arch::x86_64::*;
+    debug_assert!(x.len() >= (R - 1) * n + n && panel.len() >= n * PANEL && R <= ROWS_AVX2 && half < 2);
+    let mut acc = [[_mm256_setzero_ps(); 2]; R];
+    let (xp, wp) = (x.as_ptr(), panel.as_ptr().wrapping_add(16 * half));
+    for k in 0..n {
+        // SAFETY: k < n, so every read is inside `panel` and inside row r of `x` (lengths checked above).
+        unsafe {
+            let w = wp.add(k * PANEL);
+            let w = [_mm256_loadu_ps(w), _mm256_loadu_ps(w.add(8))];
+            for (r, a) in acc.iter_mut().enumerate() {
+                let v = _mm256_set1_ps(*xp.add(r * n + k));
+                a[0] = _mm256_fmadd_ps(v, w[0], a[0]);
+                a[1] = _mm256_fmadd_ps(v, w[1], a[1]);
+            }
+        }
+    }
+    for (a, l) in acc.iter().zip(lanes.iter_mut()) {
+        // SAFETY: each row of `lanes` holds PANEL = 32 values; 16·half + 16 ≤ 32.
+        unsafe {
+            _mm256_storeu_ps(l.as_mut_ptr().add(16 * half), a[0]);
+            _mm256_storeu_ps(l.as_mut_ptr().add(16 * half + 8), a[1]);
+        }
+    }
+}
+
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn panel_avx2(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
+    let mut r = 0;
+    let mut lanes = [[0.0f32; PANEL]; ROWS_AVX2];
+    while r < rows {
+        let take = (rows - r).min(ROWS_AVX2);
+        let xs = &x[r * n..];
+        for half in 0..2 {
+            // SAFETY: AVX2 and FMA are present (caller); `take` whole rows of `x`.
+            unsafe {
+                match take {
+                    1 => panel_half_avx2::<1>(xs, n, panel, half, &mut lanes),
+                    2 => panel_half_avx2::<2>(xs, n, panel, half, &mut lanes),
+                    3 => panel_half_avx2::<3>(xs, n, panel, half, &mut lanes),
+                    4 => panel_half_avx2::<4>(xs, n, panel, half, &mut lanes),
+                    5 => panel_half_avx2::<5>(xs, n, panel, half, &mut lanes),
+                    _ => panel_half_avx2::<ROWS_AVX2>(xs, n, panel, half, &mut lanes),
+                }
+            }
+        }
+        let o = out.rows_from(r);
+        for (i, l) in lanes.iter().take(take).enumerate() {
+            // SAFETY: `out` owns these rows (caller).
+            unsafe { o.store(i, l) };
+        }
+        r += take;
+    }
 }
 
 /// The AVX-512 micro-kernel: `R` rows × 32 outputs in 2R registers, one broadcast and two FMAs per row and input.
@@ -265,10 +333,94 @@ fn back_columns_portable<const FUSED: bool>(
     }
 }
 
+/// [`back_rows_portable`] in AVX2 intrinsics, two input columns at a time: `R` rows × 2 columns of 8-lane
+/// accumulators, each `dy` vector loaded once for both columns. Lane `l` of a column's accumulator sums the same
+/// products in the same order as the portable kernel's, and the lanes are reduced by the same tree, so the bits are
+/// the portable FMA kernel's (the compiler's build of it ran on 128-bit halves with shuffles).
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; `dy` must hold `R` rows of `stride`, `packed` the panels of `n` inputs, `k + C ≤
+/// n`, and `out` must own columns `k..k + C` of `R` rows of `n`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn back_columns_avx2(dy: &[f32], stride: usize, rows: usize, packed: &[f32], n: usize, cols: std::ops::Range<usize>, out: *mut f32) {
-    back_columns_portable::<true>(dy, stride, rows, packed, n, cols, out)
+unsafe fn back_rows_avx2<const R: usize, const C: usize>(dy: &[f32], stride: usize, packed: &[f32], n: usize, k: usize, out: *mut f32) {
+    use std::arch::x86_64::*;
+    let panels = stride / PANEL;
+    debug_assert!(dy.len() >= (R - 1) * stride + stride && packed.len() >= panels * n * PANEL && k + C <= n);
+    let mut acc = [[_mm256_setzero_ps(); C]; R];
+    let (dp, wp) = (dy.as_ptr(), packed.as_ptr());
+    for p in 0..panels {
+        for c in 0..PANEL / 8 {
+            // SAFETY: p < panels and k + C ≤ n, so the weights read are inside `packed`; row r's
+            // `p·PANEL + 8c + 8 ≤ stride` values are inside `dy` (lengths checked above).
+            unsafe {
+                let mut w = [_mm256_setzero_ps(); C];
+                for (i, w) in w.iter_mut().enumerate() {
+                    *w = _mm256_loadu_ps(wp.add((p * n + k + i) * PANEL + c * 8));
+                }
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let d = _mm256_loadu_ps(dp.add(r * stride + p * PANEL + c * 8));
+                    for (a, w) in a.iter_mut().zip(&w) {
+                        *a = _mm256_fmadd_ps(d, *w, *a);
+                    }
+                }
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        for (i, v) in a.iter().enumerate() {
+            let mut l = [0.0f32; 8];
+            // SAFETY: `l` holds 8 values; `out` owns column k + i of row r (caller).
+            unsafe {
+                _mm256_storeu_ps(l.as_mut_ptr(), *v);
+                *out.add(r * n + k + i) = ((l[0] + l[4]) + (l[1] + l[5])) + ((l[2] + l[6]) + (l[3] + l[7]));
+            }
+        }
+    }
+}
+
+/// Input rows per block of the AVX2 backward kernel, which carries two columns at once (12 accumulators, two
+/// weight vectors and a `dy` vector of the 16 registers).
+const BACK_ROWS_AVX2: usize = 6;
+
+/// # Safety
+/// The CPU must have AVX2 and FMA; `out` as [`back_columns`] says.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn back_columns_avx2(dy: &[f32], stride: usize, rows: usize, packed: &[f32], n: usize, cols: std::ops::Range<usize>, out: *mut f32) {
+    let mut r = 0;
+    while r < rows {
+        let left = (rows - r).min(BACK_ROWS_AVX2);
+        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
+        let mut k = cols.start;
+        while k < cols.end {
+            let two = k + 2 <= cols.end;
+            macro_rules! rows {
+                ($c:literal) => {
+                    // SAFETY: AVX2 and FMA are present (caller); `left` rows of `d` and of `o`, columns k..k + $c
+                    // inside `cols`, which the caller's `out` owns.
+                    unsafe {
+                        match left {
+                            1 => back_rows_avx2::<1, $c>(d, stride, packed, n, k, o),
+                            2 => back_rows_avx2::<2, $c>(d, stride, packed, n, k, o),
+                            3 => back_rows_avx2::<3, $c>(d, stride, packed, n, k, o),
+                            4 => back_rows_avx2::<4, $c>(d, stride, packed, n, k, o),
+                            5 => back_rows_avx2::<5, $c>(d, stride, packed, n, k, o),
+                            _ => back_rows_avx2::<BACK_ROWS_AVX2, $c>(d, stride, packed, n, k, o),
+                        }
+                    }
+                };
+            }
+            if two {
+                rows!(2);
+                k += 2;
+            } else {
+                rows!(1);
+                k += 1;
+            }
+        }
+        r += left;
+    }
 }
 
 /// `out [rows, ..cols] = x [rows, n] · panel + bias`, on the best kernel this CPU has.
@@ -323,3 +475,56 @@ impl SharedOut {
 unsafe impl Send for SharedOut {}
 // SAFETY: as above.
 unsafe impl Sync for SharedOut {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(seed: u64, n: usize) -> Vec<f32> {
+        let mut rng = gs_core::linalg::SplitMix64::new(seed);
+        crate::diffusion::normal(&mut rng, n)
+    }
+
+    /// The AVX2 intrinsics kernels compute the portable FMA kernel's sums in its order: the same bits, for row
+    /// counts on and off the row blocks, inputs not a multiple of 8 and a last panel partly used, GELU on and off.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx2_kernels_give_the_portable_fma_kernels_bits() {
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            eprintln!("skipped: this CPU has no AVX2 + FMA");
+            return;
+        }
+        for (n, m) in [(37usize, 45usize), (64, 32), (129, 70)] {
+            let panels = m.div_ceil(PANEL);
+            let packed = values(n as u64, panels * n * PANEL);
+            let bias: Vec<[f32; PANEL]> = (0..panels).map(|p| std::array::from_fn(|j| (p * PANEL + j) as f32 * 0.01)).collect();
+            for rows in [1usize, 2, 3, 5, 6, 7, 12, 13] {
+                let x = values(7 + rows as u64, rows * n);
+                for gelu in [false, true] {
+                    let (mut a, mut b) = (vec![0.0f32; rows * m], vec![0.0f32; rows * m]);
+                    for p in 0..panels {
+                        let panel = &packed[p * n * PANEL..(p + 1) * n * PANEL];
+                        let cols = PANEL.min(m - p * PANEL);
+                        let oa = PanelOut { ptr: a.as_mut_ptr().wrapping_add(p * PANEL), stride: m, cols, bias: &bias[p], gelu };
+                        let ob = PanelOut { ptr: b.as_mut_ptr().wrapping_add(p * PANEL), stride: m, cols, bias: &bias[p], gelu };
+                        panel_portable::<true>(&x, n, rows, panel, oa);
+                        // SAFETY: AVX2 and FMA checked above; `b` has `rows × m` values.
+                        unsafe { panel_avx2(&x, n, rows, panel, ob) };
+                    }
+                    assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "forward {n}x{m}, {rows} rows");
+                }
+                let stride = panels * PANEL;
+                let dy = values(99 + rows as u64, rows * stride);
+                let (mut a, mut b) = (vec![0.0f32; rows * n], vec![0.0f32; rows * n]);
+                back_columns_portable::<true>(&dy, stride, rows, &packed, n, 0..n, a.as_mut_ptr());
+                // Two column ranges, one of odd length, as the parallel callers split them.
+                // SAFETY: AVX2 and FMA checked above; `b` has `rows × n` values.
+                unsafe {
+                    back_columns_avx2(&dy, stride, rows, &packed, n, 0..n / 2 + 1, b.as_mut_ptr());
+                    back_columns_avx2(&dy, stride, rows, &packed, n, n / 2 + 1..n, b.as_mut_ptr());
+                }
+                assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "backward {n}x{m}, {rows} rows");
+            }
+        }
+    }
+}
