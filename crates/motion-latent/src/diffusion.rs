@@ -64,10 +64,19 @@ pub struct Condition<'a> {
 /// One guided x0 prediction: the conditional and unconditional passes (zero text) as one batch, combined.
 pub fn guided_x0(model: &Denoiser, x_t: &[f32], t: usize, c: &Condition) -> Vec<f32> {
     let zeros = vec![0.0f32; c.text.len()];
-    let mut both = model.forward_many(&[(x_t, c.history, c.text), (x_t, c.history, &zeros)], t);
+    let mut both = branches(model, &[(x_t, c.history, c.text), (x_t, c.history, &zeros)], t);
     let uncond = both.pop().unwrap_or_default();
     let cond = both.pop().unwrap_or_default();
     uncond.iter().zip(&cond).map(|(u, k)| u + c.guidance * (k - u)).collect()
+}
+
+/// The denoiser on guided inputs (the conditional passes, then as many unconditional ones): each half on its own
+/// rayon thread. A sequence's numbers do not depend on the others in its batch, so the bits are those of one batch.
+fn branches(model: &Denoiser, inputs: &[(&[f32], &[f32], &[f32])], t: usize) -> Vec<Vec<f32>> {
+    let (cond, uncond) = inputs.split_at(inputs.len() / 2);
+    let (mut out, rest) = rayon::join(|| model.forward_many(cond, t), || model.forward_many(uncond, t));
+    out.extend(rest);
+    out
 }
 
 /// Per DDIM step, from t = T−1 down to 0: the input x_t and the predicted x0.
@@ -101,7 +110,7 @@ pub fn ddim_many(model: &Denoiser, sched: &Schedule, noises: &[Vec<f32>], conds:
     let mut xs: Vec<Vec<f32>> = noises.to_vec();
     let zeros: Vec<Vec<f32>> = conds.iter().map(|c| vec![0.0f32; c.text.len()]).collect();
     for t in (0..sched.steps()).rev() {
-        let out = model.forward_many(&guided_inputs(&xs, conds, &zeros), t);
+        let out = branches(model, &guided_inputs(&xs, conds, &zeros), t);
         ddim_step_many(sched, t, &mut xs, &out, conds);
     }
     xs
