@@ -2,7 +2,7 @@
 //! table and reach a point on it → walk out" in procedural furnished rooms that no test or benchmark uses (layouts
 //! from 3000 on), several seeds each, with the embedded default model and the seam blend `aha motion` uses. Per
 //! action it counts a success by `motion_latent::scene_eval`'s rules (those of `aha eval`, the issue's): walk goal
-//! within 0.3 m, sitting 1 s within 0.10 m / ±5 cm of the seated pelvis, standing within 0.25 m / 8 cm, the wrist
+//! within 0.3 m, sitting 1 s within 0.10 m / ±5 cm of the seated pelvis, standing within 0.25 m / 8 cm, the hand
 //! within 5 cm of the reach point;
 //!
 //! and per run whether any joint went deeper than 2 cm into the scene (φ < −0.02 m). Prints one line per run and
@@ -60,11 +60,12 @@ fn trace(m: &motion_latent::scene::SceneMotion, map: &navmap::NavMap) {
                     (deep, at) = (d, k);
                 }
             }
-            // A step anchored on another joint (a reach's wrist): that joint's offset from the target too.
+            // A step anchored on another joint (a reach's wrist): its reach point's (the hand's) offset from the
+            // target too.
             let anchor = match o.joint {
                 Some(j) if j != 0 => {
-                    let w = m.frames[f].joints[j];
-                    format!(" | joint {j} ({:+.2}, {:+.2}, {:+.2})", w.x - t[0], w.y - t[1], w.z - t[2])
+                    let w = motion_latent::scene::reach_point(&m.frames[f].joints, j);
+                    format!(" | hand of joint {j} ({:+.2}, {:+.2}, {:+.2})", w.x - t[0], w.y - t[1], w.z - t[2])
                 }
                 _ => String::new(),
             };

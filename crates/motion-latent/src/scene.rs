@@ -22,8 +22,11 @@
 //! Standing transitions (reach, stand, turn, stop) add a posture term `w_q/F Σ_t [‖p_t − a‖ − r]₊² + [z_t −
 //! z_max]₊²` that keeps the pelvis within `r` of where it stands and no higher than standing ([`Posture`]); a
 //! transition that is within tolerance but still moving settles with a still label (`idle`, `seated`). A reach
-//! ends when the wrist first comes within 5 cm of its goal (the point, lifted out of a surface by
-//! [`WRIST_CLEARANCE_M`]) and reports the wrist's closest distance to the script's point.
+//! ends when the hand first comes within 5 cm of its goal (the point, lifted out of a surface by
+//! [`HAND_CLEARANCE_M`]) and reports the hand's closest distance to the script's point. The hand is [`HAND_M`]
+//! beyond the wrist joint along the forearm ([`hand_point`]; the model's joints end at the wrists): judged on the
+//! wrist joint itself, 8-10 cm short of the palm, a standing body whose hanging hand touches a table top would count
+//! as 9 cm away.
 //!
 //! Getting into position (not in the paper, which starts its transitions where locomotion ends): walkable cells keep
 //! the body radius off every footprint, so a route ends 0.5-0.9 m from a seat point and 0.4-0.5 m from a reach point.
@@ -66,16 +69,44 @@ use crate::prompts::PromptTable;
 use crate::rollout::{FloorTracking, MotionModel, RolloutState};
 use crate::script::{Hand, Plan, Step};
 
-/// The wrist joint is inside the hand: touching a point on a surface puts it this far out of the scene (metres of φ).
-pub const WRIST_CLEARANCE_M: f64 = 0.03;
+/// How far the hand lies beyond the wrist joint along the forearm (metres): the default body's wrist-to-hand-joint
+/// distance (`data/body/default_body.npz`, SMPL's joints 20 → 22 and 21 → 23: 0.0999 m; its fingertips reach 0.17 m).
+/// The motion model's 22 joints end at the wrists; a reach is judged on the hand ([`hand_point`]).
+pub const HAND_M: f64 = 0.10;
 
-/// Where the wrist goes to touch `p`: `p` itself in free space; on or in a surface, lifted (at most 6 cm, in 5 mm
-/// steps) until φ is [`WRIST_CLEARANCE_M`], so the collision term and the reach term do not pull against each other.
-pub fn wrist_goal(map: &NavMap, p: [f64; 3]) -> [f64; 3] {
+/// The hand joint is inside the hand: touching a point on a surface puts it this far out of the scene (metres of φ;
+/// about half the default body's hand at the knuckles).
+pub const HAND_CLEARANCE_M: f64 = 0.02;
+
+/// The hand of a wrist: [`HAND_M`] beyond the wrist along the forearm (elbow → wrist), SMPL's hand joint with a
+/// straight wrist (the motion model has no wrist-to-hand rotation; the default body's rest hand is 22° off its
+/// forearm's line).
+pub fn hand_point(wrist: DVec3, elbow: DVec3) -> DVec3 {
+    let v = wrist - elbow;
+    let n = v.length();
+    if n < 1e-9 { wrist } else { wrist + v * (HAND_M / n) }
+}
+
+/// The elbow of a wrist joint (SMPL: 20 → 18, 21 → 19), or `None` for a joint that is not a wrist.
+pub fn elbow_of(wrist: usize) -> Option<usize> {
+    matches!(wrist, LEFT_WRIST | RIGHT_WRIST).then(|| wrist - 2)
+}
+
+/// The point a reach brings to its target: the hand of a wrist ([`hand_point`]), any other joint itself.
+pub fn reach_point(joints: &[DVec3], joint: usize) -> DVec3 {
+    match elbow_of(joint) {
+        Some(e) if e < joints.len() && joint < joints.len() => hand_point(joints[joint], joints[e]),
+        _ => joints.get(joint).copied().unwrap_or(DVec3::NAN),
+    }
+}
+
+/// Where the hand goes to touch `p`: `p` itself in free space; on or in a surface, lifted (at most 6 cm, in 5 mm
+/// steps) until φ is [`HAND_CLEARANCE_M`], so the collision term and the reach term do not pull against each other.
+pub fn hand_goal(map: &NavMap, p: [f64; 3]) -> [f64; 3] {
     let mut q = p;
     for _ in 0..12 {
         match map.phi(q) {
-            Some((phi, _)) if phi < WRIST_CLEARANCE_M => q[2] += 0.005,
+            Some((phi, _)) if phi < HAND_CLEARANCE_M => q[2] += 0.005,
             _ => break,
         }
     }
@@ -223,7 +254,7 @@ pub struct StepOutcome {
     /// Frames `[start, end)` of the motion.
     pub frames: [usize; 2],
     /// The anchor joint's distance from its target at the end (metres; horizontal for walks; for a reach the
-    /// wrist's closest approach).
+    /// hand's closest approach, [`reach_point`]).
     pub error_m: f64,
     /// The anchor joint, its target (nav; a NaN height: horizontal only) and a walk's A* route length.
     pub joint: Option<usize>,
@@ -414,20 +445,51 @@ fn reach_and_stop(joints: &[f32], grad: &mut [f32], nj: usize, r: &Reach) -> f64
 /// The weight of `touch_term`, in units of [`SceneOptions::w_progress`].
 pub const TOUCH_WEIGHT: f64 = 4.0;
 
-/// `w min_t ‖x_t(j) − g‖`: the distance (not squared, so its pull does not fade as the joint closes in) of joint `j`
-/// on the primitive's frame closest to `g`; the gradient goes to that frame.
+/// `w min_t ‖x_t(j) − g‖`: the distance (not squared, so its pull does not fade as the point closes in) of joint
+/// `j`'s reach point ([`reach_point`]: a wrist's hand) on the primitive's frame closest to `g`; the gradient goes to
+/// that frame (for a hand `h = w + L·u`, `u = (w − e)/|w − e|`: `∂h/∂w = I + L(I − uuᵀ)/|w − e|`, `∂h/∂e = I − ∂h/∂w`).
 fn touch_term(joints: &[f32], grad: &mut [f32], nj: usize, j: usize, goal: [f64; 3], w: f64) -> f64 {
     let frames = joints.len() / (3 * nj);
-    let at = |f: usize| (f * nj + j) * 3;
-    let offset = |f: usize| {
-        let i = at(f);
-        let d = [joints[i] as f64 - goal[0], joints[i + 1] as f64 - goal[1], joints[i + 2] as f64 - goal[2]];
-        (f, d, (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt())
+    let at = |f: usize, j: usize| (f * nj + j) * 3;
+    let joint = |f: usize, j: usize| {
+        let i = at(f, j);
+        DVec3::new(joints[i] as f64, joints[i + 1] as f64, joints[i + 2] as f64)
     };
-    let Some((best, d, n)) = (0..frames).map(offset).min_by(|a, b| a.2.total_cmp(&b.2)) else { return 0.0 };
+    let elbow = elbow_of(j).filter(|e| *e < nj);
+    let point = |f: usize| match elbow {
+        Some(e) => hand_point(joint(f, j), joint(f, e)),
+        None => joint(f, j),
+    };
+    let g = DVec3::from_array(goal);
+    let Some((best, d, n)) = (0..frames)
+        .map(|f| {
+            let d = point(f) - g;
+            (f, d, d.length())
+        })
+        .min_by(|a, b| a.2.total_cmp(&b.2))
+    else {
+        return 0.0;
+    };
     if n > 1e-9 {
+        // ∂(w·n)/∂h, then through the hand to the wrist and the elbow.
+        let dh = d * (w / n);
+        let (dw, de) = match elbow {
+            Some(e) => {
+                let v = joint(best, j) - joint(best, e);
+                let len = v.length().max(1e-9);
+                let u = v / len;
+                let across = (dh - u * u.dot(dh)) * (HAND_M / len);
+                (dh + across, Some((e, -across)))
+            }
+            None => (dh, None),
+        };
         for a in 0..3 {
-            grad[at(best) + a] += (w * d[a] / n) as f32;
+            grad[at(best, j) + a] += dw[a] as f32;
+        }
+        if let Some((e, de)) = de {
+            for a in 0..3 {
+                grad[at(best, e) + a] += de[a] as f32;
+            }
         }
     }
     w * n
@@ -573,7 +635,7 @@ struct Transition<'a> {
     target: Target,
     tol: [f64; 2],
     max: usize,
-    /// The seated pelvis goal while the pelvis is meant to rest on a seat, and the reaching wrist with its point.
+    /// The seated pelvis goal while the pelvis is meant to rest on a seat, and the reaching wrist (whose hand touches) with its point.
     seat: Option<[f64; 3]>,
     hand: Option<(usize, [f64; 3])>,
 }
@@ -654,7 +716,7 @@ impl Adam {
 }
 
 /// What an optimised primitive is drawn with and appended as: its text embedding, its label, and the contacts it means
-/// (the seated pelvis goal, the reaching wrist with its point; see [`Synth::primitive`]).
+/// (the seated pelvis goal, the reaching wrist with its point, judged on its hand; see [`Synth::primitive`]).
 #[derive(Clone, Copy)]
 struct Emit<'t> {
     text: &'t [f32],
@@ -708,7 +770,7 @@ impl Synth<'_> {
 
     /// Optimise one primitive's start noise against `loss` and append the primitive, labelled `label`.
     /// The contacts of a frame are those achieved, not only intended: the pelvis within 10 cm horizontally and 8 cm
-    /// vertically of its seated goal, a wrist within 5 cm of its reach point.
+    /// vertically of its seated goal, a hand ([`reach_point`]) within 5 cm of its reach point.
     fn primitive(&mut self, iterations: usize, loss: &JointLoss, emit: Emit) -> Result<f64> {
         let (m, text, label) = (self.model, emit.text, emit.label);
         let d = self.warm.len();
@@ -811,7 +873,8 @@ impl Synth<'_> {
                 let p = f.joints[PELVIS];
                 (p.x - g[0]).hypot(p.y - g[1]) <= 0.10 && (p.z - g[2]).abs() <= 0.08
             });
-            let touch = |side: usize| hand.is_some_and(|(j, g)| j == side && (f.joints[j] - DVec3::from_array(g)).length() <= 0.05);
+            let touch =
+                |side: usize| hand.is_some_and(|(j, g)| j == side && (reach_point(&f.joints, j) - DVec3::from_array(g)).length() <= 0.05);
             self.seat_contact.push(on_seat);
             self.hand_contact.push([touch(LEFT_WRIST), touch(RIGHT_WRIST)]);
         }
@@ -952,7 +1015,8 @@ impl Synth<'_> {
         // A touch: the joint's closest distance to its point (a reach's script point, not the goal lifted out of the
         // surface, so it ends by the rule `aha eval` judges it by).
         let touch_at = DVec3::from_array(hand.map_or(goal, |h| h.1));
-        let closest = |s: &Self| s.state.frames[from..].iter().map(|f| (f.joints[j] - touch_at).length()).fold(f64::INFINITY, f64::min);
+        let closest =
+            |s: &Self| s.state.frames[from..].iter().map(|f| (reach_point(&f.joints, j) - touch_at).length()).fold(f64::INFINITY, f64::min);
         // A transition with a facing also has to face it (a turn standing still is otherwise done before it starts).
         let facing_ok = |s: &Self| {
             target.facing.is_none_or(|f| s.state.frames.last().is_some_and(|fr| facing_error_deg(&fr.joints, f) <= FACING_TOL_DEG))
@@ -1210,7 +1274,7 @@ pub fn synthesise_with(
                 let facing = (n > 0.05).then(|| [dx / n, dy / n]);
                 // The feet stay where they are, the pelvis no higher than standing.
                 let pelvis = Some(Posture::standing([p.x, p.y], 0.2, s.standing_pelvis + STANDING_SLACK_M));
-                let target = Target { joint, goal: wrist_goal(map, *point), facing, pelvis, touch: true };
+                let target = Target { joint, goal: hand_goal(map, *point), facing, pelvis, touch: true };
                 let max = o.max_transition_primitives;
                 let start = s.state.frames.len();
                 s.transition(Transition {
@@ -1223,9 +1287,9 @@ pub fn synthesise_with(
                     seat: None,
                     hand: Some((joint, *point)),
                 })?;
-                // The wrist's closest approach to the point itself.
+                // The hand's closest approach to the point itself.
                 let at = DVec3::from_array(*point);
-                let e = s.state.frames[start..].iter().map(|f| (f.joints[joint] - at).length()).fold(f64::INFINITY, f64::min);
+                let e = s.state.frames[start..].iter().map(|f| (reach_point(&f.joints, joint) - at).length()).fold(f64::INFINITY, f64::min);
                 // Back to standing.
                 let target = s.standing_still(0.1);
                 s.transition(Transition {

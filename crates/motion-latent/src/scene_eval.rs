@@ -8,7 +8,8 @@
 //!   is within 0.10 m horizontally and ±5 cm vertically of the seated pelvis goal (seat top + the body's seated
 //!   pelvis offset);
 //! - **stand**: the pelvis ends within 0.25 m horizontally and 8 cm vertically of standing at its approach;
-//! - **reach**: the wrist comes within 5 cm of the point (its closest frame).
+//! - **reach**: the hand comes within 5 cm of the point (its closest frame): for a wrist joint its hand
+//!   ([`crate::scene::reach_point`], [`crate::scene::HAND_M`] beyond the wrist along the forearm), any other joint itself.
 //!
 //! Whole motion: φ of every joint of every frame (the navmap's 3D signed distance; negative inside the scene): the
 //! deepest joint, and the share of frames with a joint deeper than 2 cm; floor penetration of the lowest joint; the
@@ -139,10 +140,11 @@ pub fn evaluate(m: &Motion, map: &NavMap) -> Result<SceneEval> {
                     e.success = Some(h <= STAND_HORIZONTAL_M && v <= STAND_VERTICAL_M);
                 }
                 "reach" => {
+                    let g = glam::DVec3::from_array(g);
                     let closest = (a..b)
                         .map(|f| {
-                            let p = at(f, j);
-                            ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2)).sqrt()
+                            let frame: Vec<glam::DVec3> = (0..nj).map(|i| glam::DVec3::from_array(at(f, i))).collect();
+                            (crate::scene::reach_point(&frame, j) - g).length()
                         })
                         .fold(f64::INFINITY, f64::min);
                     e.error_m = Some(closest);

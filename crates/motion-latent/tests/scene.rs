@@ -45,7 +45,8 @@ fn the_transition_loss_gradient_matches_finite_differences_in_joint_space() {
     // And the seated band of a stay: the pelvis kept between two heights (both bounds active on some frames).
     let z = s.height + 0.1;
     let seated = Target { pelvis: Some(Posture { at: s.point, slack: 0.03, min_z: z - 0.03, max_z: z + 0.03 }), ..standing };
-    // And a reach's touch: the right wrist's distance on its closest frame.
+    // And a reach's touch: the right hand's distance (10 cm beyond the wrist along the forearm, so the elbow's
+    // coordinates carry gradient too) on its closest frame.
     let touching = Target { joint: 21, goal: [s.point[0], s.point[1], s.height + 0.3], touch: true, ..standing };
     for target in [standing, seated, touching] {
         check_gradient(&joints, nj, &target, &map, &o);
