@@ -44,11 +44,13 @@
 //! the loss on all its frames at once (the paper's: the target at the snippet's last frame). With `snippet = 1` the
 //! noises are optimised one primitive at a time (greedy, each against the transition's target, its history held
 //! fixed). Measured with `scene_table` on 12 held-out layouts (3000-3011) x seed 0, greedy with 16 Adam steps per
-//! primitive against the default (3 primitives, keep 1, each-primitive loss, [`SceneOptions::snippet_iterations`]
-//! 32): sit 5 → 7 of 12, stand 9 → 11, reach 6 → 8, stay 12 and 12, walks 24 → 22 of 32 (the walks are optimised
-//! alike; they start where the transitions left the body), at about 2.3x the time. Greedy with 32 steps (layouts
-//! 3000-3005) did not do the same: sit 3, stand 5, reach 3 of 6 (greedy 16: 2, 5, 3; joint: 4, 6, 4), so the gain is
-//! the look-ahead, not the steps. The paper's whole-snippet loss on layouts 3000-3002: sit 1, reach 0 of 3.
+//! primitive (the reach judged on the wrist joint) against the default (3 primitives, keep 1, each-primitive loss,
+//! [`SceneOptions::snippet_iterations`] 32, seated stays at [`SceneOptions::transition_iterations`] 32): sit 5 → 7
+//! of 12, stand 9 → 11, stay 12 and 12, walks 24 → 22 of 32 (the walks are optimised alike; they start where the
+//! transitions left the body), reach 6 → 8 judged on the wrist and 11 of 12 on the hand ([`hand_point`]), at about
+//! 2.3x the time. With the stays at 16 steps (layouts 3000-3005) no sit was held 1 s. Greedy with 32 steps (layouts
+//! 3000-3005) did not do the same: sit 3, stand 5, reach 3 of 6 (greedy 16: 2, 5, 3; joint: 4, 6, 4, wrist), so the
+//! gain is the look-ahead, not the steps. The paper's whole-snippet loss on layouts 3000-3002: sit 1, reach 0 of 3.
 //!
 //! The optimiser is Adam on the start noises with a prior `λ‖z‖²/D` on each, [`SceneOptions::iterations`] steps per
 //! walking primitive, [`SceneOptions::snippet_iterations`] per transition snippet ([`SceneOptions::transition_iterations`]

@@ -62,18 +62,24 @@ fn each_rule_passes_and_fails_on_either_side_of_its_threshold() {
         assert_eq!(e.steps[0].success, Some(want));
         assert!((e.steps[0].error_m.unwrap() - end).abs() < 1e-9 && e.walk_route_m == 1.0);
     }
-    // A reach counts its closest frame: the wrist (joint 21) passes 4 cm from the point, then leaves.
-    let wrist_z = 0.1 + 21.0 * 0.04;
+    // A reach counts its closest frame and judges the hand: HAND_M beyond the wrist (joint 21) along the forearm
+    // from the elbow (joint 19), here straight up. The hand passes 4 cm from the point, then leaves.
+    let hand_z = 0.1 + 21.0 * 0.04 + motion_latent::scene::HAND_M;
     let m = motion(
         20,
         |f, j| body(f, j, &|f| 0.04 + (f as f64 - 10.0).abs() * 0.05),
-        vec![step("reach", 0, [0, 20], 21, [free[0], free[1], wrist_z])],
+        vec![step("reach", 0, [0, 20], 21, [free[0], free[1], hand_z])],
     );
     let e = evaluate(&m, &map).unwrap();
     assert_eq!(e.steps[0].success, Some(true));
     assert!((e.steps[0].error_m.unwrap() - 0.04).abs() < 1e-9);
-    let m = motion(20, |f, j| body(f, j, &|_| 0.06), vec![step("reach", 0, [0, 20], 21, [free[0], free[1], wrist_z])]);
+    let m = motion(20, |f, j| body(f, j, &|_| 0.06), vec![step("reach", 0, [0, 20], 21, [free[0], free[1], hand_z])]);
     assert_eq!(evaluate(&m, &map).unwrap().steps[0].success, Some(false));
+    // The wrist itself 4 cm from the point leaves the hand 10.8 cm from it: a miss.
+    let m = motion(20, |f, j| body(f, j, &|_| 0.04), vec![step("reach", 0, [0, 20], 21, [free[0], free[1], hand_z - 0.1])]);
+    let e = evaluate(&m, &map).unwrap();
+    assert_eq!(e.steps[0].success, Some(false));
+    assert!((e.steps[0].error_m.unwrap() - 0.04f64.hypot(0.1)).abs() < 1e-9);
     // Standing: 0.25 m horizontally and 8 cm vertically.
     for (dz, want) in [(0.07, true), (0.09, false)] {
         let m = motion(5, |f, j| body(f, j, &|_| 0.2), vec![step("stand", 0, [0, 5], 0, [free[0], free[1], 0.1 + dz])]);
