@@ -273,8 +273,8 @@ fn isa() -> Isa {
 const BACK_ROWS: usize = 10;
 
 /// `dx[r, k] = Σ_o dy[r, o]·W[o, k]` for `R` rows, reading `W` in its forward panel layout: `R` 8-lane accumulators
-/// (vectorised by the compiler; 10 rows keep 10 accumulators and a panel row in AVX2's 16 registers, and each weight
-/// is streamed once for all ten rows). Lane `l` sums outputs `l, l+8, l+16, l+24` of each panel in turn, and the
+/// (vectorised by the compiler; each weight is streamed once for all ten rows; the AVX2 build runs
+/// [`back_rows_avx2`] instead, this one's FMA build being its reference). Lane `l` sums outputs `l, l+8, l+16, l+24` of each panel in turn, and the
 /// lanes are added in a fixed tree at the end: this order is the same on every CPU (see [`back_columns`]).
 #[inline(always)]
 fn back_rows_portable<const R: usize, const FUSED: bool>(dy: &[f32], stride: usize, packed: &[f32], n: usize, k: usize, out: *mut f32) {

@@ -477,15 +477,16 @@ fn touch_term(joints: &[f32], grad: &mut [f32], nj: usize, j: usize, goal: [f64;
     if n > 1e-9 {
         // ∂(w·n)/∂h, then through the hand to the wrist and the elbow.
         let dh = d * (w / n);
-        let (dw, de) = match elbow {
-            Some(e) => {
-                let v = joint(best, j) - joint(best, e);
-                let len = v.length().max(1e-9);
+        let v = elbow.map(|e| (e, joint(best, j) - joint(best, e)));
+        let (dw, de) = match v {
+            // The forearm of zero length: `hand_point` is the wrist itself there.
+            Some((e, v)) if v.length() >= 1e-9 => {
+                let len = v.length();
                 let u = v / len;
                 let across = (dh - u * u.dot(dh)) * (HAND_M / len);
                 (dh + across, Some((e, -across)))
             }
-            None => (dh, None),
+            _ => (dh, None),
         };
         for a in 0..3 {
             grad[at(best, j) + a] += dw[a] as f32;
