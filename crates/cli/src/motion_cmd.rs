@@ -4,11 +4,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
-use motion_latent::prompts::{PromptTable, expand_script};
-use motion_latent::rollout::{GenerateOptions, Sampler, read_seed};
+use motion_latent::default_model::{DartFiles, Loaded, ModelSource};
+use motion_latent::prompts::expand_script;
+use motion_latent::rollout::{GenerateOptions, Sampler};
 use motion_latent::scene::SceneOptions;
 use motion_latent::script::Script;
-use motion_latent::store::ModelFiles;
 
 #[derive(clap::Args)]
 pub struct MotionArgs {
@@ -169,36 +169,23 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         }
         _ => None,
     };
-    // A DART checkpoint has no model folder; otherwise the given one or the embedded default.
-    let model_dir = match &args.dart_vae {
-        Some(_) => None,
-        None => Some(motion_latent::default_model::or_default(args.model.as_deref())?),
-    };
-    let model_dir = model_dir.as_deref();
-    let from_model = |name: &str| model_dir.map(|d| d.join(name)).filter(|p| p.exists());
-    let prompts =
-        args.prompts.clone().or_else(|| from_model("labels.json")).context("give --prompts (the model folder has no labels.json)")?;
-    let seed_motion =
-        args.seed_motion.clone().or_else(|| from_model("seed.npz")).context("give --seed-motion (the model folder has no seed.npz)")?;
-    let files = match (model_dir, &args.dart_vae, &args.dart_denoiser, &args.mean_std) {
-        (Some(dir), ..) => ModelFiles::read(dir),
-        (None, Some(v), Some(d), Some(ms)) => ModelFiles::from_dart(v, d, ms, args.pelvis_delta.to_array(), args.fps.unwrap_or(30.0)),
+    let dart = match (&args.dart_vae, &args.dart_denoiser, &args.mean_std) {
+        (None, ..) => None,
+        (Some(vae), Some(denoiser), Some(mean_std)) => {
+            Some(DartFiles { vae, denoiser, mean_std, pelvis_delta: args.pelvis_delta.to_array(), fps: args.fps.unwrap_or(30.0) })
+        }
         _ => bail!("give --model DIR, or --dart-vae, --dart-denoiser and --mean-std"),
-    }?;
+    };
+    let source = ModelSource { folder: args.model.as_deref(), dart, prompts: args.prompts.as_deref(), seed: args.seed_motion.as_deref() };
+    let Loaded { files, mut model, prompts: table, seed } = source.load()?;
     if let Some(dir) = &args.export_model {
         files.write(dir)?;
         eprintln!("aha: saved the model to {}", dir.display());
     }
-    let mut model = files.build()?;
     model.seam = args.seam.blend(model.fps);
     let layout = model.layout;
     if layout.joints != 22 {
         bail!("the model has {} joints; motion.npz output is written for the 22 SMPL-X body joints", layout.joints);
-    }
-    let den_cfg = model.denoiser.cfg;
-    let table = PromptTable::read(&prompts)?;
-    if table.dim != den_cfg.clip_dim {
-        bail!("{}: embeddings have {} values; the denoiser expects {}", prompts.display(), table.dim, den_cfg.clip_dim);
     }
     if args.policy.is_some() && args.controller != ControllerChoice::Policy {
         bail!("--policy is for --controller policy");
@@ -217,7 +204,6 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         }
     };
     if let Some((map, plan)) = &scene {
-        let seed = read_seed(&seed_motion)?;
         let o = SceneOptions {
             seed: args.seed,
             guidance: args.guidance,
@@ -264,9 +250,8 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         (None, None) => bail!("give --label (with --seconds) or --text"),
     };
     let texts: Vec<Vec<f32>> = expand_script(&script)?.iter().map(|t| table.embedding(t)).collect::<Result<_, _>>()?;
-    let frames = read_seed(&seed_motion)?;
     let how = GenerateOptions { seed: args.seed, guidance: args.guidance, sampler: args.sampler, floor_tracking: !args.no_floor_tracking };
-    let motion = model.generate(&texts, &frames, &how)?;
+    let motion = model.generate(&texts, &seed, &how)?;
     gs_core::write_atomically(&args.out, |w| motion.write(w))?;
     eprintln!(
         "aha: {} primitives, {} frames ({:.2} s at {} fps); wrote {}",

@@ -71,10 +71,64 @@ pub struct Loaded {
 
 /// Load the model folder `model`, or the embedded default ([`or_default`]).
 pub fn load(model: Option<&Path>) -> Result<Loaded> {
-    let dir = or_default(model)?;
-    let files = crate::store::ModelFiles::read(&dir)?;
-    let model = files.build()?;
-    let prompts = crate::prompts::PromptTable::read(&dir.join("labels.json"))?;
-    let seed = crate::rollout::read_seed(&dir.join("seed.npz"))?;
-    Ok(Loaded { files, model, prompts, seed })
+    ModelSource { folder: model, ..ModelSource::default() }.load()
+}
+
+/// A DART checkpoint: its VAE and denoiser folders (`mvae/*/`, `mld_denoiser/*/`, each with `args_read.yaml` and a
+/// checkpoint) and `mean_std.pkl`, with the body's rest-pose pelvis and the frame rate, which it does not record
+/// ([`crate::store::ModelFiles::from_dart`]).
+#[derive(Clone, Copy, Debug)]
+pub struct DartFiles<'a> {
+    pub vae: &'a Path,
+    pub denoiser: &'a Path,
+    pub mean_std: &'a Path,
+    pub pelvis_delta: [f64; 3],
+    pub fps: f64,
+}
+
+/// Where a model comes from (`aha motion`'s `--model` / `--dart-*`, `--prompts`, `--seed-motion`): a DART checkpoint,
+/// else the model folder `folder` or the embedded default; the label table and the standing seed given, else the
+/// folder's `labels.json` and `seed.npz`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ModelSource<'a> {
+    pub folder: Option<&'a Path>,
+    pub dart: Option<DartFiles<'a>>,
+    pub prompts: Option<&'a Path>,
+    pub seed: Option<&'a Path>,
+}
+
+impl ModelSource<'_> {
+    /// The files read and the model built, with its label table (whose embeddings must be as wide as the
+    /// denoiser's text input) and its seed.
+    pub fn load(&self) -> Result<Loaded> {
+        // A DART checkpoint has no model folder; otherwise the given one or the embedded default.
+        let dir = match self.dart {
+            Some(_) => None,
+            None => Some(or_default(self.folder)?),
+        };
+        let from_folder = |given: Option<&Path>, name: &str, flag: &str| -> Result<PathBuf> {
+            match (given, &dir) {
+                (Some(p), _) => Ok(p.to_path_buf()),
+                (None, Some(d)) if d.join(name).exists() => Ok(d.join(name)),
+                _ => Err(MotionError::Invalid(format!("give {flag} (the model folder has no {name})"))),
+            }
+        };
+        let prompts_path = from_folder(self.prompts, "labels.json", "--prompts")?;
+        let seed_path = from_folder(self.seed, "seed.npz", "--seed-motion")?;
+        let files = match (&dir, self.dart) {
+            (Some(d), _) => crate::store::ModelFiles::read(d)?,
+            (None, f) => {
+                let f = f.ok_or_else(|| MotionError::Invalid("no model folder and no DART checkpoint".into()))?;
+                crate::store::ModelFiles::from_dart(f.vae, f.denoiser, f.mean_std, f.pelvis_delta, f.fps)?
+            }
+        };
+        let model = files.build()?;
+        let prompts = crate::prompts::PromptTable::read(&prompts_path)?;
+        let want = model.denoiser.cfg.clip_dim;
+        if prompts.dim != want {
+            return Err(MotionError::file(&prompts_path, format!("embeddings have {} values; the denoiser expects {want}", prompts.dim)));
+        }
+        let seed = crate::rollout::read_seed(&seed_path)?;
+        Ok(Loaded { files, model, prompts, seed })
+    }
 }
