@@ -127,14 +127,10 @@ pub enum ControllerChoice {
 
 /// `--from-bvh`: read, retarget onto the default body, write.
 fn run_from_bvh(args: &MotionArgs, path: &Path) -> Result<()> {
-    use gs_avatar::retarget::{RetargetOptions, retarget_cmu};
-    let mut bvh = gs_core::bvh::Bvh::read(path)?;
-    if args.drop_first_frame {
-        bvh.drop_frames(1);
-    }
+    use gs_avatar::retarget::{RetargetOptions, retarget_cmu_file};
     let opts = RetargetOptions { source_fps: args.fps, target_fps: args.out_fps, metres_per_unit: args.bvh_scale, joints: 22 };
     let body = gs_avatar::BodyModel::default_body();
-    let motion = retarget_cmu(&bvh, &body, &opts).with_context(|| format!("{}", path.display()))?;
+    let (bvh, motion) = retarget_cmu_file(path, args.drop_first_frame, &body, &opts)?;
     gs_core::write_atomically(&args.out, |w| motion.write(w))?;
     eprintln!(
         "aha: retargeted {} frames at {:.4} fps to {} frames at {} fps on the default body; wrote {}",

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use gs_core::motion::Motion;
 use motion_latent::evaluate::{EvaluationOptions, FEET, ReferenceClip, evaluate_model};
 use motion_latent::labels::{ClipSpec, LabelsFile, frame_labels};
@@ -143,13 +143,8 @@ fn retargeted(dir: &Path, specs: &[&ClipSpec], labels: &[String], body: &gs_avat
     specs
         .iter()
         .map(|spec| {
-            let path = dir.join(&spec.file);
-            let mut bvh = gs_core::bvh::Bvh::read(&path)?;
-            if spec.drop_first_frame {
-                bvh.drop_frames(1);
-            }
             let opts = gs_avatar::retarget::RetargetOptions { source_fps: Some(spec.fps), ..Default::default() };
-            let m = gs_avatar::retarget::retarget_cmu(&bvh, body, &opts).with_context(|| format!("{}", path.display()))?;
+            let (_, m) = gs_avatar::retarget::retarget_cmu_file(&dir.join(&spec.file), spec.drop_first_frame, body, &opts)?;
             let fl = frame_labels(&m, spec, labels);
             Ok((m, fl))
         })

@@ -13,7 +13,7 @@
 //! root linearly to the target frame rate.
 
 use glam::{DMat3, DQuat, DVec3};
-use gs_core::bvh::Bvh;
+use gs_core::bvh::{Bvh, BvhError};
 use gs_core::motion::Motion;
 
 use crate::body::{BodyModel, skinning_transforms};
@@ -63,6 +63,12 @@ pub enum RetargetError {
     Skeleton(String),
     #[error("{0}")]
     Options(String),
+    /// The BVH file could not be read (its message names the file).
+    #[error(transparent)]
+    Bvh(#[from] BvhError),
+    /// Retargeting the file `path` failed.
+    #[error("{}: {error}", path.display())]
+    File { path: std::path::PathBuf, error: Box<RetargetError> },
 }
 
 #[derive(Clone, Debug)]
@@ -163,6 +169,23 @@ fn aim(joint: &str) -> Aim {
         "right_elbow" => Aim::Child("right_wrist"),
         _ => Aim::Parent,
     }
+}
+
+/// The CMU BVH file `path` read and retargeted onto `body` ([`retarget_cmu`]), its first frame dropped first when
+/// `drop_first_frame` (the T-pose some exports put there); the BVH comes back too (its frame count and rate), and a
+/// retargeting error names the file.
+pub fn retarget_cmu_file(
+    path: &std::path::Path,
+    drop_first_frame: bool,
+    body: &BodyModel,
+    opts: &RetargetOptions,
+) -> Result<(Bvh, Motion), RetargetError> {
+    let mut bvh = Bvh::read(path)?;
+    if drop_first_frame {
+        bvh.drop_frames(1);
+    }
+    let motion = retarget_cmu(&bvh, body, opts).map_err(|e| RetargetError::File { path: path.to_path_buf(), error: Box::new(e) })?;
+    Ok((bvh, motion))
 }
 
 /// Retarget a CMU-skeleton BVH onto `body`'s first `opts.joints` joints (SMPL names and order).
