@@ -2,7 +2,7 @@
 """Collect the experiments' metrics (aha eval's metrics-on.json / metrics-off.json per run) into results.csv and
 results.md, and the runs' rendered frames into contact_sheet.png. Standard library only.
 
-    python3 collect.py --out OUT RUN [RUN ...]      # RUN = ROOM-SEED, a folder under OUT
+    python3 collect.py --out OUT RUN [RUN ...]      # RUN = ROOM-SEED-CONTROLLER, a folder under OUT
 """
 import argparse
 import csv
@@ -13,7 +13,7 @@ import zlib
 from pathlib import Path
 
 COLUMNS = [
-    "run", "room", "seed", "refine",
+    "run", "room", "seed", "controller", "refine",
     "walk_success", "sit_success", "stand_success", "reach_success",
     "deepest_m", "collision_frame_share", "walk_skating_ratio", "jerk_m_s3",
     "penetration_share", "contact_distance_median_m", "sliding_speed_mean_m_s",
@@ -23,8 +23,8 @@ COLUMNS = [
 def row(run, refine, m):
     s = m["scene_motion"]
     t = m.get("track", {})
-    room, seed = run.rsplit("-", 1)
-    r = {"run": run, "room": room, "seed": seed, "refine": refine}
+    room, seed, controller = run.rsplit("-", 2)
+    r = {"run": run, "room": room, "seed": seed, "controller": controller, "refine": refine}
     for verb in ["walk", "sit", "stand", "reach"]:
         v = s["per_verb"].get(verb)
         r[f"{verb}_success"] = f"{v['success']}/{v['judged']}" if v else ""
@@ -106,6 +106,8 @@ def main():
     a = ap.parse_args()
     rows = []
     for run in a.runs:
+        if run.count("-") < 2:
+            sys.exit(f"collect.py: {run}: a run is ROOM-SEED-CONTROLLER")
         for refine in ["off", "on"]:
             p = a.out / run / f"metrics-{refine}.json"
             try:
