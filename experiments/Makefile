@@ -38,8 +38,10 @@ ROOMS := $(if $(DEFAULT_ROOM),default) $(LAYOUTS) $(if $(SCENE),user)
 RUNS  := $(foreach r,$(ROOMS),$(foreach s,$(SEEDS),$(foreach c,$(CONTROLLERS),$(r)-$(s)-$(c))))
 
 .PHONY: all clean
-# Keep every intermediate file (make would delete the scene, the tracks, ...).
+# Keep every intermediate file (make would delete the scene, the tracks, ...), but delete a target whose recipe
+# failed (a redirected `aha eval` table, a copied frame: the aha commands themselves never leave half a file).
 .SECONDARY:
+.DELETE_ON_ERROR:
 all: $(OUT)/results.csv
 
 $(OUT)/avatar.bin:

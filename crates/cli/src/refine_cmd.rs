@@ -1,7 +1,7 @@
 //! `aha refine`: contact refinement of a posed track against its scene (`contact_refine::refine`), or a copy of it
 //! with `--off`; `--report` writes the metrics of input and output as JSON.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use contact_refine::{InputPaths, Inputs, Mode, RefineParams, refine};
 use gs_avatar::avatar::Avatar;
 use gs_avatar::pose::names_by_count;
@@ -120,8 +120,8 @@ pub fn run(args: &RefineArgs) -> Result<()> {
     let inputs = Inputs { track: &track, avatar: &avatar, motion: &motion, scene: &scene, navmap: &navmap, paths };
     let report = if args.off {
         let metrics = contact_refine::measure(&inputs, &params)?;
-        std::fs::copy(&args.track, &args.out).with_context(|| format!("cannot copy {} to {}", args.track.display(), args.out.display()))?;
-        eprintln!("aha: refinement off: copied {} to {}", args.track.display(), args.out.display());
+        gs_core::link_or_copy_atomically(&args.track, &args.out)?;
+        eprintln!("aha: refinement off: {} is {} (linked, or copied where it cannot be)", args.out.display(), args.track.display());
         serde_json::json!({"refinement": "off", "before": metrics, "after": metrics})
     } else {
         let r = refine(&inputs, &params, &args.out)?;

@@ -34,6 +34,23 @@ pub(crate) fn write_unnamed(path: &Path, fill: impl FnOnce(&mut BufWriter<File>)
     result
 }
 
+/// Make `to` a file with `from`'s bytes, atomically (see [`write_atomically`]): a hard link where the file system
+/// allows one (no bytes copied, no space used: every writer replaces its file by a rename, so the two names never
+/// see each other's later writes), else a copy. On any error `to` is left as it was; the error names both files.
+pub fn link_or_copy_atomically(from: &Path, to: &Path) -> std::io::Result<()> {
+    let named = |e: std::io::Error| std::io::Error::new(e.kind(), format!("cannot copy {} to {}: {e}", from.display(), to.display()));
+    let tmp = temporary_path(to);
+    let _ = std::fs::remove_file(&tmp);
+    if std::fs::hard_link(from, &tmp).is_ok() {
+        let renamed = std::fs::rename(&tmp, to);
+        // Gone after a rename, except where `to` already was this file (POSIX's rename then does nothing).
+        let _ = std::fs::remove_file(&tmp);
+        return renamed.map_err(named);
+    }
+    let mut source = File::open(from).map_err(named)?;
+    write_unnamed(to, |w| std::io::copy(&mut source, w).map(drop)).map_err(named)
+}
+
 /// Write `text` to `path` atomically (see [`write_atomically`]).
 pub fn write_text_atomically(path: &Path, text: &str) -> std::io::Result<()> {
     write_atomically(path, |w| std::io::Write::write_all(w, text.as_bytes()))
@@ -46,4 +63,32 @@ pub fn write_text_if_changed(path: &Path, text: &str) -> std::io::Result<()> {
         return Ok(());
     }
     write_text_atomically(path, text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_linked_or_copied_file_has_the_bytes_and_a_failed_one_leaves_the_target_alone() {
+        let d = std::env::temp_dir().join(format!("aha-fsutil-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let (a, b) = (d.join("a.bin"), d.join("b.bin"));
+        std::fs::write(&a, b"track").unwrap();
+        std::fs::write(&b, b"old").unwrap();
+        link_or_copy_atomically(&a, &b).unwrap();
+        assert_eq!(std::fs::read(&b).unwrap(), b"track");
+        // The source rewritten as every writer does (a rename): the copy keeps its bytes.
+        write_text_atomically(&a, "new").unwrap();
+        assert_eq!(std::fs::read(&b).unwrap(), b"track");
+        // Onto itself: unchanged.
+        link_or_copy_atomically(&a, &a).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), b"new");
+        // A missing source: the target stays, no temporary file is left, the message names both files.
+        let e = link_or_copy_atomically(&d.join("gone.bin"), &b).unwrap_err().to_string();
+        assert!(e.contains("gone.bin") && e.contains("b.bin"), "{e}");
+        assert_eq!(std::fs::read(&b).unwrap(), b"track");
+        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 2);
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }

@@ -46,7 +46,7 @@ pub mod transform;
 
 pub use artifact::{Artifact, ArtifactError, ArtifactMeta, ArtifactWriter};
 pub use cloud::GaussianCloud;
-pub use fsutil::{write_atomically, write_text_atomically, write_text_if_changed};
+pub use fsutil::{link_or_copy_atomically, write_atomically, write_text_atomically, write_text_if_changed};
 pub use io::{LoadedScene, ReadOptions, SceneError, SceneFormat, WriteFormat, read_scene, write_scene};
 pub use track::{Track, TrackFrame, TrackWriter};
 pub use transform::Similarity;

@@ -45,6 +45,8 @@ pub enum Stale {
     NoRecord,
     /// Its parameters differ from the recorded ones.
     Params,
+    /// It was run by another program (the first parameter, e.g. another build of `aha`): the one recorded.
+    Program(String),
     /// An input's content differs, or it is a new input, or it is gone.
     Input(PathBuf),
     /// An output is missing or is not the file the stage wrote.
@@ -56,6 +58,7 @@ impl std::fmt::Display for Stale {
         match self {
             Stale::NoRecord => write!(f, "it has not run yet"),
             Stale::Params => write!(f, "its parameters changed"),
+            Stale::Program(was) => write!(f, "it was run by another program ({was})"),
             Stale::Input(p) => write!(f, "input {} changed", p.display()),
             Stale::Output(p) => write!(f, "output {} is missing or was changed", p.display()),
         }
@@ -120,11 +123,15 @@ impl StageRecord {
         crate::fsutil::write_text_atomically(path, &text)
     }
 
-    /// `Ok` when the stage with these parameters and inputs need not run; else why it must. Inputs are stamped
-    /// (hashed only when their size or time changed); outputs must be the files the stage wrote, by size and time.
+    /// `Ok` when the stage with these parameters and inputs need not run; else why it must. The first parameter
+    /// names the program that runs the stage ([`Stale::Program`] when only it differs). Inputs are stamped (hashed
+    /// only when their size or time changed); outputs must be the files the stage wrote, by size and time.
     pub fn check(&self, params: &[String], inputs: &[PathBuf], outputs: &[PathBuf]) -> Result<(), Stale> {
         if self.params != params {
-            return Err(Stale::Params);
+            return match (self.params.split_first(), params.split_first()) {
+                (Some((was, a)), Some((now, b))) if was != now && a == b => Err(Stale::Program(was.clone())),
+                _ => Err(Stale::Params),
+            };
         }
         let now = stamp_all(inputs, &self.inputs).map_err(|_| Stale::Input(first_missing(inputs)))?;
         if now.len() != self.inputs.len() {
@@ -187,6 +194,9 @@ mod tests {
         };
         assert_eq!(record.check(&params, &inputs, &outputs), Ok(()));
         assert_eq!(record.check(&params[..1], &inputs, &outputs), Err(Stale::Params));
+        // Another program (the first parameter: the runner's `aha` build) with the same words: said as such.
+        let rebuilt = [vec!["aha 2".to_string()], params[1..].to_vec()].concat();
+        assert_eq!(record.check(&rebuilt, &inputs, &outputs), Err(Stale::Program("navmap".into())));
         // The same bytes written again: still up to date (content, not time, decides).
         fs::write(&input, "scene").unwrap();
         assert_eq!(record.check(&params, &inputs, &outputs), Ok(()));
