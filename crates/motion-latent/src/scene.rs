@@ -7,7 +7,8 @@
 //!   the route than the pelvis's projection on it, plus the 2D clearance `w_c Σ [m − c(j)]₊²` and φ, `w_φ Σ
 //!   [−φ(j)]₊²`, over every joint of every frame, and a heading term (the hips facing the route 0.8 m ahead, as
 //!   the transitions' facing term below); near the goal the label turns to `idle` with a stop term
-//!   `w_v‖p_F − p_{F−1}‖²` until the pelvis stands still at the goal.
+//!   `w_v‖p_F − p_{F−1}‖²` until the pelvis stands still at the goal (a stop once begun is kept, at the
+//!   transitions' Adam steps, [`STOP_RADIUS_M`]).
 //! - **transitions** (sit, stand, reach, turn, stay): the paper's `L = L_reach + λ_v L_stop + λ_coll L_coll +
 //!   λ_s L_smooth` with `L_reach = ‖x_F(j*) − g‖²` on the anchor joint (pelvis for sitting and standing, the hand
 //!   for reaching), `L_stop = ‖x_F(j*) − x_{F−1}(j*)‖²`, `L_coll` the φ term above less each joint's body radius,
@@ -51,6 +52,8 @@
 //! 2.3x the time. With the stays at 16 steps (layouts 3000-3005) no sit was held 1 s. Greedy with 32 steps (layouts
 //! 3000-3005) did not do the same: sit 3, stand 5, reach 3 of 6 (greedy 16: 2, 5, 3; joint: 4, 6, 4, wrist), so the
 //! gain is the look-ahead, not the steps. The paper's whole-snippet loss on layouts 3000-3002: sit 1, reach 0 of 3.
+//! The walks' stop kept once begun, at 32 steps ([`STOP_RADIUS_M`]; same 12 layouts, reach on the hand): walks 22 →
+//! 29 of 32, sit 7 → 9, stand 11 → 10, reach 11 → 10, stay 12 and 12; a joint deeper than 2 cm in 11 → 12 of 12 runs.
 //!
 //! The optimiser is Adam on the start noises with a prior `λ‖z‖²/D` on each, [`SceneOptions::iterations`] steps per
 //! walking primitive, [`SceneOptions::snippet_iterations`] per transition snippet ([`SceneOptions::transition_iterations`]
@@ -136,6 +139,14 @@ pub const WALKING_SLACK_M: f64 = 0.06;
 /// too high cost 0.9, less than a foot 7 cm inside a chair by φ).
 pub const WALKING_CEILING_WEIGHT: f64 = 10.0;
 
+/// A walk stops (label `idle`, the stop term, [`SceneOptions::transition_iterations`] Adam steps a primitive) once
+/// the route left to it is under [`SceneOptions::goal_m`] plus this, and does not go back to walking: a walker
+/// that overshoots steps back under the stop. With the walks' 6 steps and the stop left again beyond the radius,
+/// the furnished default room's first walk (seed 0, latent optimisation) came within 0.07 m of its goal at walking
+/// speed, ran on 1.3 m, walked again (toward the goal, a U-turn one primitive cannot make) and looped behind the
+/// sofa, a knee 13 cm inside it, ending 1.48 m from the goal.
+pub const STOP_RADIUS_M: f64 = 0.4;
+
 /// A policy walk has stalled when its pelvis moved less than [`STALL_M`] over its last `STALL_PRIMITIVES`
 /// primitives (2.1 s): the optimiser then walks the route for [`STALL_TAKEOVER`] primitives, which the walk's budget
 /// gains (up to twice the budget in all), and gives it back. The policy hovers so where an obstacle stands close
@@ -161,8 +172,8 @@ pub const SEATED_HOLD_M: f64 = 0.03;
 pub struct SceneOptions {
     pub seed: u64,
     pub guidance: f32,
-    /// Adam steps per walking or holding primitive, per transition primitive optimised alone (`snippet = 1`) and per
-    /// seated stay's primitive, and the step size (in units of the unit-variance noise). `transition_iterations` is
+    /// Adam steps per walking or holding primitive, per transition primitive optimised alone (`snippet = 1`), per
+    /// seated stay's primitive and per primitive of a walk's stop ([`STOP_RADIUS_M`]), and the step size (in units of the unit-variance noise). `transition_iterations` is
     /// 32: at 16 the seated stays drift off the seat (layouts 3000-3005 seed 0: no sit held 1 s, stays ending
     /// 0.03-0.29 m from the seated goal, against 4 of 6 sits and 0.05-0.12 m at 32 steps).
     pub iterations: usize,
@@ -949,13 +960,16 @@ impl Synth<'_> {
         // still has (see [`STALL_PRIMITIVES`]).
         let (mut trail, mut takeover) = (Vec::new(), 0usize);
         let mut used = 0;
+        // Once the stop has begun it is not left (see [`STOP_RADIUS_M`]).
+        let mut stopping = false;
         while used < budget {
             used += 1;
             let p = self.pelvis();
             let s = project(route, [p.x, p.y]);
             let on_route = point_at(route, s);
             let left = (total - s).max(0.0) + (p.x - on_route[0]).hypot(p.y - on_route[1]);
-            let near = left < o.goal_m + 0.4;
+            let near = stopping || left < o.goal_m + STOP_RADIUS_M;
+            stopping = near;
             if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
                 break;
             }
@@ -995,8 +1009,8 @@ impl Synth<'_> {
                 l += collision(j, &mut grad, map, o, clearance, &[]);
                 (l, grad)
             };
-            let text = if near { &idle } else { &walk };
-            self.primitive(o.iterations, &loss, Emit { text, label: if near { "stop" } else { "walk" }, seat: None, hand: None })?;
+            let (text, label, iterations) = if near { (&idle, "stop", o.transition_iterations) } else { (&walk, "walk", o.iterations) };
+            self.primitive(iterations, &loss, Emit { text, label, seat: None, hand: None })?;
         }
         let p = self.pelvis();
         Ok((p.x - goal[0]).hypot(p.y - goal[1]))
