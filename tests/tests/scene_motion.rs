@@ -218,3 +218,29 @@ fn an_optimised_walk_to_a_table_stays_on_the_floor() {
         assert!(lowest < 0.3, "frame {t} ({}): the lowest joint {lowest:.2} m off the floor", m.labels[t]);
     }
 }
+
+/// A walk's stop once begun is kept (`motion_latent::scene::STOP_RADIUS_M`): in the furnished default room (seed 0)
+/// the first walk of its visit script, to the sofa, by latent optimisation, came within 0.07 m of its goal at
+/// walking speed, ran on 1.3 m, went back to walking and looped behind the sofa (path 13.1 m against a 3.1 m route, a
+/// knee 13 cm inside the sofa), ending 1.48 m from the goal. Run alone (the plan cut after that walk) the old rule
+/// ended it 0.32 m off after a 9.1 m path; the kept stop: within 0.3 m, the path under twice the route.
+#[test]
+fn an_optimised_walk_that_reaches_its_goal_at_speed_stops_there() {
+    let dir = model_dir();
+    let model = ModelFiles::read(&dir).unwrap().build().unwrap();
+    let prompts = PromptTable::read(&dir.join("labels.json")).unwrap();
+    let seed = read_seed(&dir.join("seed.npz")).unwrap();
+    let (cloud, truth) = gs_core::procedural::default_room(0).unwrap();
+    let map = navmap::build(&cloud, &NavParams::default()).unwrap();
+    let visit = motion_latent::visit::visit_script(&truth).unwrap();
+    let mut plan = Script::parse(&visit).unwrap().plan(&map, &RouteOptions::default()).unwrap();
+    plan.steps.truncate(1);
+    let Step::Walk { route, length_m } = plan.steps[0].1.clone() else { panic!("the visit starts with a walk: {:?}", plan.steps[0]) };
+    let goal = *route.last().unwrap();
+    let m = synthesise(&model, &prompts, &seed, &plan, &map, &SceneOptions::default()).unwrap();
+    let end = m.frames.last().unwrap().joints[PELVIS];
+    let missed = (end.x - goal[0]).hypot(end.y - goal[1]);
+    let path: f64 = m.frames.windows(2).map(|w| (w[1].joints[PELVIS] - w[0].joints[PELVIS]).truncate().length()).sum();
+    assert!(missed < 0.3, "the walk ended {missed:.2} m from its goal (path {path:.1} m, route {length_m:.1} m)");
+    assert!(path < 2.0 * length_m, "path {path:.1} m against a {length_m:.1} m route");
+}
