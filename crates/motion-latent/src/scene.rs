@@ -173,9 +173,10 @@ pub struct SceneOptions {
     pub seed: u64,
     pub guidance: f32,
     /// Adam steps per walking or holding primitive, per transition primitive optimised alone (`snippet = 1`), per
-    /// seated stay's primitive and per primitive of a walk's stop ([`STOP_RADIUS_M`]), and the step size (in units of the unit-variance noise). `transition_iterations` is
-    /// 32: at 16 the seated stays drift off the seat (layouts 3000-3005 seed 0: no sit held 1 s, stays ending
-    /// 0.03-0.29 m from the seated goal, against 4 of 6 sits and 0.05-0.12 m at 32 steps).
+    /// seated stay's primitive and per primitive of a walk's stop ([`STOP_RADIUS_M`]), and the step size (in units
+    /// of the unit-variance noise). `transition_iterations` is 32: at 16 the seated stays drift off the seat
+    /// (layouts 3000-3005 seed 0: no sit held 1 s, stays ending 0.03-0.29 m from the seated goal, against 4 of 6
+    /// sits and 0.05-0.12 m at 32 steps).
     pub iterations: usize,
     pub transition_iterations: usize,
     pub lr: f32,
