@@ -99,9 +99,18 @@ pub fn elbow_of(wrist: usize) -> Option<usize> {
 
 /// The point a reach brings to its target: the hand of a wrist ([`hand_point`]), any other joint itself.
 pub fn reach_point(joints: &[DVec3], joint: usize) -> DVec3 {
-    match elbow_of(joint) {
-        Some(e) if e < joints.len() && joint < joints.len() => hand_point(joints[joint], joints[e]),
-        _ => joints.get(joint).copied().unwrap_or(DVec3::NAN),
+    if joint >= joints.len() {
+        return DVec3::NAN;
+    }
+    reach_point_of(joint, joints.len(), |i| joints[i])
+}
+
+/// [`reach_point`] of joint `joint` (< `n`) of a frame of `n` joints read through `at` (a flat array, a motion's
+/// frame): the hand when it is a wrist whose elbow the frame has, else the joint.
+pub fn reach_point_of(joint: usize, n: usize, at: impl Fn(usize) -> DVec3) -> DVec3 {
+    match elbow_of(joint).filter(|e| *e < n) {
+        Some(e) => hand_point(at(joint), at(e)),
+        None => at(joint),
     }
 }
 
@@ -472,10 +481,7 @@ fn touch_term(joints: &[f32], grad: &mut [f32], nj: usize, j: usize, goal: [f64;
         DVec3::new(joints[i] as f64, joints[i + 1] as f64, joints[i + 2] as f64)
     };
     let elbow = elbow_of(j).filter(|e| *e < nj);
-    let point = |f: usize| match elbow {
-        Some(e) => hand_point(joint(f, j), joint(f, e)),
-        None => joint(f, j),
-    };
+    let point = |f: usize| reach_point_of(j, nj, |i| joint(f, i));
     let g = DVec3::from_array(goal);
     let Some((best, d, n)) = (0..frames)
         .map(|f| {
@@ -961,16 +967,15 @@ impl Synth<'_> {
         // still has (see [`STALL_PRIMITIVES`]).
         let (mut trail, mut takeover) = (Vec::new(), 0usize);
         let mut used = 0;
-        // Once the stop has begun it is not left (see [`STOP_RADIUS_M`]).
-        let mut stopping = false;
+        // Near the goal: stopping, which once begun is not left (see [`STOP_RADIUS_M`]).
+        let mut near = false;
         while used < budget {
             used += 1;
             let p = self.pelvis();
             let s = project(route, [p.x, p.y]);
             let on_route = point_at(route, s);
             let left = (total - s).max(0.0) + (p.x - on_route[0]).hypot(p.y - on_route[1]);
-            let near = stopping || left < o.goal_m + STOP_RADIUS_M;
-            stopping = near;
+            near |= left < o.goal_m + STOP_RADIUS_M;
             if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
                 break;
             }

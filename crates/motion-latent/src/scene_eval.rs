@@ -140,13 +140,9 @@ pub fn evaluate(m: &Motion, map: &NavMap) -> Result<SceneEval> {
                     e.success = Some(h <= STAND_HORIZONTAL_M && v <= STAND_VERTICAL_M);
                 }
                 "reach" => {
-                    let (g, v) = (glam::DVec3::from_array(g), |f: usize, i: usize| glam::DVec3::from_array(at(f, i)));
-                    let elbow = crate::scene::elbow_of(j).filter(|e| *e < nj);
+                    let g = glam::DVec3::from_array(g);
                     let closest = (a..b)
-                        .map(|f| match elbow {
-                            Some(e) => (crate::scene::hand_point(v(f, j), v(f, e)) - g).length(),
-                            None => (v(f, j) - g).length(),
-                        })
+                        .map(|f| (crate::scene::reach_point_of(j, nj, |i| glam::DVec3::from_array(at(f, i))) - g).length())
                         .fold(f64::INFINITY, f64::min);
                     e.error_m = Some(closest);
                     e.success = Some(closest <= REACH_M);
