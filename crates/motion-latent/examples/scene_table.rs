@@ -9,8 +9,9 @@
 //! the table; `--json FILE` writes every run.
 //!
 //! `cargo run --release -p motion-latent --example scene_table -- [--layouts 20] [--seeds 3] [--first 3000]
-//! [--iterations N] [--transition-iterations N] [--snippet K] [--snippet-commit C] [--snippet-iterations N] [--snippet-whole] [--model DIR] [--policy FILE|default] [--trace VERBS] [--json FILE]` (`--policy`: the walks by a
-//! locomotion policy, `default` the shipped one)
+//! [--iterations N] [--transition-iterations N] [--sit-primitives N] [--snippet K] [--snippet-commit C] [--snippet-iterations N] [--snippet-whole] [--model DIR] [--policy FILE|default] [--trace VERBS] [--part sit] [--json FILE]` (`--policy`: the walks by a
+//! locomotion policy, `default` the shipped one; `--part sit`: the sit alone, from the seat's approach facing the
+//! seat: sit, stay 3 s, stand)
 
 use gs_core::procedural::{SeatKind, furnished_room};
 use motion_latent::scene::{Controller, SceneOptions, synthesise_with};
@@ -33,6 +34,8 @@ struct Run {
     seed: u64,
     /// Per script action: verb, success, error (m).
     actions: Vec<(String, bool, f64)>,
+    /// Per sit: its longest run on the seat (seconds).
+    seated_s: Vec<f64>,
     deepest_m: f64,
     deepest_at: String,
     seconds_of_motion: f64,
@@ -96,6 +99,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(n) = arg("--transition-iterations").and_then(|v| v.parse().ok()) {
         opts.transition_iterations = n;
     }
+    if let Some(n) = arg("--sit-primitives").and_then(|v| v.parse().ok()) {
+        opts.max_sit_primitives = n;
+    }
     if let Some(n) = arg("--snippet").and_then(|v| v.parse().ok()) {
         opts.snippet = n;
     }
@@ -131,11 +137,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!("layout {layout}: no chair seat found by the navmap; skipped");
             continue;
         };
-        let text = format!(
-            "[start]\nat = [{}, {}]\n[[action]]\nsit = \"seat:{seat}\"\n[[action]]\nstay = 3\n[[action]]\nstand = true\n\
-             [[action]]\nreach = \"surface:0\"\n[[action]]\nwalk = [{}, {}]\n",
-            door.x, door.y, out.x, out.y
-        );
+        let text = if arg("--part").as_deref() == Some("sit") {
+            // The sit alone: from the seat's approach, facing the seat (as a walk there ends), sit, stay, stand.
+            let s = &map.seats[seat];
+            format!(
+                "[start]\nat = [{}, {}]\nfacing = [{}, {}]\n[[action]]\nsit = \"seat:{seat}\"\n[[action]]\nstay = 3\n\
+                 [[action]]\nstand = true\n",
+                s.approach[0], s.approach[1], -s.facing[0], -s.facing[1]
+            )
+        } else {
+            format!(
+                "[start]\nat = [{}, {}]\n[[action]]\nsit = \"seat:{seat}\"\n[[action]]\nstay = 3\n[[action]]\nstand = true\n\
+                 [[action]]\nreach = \"surface:0\"\n[[action]]\nwalk = [{}, {}]\n",
+                door.x, door.y, out.x, out.y
+            )
+        };
         let plan = match Script::parse(&text).and_then(|s| s.plan(&map, &RouteOptions::default())) {
             Ok(p) => p,
             Err(e) => {
@@ -150,6 +166,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 layout,
                 seed,
                 actions: Vec::new(),
+                seated_s: Vec::new(),
                 deepest_m: 0.0,
                 deepest_at: String::new(),
                 seconds_of_motion: 0.0,
@@ -183,6 +200,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     for s in &e.steps {
                         // Steps without a rule (stay) count as done.
                         run.actions.push((s.verb.clone(), s.success.unwrap_or(true), s.error_m.unwrap_or(0.0)));
+                        if let Some(sec) = s.seated_s {
+                            run.seated_s.push(sec);
+                        }
                     }
                 }
             }
@@ -190,8 +210,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let line: Vec<String> =
                 run.actions.iter().map(|(v, ok, e)| format!("{v} {} {e:.2}", if *ok { "ok" } else { "MISS" })).collect();
             println!(
-                "layout {layout} seed {seed}: {} | deepest {:.3} m ({}) | {:.1} s of motion in {:.1} s{}",
+                "layout {layout} seed {seed}: {} | seated {:?} s | deepest {:.3} m ({}) | {:.1} s of motion in {:.1} s{}",
                 line.join(", "),
+                run.seated_s.iter().map(|v| (v * 10.0).round() / 10.0).collect::<Vec<_>>(),
                 run.deepest_m,
                 run.deepest_at,
                 run.seconds_of_motion,
@@ -224,7 +245,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let rows: Vec<serde_json::Value> = runs
             .iter()
             .map(|r| {
-                serde_json::json!({"layout": r.layout, "seed": r.seed, "actions": r.actions, "deepest_m": r.deepest_m, "deepest_at": r.deepest_at,
+                serde_json::json!({"layout": r.layout, "seed": r.seed, "actions": r.actions, "seated_s": r.seated_s, "deepest_m": r.deepest_m, "deepest_at": r.deepest_at,
                     "seconds_of_motion": r.seconds_of_motion, "seconds": r.seconds, "error": r.error})
             })
             .collect();
