@@ -204,8 +204,13 @@ pub struct SceneOptions {
     pub w_posture: f64,
     /// Joints keep this far from obstacles' footprints (metres).
     pub clearance_m: f64,
-    /// At most this many primitives per transition.
+    /// At most this many primitives per transition, and per sit down. A sit carries the pelvis 0.3-0.4 m back and
+    /// about 0.35 m down, and the model's `sit-stand` primitives go down late: with the sit at 12 (3.2 s) the demo's
+    /// sit ran out 0.27 m from its goal, the pelvis still 0.16 m above its seated height (held 0.8 s of the 1 s asked),
+    /// and layout 3001's ran out 0.11 m above it; at 18 both sit (held 1.3 s and 1.1 s). A sit that ends within its
+    /// tolerance earlier is unchanged.
     pub max_transition_primitives: usize,
+    pub max_sit_primitives: usize,
     /// Primitives whose start noises a transition optimises jointly, through the history each hands the next
     /// ([`crate::snippet`]); 1: one primitive at a time against the transition's target. Of each optimised snippet
     /// the first `snippet_commit` primitives are kept and the rest warm-start the next snippet (receding horizon).
@@ -262,6 +267,7 @@ impl Default for SceneOptions {
             w_posture: 10.0,
             clearance_m: 0.05,
             max_transition_primitives: 12,
+            max_sit_primitives: 18,
             snippet: 3,
             snippet_commit: 1,
             snippet_iterations: 32,
@@ -1232,7 +1238,7 @@ pub fn synthesise_with(
                     s.turn(*facing)?;
                 }
                 let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None, touch: false };
-                let max = o.max_transition_primitives;
+                let max = o.max_sit_primitives;
                 (
                     "sit",
                     s.transition(Transition {

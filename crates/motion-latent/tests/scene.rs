@@ -185,7 +185,7 @@ fn a_plan_on_the_tiny_checkpoint_converges_identically_twice() {
         ],
     };
     // One primitive at a time, and (the second pair) the sit's noises optimised jointly over snippets of 2.
-    let greedy = SceneOptions { iterations: 3, max_transition_primitives: 3, snippet: 1, ..SceneOptions::default() };
+    let greedy = SceneOptions { iterations: 3, max_transition_primitives: 3, max_sit_primitives: 3, snippet: 1, ..SceneOptions::default() };
     let joint = SceneOptions { snippet: 2, snippet_iterations: 8, ..greedy.clone() };
     let key =
         |m: &motion_latent::scene::SceneMotion| m.outcomes.iter().map(|s| (s.action, s.verb, s.frames, s.error_m)).collect::<Vec<_>>();
