@@ -19,17 +19,17 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use gs_core::procedural::{SeatKind, furnished_room};
+use motion_latent::default_model::Loaded;
 use motion_latent::evaluate::{FEET, motion_quality};
-use motion_latent::prompts::PromptTable;
-use motion_latent::rollout::{GenerateOptions, Sampler, read_seed};
+use motion_latent::rollout::{GenerateOptions, Sampler};
 use motion_latent::scene::{PELVIS, SceneOptions, synthesise};
 use motion_latent::scene_eval::evaluate;
 use motion_latent::script::{Script, Step};
-use motion_latent::store::ModelFiles;
 use navmap::{NavParams, RouteOptions};
 
-fn model_dir() -> PathBuf {
-    std::env::var_os("AHA_SCENE_MODEL").map(PathBuf::from).unwrap_or_else(|| motion_latent::default_model::dir().unwrap())
+/// The model folder `AHA_SCENE_MODEL` names, else the embedded default: its model, labels and seed.
+fn load_model() -> Loaded {
+    motion_latent::default_model::load(std::env::var_os("AHA_SCENE_MODEL").map(PathBuf::from).as_deref()).unwrap()
 }
 
 fn env_usize(name: &str, default: usize) -> usize {
@@ -56,10 +56,7 @@ struct Tally {
 
 #[test]
 fn the_issue_script_in_furnished_rooms() {
-    let dir = model_dir();
-    let model = ModelFiles::read(&dir).unwrap().build().unwrap();
-    let prompts = PromptTable::read(&dir.join("labels.json")).unwrap();
-    let seed = read_seed(&dir.join("seed.npz")).unwrap();
+    let Loaded { model, prompts, seed, .. } = load_model();
     let body = gs_avatar::BodyModel::default_body();
     let rest = FEET.map(|f| body.rest_joints[f].z);
     let (rooms, seeds) = (env_usize("AHA_SCENE_ROOMS", 1), env_usize("AHA_SCENE_SEEDS", 1));
@@ -196,12 +193,9 @@ fn the_issue_script_in_furnished_rooms() {
 /// 1.62 m and the lowest joint 0.97 m off the floor (before `START_CANDIDATES` and the walking ceiling).
 #[test]
 fn an_optimised_walk_to_a_table_stays_on_the_floor() {
-    let dir = model_dir();
-    let mut model = ModelFiles::read(&dir).unwrap().build().unwrap();
+    let Loaded { mut model, prompts, seed, .. } = load_model();
     // As `aha motion` runs it: with the seam blend.
     model.seam = Some(motion_latent::seam::SeamBlend { fps: model.fps, ..Default::default() });
-    let prompts = PromptTable::read(&dir.join("labels.json")).unwrap();
-    let seed = read_seed(&dir.join("seed.npz")).unwrap();
     let (cloud, truth) = furnished_room(3000);
     let map = navmap::build(&cloud, &NavParams::default()).unwrap();
     // The visit script's start (the door) and its last action, the reach onto the table (a walk there, then the reach).
@@ -226,10 +220,7 @@ fn an_optimised_walk_to_a_table_stays_on_the_floor() {
 /// ended it 0.32 m off after a 9.1 m path; the kept stop: within 0.3 m, the path under twice the route.
 #[test]
 fn an_optimised_walk_that_reaches_its_goal_at_speed_stops_there() {
-    let dir = model_dir();
-    let model = ModelFiles::read(&dir).unwrap().build().unwrap();
-    let prompts = PromptTable::read(&dir.join("labels.json")).unwrap();
-    let seed = read_seed(&dir.join("seed.npz")).unwrap();
+    let Loaded { model, prompts, seed, .. } = load_model();
     let (cloud, truth) = gs_core::procedural::default_room(0).unwrap();
     let map = navmap::build(&cloud, &NavParams::default()).unwrap();
     let visit = motion_latent::visit::visit_script(&truth).unwrap();

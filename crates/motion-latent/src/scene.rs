@@ -1307,8 +1307,8 @@ pub fn synthesise_with(
                 let pelvis = Some(Posture::standing([p.x, p.y], 0.2, s.standing_pelvis + STANDING_SLACK_M));
                 let target = Target { joint, goal: hand_goal(map, *point), facing, pelvis, touch: true };
                 let max = o.max_transition_primitives;
-                let start = s.state.frames.len();
-                s.transition(Transition {
+                // A touch transition returns the hand's closest approach to the point itself (its frames only).
+                let e = s.transition(Transition {
                     names: REACH_LABELS,
                     settle: &[],
                     label: "reach",
@@ -1318,9 +1318,6 @@ pub fn synthesise_with(
                     seat: None,
                     hand: Some((joint, *point)),
                 })?;
-                // The hand's closest approach to the point itself.
-                let at = DVec3::from_array(*point);
-                let e = s.state.frames[start..].iter().map(|f| (reach_point(&f.joints, joint) - at).length()).fold(f64::INFINITY, f64::min);
                 // Back to standing.
                 let target = s.standing_still(0.1);
                 s.transition(Transition {
