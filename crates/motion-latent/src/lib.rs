@@ -28,7 +28,8 @@
 //! - [`script`]: motion scripts (`script.toml`: walk, sit, stay, stand, reach, turn, idle, stop) resolved against a
 //!   navmap (`navmap.bin`, read through the `navmap` crate) into a checked plan of routes and action points.
 //! - [`scene`]: a plan rolled out in a scene, each primitive's start noise chosen by latent optimisation (route
-//!   following, sit / stand / reach / stop transitions against the navmap's clearance and φ).
+//!   following, sit / stand / reach / stop transitions against the navmap's clearance and φ); its files: the step
+//!   driver and options (`scene/mod.rs`), the joint losses (`scene/loss.rs`), the optimised rollout (`scene/synth.rs`).
 //! - [`visit`]: the visit script of a generated furnished room (door → sofa → sit → stand → reach), for the demo and
 //!   experiments.
 //! - [`scene_eval`]: how a scripted motion went in its scene (`aha eval`): each step against its target by issue 16's
