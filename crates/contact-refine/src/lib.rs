@@ -14,7 +14,8 @@
 //! - [`mod@refine`]: the energy — snap to the nearest scene centre, `d_β²` at contact, `max(0, r − d_β)²` elsewhere,
 //!   `‖T‖²`, temporal smoothness, plus a penetration term on the navmap's φ — per Gaussian as the paper
 //!   ([`refine::Mode::Paper`]) or per part with a smooth spread to its neighbours ([`refine::Mode::Spread`], the
-//!   default), solved by [`solve`] (Gauss-Newton, block-tridiagonal over frames) to a step tolerance.
+//!   default), solved by [`solve`] (Gauss-Newton, block-tridiagonal over frames) to a step tolerance; its per-frame
+//!   terms and the spread weights are built in `refine/problem.rs`.
 //! - `apply`: the solved translations applied frame by frame, measured and written.
 //! - [`metrics`]: penetration, contact distance, sliding, tearing and displacement of the input and output tracks.
 //! - [`error`]: [`RefineError`], naming the file at fault.
