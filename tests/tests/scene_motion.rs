@@ -235,3 +235,46 @@ fn an_optimised_walk_that_reaches_its_goal_at_speed_stops_there() {
     assert!(missed < 0.3, "the walk ended {missed:.2} m from its goal (path {path:.1} m, route {length_m:.1} m)");
     assert!(path < 2.0 * length_m, "path {path:.1} m against a {length_m:.1} m route");
 }
+
+#[test]
+fn a_short_walk_from_standing_gets_there() {
+    // A walk that starts, standing, within the stop's radius of its goal (as a sit's step-in to the seat's front
+    // does, 0.3-0.6 m) walks there. The stop's radius used to apply whatever the speed, so such a walk was a stop
+    // from its first primitive, and the stop's `idle` primitives shuffled in place: layout 3000's step-in of 0.48 m
+    // ended 0.37 m from its point after 16 primitives. Here: the last 0.5 m of the default room's first route.
+    let Loaded { model, prompts, seed, .. } = load_model();
+    let (cloud, truth) = gs_core::procedural::default_room(0).unwrap();
+    let map = navmap::build(&cloud, &NavParams::default()).unwrap();
+    let visit = motion_latent::visit::visit_script(&truth).unwrap();
+    let mut plan = Script::parse(&visit).unwrap().plan(&map, &RouteOptions::default()).unwrap();
+    plan.steps.truncate(1);
+    let Step::Walk { route, .. } = plan.steps[0].1.clone() else { panic!("the visit starts with a walk: {:?}", plan.steps[0]) };
+    // The route's tail, 0.5 m of it along the polyline, and the body standing at its start facing along it.
+    let (mut tail, mut left) = (vec![*route.last().unwrap()], 0.5);
+    for w in route.windows(2).rev() {
+        let (a, b) = (w[0], w[1]);
+        let d = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if d >= left {
+            let t = left / d;
+            tail.push([b[0] + t * (a[0] - b[0]), b[1] + t * (a[1] - b[1])]);
+            break;
+        }
+        left -= d;
+        tail.push(a);
+    }
+    tail.reverse();
+    let (start, next) = (tail[0], tail[1]);
+    let n = (next[0] - start[0]).hypot(next[1] - start[1]);
+    plan.start = start;
+    plan.facing = [(next[0] - start[0]) / n, (next[1] - start[1]) / n];
+    let goal = *tail.last().unwrap();
+    plan.steps[0].1 = Step::Walk { length_m: 0.5, route: tail };
+    let m = synthesise(&model, &prompts, &seed, &plan, &map, &SceneOptions::default()).unwrap();
+    let end = m.frames.last().unwrap().joints[PELVIS];
+    let missed = (end.x - goal[0]).hypot(end.y - goal[1]);
+    let primitives = m.frames.len() / model.vae.cfg.future;
+    let walking = m.labels.iter().take_while(|l| *l == "walk").count() / model.vae.cfg.future;
+    eprintln!("a 0.5 m walk from standing: {missed:.3} m from its goal after {primitives} primitives, the first {walking} walking");
+    assert!(walking >= 1, "the walk began with its stop (labels {:?})", m.labels.iter().step_by(8).collect::<Vec<_>>());
+    assert!(missed < SceneOptions::default().goal_m + 0.05, "the walk ended {missed:.2} m from its goal after {primitives} primitives");
+}
