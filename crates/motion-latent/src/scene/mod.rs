@@ -117,15 +117,7 @@ pub const WALKING_CEILING_WEIGHT: f64 = 10.0;
 /// the furnished default room's first walk (seed 0, latent optimisation) came within 0.07 m of its goal at walking
 /// speed, ran on 1.3 m, walked again (toward the goal, a U-turn one primitive cannot make) and looped behind the
 /// sofa, a knee 13 cm inside it, ending 1.48 m from the goal.
-///
-/// The radius is a braking distance: all of it at [`STOP_SPEED`] or faster, in proportion below it, none from
-/// standing still. A walk that starts within it from standing (a sit's step-in to [`SIT_FRONT_M`], 0.3-0.6 m) was a
-/// stop from its first primitive, and the stop's `idle` primitives do not carry a standing body anywhere: layout
-/// 3000's step-in (0.48 m) shuffled 16 primitives (4.3 s) and ended 0.37 m from its point, the sit starting from
-/// there; it was also a fifth of the issue bench's time (16 of its 30 stop primitives at 32 Adam steps).
 pub const STOP_RADIUS_M: f64 = 0.4;
-/// The pelvis speed at which a walk's stop takes the whole [`STOP_RADIUS_M`] (m/s).
-pub const STOP_SPEED: f64 = 0.8;
 
 /// A policy walk has stalled when its pelvis moved less than [`STALL_M`] over its last `STALL_PRIMITIVES`
 /// primitives (2.1 s): the optimiser then walks the route for [`STALL_TAKEOVER`] primitives, which the walk's budget

@@ -319,7 +319,7 @@ impl Synth<'_> {
             let s = project(route, [p.x, p.y]);
             let on_route = point_at(route, s);
             let left = (total - s).max(0.0) + (p.x - on_route[0]).hypot(p.y - on_route[1]);
-            near |= left < o.goal_m + STOP_RADIUS_M * (self.pelvis_speed() / STOP_SPEED).min(1.0);
+            near |= left < o.goal_m + STOP_RADIUS_M;
             if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
                 break;
             }
