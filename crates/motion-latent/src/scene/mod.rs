@@ -117,6 +117,12 @@ pub const WALKING_CEILING_WEIGHT: f64 = 10.0;
 /// the furnished default room's first walk (seed 0, latent optimisation) came within 0.07 m of its goal at walking
 /// speed, ran on 1.3 m, walked again (toward the goal, a U-turn one primitive cannot make) and looped behind the
 /// sofa, a knee 13 cm inside it, ending 1.48 m from the goal.
+///
+/// It applies from standing too, so a sit's step-in (a walk of 0.3-0.6 m from standing to [`SIT_FRONT_M`] before
+/// the seat) is a stop from its first primitive, and its `idle` primitives mostly shuffle in place (layout 3000: 16
+/// primitives, 0.48 → 0.37 m from the point). Making the radius a braking distance (none from standing) made the
+/// step-ins walk there, but on layouts 3000-3011 the sits after them fell from 10 to 7 of 12 (walks 28 → 30, stands
+/// 10 → 11, reaches 9 → 7), so the rule stays.
 pub const STOP_RADIUS_M: f64 = 0.4;
 
 /// A policy walk has stalled when its pelvis moved less than [`STALL_M`] over its last `STALL_PRIMITIVES`
