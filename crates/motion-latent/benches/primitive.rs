@@ -93,14 +93,29 @@ fn main() {
         let z = normal(&mut rng, l);
         let cond = [Condition { history: &hist, text: &txt, guidance: 5.0 }];
         let rot = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
-        let (b, md) = time(20, || {
+        let iteration = || {
             let (feats, tape) = pg.forward(std::slice::from_ref(&z), &cond);
             let j = motion_latent::grad::world_joints(&feats[0], &m.normalizer, m.layout, &rot, glam::DVec3::ZERO);
             let dj: Vec<f32> = j.iter().map(|v| 2.0 * v).collect();
             let df = motion_latent::grad::world_joints_backward(&dj, &m.normalizer, m.layout, &rot);
             std::hint::black_box(pg.backward_inputs(&tape, &[df]));
-        });
+        };
+        // Begun outside the rayon pool and on a pool thread (as `scene::synthesise_with` runs it), interleaved
+        // run by run so that the machine's drift falls on both.
+        let (mut outside, mut inside) = (Vec::new(), Vec::new());
+        iteration();
+        for _ in 0..40 {
+            let t = Instant::now();
+            iteration();
+            outside.push(t.elapsed().as_secs_f64() * 1e3);
+            let t = Instant::now();
+            rayon::scope(|_| iteration());
+            inside.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let (b, md) = stats(outside);
         println!("{:<58} {b:>9.1} {md:>10.1}", "default model: optimisation iteration, batch 1 (+ history)");
+        let (b, md) = stats(inside);
+        println!("{:<58} {b:>9.1} {md:>10.1}", "default model: the same, begun on a pool thread");
     }
 
     for (label, maker) in [("burn flex, inference", Maker::cpu_inference(Precision::F32))] {

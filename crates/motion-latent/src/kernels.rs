@@ -1,8 +1,9 @@
 //! The SIMD kernels of [`crate::nn::Linear`]: products of activation rows with weights packed in panels of
 //! [`PANEL`] output columns (forward, with bias and an optional fused GELU) and the products that carry gradients
 //! back to the inputs. The forward product runs in an AVX-512 micro-kernel (12 rows × 2 vectors of accumulators), an
-//! AVX2 one (6 rows × 2 vectors per half panel), or the portable kernel (no FMA); the backward product in the AVX2 kernel (6 rows ×
-//! 2 input columns; on AVX-512 CPUs too) or the portable one; chosen once per process by [`gs_core::cpu::isa`].
+//! AVX2 one (6 rows × 2 vectors per half panel), or the portable kernel (no FMA); the backward product in an AVX-512
+//! kernel (6 rows × 4 input columns, two columns per register), the AVX2 kernel (6 rows × 2 input columns) or the
+//! portable one; chosen once per process by [`gs_core::cpu::isa`].
 //! Every variant computes the same sums in the same order per output, so an AVX2 and an AVX-512 machine give the same
 //! bits and the portable kernel differs only by FMA rounding (a test holds the AVX2 kernels to the portable kernel's
 //! FMA build bit for bit). The AVX2 kernels are written in intrinsics: the compiler's build of the portable kernel
@@ -423,6 +424,115 @@ unsafe fn back_columns_avx2(dy: &[f32], stride: usize, rows: usize, packed: &[f3
     }
 }
 
+/// [`back_rows_avx2`] on 512-bit registers, four input columns at a time: each register holds two columns' 8-lane
+/// accumulators side by side (lanes 0-7 column `k + 2i`, lanes 8-15 column `k + 2i + 1`), its weights the two
+/// columns' 8 values of the chunk, and `dy`'s chunk is broadcast to both halves. Lane `l` of each half therefore
+/// sums the same products in the same order as [`back_rows_avx2`]'s lane `l` (and the portable kernel's), and the
+/// halves are reduced by the same tree: the same bits at twice the products per instruction. AVX-512F only
+/// (`vinsertf64x4`, `vbroadcastf64x4`).
+///
+/// # Safety
+/// The CPU must have AVX-512F; `dy` must hold `R` rows of `stride`, `packed` the panels of `n` inputs, `k + 2P ≤
+/// n`, and `out` must own columns `k..k + 2P` of `R` rows of `n`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn back_rows_avx512<const R: usize, const P: usize>(dy: &[f32], stride: usize, packed: &[f32], n: usize, k: usize, out: *mut f32) {
+    use std::arch::x86_64::*;
+    let panels = stride / PANEL;
+    debug_assert!(dy.len() >= (R - 1) * stride + stride && packed.len() >= panels * n * PANEL && k + 2 * P <= n);
+    let mut acc = [[_mm512_setzero_ps(); P]; R];
+    let (dp, wp) = (dy.as_ptr(), packed.as_ptr());
+    for p in 0..panels {
+        for c in 0..PANEL / 8 {
+            // SAFETY: p < panels and k + 2P ≤ n, so the weights read are inside `packed`; row r's
+            // `p·PANEL + 8c + 8 ≤ stride` values are inside `dy` (lengths checked above).
+            unsafe {
+                let mut w = [_mm512_setzero_ps(); P];
+                for (i, w) in w.iter_mut().enumerate() {
+                    let lo = _mm256_loadu_ps(wp.add((p * n + k + 2 * i) * PANEL + c * 8));
+                    let hi = _mm256_loadu_ps(wp.add((p * n + k + 2 * i + 1) * PANEL + c * 8));
+                    let both = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(_mm256_castps_pd(lo)), _mm256_castps_pd(hi));
+                    *w = _mm512_castpd_ps(both);
+                }
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let d8 = _mm256_loadu_ps(dp.add(r * stride + p * PANEL + c * 8));
+                    let d = _mm512_castpd_ps(_mm512_broadcast_f64x4(_mm256_castps_pd(d8)));
+                    for (a, w) in a.iter_mut().zip(&w) {
+                        *a = _mm512_fmadd_ps(d, *w, *a);
+                    }
+                }
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        for (i, v) in a.iter().enumerate() {
+            let mut l = [0.0f32; 16];
+            // SAFETY: `l` holds 16 values; `out` owns columns k + 2i and k + 2i + 1 of row r (caller).
+            unsafe {
+                _mm512_storeu_ps(l.as_mut_ptr(), *v);
+                for (h, l) in l.chunks_exact(8).enumerate() {
+                    *out.add(r * n + k + 2 * i + h) = ((l[0] + l[4]) + (l[1] + l[5])) + ((l[2] + l[6]) + (l[3] + l[7]));
+                }
+            }
+        }
+    }
+}
+
+/// Input rows per block of the AVX-512 backward kernel (12 accumulators of four columns, two weight registers and a
+/// `dy` broadcast of the 32 registers).
+const BACK_ROWS_AVX512: usize = 6;
+
+/// # Safety
+/// The CPU must have AVX-512F (and with it AVX2 and FMA, which the last odd column's [`back_rows_avx2`] uses); `out`
+/// as [`back_columns`] says.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn back_columns_avx512(
+    dy: &[f32],
+    stride: usize,
+    rows: usize,
+    packed: &[f32],
+    n: usize,
+    cols: std::ops::Range<usize>,
+    out: *mut f32,
+) {
+    let mut r = 0;
+    while r < rows {
+        let left = (rows - r).min(BACK_ROWS_AVX512);
+        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
+        let mut k = cols.start;
+        while k < cols.end {
+            macro_rules! rows {
+                ($kernel:ident, $c:literal) => {
+                    // SAFETY: the ISA is present (caller); `left` rows of `d` and of `o`, columns k..k + (the
+                    // kernel's columns) inside `cols`, which the caller's `out` owns.
+                    unsafe {
+                        match left {
+                            1 => $kernel::<1, $c>(d, stride, packed, n, k, o),
+                            2 => $kernel::<2, $c>(d, stride, packed, n, k, o),
+                            3 => $kernel::<3, $c>(d, stride, packed, n, k, o),
+                            4 => $kernel::<4, $c>(d, stride, packed, n, k, o),
+                            5 => $kernel::<5, $c>(d, stride, packed, n, k, o),
+                            _ => $kernel::<BACK_ROWS_AVX512, $c>(d, stride, packed, n, k, o),
+                        }
+                    }
+                };
+            }
+            if k + 4 <= cols.end {
+                rows!(back_rows_avx512, 2);
+                k += 4;
+            } else if k + 2 <= cols.end {
+                rows!(back_rows_avx512, 1);
+                k += 2;
+            } else {
+                rows!(back_rows_avx2, 1);
+                k += 1;
+            }
+        }
+        r += left;
+    }
+}
+
 /// `out [rows, ..cols] = x [rows, n] · panel + bias`, on the best kernel this CPU has.
 pub(crate) fn panel_product(x: &[f32], n: usize, rows: usize, panel: &[f32], out: PanelOut) {
     match isa() {
@@ -451,13 +561,16 @@ pub(crate) unsafe fn back_columns(
     out: *mut f32,
 ) {
     match isa() {
-        // AVX-512 CPUs run the AVX2 kernel here. The AVX-512 form this replaced summed each panel in 16 lanes and
-        // reduced them with `_mm512_reduce_add_ps`, i.e. the same products in another order, so the gradients, and
-        // with them every latent optimisation and PPO step, differed between AVX2 and AVX-512 machines (the same
-        // commit's demo motion: 930 frames on an AVX-512 VM, 882 on an AVX2 one).
+        // The AVX-512 kernel sums in the AVX2 kernel's order (two columns per register). An earlier AVX-512 form
+        // summed each panel in 16 lanes and reduced them with `_mm512_reduce_add_ps`, i.e. the same products in
+        // another order, so the gradients, and with them every latent optimisation and PPO step, differed between
+        // AVX2 and AVX-512 machines (the same commit's demo motion: 930 frames on an AVX-512 VM, 882 on an AVX2 one).
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `isa` found AVX2 and FMA (AVX-512 CPUs have both); the caller's contract covers `out`.
-        Isa::Avx2 | Isa::Avx512 => unsafe { back_columns_avx2(dy, stride, rows, packed, n, cols, out) },
+        // SAFETY: `isa` found AVX-512F, which comes with AVX2 and FMA; the caller's contract covers `out`.
+        Isa::Avx512 => unsafe { back_columns_avx512(dy, stride, rows, packed, n, cols, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `isa` found AVX2 and FMA; the caller's contract covers `out`.
+        Isa::Avx2 => unsafe { back_columns_avx2(dy, stride, rows, packed, n, cols, out) },
         _ => back_columns_portable::<false>(dy, stride, rows, packed, n, cols, out),
     }
 }
@@ -522,6 +635,35 @@ mod tests {
                 unsafe {
                     back_columns_avx2(&dy, stride, rows, &packed, n, 0..n / 2 + 1, b.as_mut_ptr());
                     back_columns_avx2(&dy, stride, rows, &packed, n, n / 2 + 1..n, b.as_mut_ptr());
+                }
+                assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "backward {n}x{m}, {rows} rows");
+            }
+        }
+    }
+
+    /// The AVX-512 backward kernel (two columns per register, four at a time, then two, then one on the AVX2 kernel)
+    /// gives the AVX2 kernel's bits, so an AVX-512 machine's gradients are an AVX2 machine's: column ranges of every
+    /// remainder modulo 4, row counts on and off its 6-row block, a last panel partly used.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx512_backward_kernel_gives_the_avx2_kernels_bits() {
+        if gs_core::cpu::detected() != Isa::Avx512 {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        }
+        for (n, m) in [(37usize, 45usize), (64, 32), (256, 768), (129, 70)] {
+            let panels = m.div_ceil(PANEL);
+            let packed = values(n as u64 + 3, panels * n * PANEL);
+            let stride = panels * PANEL;
+            for rows in [1usize, 2, 5, 6, 7, 11, 13] {
+                let dy = values(199 + rows as u64, rows * stride);
+                let (mut a, mut b) = (vec![0.0f32; rows * n], vec![0.0f32; rows * n]);
+                for (lo, hi) in [(0, n / 3), (n / 3, n / 3 + 5), (n / 3 + 5, n / 3 + 7), (n / 3 + 7, n)] {
+                    // SAFETY: the CPU has AVX-512F (checked above), hence AVX2 and FMA; `a`, `b` hold `rows × n`.
+                    unsafe {
+                        back_columns_avx2(&dy, stride, rows, &packed, n, lo..hi, a.as_mut_ptr());
+                        back_columns_avx512(&dy, stride, rows, &packed, n, lo..hi, b.as_mut_ptr());
+                    }
                 }
                 assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "backward {n}x{m}, {rows} rows");
             }

@@ -89,7 +89,7 @@ impl Linear {
             unsafe { back_columns(&padded, stride, rows, &self.packed, n, cols, base.at(0)) }
         };
         let tasks = n.div_ceil(block);
-        if n * m * rows.min(8) >= 1 << 17 {
+        if split_panels(n * m * rows) {
             (0..tasks).into_par_iter().for_each(run);
         } else {
             (0..tasks).for_each(run);
@@ -117,8 +117,8 @@ impl Linear {
         Ok(Linear::new(&weight, bias, inputs, outputs))
     }
 
-    /// `x` is `[rows, inputs]`. Large layers are split over output panels on the rayon pool; every panel is read
-    /// from memory once for all rows.
+    /// `x` is `[rows, inputs]`. Large products begun outside the rayon pool are split over output panels on it
+    /// ([`SPLIT_MACS`]); every panel is read from memory once for all rows.
     pub fn forward(&self, x: &[f32]) -> Vec<f32> {
         self.product(x, false)
     }
@@ -139,13 +139,29 @@ impl Linear {
             panel_product(x, n, rows, &self.packed[p * n * PANEL..(p + 1) * n * PANEL], out)
         };
         let panels = m.div_ceil(PANEL);
-        if n * m * rows.min(8) >= 1 << 17 {
+        if split_panels(n * m * rows) {
             (0..panels).into_par_iter().for_each(run);
         } else {
             (0..panels).for_each(run);
         }
         y
     }
+}
+
+/// The smallest product (multiply-adds) split over panels from outside the pool: handing work to the pool and
+/// waiting for it costs tens of microseconds, about the time of 2M multiply-adds on one core of the 2-vCPU VM
+/// (256 → 768 outputs: 20 rows 43.6 µs on one thread, 37.8 split over two; 5 rows 13.4 against 18.5).
+/// Products begun on a pool thread are never split: there the caller has split its work already (the two
+/// guidance branches of a DDIM step, one per thread), and splitting the default model's 5-row products as well
+/// only adds wake-ups (the default model's optimisation iteration, both rules interleaved in one process, 300
+/// runs: median 12.9 ms against 13.2 ms with the old rule, which split every product of 2^17 or more).
+pub const SPLIT_MACS: usize = 1 << 21;
+
+/// Whether a product of `macs` multiply-adds is split over its panels on the rayon pool: only from outside the pool
+/// (a caller on a pool thread has already split the work above, as the two guidance branches of a DDIM step are),
+/// and only when it is big enough to pay for handing it to the pool.
+fn split_panels(macs: usize) -> bool {
+    rayon::current_thread_index().is_none() && macs >= SPLIT_MACS
 }
 
 /// What a layer norm keeps for its backward pass.
@@ -262,6 +278,55 @@ pub fn gelu_fast(x: f32) -> f32 {
     let erfc = t * exp_f32(poly);
     let phi = if x >= 0.0 { 1.0 - 0.5 * erfc } else { 0.5 * erfc };
     x * phi
+}
+
+/// [`gelu_fast`] of every value, on the widest vectors this CPU has ([`gs_core::cpu::isa`]). Each build computes
+/// the same IEEE operations (Rust never fuses a multiply and an add on its own), so every CPU gives the same bits;
+/// the baseline x86-64 build ran this map on 4-lane SSE with a scalar float-to-integer conversion per value.
+pub fn gelu_slice(u: &[f32]) -> Vec<f32> {
+    let mut out = vec![0.0f32; u.len()];
+    let run = |u: &[f32], out: &mut [f32]| {
+        for (o, &x) in out.iter_mut().zip(u) {
+            *o = gelu_fast(x);
+        }
+    };
+    widest(u, &mut out, run);
+    out
+}
+
+/// `g ← g · gelu'(u)` elementwise ([`gelu_fast_derivative`]), on the widest vectors this CPU has (as
+/// [`gelu_slice`]).
+pub fn mul_gelu_derivative(g: &mut [f32], u: &[f32]) {
+    let run = |u: &[f32], g: &mut [f32]| {
+        for (g, &x) in g.iter_mut().zip(u) {
+            *g *= gelu_fast_derivative(x);
+        }
+    };
+    widest(u, g, run);
+}
+
+/// Run an elementwise loop `f(input, output)` compiled for the widest vector instruction set this CPU has.
+#[inline(always)]
+fn widest(u: &[f32], out: &mut [f32], f: impl Fn(&[f32], &mut [f32])) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+        fn avx512(u: &[f32], out: &mut [f32], f: &impl Fn(&[f32], &mut [f32])) {
+            f(u, out)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(u: &[f32], out: &mut [f32], f: &impl Fn(&[f32], &mut [f32])) {
+            f(u, out)
+        }
+        match gs_core::cpu::isa() {
+            // SAFETY: `isa` found AVX-512F and VL (with AVX2 and FMA).
+            gs_core::cpu::Isa::Avx512 => return unsafe { avx512(u, out, &f) },
+            // SAFETY: `isa` found AVX2 and FMA.
+            gs_core::cpu::Isa::Avx2 => return unsafe { avx2(u, out, &f) },
+            _ => {}
+        }
+    }
+    f(u, out)
 }
 
 /// `d gelu/dx = Φ(x) + x·φ(x)`, from the same f32 approximations as [`gelu_fast`].
@@ -381,7 +446,7 @@ impl EncoderLayer {
         let hidden = match tape.as_deref_mut() {
             Some(tp) => {
                 tp.pre_gelu = self.linear1.forward(&y);
-                tp.pre_gelu.iter().map(|&u| gelu_fast(u)).collect()
+                gelu_slice(&tp.pre_gelu)
             }
             None => self.linear1.forward_gelu(&y),
         };
@@ -400,9 +465,7 @@ impl EncoderLayer {
         let scale = 1.0 / (hd as f32).sqrt();
         let dz2 = self.norm2.backward(&tape.norm2, dy);
         let mut du = self.linear2.backward_input(&dz2);
-        for (g, &u) in du.iter_mut().zip(&tape.pre_gelu) {
-            *g *= gelu_fast_derivative(u);
-        }
+        mul_gelu_derivative(&mut du, &tape.pre_gelu);
         let mut dy1 = self.linear1.backward_input(&du);
         for (a, b) in dy1.iter_mut().zip(&dz2) {
             *a += b;
@@ -429,12 +492,17 @@ impl EncoderLayer {
                     }
                     for j in 0..t {
                         let ds = p[j] * (dp[j] - pdp) * scale;
-                        for c in 0..hd {
-                            // dV_j += P_ij dA_i; dq_i += dS_ij K_j; dk_j += dS_ij q_i (scale folded into dS).
-                            dq[j * 3 * dim + vo + c] += p[j] * dai[c];
-                            dq[i * 3 * dim + qo + c] += ds * qkv[j * 3 * dim + ko + c];
-                            dq[j * 3 * dim + ko + c] += ds * qkv[i * 3 * dim + qo + c];
-                        }
+                        // dV_j += P_ij dA_i; dq_i += dS_ij K_j; dk_j += dS_ij q_i (scale folded into dS). Three
+                        // loops over disjoint parts of `dq`, each element updated in the same (i, j) order as one
+                        // loop would, so they vectorise without the aliasing checks of one loop over all three.
+                        let add = |dst: &mut [f32], w: f32, src: &[f32]| {
+                            for (d, s) in dst.iter_mut().zip(src) {
+                                *d += w * s;
+                            }
+                        };
+                        add(&mut dq[j * 3 * dim + vo..j * 3 * dim + vo + hd], p[j], dai);
+                        add(&mut dq[i * 3 * dim + qo..i * 3 * dim + qo + hd], ds, &qkv[j * 3 * dim + ko..j * 3 * dim + ko + hd]);
+                        add(&mut dq[j * 3 * dim + ko..j * 3 * dim + ko + hd], ds, &qkv[i * 3 * dim + qo..i * 3 * dim + qo + hd]);
                     }
                 }
             }
@@ -517,6 +585,25 @@ pub fn sinusoid_row(position: usize, dim: usize) -> Vec<f32> {
 mod tests {
     use super::*;
     use crate::kernels::panel_portable;
+
+    /// The vectorised maps give the scalar functions' bits on every value: both tails, zero, the clamp of the
+    /// exponent and subnormal inputs, on slices of lengths that leave every remainder of the vector width.
+    #[test]
+    fn the_vectorised_gelu_maps_give_the_scalar_bits() {
+        let mut xs: Vec<f32> = (-4000..=4000).map(|i| i as f32 * 0.0037).collect();
+        xs.extend([0.0, -0.0, 1e-40, -1e-40, 20.0, -20.0, 90.0, -90.0, 1e30, -1e30, f32::MIN_POSITIVE]);
+        for len in [xs.len(), 1, 7, 15, 17, 33] {
+            let u = &xs[xs.len() - len..];
+            let fast = gelu_slice(u);
+            let mut g: Vec<f32> = u.iter().map(|x| 1.0 + x * 0.25).collect();
+            let g0 = g.clone();
+            mul_gelu_derivative(&mut g, u);
+            for (k, &x) in u.iter().enumerate() {
+                assert_eq!(fast[k].to_bits(), gelu_fast(x).to_bits(), "gelu({x})");
+                assert_eq!(g[k].to_bits(), (g0[k] * gelu_fast_derivative(x)).to_bits(), "gelu'({x})");
+            }
+        }
+    }
 
     #[test]
     fn packed_linear_matches_the_definition() {

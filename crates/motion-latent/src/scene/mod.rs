@@ -353,7 +353,25 @@ pub fn synthesise(
 }
 
 /// [`synthesise`] with the walks' start noises chosen by `controller`.
+///
+/// The rollout runs on a thread of the rayon pool (the caller's thread waits): each DDIM step splits its two
+/// guidance branches with `rayon::join`, and a join begun on a pool thread hands one branch to the other thread,
+/// where one begun outside the pool hands both to it and sleeps until they are done (the default model's
+/// optimisation iteration, `cargo bench -p motion-latent --bench primitive -- "default model"`, both ways
+/// interleaved: about 3 % faster on a pool thread on the 2-vCPU VM, with the same gradient bits).
 pub fn synthesise_with(
+    model: &MotionModel,
+    prompts: &PromptTable,
+    seed: &[BodyFrame],
+    plan: &Plan,
+    map: &NavMap,
+    o: &SceneOptions,
+    controller: Controller,
+) -> Result<SceneMotion> {
+    rayon::scope(|_| synthesise_on_pool(model, prompts, seed, plan, map, o, controller))
+}
+
+fn synthesise_on_pool(
     model: &MotionModel,
     prompts: &PromptTable,
     seed: &[BodyFrame],
