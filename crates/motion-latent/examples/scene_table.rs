@@ -9,7 +9,7 @@
 //! the table; `--json FILE` writes every run.
 //!
 //! `cargo run --release -p motion-latent --example scene_table -- [--layouts 20] [--seeds 3] [--first 3000]
-//! [--iterations N] [--transition-iterations N] [--sit-primitives N] [--snippet K] [--snippet-commit C] [--snippet-iterations N] [--snippet-whole] [--model DIR] [--policy FILE|default] [--trace VERBS] [--part sit] [--json FILE]` (`--policy`: the walks by a
+//! [--iterations N] [--transition-iterations N] [--sit-primitives N] [--reach-primitives N] [--snippet K] [--snippet-commit C] [--snippet-iterations N] [--snippet-whole] [--model DIR] [--policy FILE|default] [--trace VERBS] [--part sit] [--json FILE]` (`--policy`: the walks by a
 //! locomotion policy, `default` the shipped one; `--part sit`: the sit alone, from the seat's approach facing the
 //! seat: sit, stay 3 s, stand)
 
@@ -98,6 +98,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(n) = arg("--transition-iterations").and_then(|v| v.parse().ok()) {
         opts.transition_iterations = n;
+    }
+    if let Some(n) = arg("--reach-primitives").and_then(|v| v.parse().ok()) {
+        opts.max_reach_primitives = n;
     }
     if let Some(n) = arg("--sit-primitives").and_then(|v| v.parse().ok()) {
         opts.max_sit_primitives = n;

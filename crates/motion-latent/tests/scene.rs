@@ -299,3 +299,34 @@ fn the_snippet_gradient_through_three_chained_primitives_matches_finite_differen
         assert!((fd - an).abs() <= 0.02 * fd.abs().max(an.abs()) + 1e-4, "direction {dir}: {fd} vs {an}");
     }
 }
+
+/// A reach aims its hand at the point lifted out of the surface, but never beyond the 5 cm the reach is judged by:
+/// at the furnished rooms' `surface:0` points φ is −1 to −3 cm (the Gaussians' extent), and lifting the goal until
+/// φ is `HAND_CLEARANCE_M` took 3.5-6 cm, so with the old 6 cm cap a hand that reached its goal missed the reach.
+#[test]
+fn a_reachs_hand_goal_lies_within_the_reachs_tolerance_of_its_point() {
+    use motion_latent::scene::{HAND_CLEARANCE_M, HAND_LIFT_MAX_M, hand_goal};
+    assert!(HAND_LIFT_MAX_M <= 0.05 - 0.02 + 1e-12, "the cap keeps 2 cm of the 5 cm tolerance");
+    for layout in [11u64, 3000, 3004] {
+        let (cloud, truth) = furnished_room(layout);
+        let map = navmap::build(&cloud, &NavParams::default()).unwrap();
+        let door = map.scene_to_nav.apply_point(glam::DVec3::new(truth.inside_door[0], truth.inside_door[1], 0.0));
+        let text = format!("[start]\nat = [{}, {}]\n[[action]]\nreach = \"surface:0\"\n", door.x, door.y);
+        let plan = motion_latent::script::Script::parse(&text).unwrap().plan(&map, &navmap::RouteOptions::default()).unwrap();
+        let point = plan
+            .steps
+            .iter()
+            .find_map(|(_, s)| match s {
+                Step::Reach { point, .. } => Some(*point),
+                _ => None,
+            })
+            .unwrap();
+        let phi = |p: [f64; 3]| map.phi(p).unwrap().0;
+        let goal = hand_goal(&map, point);
+        let lift = goal[2] - point[2];
+        assert_eq!((goal[0], goal[1]), (point[0], point[1]), "layout {layout}: the goal is above the point");
+        assert!((0.0..=HAND_LIFT_MAX_M + 1e-9).contains(&lift), "layout {layout}: lifted {lift:.3} m");
+        // The point is inside the surface here, so the goal is lifted toward the clearance (φ grows with it).
+        assert!(phi(point) < HAND_CLEARANCE_M && lift > 0.0 && phi(goal) > phi(point), "layout {layout}: φ {:.3} at the point", phi(point));
+    }
+}

@@ -50,11 +50,19 @@ pub fn reach_point_of(joint: usize, n: usize, at: impl Fn(usize) -> DVec3) -> DV
     }
 }
 
-/// Where the hand goes to touch `p`: `p` itself in free space; on or in a surface, lifted (at most 6 cm, in 5 mm
-/// steps) until φ is [`HAND_CLEARANCE_M`], so the collision term and the reach term do not pull against each other.
+/// The most [`hand_goal`] lifts a reach's point: 2 cm inside the 5 cm a reach is judged by. φ, built from the
+/// Gaussians with their extent, is −1 to −3 cm at the furnished rooms' `surface:0` points and reaches
+/// [`HAND_CLEARANCE_M`] only 3.5-6 cm above them (layouts 3000-3011, `navmap::NavParams::default()`); with the old
+/// 6 cm cap 8 of those 12 goals lay 5.5-6 cm above their point, so a hand that reached its goal missed the reach,
+/// and the table's reach misses were all 0.05-0.06 m.
+pub const HAND_LIFT_MAX_M: f64 = 0.03;
+
+/// Where the hand goes to touch `p`: `p` itself in free space; on or in a surface, lifted (at most
+/// [`HAND_LIFT_MAX_M`], in 5 mm steps) until φ is [`HAND_CLEARANCE_M`], so the collision term and the reach term
+/// pull against each other as little as the reach's tolerance allows.
 pub fn hand_goal(map: &NavMap, p: [f64; 3]) -> [f64; 3] {
     let mut q = p;
-    for _ in 0..12 {
+    for _ in 0..(HAND_LIFT_MAX_M / 0.005).round() as usize {
         match map.phi(q) {
             Some((phi, _)) if phi < HAND_CLEARANCE_M => q[2] += 0.005,
             _ => break,

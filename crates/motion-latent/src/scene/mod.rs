@@ -23,8 +23,8 @@
 //! Standing transitions (reach, stand, turn, stop) add a posture term `w_q/F Σ_t [‖p_t − a‖ − r]₊² + [z_t −
 //! z_max]₊²` that keeps the pelvis within `r` of where it stands and no higher than standing ([`Posture`]); a
 //! transition that is within tolerance but still moving settles with a still label (`idle`, `seated`). A reach
-//! ends when the hand first comes within 5 cm of its goal (the point, lifted out of a surface by
-//! [`HAND_CLEARANCE_M`]) and reports the hand's closest distance to the script's point. The hand is [`HAND_M`]
+//! aims at the point lifted out of a surface toward [`HAND_CLEARANCE_M`] of φ (at most [`HAND_LIFT_MAX_M`]), ends
+//! when the hand first comes within 5 cm of the script's point, and reports the hand's closest distance to it. The hand is [`HAND_M`]
 //! beyond the wrist joint along the forearm ([`hand_point`]; the model's joints end at the wrists): judged on the
 //! wrist joint itself, 8-10 cm short of the palm, a standing body whose hanging hand touches a table top would count
 //! as 9 cm away.
@@ -85,8 +85,8 @@ use crate::script::{Hand, Plan, Step};
 
 use loss::length;
 pub use loss::{
-    BODY_RADII_M, HAND_CLEARANCE_M, HAND_M, Posture, TOUCH_WEIGHT, Target, elbow_of, hand_goal, hand_point, reach_point, reach_point_of,
-    transition_loss,
+    BODY_RADII_M, HAND_CLEARANCE_M, HAND_LIFT_MAX_M, HAND_M, Posture, TOUCH_WEIGHT, Target, elbow_of, hand_goal, hand_point, reach_point,
+    reach_point_of, transition_loss,
 };
 use synth::{Synth, Transition};
 
@@ -180,6 +180,11 @@ pub struct SceneOptions {
     /// tolerance earlier is unchanged.
     pub max_transition_primitives: usize,
     pub max_sit_primitives: usize,
+    /// At most this many primitives for a reach (the hand to its point; the transitions' 12 until it had its own
+    /// budget). At 18, with the hand goal still lifted up to 6 cm, one of the three reaches that missed on layouts
+    /// 3000-3011 reached (3002: 0.06 → 0.02 m) and two stayed at 0.05 m; the cause was the lift
+    /// ([`HAND_LIFT_MAX_M`]), so this stays 12.
+    pub max_reach_primitives: usize,
     /// Primitives whose start noises a transition optimises jointly, through the history each hands the next
     /// ([`crate::snippet`]); 1: one primitive at a time against the transition's target. Of each optimised snippet
     /// the first `snippet_commit` primitives are kept and the rest warm-start the next snippet (receding horizon).
@@ -237,6 +242,7 @@ impl Default for SceneOptions {
             clearance_m: 0.05,
             max_transition_primitives: 12,
             max_sit_primitives: 18,
+            max_reach_primitives: 12,
             snippet: 3,
             snippet_commit: 1,
             snippet_iterations: 32,
@@ -519,7 +525,7 @@ fn synthesise_on_pool(
                 // The feet stay where they are, the pelvis no higher than standing.
                 let pelvis = Some(Posture::standing([p.x, p.y], 0.2, s.standing_pelvis + STANDING_SLACK_M));
                 let target = Target { joint, goal: hand_goal(map, *point), facing, pelvis, touch: true };
-                let max = o.max_transition_primitives;
+                let max = o.max_reach_primitives;
                 // A touch transition returns the hand's closest approach to the point itself (its frames only).
                 let e = s.transition(Transition {
                     names: REACH_LABELS,
