@@ -306,7 +306,7 @@ fn the_snippet_gradient_through_three_chained_primitives_matches_finite_differen
 #[test]
 fn a_reachs_hand_goal_lies_within_the_reachs_tolerance_of_its_point() {
     use motion_latent::scene::{HAND_CLEARANCE_M, HAND_LIFT_MAX_M, hand_goal};
-    assert!(HAND_LIFT_MAX_M <= 0.05 - 0.02 + 1e-12, "the cap keeps 2 cm of the 5 cm tolerance");
+    const { assert!(HAND_LIFT_MAX_M <= 0.05 - 0.02 + 1e-12, "the cap keeps 2 cm of the 5 cm tolerance") };
     for layout in [11u64, 3000, 3004] {
         let (cloud, truth) = furnished_room(layout);
         let map = navmap::build(&cloud, &NavParams::default()).unwrap();

@@ -374,218 +374,208 @@ pub fn synthesise_with(
     o: &SceneOptions,
     controller: Controller,
 ) -> Result<SceneMotion> {
-    rayon::scope(|_| synthesise_on_pool(model, prompts, seed, plan, map, o, controller))
-}
-
-fn synthesise_on_pool(
-    model: &MotionModel,
-    prompts: &PromptTable,
-    seed: &[BodyFrame],
-    plan: &Plan,
-    map: &NavMap,
-    o: &SceneOptions,
-    controller: Controller,
-) -> Result<SceneMotion> {
-    if let Controller::Policy(p) = controller {
-        let (c, want) = (p.cfg, crate::policy::PolicyConfig::for_model(model, p.cfg.hidden, p.cfg.grid));
-        if c != want {
-            return Err(MotionError::Shape(format!(
-                "the policy is for a model of {} history frames of {} features, text {} and latent {}; this model has {}, {}, {}, {}",
-                c.history, c.nfeats, c.text_dim, c.action, want.history, want.nfeats, want.text_dim, want.action
-            )));
+    rayon::scope(|_| {
+        if let Controller::Policy(p) = controller {
+            let (c, want) = (p.cfg, crate::policy::PolicyConfig::for_model(model, p.cfg.hidden, p.cfg.grid));
+            if c != want {
+                return Err(MotionError::Shape(format!(
+                    "the policy is for a model of {} history frames of {} features, text {} and latent {}; this model has {}, {}, {}, {}",
+                    c.history, c.nfeats, c.text_dim, c.action, want.history, want.nfeats, want.text_dim, want.action
+                )));
+            }
         }
-    }
-    o.check()?;
-    if model.layout.joints != 22 {
-        return Err(MotionError::Shape(format!("motion in a scene needs the 22-joint body; the model has {}", model.layout.joints)));
-    }
-    if seed.len() < 2 {
-        return Err(MotionError::Shape("the seed needs at least 2 frames".into()));
-    }
-    let placed = place_seed(seed, plan.start, plan.facing, model.pelvis_delta);
-    let (history, start) = features_from_frames(&placed, model.layout, model.pelvis_delta)?;
-    let state = model.start_state(&history, start)?;
-    let latent = model.vae.cfg.latent_tokens * model.vae.cfg.latent_width;
-    let mut rng = SplitMix64::new(o.seed);
-    let warm = normal(&mut rng, latent);
-    let standing_pelvis = placed[0].joints[PELVIS].z;
-    let mut s = Synth {
-        model,
-        grad: PrimitiveGrad::new(&model.denoiser, &model.vae, &model.schedule),
-        prompts,
-        map,
-        o,
-        state,
-        floor: FloorTracking::for_seed(&placed, model.fps),
-        rng,
-        warm,
-        warm_rest: Vec::new(),
-        labels: Vec::new(),
-        seat_contact: Vec::new(),
-        hand_contact: Vec::new(),
-        standing_pelvis,
-        start_pelvis: placed.last().map_or(DVec3::ZERO, |f| f.joints[PELVIS]),
-        controller,
-    };
-    let mut outcomes = Vec::new();
-    // The seated pelvis goal of the last sit (for the stay that follows it).
-    let mut seat_goal: Option<([f64; 3], [f64; 2])> = None;
-    for (action, step) in &plan.steps {
-        let clock = Instant::now();
-        let from = s.state.frames.len();
-        // What the step's anchor joint has to reach (a NaN height: horizontally only), and a walk's route length.
-        let (mut anchor, mut route_m): (Option<(usize, [f64; 3])>, Option<f64>) = (None, None);
-        let (verb, error_m) = match step {
-            Step::Walk { route, .. } => {
-                let g = route.last().copied().unwrap_or([f64::NAN; 2]);
-                (anchor, route_m) = (Some((PELVIS, [g[0], g[1], f64::NAN])), Some(length(route)));
-                ("walk", s.walk(route)?)
-            }
-            Step::Sit { point, height, facing, .. } => {
-                // Turn the back to the seat, then go down onto it.
-                let goal = [point[0], point[1], height + SEATED_PELVIS_OFFSET];
-                seat_goal = Some((goal, *facing));
-                anchor = Some((PELVIS, goal));
-                // Step in from the approach (walkable cells keep the body radius off the seat's front, 0.5-0.9 m
-                // from the seat point) to SIT_FRONT_M in front of it: a sit carries the pelvis that far back, not
-                // more.
-                s.step_in([point[0] + SIT_FRONT_M * facing[0], point[1] + SIT_FRONT_M * facing[1]])?;
-                // The approach walk ends facing the seat: turn round (the model cannot sit down backwards and turn
-                // half a circle within one transition; untouched, sits ended standing in the sofa facing its
-                // backrest).
-                if s.state.frames.last().is_some_and(|f| facing_error_deg(&f.joints, *facing) > SIT_TURN_DEG) {
-                    s.turn(*facing)?;
+        o.check()?;
+        if model.layout.joints != 22 {
+            return Err(MotionError::Shape(format!("motion in a scene needs the 22-joint body; the model has {}", model.layout.joints)));
+        }
+        if seed.len() < 2 {
+            return Err(MotionError::Shape("the seed needs at least 2 frames".into()));
+        }
+        let placed = place_seed(seed, plan.start, plan.facing, model.pelvis_delta);
+        let (history, start) = features_from_frames(&placed, model.layout, model.pelvis_delta)?;
+        let state = model.start_state(&history, start)?;
+        let latent = model.vae.cfg.latent_tokens * model.vae.cfg.latent_width;
+        let mut rng = SplitMix64::new(o.seed);
+        let warm = normal(&mut rng, latent);
+        let standing_pelvis = placed[0].joints[PELVIS].z;
+        let mut s = Synth {
+            model,
+            grad: PrimitiveGrad::new(&model.denoiser, &model.vae, &model.schedule),
+            prompts,
+            map,
+            o,
+            state,
+            floor: FloorTracking::for_seed(&placed, model.fps),
+            rng,
+            warm,
+            warm_rest: Vec::new(),
+            labels: Vec::new(),
+            seat_contact: Vec::new(),
+            hand_contact: Vec::new(),
+            standing_pelvis,
+            start_pelvis: placed.last().map_or(DVec3::ZERO, |f| f.joints[PELVIS]),
+            controller,
+        };
+        let mut outcomes = Vec::new();
+        // The seated pelvis goal of the last sit (for the stay that follows it).
+        let mut seat_goal: Option<([f64; 3], [f64; 2])> = None;
+        for (action, step) in &plan.steps {
+            let clock = Instant::now();
+            let from = s.state.frames.len();
+            // What the step's anchor joint has to reach (a NaN height: horizontally only), and a walk's route length.
+            let (mut anchor, mut route_m): (Option<(usize, [f64; 3])>, Option<f64>) = (None, None);
+            let (verb, error_m) = match step {
+                Step::Walk { route, .. } => {
+                    let g = route.last().copied().unwrap_or([f64::NAN; 2]);
+                    (anchor, route_m) = (Some((PELVIS, [g[0], g[1], f64::NAN])), Some(length(route)));
+                    ("walk", s.walk(route)?)
                 }
-                let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None, touch: false };
-                let max = o.max_sit_primitives;
-                (
-                    "sit",
-                    s.transition(Transition {
-                        names: &["sit down", "sit-stand"],
-                        settle: &["seated", "sit-stand"],
-                        label: "sit",
-                        target,
-                        tol: [0.1, 0.05],
-                        max,
-                        seat: Some(goal),
-                        hand: None,
-                    })?,
-                )
-            }
-            Step::Stay { seconds } => {
-                let seated = s.labels.last().is_some_and(|l| l == "sit" || l == "stay seated");
-                if let (true, Some((goal, facing))) = (seated, seat_goal) {
+                Step::Sit { point, height, facing, .. } => {
+                    // Turn the back to the seat, then go down onto it.
+                    let goal = [point[0], point[1], height + SEATED_PELVIS_OFFSET];
+                    seat_goal = Some((goal, *facing));
                     anchor = Some((PELVIS, goal));
-                    ("stay", s.hold_seated(*seconds, goal, facing)?)
-                } else {
-                    ("stay", s.hold(&["idle"], "stay", *seconds)?)
+                    // Step in from the approach (walkable cells keep the body radius off the seat's front, 0.5-0.9 m
+                    // from the seat point) to SIT_FRONT_M in front of it: a sit carries the pelvis that far back, not
+                    // more.
+                    s.step_in([point[0] + SIT_FRONT_M * facing[0], point[1] + SIT_FRONT_M * facing[1]])?;
+                    // The approach walk ends facing the seat: turn round (the model cannot sit down backwards and turn
+                    // half a circle within one transition; untouched, sits ended standing in the sofa facing its
+                    // backrest).
+                    if s.state.frames.last().is_some_and(|f| facing_error_deg(&f.joints, *facing) > SIT_TURN_DEG) {
+                        s.turn(*facing)?;
+                    }
+                    let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None, touch: false };
+                    let max = o.max_sit_primitives;
+                    (
+                        "sit",
+                        s.transition(Transition {
+                            names: &["sit down", "sit-stand"],
+                            settle: &["seated", "sit-stand"],
+                            label: "sit",
+                            target,
+                            tol: [0.1, 0.05],
+                            max,
+                            seat: Some(goal),
+                            hand: None,
+                        })?,
+                    )
                 }
-            }
-            Step::Stand { to } => {
-                // Up, no higher than standing and not away from the approach; standing, settle still with `idle`.
-                let p = s.pelvis();
-                let slack = (p.x - to[0]).hypot(p.y - to[1]) + 0.15;
-                let pelvis = Some(Posture::standing(*to, slack, s.standing_pelvis + STANDING_SLACK_M));
-                let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None, pelvis, touch: false };
-                anchor = Some((PELVIS, target.goal));
-                let max = o.max_transition_primitives;
-                (
-                    "stand",
-                    s.transition(Transition {
-                        names: &["stand up", "sit-stand"],
-                        settle: &["idle"],
-                        label: "stand",
+                Step::Stay { seconds } => {
+                    let seated = s.labels.last().is_some_and(|l| l == "sit" || l == "stay seated");
+                    if let (true, Some((goal, facing))) = (seated, seat_goal) {
+                        anchor = Some((PELVIS, goal));
+                        ("stay", s.hold_seated(*seconds, goal, facing)?)
+                    } else {
+                        ("stay", s.hold(&["idle"], "stay", *seconds)?)
+                    }
+                }
+                Step::Stand { to } => {
+                    // Up, no higher than standing and not away from the approach; standing, settle still with `idle`.
+                    let p = s.pelvis();
+                    let slack = (p.x - to[0]).hypot(p.y - to[1]) + 0.15;
+                    let pelvis = Some(Posture::standing(*to, slack, s.standing_pelvis + STANDING_SLACK_M));
+                    let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None, pelvis, touch: false };
+                    anchor = Some((PELVIS, target.goal));
+                    let max = o.max_transition_primitives;
+                    (
+                        "stand",
+                        s.transition(Transition {
+                            names: &["stand up", "sit-stand"],
+                            settle: &["idle"],
+                            label: "stand",
+                            target,
+                            tol: [0.25, 0.08],
+                            max,
+                            seat: None,
+                            hand: None,
+                        })?,
+                    )
+                }
+                Step::Reach { point, hand, .. } => {
+                    let joint = match hand {
+                        Hand::Left => LEFT_WRIST,
+                        Hand::Right => RIGHT_WRIST,
+                    };
+                    anchor = Some((joint, *point));
+                    // Step in from the walkable cells (the body radius off the table's edge) to REACH_FRONT_M from the
+                    // point, so the hand reaches it without the body leaning over.
+                    let p = s.pelvis();
+                    let (dx, dy) = (point[0] - p.x, point[1] - p.y);
+                    let n = dx.hypot(dy);
+                    if n > REACH_FRONT_M {
+                        s.step_in([point[0] - REACH_FRONT_M * dx / n, point[1] - REACH_FRONT_M * dy / n])?;
+                    }
+                    // Face the point while reaching for it.
+                    let p = s.pelvis();
+                    let (dx, dy) = (point[0] - p.x, point[1] - p.y);
+                    let n = dx.hypot(dy);
+                    let facing = (n > 0.05).then(|| [dx / n, dy / n]);
+                    // The feet stay where they are, the pelvis no higher than standing.
+                    let pelvis = Some(Posture::standing([p.x, p.y], 0.2, s.standing_pelvis + STANDING_SLACK_M));
+                    let target = Target { joint, goal: hand_goal(map, *point), facing, pelvis, touch: true };
+                    let max = o.max_reach_primitives;
+                    // A touch transition returns the hand's closest approach to the point itself (its frames only).
+                    let e = s.transition(Transition {
+                        names: REACH_LABELS,
+                        settle: &[],
+                        label: "reach",
                         target,
-                        tol: [0.25, 0.08],
+                        tol: [0.05, 0.05],
                         max,
                         seat: None,
-                        hand: None,
-                    })?,
-                )
-            }
-            Step::Reach { point, hand, .. } => {
-                let joint = match hand {
-                    Hand::Left => LEFT_WRIST,
-                    Hand::Right => RIGHT_WRIST,
-                };
-                anchor = Some((joint, *point));
-                // Step in from the walkable cells (the body radius off the table's edge) to REACH_FRONT_M from the
-                // point, so the hand reaches it without the body leaning over.
-                let p = s.pelvis();
-                let (dx, dy) = (point[0] - p.x, point[1] - p.y);
-                let n = dx.hypot(dy);
-                if n > REACH_FRONT_M {
-                    s.step_in([point[0] - REACH_FRONT_M * dx / n, point[1] - REACH_FRONT_M * dy / n])?;
-                }
-                // Face the point while reaching for it.
-                let p = s.pelvis();
-                let (dx, dy) = (point[0] - p.x, point[1] - p.y);
-                let n = dx.hypot(dy);
-                let facing = (n > 0.05).then(|| [dx / n, dy / n]);
-                // The feet stay where they are, the pelvis no higher than standing.
-                let pelvis = Some(Posture::standing([p.x, p.y], 0.2, s.standing_pelvis + STANDING_SLACK_M));
-                let target = Target { joint, goal: hand_goal(map, *point), facing, pelvis, touch: true };
-                let max = o.max_reach_primitives;
-                // A touch transition returns the hand's closest approach to the point itself (its frames only).
-                let e = s.transition(Transition {
-                    names: REACH_LABELS,
-                    settle: &[],
-                    label: "reach",
-                    target,
-                    tol: [0.05, 0.05],
-                    max,
-                    seat: None,
-                    hand: Some((joint, *point)),
-                })?;
-                // Back to standing.
-                let target = s.standing_still(0.1);
-                s.transition(Transition {
-                    names: &["idle"],
-                    settle: &[],
-                    label: "reach",
-                    target,
-                    tol: [0.1, 0.05],
-                    max: 4,
-                    seat: None,
-                    hand: None,
-                })?;
-                ("reach", e)
-            }
-            Step::Turn { facing } => {
-                s.turn(*facing)?;
-                let f = s.state.frames.last().map_or([0.0, 0.0], |fr| facing_of(&fr.joints));
-                ("turn", (f[0] - facing[0]).hypot(f[1] - facing[1]))
-            }
-            Step::Idle { seconds } => ("idle", s.hold(&["idle"], "idle", *seconds)?),
-            Step::Stop => {
-                let target = s.standing_still(0.3);
-                (
-                    "stop",
+                        hand: Some((joint, *point)),
+                    })?;
+                    // Back to standing.
+                    let target = s.standing_still(0.1);
                     s.transition(Transition {
                         names: &["idle"],
                         settle: &[],
-                        label: "stop",
+                        label: "reach",
                         target,
-                        tol: [0.3, 0.1],
+                        tol: [0.1, 0.05],
                         max: 4,
                         seat: None,
                         hand: None,
-                    })?,
-                )
-            }
-        };
-        outcomes.push(StepOutcome {
-            action: *action,
-            verb,
-            frames: [from, s.state.frames.len()],
-            error_m,
-            joint: anchor.map(|a| a.0),
-            target: anchor.map(|a| a.1),
-            route_m,
-            seconds: clock.elapsed().as_secs_f64(),
-        });
-    }
-    Ok(SceneMotion { frames: s.state.frames, labels: s.labels, seat_contact: s.seat_contact, hand_contact: s.hand_contact, outcomes })
+                    })?;
+                    ("reach", e)
+                }
+                Step::Turn { facing } => {
+                    s.turn(*facing)?;
+                    let f = s.state.frames.last().map_or([0.0, 0.0], |fr| facing_of(&fr.joints));
+                    ("turn", (f[0] - facing[0]).hypot(f[1] - facing[1]))
+                }
+                Step::Idle { seconds } => ("idle", s.hold(&["idle"], "idle", *seconds)?),
+                Step::Stop => {
+                    let target = s.standing_still(0.3);
+                    (
+                        "stop",
+                        s.transition(Transition {
+                            names: &["idle"],
+                            settle: &[],
+                            label: "stop",
+                            target,
+                            tol: [0.3, 0.1],
+                            max: 4,
+                            seat: None,
+                            hand: None,
+                        })?,
+                    )
+                }
+            };
+            outcomes.push(StepOutcome {
+                action: *action,
+                verb,
+                frames: [from, s.state.frames.len()],
+                error_m,
+                joint: anchor.map(|a| a.0),
+                target: anchor.map(|a| a.1),
+                route_m,
+                seconds: clock.elapsed().as_secs_f64(),
+            });
+        }
+        Ok(SceneMotion { frames: s.state.frames, labels: s.labels, seat_contact: s.seat_contact, hand_contact: s.hand_contact, outcomes })
+    })
 }
 
 impl SceneMotion {
