@@ -384,44 +384,67 @@ unsafe fn back_rows_avx2<const R: usize, const C: usize>(dy: &[f32], stride: usi
 /// weight vectors and a `dy` vector of the 16 registers).
 const BACK_ROWS_AVX2: usize = 6;
 
+/// The row blocks and column steps every backward driver shares: for each block of at most `block` rows of `dy`
+/// (and of `out`, `[rows, n]`), `step(dy_rows, out_rows, rows_in_block, k)` runs a kernel from input column `k` of
+/// `cols` and returns how many columns it did.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn back_blocks(
+    dy: &[f32],
+    stride: usize,
+    rows: usize,
+    n: usize,
+    cols: std::ops::Range<usize>,
+    out: *mut f32,
+    block: usize,
+    mut step: impl FnMut(&[f32], *mut f32, usize, usize) -> usize,
+) {
+    let mut r = 0;
+    while r < rows {
+        let left = (rows - r).min(block);
+        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
+        let mut k = cols.start;
+        while k < cols.end {
+            k += step(d, o, left, k);
+        }
+        r += left;
+    }
+}
+
+/// `$kernel::<R, $c>` for the `$left` rows of a block (`R` a constant up to `$block`).
+#[cfg(target_arch = "x86_64")]
+macro_rules! back_kernel {
+    ($kernel:ident, $c:literal, $block:ident, $left:expr, ($d:expr, $stride:expr, $packed:expr, $n:expr, $k:expr, $o:expr)) => {
+        match $left {
+            1 => $kernel::<1, $c>($d, $stride, $packed, $n, $k, $o),
+            2 => $kernel::<2, $c>($d, $stride, $packed, $n, $k, $o),
+            3 => $kernel::<3, $c>($d, $stride, $packed, $n, $k, $o),
+            4 => $kernel::<4, $c>($d, $stride, $packed, $n, $k, $o),
+            5 => $kernel::<5, $c>($d, $stride, $packed, $n, $k, $o),
+            _ => $kernel::<$block, $c>($d, $stride, $packed, $n, $k, $o),
+        }
+    };
+}
+
 /// # Safety
 /// The CPU must have AVX2 and FMA; `out` as [`back_columns`] says.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn back_columns_avx2(dy: &[f32], stride: usize, rows: usize, packed: &[f32], n: usize, cols: std::ops::Range<usize>, out: *mut f32) {
-    let mut r = 0;
-    while r < rows {
-        let left = (rows - r).min(BACK_ROWS_AVX2);
-        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
-        let mut k = cols.start;
-        while k < cols.end {
-            let two = k + 2 <= cols.end;
-            macro_rules! rows {
-                ($c:literal) => {
-                    // SAFETY: AVX2 and FMA are present (caller); `left` rows of `d` and of `o`, columns k..k + $c
-                    // inside `cols`, which the caller's `out` owns.
-                    unsafe {
-                        match left {
-                            1 => back_rows_avx2::<1, $c>(d, stride, packed, n, k, o),
-                            2 => back_rows_avx2::<2, $c>(d, stride, packed, n, k, o),
-                            3 => back_rows_avx2::<3, $c>(d, stride, packed, n, k, o),
-                            4 => back_rows_avx2::<4, $c>(d, stride, packed, n, k, o),
-                            5 => back_rows_avx2::<5, $c>(d, stride, packed, n, k, o),
-                            _ => back_rows_avx2::<BACK_ROWS_AVX2, $c>(d, stride, packed, n, k, o),
-                        }
-                    }
-                };
-            }
-            if two {
-                rows!(2);
-                k += 2;
+    let end = cols.end;
+    back_blocks(dy, stride, rows, n, cols, out, BACK_ROWS_AVX2, |d, o, left, k| {
+        // SAFETY: AVX2 and FMA are present (caller); `left` rows of `d` and of `o`, columns k..k + 2 (or k + 1)
+        // inside `cols`, which the caller's `out` owns.
+        unsafe {
+            if k + 2 <= end {
+                back_kernel!(back_rows_avx2, 2, BACK_ROWS_AVX2, left, (d, stride, packed, n, k, o));
+                2
             } else {
-                rows!(1);
-                k += 1;
+                back_kernel!(back_rows_avx2, 1, BACK_ROWS_AVX2, left, (d, stride, packed, n, k, o));
+                1
             }
         }
-        r += left;
-    }
+    });
 }
 
 /// [`back_rows_avx2`] on 512-bit registers, four input columns at a time: each register holds two columns' 8-lane
@@ -496,41 +519,23 @@ unsafe fn back_columns_avx512(
     cols: std::ops::Range<usize>,
     out: *mut f32,
 ) {
-    let mut r = 0;
-    while r < rows {
-        let left = (rows - r).min(BACK_ROWS_AVX512);
-        let (d, o) = (&dy[r * stride..], out.wrapping_add(r * n));
-        let mut k = cols.start;
-        while k < cols.end {
-            macro_rules! rows {
-                ($kernel:ident, $c:literal) => {
-                    // SAFETY: the ISA is present (caller); `left` rows of `d` and of `o`, columns k..k + (the
-                    // kernel's columns) inside `cols`, which the caller's `out` owns.
-                    unsafe {
-                        match left {
-                            1 => $kernel::<1, $c>(d, stride, packed, n, k, o),
-                            2 => $kernel::<2, $c>(d, stride, packed, n, k, o),
-                            3 => $kernel::<3, $c>(d, stride, packed, n, k, o),
-                            4 => $kernel::<4, $c>(d, stride, packed, n, k, o),
-                            5 => $kernel::<5, $c>(d, stride, packed, n, k, o),
-                            _ => $kernel::<BACK_ROWS_AVX512, $c>(d, stride, packed, n, k, o),
-                        }
-                    }
-                };
-            }
-            if k + 4 <= cols.end {
-                rows!(back_rows_avx512, 2);
-                k += 4;
-            } else if k + 2 <= cols.end {
-                rows!(back_rows_avx512, 1);
-                k += 2;
+    let end = cols.end;
+    back_blocks(dy, stride, rows, n, cols, out, BACK_ROWS_AVX512, |d, o, left, k| {
+        // SAFETY: AVX-512F, AVX2 and FMA are present (caller); `left` rows of `d` and of `o`, columns k..k + 4
+        // (or + 2, + 1) inside `cols`, which the caller's `out` owns.
+        unsafe {
+            if k + 4 <= end {
+                back_kernel!(back_rows_avx512, 2, BACK_ROWS_AVX512, left, (d, stride, packed, n, k, o));
+                4
+            } else if k + 2 <= end {
+                back_kernel!(back_rows_avx512, 1, BACK_ROWS_AVX512, left, (d, stride, packed, n, k, o));
+                2
             } else {
-                rows!(back_rows_avx2, 1);
-                k += 1;
+                back_kernel!(back_rows_avx2, 1, BACK_ROWS_AVX512, left, (d, stride, packed, n, k, o));
+                1
             }
         }
-        r += left;
-    }
+    });
 }
 
 /// `out [rows, ..cols] = x [rows, n] · panel + bias`, on the best kernel this CPU has.
