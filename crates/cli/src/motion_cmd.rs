@@ -83,6 +83,11 @@ pub struct MotionArgs {
     /// target at each one's end) or `whole` (on all its frames at once, the target at its last frame: the paper's)
     #[arg(long, value_enum, default_value_t = motion_latent::scene::SceneOptions::default().snippet_loss, requires = "script")]
     pub snippet_loss: motion_latent::scene::SnippetLoss,
+    /// Motion in a scene: leave the frames where the rollout put them, without the push-out that takes every joint
+    /// out of the scene's φ by small smooth translations of the whole body (`motion_latent::scene::push`; for
+    /// ablations)
+    #[arg(long, requires = "script")]
+    pub no_push_out: bool,
     /// Motion in a scene: what chooses the walks' start noises — `optimise` (latent optimisation) or `policy` (the
     /// trained locomotion policy, --policy); transitions and the stop at a walk's goal are always optimised
     #[arg(long, value_enum, default_value_t = ControllerChoice::Optimise, requires = "script")]
@@ -209,6 +214,7 @@ pub fn run(args: &MotionArgs) -> Result<()> {
             snippet_commit: args.snippet_commit,
             snippet_iterations: args.snippet_iterations,
             snippet_loss: args.snippet_loss,
+            push: if args.no_push_out { None } else { SceneOptions::default().push },
             ..SceneOptions::default()
         };
         o.check().context("--snippet / --snippet-commit")?;

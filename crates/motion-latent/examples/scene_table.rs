@@ -9,7 +9,7 @@
 //! the table; `--json FILE` writes every run.
 //!
 //! `cargo run --release -p motion-latent --example scene_table -- [--layouts 20] [--seeds 3] [--first 3000]
-//! [--iterations N] [--transition-iterations N] [--sit-primitives N] [--reach-primitives N] [--snippet K] [--snippet-commit C] [--snippet-iterations N] [--snippet-whole] [--model DIR] [--policy FILE|default] [--trace VERBS] [--part sit] [--json FILE]` (`--policy`: the walks by a
+//! [--iterations N] [--transition-iterations N] [--sit-primitives N] [--reach-primitives N] [--snippet K] [--snippet-commit C] [--snippet-iterations N] [--snippet-whole] [--no-push-out] [--push-weights D,V,A,R[,C]] [--save DIR] [--repush DIR] [--model DIR] [--policy FILE|default] [--trace VERBS] [--part sit] [--json FILE]` (`--policy`: the walks by a
 //! locomotion policy, `default` the shipped one; `--part sit`: the sit alone, from the seat's approach facing the
 //! seat: sit, stay 3 s, stand)
 
@@ -38,6 +38,9 @@ struct Run {
     seated_s: Vec<f64>,
     deepest_m: f64,
     deepest_at: String,
+    /// Over the walks: the skating ratio and DART skate (m/s).
+    skate: [f64; 2],
+    push: Option<motion_latent::scene::PushReport>,
     seconds_of_motion: f64,
     seconds: f64,
     error: Option<String>,
@@ -86,6 +89,39 @@ fn trace(m: &motion_latent::scene::SceneMotion, map: &navmap::NavMap) {
     }
 }
 
+/// A run's frames and their labels.
+struct Made {
+    frames: Vec<motion_latent::geometry::BodyFrame>,
+    labels: Vec<String>,
+}
+
+/// `--repush DIR`: a motion `--save DIR --no-push-out` wrote, pushed out with `o`'s push-out (none: as it is) instead
+/// of synthesised again (the push-out runs after the rollout and changes nothing it chose). Only the frames' joints
+/// and translations are used.
+type Repushed = (gs_core::motion::Motion, Vec<motion_latent::geometry::BodyFrame>, Vec<String>, Option<motion_latent::scene::PushReport>);
+fn repush(path: &std::path::Path, map: &navmap::NavMap, o: &SceneOptions, fps: f64) -> Result<Repushed, String> {
+    let mut motion = gs_core::motion::Motion::read(path, |_| None).map_err(|e| e.to_string())?;
+    let joints = motion.joints.clone().ok_or("no joints")?;
+    let nj = joints.len() / motion.trans.len().max(1);
+    let mut frames: Vec<motion_latent::geometry::BodyFrame> = motion
+        .trans
+        .iter()
+        .zip(joints.chunks_exact(nj))
+        .map(|(t, j)| motion_latent::geometry::BodyFrame {
+            transl: glam::DVec3::from_array(*t),
+            global_orient: glam::DMat3::IDENTITY,
+            body_pose: Vec::new(),
+            joints: j.iter().map(|v| glam::DVec3::from_array(*v)).collect(),
+        })
+        .collect();
+    let seated: Vec<bool> = motion.contacts.as_ref().map_or(Vec::new(), |(c, v)| v.chunks_exact(*c).map(|r| r[2] > 0.5).collect());
+    let push = o.push.as_ref().map(|p| motion_latent::scene::push::push_out(&mut frames, &seated, map, p, fps));
+    motion.trans = frames.iter().map(|f| f.transl.to_array()).collect();
+    motion.joints = Some(frames.iter().flat_map(|f| f.joints.iter().map(|j| j.to_array())).collect());
+    let labels = motion.actions.clone().unwrap_or_default();
+    Ok((motion, frames, labels, push))
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (layouts, seeds, first) = (num("--layouts", 20), num("--seeds", 3), num("--first", 3000) as u64);
     let model_dir = arg("--model").map(std::path::PathBuf::from);
@@ -93,6 +129,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         motion_latent::default_model::load(model_dir.as_deref())?;
     model.seam = Some(SeamBlend { fps: model.fps, ..SeamBlend::default() });
     let mut opts = SceneOptions::default();
+    // `--push-weights DEPTH,VELOCITY,ACCELERATION,REST[,CLEAR_M]`: the push-out's weights (for tuning with --repush).
+    if let Some(w) = arg("--push-weights") {
+        let v: Vec<f64> = w.split(',').map(|x| x.parse()).collect::<Result<_, _>>()?;
+        if let (Some(p), [d, s, a, r, rest @ ..]) = (opts.push.as_mut(), v.as_slice()) {
+            (p.w_depth, p.w_smooth, p.w_accel, p.w_rest) = (*d, *s, *a, *r);
+            if let [c, ..] = rest {
+                p.clear_m = *c;
+            }
+        }
+    }
+    if std::env::args().any(|a| a == "--no-push-out") {
+        opts.push = None;
+    }
     if let Some(n) = arg("--iterations").and_then(|v| v.parse().ok()) {
         opts.iterations = n;
     }
@@ -172,6 +221,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 seated_s: Vec::new(),
                 deepest_m: 0.0,
                 deepest_at: String::new(),
+                skate: [f64::NAN; 2],
+                push: None,
                 seconds_of_motion: 0.0,
                 seconds: 0.0,
                 error: None,
@@ -180,13 +231,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 Some(p) => Controller::Policy(p),
                 None => Controller::Optimise,
             };
-            match synthesise_with(&model, &prompts, &seed_frames, &plan, &map, &o, controller) {
-                Err(e) => run.error = Some(e.to_string()),
-                Ok(m) => {
-                    run.seconds_of_motion = m.frames.len() as f64 / model.fps;
+            let name = format!("{layout}_{seed}.npz");
+            let made = match arg("--repush") {
+                Some(dir) => repush(&std::path::Path::new(&dir).join(&name), &map, &o, model.fps),
+                None => synthesise_with(&model, &prompts, &seed_frames, &plan, &map, &o, controller).map_err(|e| e.to_string()).map(|m| {
                     if arg("--trace").is_some() {
                         trace(&m, &map);
                     }
+                    (m.to_motion(model.fps), m.frames.clone(), m.labels.clone(), m.push)
+                }),
+            };
+            match made {
+                Err(e) => run.error = Some(e),
+                Ok((motion, frames, labels, push)) => {
+                    if let Some(dir) = arg("--save") {
+                        std::fs::create_dir_all(&dir)?;
+                        gs_core::write_atomically(&std::path::Path::new(&dir).join(&name), |w| motion.write(w))?;
+                    }
+                    let m = Made { frames, labels };
+                    run.seconds_of_motion = m.frames.len() as f64 / model.fps;
+                    run.push = push;
                     // The deepest joint, which it is and in which step.
                     for (t, f) in m.frames.iter().enumerate() {
                         for (k, j) in f.joints.iter().enumerate() {
@@ -194,12 +258,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                                 && -d > run.deepest_m
                             {
                                 run.deepest_m = -d;
-                                run.deepest_at = format!("joint {k} in {}", m.labels.get(t).map_or("the seed", |l| l.as_str()));
+                                run.deepest_at = format!(
+                                    "joint {k} in {} at frame {t}, ({:.2}, {:.2}, {:.3}){}",
+                                    m.labels.get(t).map_or("the seed", |l| l.as_str()),
+                                    j.x,
+                                    j.y,
+                                    j.z,
+                                    if j.z < d + 1e-9 { ", under the floor" } else { "" }
+                                );
                             }
                         }
                     }
                     // Issue 16's rules, as `aha eval` applies them.
-                    let e = evaluate(&m.to_motion(model.fps), &map)?;
+                    let e = evaluate(&motion, &map)?;
+                    run.skate = [e.walk_skating_ratio, e.walk_dart_skate_m_s];
                     for s in &e.steps {
                         // Steps without a rule (stay) count as done.
                         run.actions.push((s.verb.clone(), s.success.unwrap_or(true), s.error_m.unwrap_or(0.0)));
@@ -213,11 +285,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let line: Vec<String> =
                 run.actions.iter().map(|(v, ok, e)| format!("{v} {} {e:.2}", if *ok { "ok" } else { "MISS" })).collect();
             println!(
-                "layout {layout} seed {seed}: {} | seated {:?} s | deepest {:.3} m ({}) | {:.1} s of motion in {:.1} s{}",
+                "layout {layout} seed {seed}: {} | seated {:?} s | deepest {:.3} m ({}){} | {:.1} s of motion in {:.1} s{}",
                 line.join(", "),
                 run.seated_s.iter().map(|v| (v * 10.0).round() / 10.0).collect::<Vec<_>>(),
                 run.deepest_m,
                 run.deepest_at,
+                run.push
+                    .map(|p| format!(", {:.3} m before the push-out (pushed at most {:.3} m)", p.deepest_before_m, p.max_push_m))
+                    .unwrap_or_default(),
                 run.seconds_of_motion,
                 run.seconds,
                 run.error.as_deref().map(|e| format!(" | error: {e}")).unwrap_or_default()
@@ -242,13 +317,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let clean = runs.iter().filter(|r| r.error.is_none() && r.deepest_m <= 0.02).count();
     println!("| no joint deeper than 2 cm | {:.0}% ({clean}/{}) | |", 100.0 * clean as f64 / runs.len().max(1) as f64, runs.len());
+    let done: Vec<&Run> = runs.iter().filter(|r| r.error.is_none()).collect();
+    let mean = |k: usize| done.iter().map(|r| r.skate[k]).sum::<f64>() / done.len().max(1) as f64;
+    println!("| walks' skating ratio, DART skate (mean of runs) | {:.3}, {:.3} m/s | |", mean(0), mean(1));
     let failed = runs.iter().filter(|r| r.error.is_some()).count();
     println!("| errors | {failed} | |");
     if let Some(path) = arg("--json") {
         let rows: Vec<serde_json::Value> = runs
             .iter()
             .map(|r| {
-                serde_json::json!({"layout": r.layout, "seed": r.seed, "actions": r.actions, "seated_s": r.seated_s, "deepest_m": r.deepest_m, "deepest_at": r.deepest_at,
+                serde_json::json!({"layout": r.layout, "seed": r.seed, "actions": r.actions, "seated_s": r.seated_s, "deepest_m": r.deepest_m, "deepest_at": r.deepest_at, "skate": r.skate, "push": r.push,
                     "seconds_of_motion": r.seconds_of_motion, "seconds": r.seconds, "error": r.error})
             })
             .collect();

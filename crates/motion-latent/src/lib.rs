@@ -29,7 +29,9 @@
 //!   navmap (`navmap.bin`, read through the `navmap` crate) into a checked plan of routes and action points.
 //! - [`scene`]: a plan rolled out in a scene, each primitive's start noise chosen by latent optimisation (route
 //!   following, sit / stand / reach / stop transitions against the navmap's clearance and φ); its files: the step
-//!   driver and options (`scene/mod.rs`), the joint losses (`scene/loss.rs`), the optimised rollout (`scene/synth.rs`).
+//!   driver and options (`scene/mod.rs`), the joint losses (`scene/loss.rs`), the optimised rollout (`scene/synth.rs`),
+//!   and the push-out after it (`scene/push.rs`: smooth per-frame translations of the whole body, by Gauss-Newton
+//!   over all frames, that take every joint out of φ).
 //! - [`visit`]: the visit script of a generated furnished room (door → sofa → sit → stand → reach), for the demo and
 //!   experiments.
 //! - [`scene_eval`]: how a scripted motion went in its scene (`aha eval`): each step against its target by issue 16's

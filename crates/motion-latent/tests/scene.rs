@@ -330,3 +330,76 @@ fn a_reachs_hand_goal_lies_within_the_reachs_tolerance_of_its_point() {
         assert!(phi(point) < HAND_CLEARANCE_M && lift > 0.0 && phi(goal) > phi(point), "layout {layout}: φ {:.3} at the point", phi(point));
     }
 }
+
+/// The push-out on a body carried past a table so close that it clips the table's edge by 4-8 cm: every joint comes
+/// out of φ (to within the 2 cm the issue allows), the body moves smoothly (no frame-to-frame change of the push
+/// over 1 cm, where the walk itself moves 4 cm a frame), the poses are untouched, and frames that never came near
+/// the table stay put.
+#[test]
+fn the_push_out_takes_a_body_clipping_a_table_out_of_it_smoothly() {
+    use motion_latent::geometry::BodyFrame;
+    use motion_latent::scene::push::{PushOut, deepest, push_out};
+    let (cloud, truth) = furnished_room(11);
+    let map = navmap::build(&cloud, &NavParams::default()).unwrap();
+    let [x0, x1, y0, y1] = truth.surfaces[0].top;
+    let motion_latent::default_model::Loaded { seed, .. } = motion_latent::default_model::load(None).unwrap();
+    let first = &seed[0];
+    let p0 = first.joints[PELVIS];
+    // The standing seed's first frame, its pelvis carried at 1.2 m/s (4 cm a frame) along one of the table's sides,
+    // `off` beyond it, from 1.5 m before the table to 1.5 m past it (sides: beyond y1, before y0, beyond x1, before x0).
+    let walk = |side: usize, off: f64| -> Vec<BodyFrame> {
+        let (len, along) = if side < 2 { (x1 - x0, [1.0, 0.0]) } else { (y1 - y0, [0.0, 1.0]) };
+        let start = match side {
+            0 => [x0 - 1.5, y1 + off],
+            1 => [x0 - 1.5, y0 - off],
+            2 => [x1 + off, y0 - 1.5],
+            _ => [x0 - off, y0 - 1.5],
+        };
+        let n = ((len + 3.0) / 0.04) as usize;
+        (0..n)
+            .map(|t| {
+                let s = 0.04 * t as f64;
+                let d = glam::DVec3::new(start[0] + s * along[0] - p0.x, start[1] + s * along[1] - p0.y, 0.0);
+                BodyFrame {
+                    transl: first.transl + d,
+                    global_orient: first.global_orient,
+                    body_pose: first.body_pose.clone(),
+                    joints: first.joints.iter().map(|j| *j + d).collect(),
+                }
+            })
+            .collect()
+    };
+    // A side with room to walk 0.6 m from it, then the largest distance from it at which the body clips the table
+    // by at least 4 cm.
+    let side = (0..4).find(|s| deepest(&walk(*s, 0.6), &map) == 0.0).expect("a side of the table to walk along");
+    let off = (0..60).map(|k| 0.6 - 0.01 * k as f64).find(|o| deepest(&walk(side, *o), &map) >= 0.04).unwrap();
+    let frames = walk(side, off);
+    let before = deepest(&frames, &map);
+    assert!(before <= 0.08, "{before} m deep at {off} m from the edge");
+    let mut pushed = frames.clone();
+    let report = push_out(&mut pushed, &[], &map, &PushOut::default(), 30.0);
+    eprintln!("{:.2} m from the edge: {report:?}", off);
+    assert_eq!(report.deepest_before_m, before);
+    let after = deepest(&pushed, &map);
+    assert!(after <= 0.02 && report.deepest_after_m == after && report.frames_moved > 0, "{report:?}");
+    for t in 0..frames.len() {
+        let d = pushed[t].transl - frames[t].transl;
+        for (a, b) in pushed[t].joints.iter().zip(&frames[t].joints) {
+            assert!((*a - *b - d).length() < 1e-12, "frame {t}: the joints moved with the translation");
+        }
+        assert_eq!(pushed[t].body_pose, frames[t].body_pose);
+        if t > 0 {
+            let step = d - (pushed[t - 1].transl - frames[t - 1].transl);
+            assert!(step.length() < 0.01, "frame {t}: the push changed by {:.3} m in one frame", step.length());
+        }
+    }
+    // The first and last frames are 1.5 m from the table's ends: beyond a push's reach.
+    for t in [0, frames.len() - 1] {
+        assert!((pushed[t].transl - frames[t].transl).length() < 0.01, "frame {t} moved");
+    }
+    // Nothing inside: nothing moves.
+    let mut clear = frames[..5].to_vec();
+    let r = push_out(&mut clear, &[], &map, &PushOut::default(), 30.0);
+    assert_eq!((r.frames_moved, r.max_push_m), (0, 0.0));
+    assert!(clear.iter().zip(&frames).all(|(a, b)| a.transl == b.transl));
+}

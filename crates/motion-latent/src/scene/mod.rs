@@ -55,6 +55,11 @@
 //! The walks' stop kept once begun, at 32 steps ([`STOP_RADIUS_M`]; same 12 layouts, reach on the hand): walks 22 →
 //! 29 of 32, sit 7 → 9, stand 11 → 10, reach 11 → 10, stay 12 and 12; a joint deeper than 2 cm in 11 → 12 of 12 runs.
 //!
+//! After the rollout, the push-out ([`push`], [`SceneOptions::push`]) moves the body of each frame by a small,
+//! smooth translation so that no joint stays inside φ: the latent optimisation pays φ but cannot forbid it (every
+//! run of the scene table's layouts 3000-3011 had a joint 2.2-5.5 cm inside, a swinging foot by a chair or a knee
+//! under a table top). The anchored steps are measured again after it ([`StepOutcome::error_m`]).
+//!
 //! The optimiser is Adam on the start noises with a prior `λ‖z‖²/D` on each, [`SceneOptions::iterations`] steps per
 //! walking primitive, [`SceneOptions::snippet_iterations`] per transition snippet ([`SceneOptions::transition_iterations`]
 //! per transition primitive optimised alone and per seated stay's primitive), keeping the best iterate. The same
@@ -62,11 +67,12 @@
 
 //! Files: `mod.rs` (this: the options, the outcome types and [`synthesise_with`], which turns each plan step into
 //! walks and transitions), `loss.rs` (the losses on a primitive's world joints with their gradients — progress,
-//! stop, touch, facing, posture, collision — the hand and route geometry) and `synth.rs` (the rollout state, Adam on
+//! stop, touch, facing, posture, collision — the hand and route geometry), `synth.rs` (the rollout state, Adam on
 //! the start noises, one primitive, a jointly optimised snippet, and the walk, transition and hold that build on
-//! them).
+//! them, and the contacts each frame reaches) and `push.rs` (the push-out).
 
 mod loss;
+pub mod push;
 mod synth;
 
 use std::time::Instant;
@@ -88,6 +94,7 @@ pub use loss::{
     BODY_RADII_M, HAND_CLEARANCE_M, HAND_LIFT_MAX_M, HAND_M, Posture, TOUCH_WEIGHT, Target, elbow_of, hand_goal, hand_point, reach_point,
     reach_point_of, transition_loss,
 };
+pub use push::{PushOut, PushReport};
 use synth::{Synth, Transition};
 
 /// Joints of the 22-joint SMPL body used by the losses.
@@ -194,6 +201,9 @@ pub struct SceneOptions {
     pub snippet_iterations: usize,
     /// How a snippet's frames are scored ([`SnippetLoss`]).
     pub snippet_loss: SnippetLoss,
+    /// The push-out after the rollout ([`push`]: every joint out of φ by small smooth translations); `None` leaves
+    /// the frames where the rollout put them.
+    pub push: Option<push::PushOut>,
 }
 
 /// The loss of a jointly optimised snippet of primitives (`aha motion --snippet-loss whole|each`).
@@ -247,6 +257,7 @@ impl Default for SceneOptions {
             snippet_commit: 1,
             snippet_iterations: 32,
             snippet_loss: SnippetLoss::EachPrimitive,
+            push: Some(push::PushOut::default()),
         }
     }
 }
@@ -260,7 +271,10 @@ pub struct StepOutcome {
     /// Frames `[start, end)` of the motion.
     pub frames: [usize; 2],
     /// The anchor joint's distance from its target at the end (metres; horizontal for walks; for a reach the
-    /// hand's closest approach, [`reach_point`]).
+    /// hand's closest approach, [`reach_point`]; the larger of the horizontal and vertical distances for a sit and a
+    /// stand). Measured on the final frames, after the push-out, for the steps with an anchor; a turn's (the facing
+    /// vector's error), a stop's, an idle's and a standing stay's (the pelvis from where it stood) as the rollout
+    /// left them, before it.
     pub error_m: f64,
     /// The anchor joint, its target (nav; a NaN height: horizontal only) and a walk's A* route length.
     pub joint: Option<usize>,
@@ -279,6 +293,8 @@ pub struct SceneMotion {
     pub seat_contact: Vec<bool>,
     pub hand_contact: Vec<[bool; 2]>,
     pub outcomes: Vec<StepOutcome>,
+    /// What the push-out did, when it ran ([`SceneOptions::push`]).
+    pub push: Option<push::PushReport>,
 }
 
 /// A loss on a primitive's world joints `[F·J·3]`: its value and gradient.
@@ -410,8 +426,8 @@ pub fn synthesise_with(
             warm,
             warm_rest: Vec::new(),
             labels: Vec::new(),
-            seat_contact: Vec::new(),
-            hand_contact: Vec::new(),
+            seat_goal: Vec::new(),
+            hand_goal: Vec::new(),
             standing_pelvis,
             start_pelvis: placed.last().map_or(DVec3::ZERO, |f| f.joints[PELVIS]),
             controller,
@@ -574,14 +590,46 @@ pub fn synthesise_with(
                 seconds: clock.elapsed().as_secs_f64(),
             });
         }
-        Ok(SceneMotion { frames: s.state.frames, labels: s.labels, seat_contact: s.seat_contact, hand_contact: s.hand_contact, outcomes })
+        let Synth { state, labels, seat_goal, hand_goal, .. } = s;
+        let mut frames = state.frames;
+        // The push-out spares a seated pelvis the seat it reached ([`push::SEATED_MARGIN_M`]).
+        let seated = synth::contacts(&frames, &seat_goal, &hand_goal).0;
+        let push = o.push.as_ref().map(|p| push::push_out(&mut frames, &seated, map, p, model.fps));
+        let (seat_contact, hand_contact) = synth::contacts(&frames, &seat_goal, &hand_goal);
+        let mut m = SceneMotion { frames, labels, seat_contact, hand_contact, outcomes, push };
+        if push.is_some() {
+            m.remeasure();
+        }
+        Ok(m)
     })
 }
 
 impl SceneMotion {
-    /// One line per step: the action, its verb, its frames, how far its anchor ended from its target, its time.
+    /// Measure the anchored steps again on the frames as they are (after the push-out), by the rules the rollout
+    /// measured them with.
+    fn remeasure(&mut self) {
+        for o in &mut self.outcomes {
+            let (Some(j), Some(g), [a, b]) = (o.joint, o.target, o.frames) else { continue };
+            let Some(last) = b.checked_sub(1).and_then(|t| self.frames.get(t)) else { continue };
+            let x = last.joints[j];
+            let (h, v) = ((x.x - g[0]).hypot(x.y - g[1]), (x.z - g[2]).abs());
+            o.error_m = match o.verb {
+                "walk" => h,
+                "sit" | "stand" => h.max(v),
+                "reach" => self.frames[a..b]
+                    .iter()
+                    .map(|f| (reach_point(&f.joints, j) - DVec3::from_array(g)).length())
+                    .fold(f64::INFINITY, f64::min),
+                _ => (x - DVec3::from_array(g)).length(),
+            };
+        }
+    }
+
+    /// One line per step: the action, its verb, its frames, how far its anchor ended from its target, its time; and
+    /// what the push-out did.
     pub fn summary(&self) -> String {
-        self.outcomes
+        let mut out: String = self
+            .outcomes
             .iter()
             .map(|s| {
                 format!(
@@ -589,7 +637,14 @@ impl SceneMotion {
                     s.action, s.verb, s.frames[0], s.frames[1], s.error_m, s.seconds
                 )
             })
-            .collect()
+            .collect();
+        if let Some(p) = &self.push {
+            out += &format!(
+                "push-out: deepest joint {:.3} -> {:.3} m inside the scene, {} frames moved, at most {:.3} m\n",
+                p.deepest_before_m, p.deepest_after_m, p.frames_moved, p.max_push_m
+            );
+        }
+        out
     }
 
     /// As `motion.npz`: the 22 body joints, `actions` (a label per frame) and `contacts` `[T, 5]` in contact-refine's

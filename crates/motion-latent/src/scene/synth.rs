@@ -12,6 +12,7 @@ use super::loss::{Reach, collision, facing_term, length, point_at, posture, proj
 use super::*;
 use crate::diffusion::{Condition, normal};
 use crate::error::{MotionError, Result};
+use crate::geometry::BodyFrame;
 use crate::grad::{PrimitiveGrad, world_joints, world_joints_backward};
 use crate::prompts::PromptTable;
 use crate::rollout::{FloorTracking, MotionModel, RolloutState};
@@ -102,6 +103,33 @@ pub(super) struct Emit<'t> {
     hand: Option<(usize, [f64; 3])>,
 }
 
+/// The contacts of each frame that are reached, not only meant: the pelvis within 10 cm horizontally and 8 cm
+/// vertically of its seated goal, a hand ([`reach_point`]) within 5 cm of its reach point.
+pub(super) fn contacts(
+    frames: &[BodyFrame],
+    seat_goal: &[Option<[f64; 3]>],
+    hand_goal: &[Option<(usize, [f64; 3])>],
+) -> (Vec<bool>, Vec<[bool; 2]>) {
+    let seat = frames
+        .iter()
+        .zip(seat_goal)
+        .map(|(f, g)| {
+            let p = f.joints[PELVIS];
+            g.is_some_and(|g| (p.x - g[0]).hypot(p.y - g[1]) <= 0.10 && (p.z - g[2]).abs() <= 0.08)
+        })
+        .collect();
+    let hand = frames
+        .iter()
+        .zip(hand_goal)
+        .map(|(f, h)| {
+            let touch =
+                |side: usize| h.is_some_and(|(j, g)| j == side && (reach_point(&f.joints, j) - DVec3::from_array(g)).length() <= 0.05);
+            [touch(LEFT_WRIST), touch(RIGHT_WRIST)]
+        })
+        .collect();
+    (seat, hand)
+}
+
 /// Rolls a plan out.
 pub(super) struct Synth<'a> {
     pub(super) model: &'a MotionModel,
@@ -117,8 +145,9 @@ pub(super) struct Synth<'a> {
     pub(super) warm: Vec<f32>,
     pub(super) warm_rest: Vec<Vec<f32>>,
     pub(super) labels: Vec<String>,
-    pub(super) seat_contact: Vec<bool>,
-    pub(super) hand_contact: Vec<[bool; 2]>,
+    /// Per frame, the contacts its primitive meant: the seated pelvis goal, the reaching wrist with its point.
+    pub(super) seat_goal: Vec<Option<[f64; 3]>>,
+    pub(super) hand_goal: Vec<Option<(usize, [f64; 3])>>,
     pub(super) standing_pelvis: f64,
     /// The placed seed's last pelvis: where the body is before the first primitive.
     pub(super) start_pelvis: DVec3,
@@ -135,9 +164,8 @@ impl Synth<'_> {
         Err(MotionError::Invalid(format!("the model knows none of the labels {}", names.join(", "))))
     }
 
-    /// Optimise one primitive's start noise against `loss` and append the primitive, labelled `label`.
-    /// The contacts of a frame are those achieved, not only intended: the pelvis within 10 cm horizontally and 8 cm
-    /// vertically of its seated goal, a hand ([`reach_point`]) within 5 cm of its reach point.
+    /// Optimise one primitive's start noise against `loss` and append the primitive, labelled `label`, with the
+    /// contacts it means (judged on the final frames, [`contacts`]).
     fn primitive(&mut self, iterations: usize, loss: &JointLoss, emit: Emit) -> Result<f64> {
         let (m, text, label) = (self.model, emit.text, emit.label);
         let d = self.warm.len();
@@ -235,16 +263,8 @@ impl Synth<'_> {
         m.step(&mut self.state, text, z, self.o.guidance, None, Some(&self.floor));
         let added = self.state.frames.len() - before;
         self.labels.extend(std::iter::repeat_n(label.to_string(), added));
-        for f in &self.state.frames[before..] {
-            let on_seat = seat.is_some_and(|g| {
-                let p = f.joints[PELVIS];
-                (p.x - g[0]).hypot(p.y - g[1]) <= 0.10 && (p.z - g[2]).abs() <= 0.08
-            });
-            let touch =
-                |side: usize| hand.is_some_and(|(j, g)| j == side && (reach_point(&f.joints, j) - DVec3::from_array(g)).length() <= 0.05);
-            self.seat_contact.push(on_seat);
-            self.hand_contact.push([touch(LEFT_WRIST), touch(RIGHT_WRIST)]);
-        }
+        self.seat_goal.extend(std::iter::repeat_n(seat, added));
+        self.hand_goal.extend(std::iter::repeat_n(hand, added));
     }
 
     /// One walking primitive from the policy's mean action toward `waypoint`.
