@@ -7,7 +7,7 @@ use glam::DVec3;
 use motion_latent::default_model::{DartFiles, Loaded, ModelSource};
 use motion_latent::prompts::expand_script;
 use motion_latent::rollout::{GenerateOptions, Sampler};
-use motion_latent::scene::SceneOptions;
+use motion_latent::scene::SceneArgs;
 use motion_latent::script::Script;
 
 #[derive(clap::Args)]
@@ -61,33 +61,8 @@ pub struct MotionArgs {
     /// Motion in a scene: the script.toml of actions (walk, sit, stay, stand, reach, turn, idle, stop)
     #[arg(long, value_name = "FILE", requires = "navmap")]
     pub script: Option<PathBuf>,
-    /// Motion in a scene: Adam steps of the latent optimisation per primitive
-    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().iterations)]
-    pub iterations: usize,
-    /// Motion in a scene: Adam steps per transition primitive optimised alone (with --snippet 1) and per seated
-    /// stay's primitive
-    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().transition_iterations, requires = "script")]
-    pub transition_iterations: usize,
-    /// Motion in a scene: Adam steps per jointly optimised snippet of a transition (sit, stand, reach, turn, stop)
-    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().snippet_iterations, requires = "script")]
-    pub snippet_iterations: usize,
-    /// Motion in a scene: primitives whose start noises a transition optimises jointly, through the history each
-    /// hands the next (receding horizon: the first --snippet-commit are kept, the rest warm-start the next); 1 = one
-    /// primitive at a time
-    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().snippet, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=16), requires = "script")]
-    pub snippet: usize,
-    /// Motion in a scene: of each jointly optimised snippet, how many primitives are kept
-    #[arg(long, default_value_t = motion_latent::scene::SceneOptions::default().snippet_commit, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=16), requires = "script")]
-    pub snippet_commit: usize,
-    /// Motion in a scene: a jointly optimised snippet's loss — `each` (the transition loss on every primitive, the
-    /// target at each one's end) or `whole` (on all its frames at once, the target at its last frame: the paper's)
-    #[arg(long, value_enum, default_value_t = motion_latent::scene::SceneOptions::default().snippet_loss, requires = "script")]
-    pub snippet_loss: motion_latent::scene::SnippetLoss,
-    /// Motion in a scene: leave the frames where the rollout put them, without the push-out that takes every joint
-    /// out of the scene's φ by small smooth translations of the whole body (`motion_latent::scene::push`; for
-    /// ablations)
-    #[arg(long, requires = "script")]
-    pub no_push_out: bool,
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Motion in a scene: what chooses the walks' start noises — `optimise` (latent optimisation) or `policy` (the
     /// trained locomotion policy, --policy); transitions and the stop at a walk's goal are always optimised
     #[arg(long, value_enum, default_value_t = ControllerChoice::Optimise, requires = "script")]
@@ -160,6 +135,9 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     if !args.guidance.is_finite() {
         bail!("--guidance must be a finite number");
     }
+    if args.script.is_none() && args.scene != SceneArgs::default() {
+        bail!("--iterations, --snippet, --no-push-out and the other scene options are for motion in a scene (--navmap and --script)");
+    }
     // A script is resolved against its navmap before any model is loaded, so its errors come first.
     let scene = match (&args.navmap, &args.script) {
         (Some(nav), Some(script)) => {
@@ -205,19 +183,7 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         }
     };
     if let Some((map, plan)) = &scene {
-        let o = SceneOptions {
-            seed: args.seed,
-            guidance: args.guidance,
-            iterations: args.iterations,
-            transition_iterations: args.transition_iterations,
-            snippet: args.snippet,
-            snippet_commit: args.snippet_commit,
-            snippet_iterations: args.snippet_iterations,
-            snippet_loss: args.snippet_loss,
-            push: if args.no_push_out { None } else { SceneOptions::default().push },
-            ..SceneOptions::default()
-        };
-        o.check().context("--snippet / --snippet-commit")?;
+        let o = args.scene.options(args.seed, args.guidance).context("--snippet / --snippet-commit")?;
         let clock = std::time::Instant::now();
         let controller = match &policy {
             Some(p) => motion_latent::scene::Controller::Policy(p),

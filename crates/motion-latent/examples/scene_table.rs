@@ -8,10 +8,13 @@
 //! and per run whether any joint went deeper than 2 cm into the scene (φ < −0.02 m). Prints one line per run and
 //! the table; `--json FILE` writes every run.
 //!
-//! `cargo run --release -p motion-latent --example scene_table -- [--layouts 20] [--seeds 3] [--first 3000]
-//! [--iterations N] [--transition-iterations N] [--sit-primitives N] [--reach-primitives N] [--snippet K] [--snippet-commit C] [--snippet-iterations N] [--snippet-whole] [--no-push-out] [--push-weights D,V,A,R[,C]] [--save DIR] [--repush DIR] [--model DIR] [--policy FILE|default] [--trace VERBS] [--part sit] [--json FILE]` (`--policy`: the walks by a
-//! locomotion policy, `default` the shipped one; `--part sit`: the sit alone, from the seat's approach facing the
-//! seat: sit, stay 3 s, stand)
+//! `cargo run --release -p motion-latent --features clap --example scene_table -- [--layouts 20] [--seeds 3]
+//! [--seed-from 0] [--first 3000] [aha motion's scene options: --iterations N, --transition-iterations N,
+//! --snippet K, --snippet-commit C, --snippet-iterations N, --snippet-loss each|whole, --sit-primitives N,
+//! --reach-primitives N, --no-push-out] [--push-weights D,V,A,R[,C]] [--save DIR] [--repush DIR] [--model DIR]
+//! [--policy FILE|default] [--trace VERBS] [--part sit] [--json FILE]` (`--help` lists them; `--policy`: the walks
+//! by a locomotion policy, `default` the shipped one; `--part sit`: the sit alone, from the seat's approach facing
+//! the seat: sit, stay 3 s, stand)
 
 use gs_core::procedural::{SeatKind, furnished_room};
 use motion_latent::scene::{Controller, SceneOptions, synthesise_with};
@@ -20,13 +23,48 @@ use motion_latent::script::Script;
 use motion_latent::seam::SeamBlend;
 use navmap::{NavParams, RouteOptions};
 
-fn arg(name: &str) -> Option<String> {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1).cloned())
-}
-
-fn num(name: &str, default: usize) -> usize {
-    arg(name).and_then(|v| v.parse().ok()).unwrap_or(default)
+#[derive(clap::Parser)]
+#[command(about = "Issue 16's success table in held-out furnished rooms")]
+struct Args {
+    /// How many layouts, from --first
+    #[arg(long, default_value_t = 20)]
+    layouts: u64,
+    /// Seeds 0..N of each layout (from --seed-from)
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// The first seed
+    #[arg(long, default_value_t = 0)]
+    seed_from: u64,
+    /// The first layout (`furnished_room` seed)
+    #[arg(long, default_value_t = 3000)]
+    first: u64,
+    #[command(flatten)]
+    scene: motion_latent::scene::SceneArgs,
+    /// The push-out's weights DEPTH,VELOCITY,ACCELERATION,REST[,CLEAR_M] (for tuning with --repush)
+    #[arg(long, value_name = "D,V,A,R[,C]")]
+    push_weights: Option<String>,
+    /// Write each run's motion.npz to DIR/LAYOUT_SEED.npz
+    #[arg(long, value_name = "DIR")]
+    save: Option<std::path::PathBuf>,
+    /// Instead of synthesising: read the motions --save --no-push-out wrote to DIR and push them out (or not, with
+    /// --no-push-out)
+    #[arg(long, value_name = "DIR")]
+    repush: Option<std::path::PathBuf>,
+    /// A model folder (the embedded default model otherwise)
+    #[arg(long, value_name = "DIR")]
+    model: Option<std::path::PathBuf>,
+    /// The walks by a locomotion policy: a policy file, or `default` for the shipped one
+    #[arg(long, value_name = "FILE|default")]
+    policy: Option<String>,
+    /// Print the pelvis every 4th frame of the steps with these verbs (comma-separated)
+    #[arg(long, value_name = "VERBS")]
+    trace: Option<String>,
+    /// `sit`: the sit alone, from the seat's approach facing the seat
+    #[arg(long)]
+    part: Option<String>,
+    /// Write every run as JSON
+    #[arg(long, value_name = "FILE")]
+    json: Option<std::path::PathBuf>,
 }
 
 struct Run {
@@ -48,8 +86,7 @@ struct Run {
 
 /// `--trace VERBS`: the pelvis every 4th frame of the steps with those verbs (comma-separated), against the step's
 /// target.
-fn trace(m: &motion_latent::scene::SceneMotion, map: &navmap::NavMap) {
-    let verbs = arg("--trace").unwrap_or_default();
+fn trace(m: &motion_latent::scene::SceneMotion, map: &navmap::NavMap, verbs: &str) {
     for o in &m.outcomes {
         if !verbs.split(',').any(|v| v == o.verb) {
             continue;
@@ -123,14 +160,12 @@ fn repush(path: &std::path::Path, map: &navmap::NavMap, o: &SceneOptions, fps: f
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let (layouts, seeds, first) = (num("--layouts", 20), num("--seeds", 3), num("--first", 3000) as u64);
-    let model_dir = arg("--model").map(std::path::PathBuf::from);
+    let args = <Args as clap::Parser>::parse();
     let motion_latent::default_model::Loaded { mut model, prompts, seed: seed_frames, .. } =
-        motion_latent::default_model::load(model_dir.as_deref())?;
+        motion_latent::default_model::load(args.model.as_deref())?;
     model.seam = Some(SeamBlend { fps: model.fps, ..SeamBlend::default() });
-    let mut opts = SceneOptions::default();
-    // `--push-weights DEPTH,VELOCITY,ACCELERATION,REST[,CLEAR_M]`: the push-out's weights (for tuning with --repush).
-    if let Some(w) = arg("--push-weights") {
+    let mut opts = args.scene.options(0, SceneOptions::default().guidance)?;
+    if let Some(w) = &args.push_weights {
         let v: Vec<f64> = w.split(',').map(|x| x.parse()).collect::<Result<_, _>>()?;
         if let (Some(p), [d, s, a, r, rest @ ..]) = (opts.push.as_mut(), v.as_slice()) {
             (p.w_depth, p.w_smooth, p.w_accel, p.w_rest) = (*d, *s, *a, *r);
@@ -139,35 +174,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
-    if std::env::args().any(|a| a == "--no-push-out") {
-        opts.push = None;
-    }
-    if let Some(n) = arg("--iterations").and_then(|v| v.parse().ok()) {
-        opts.iterations = n;
-    }
-    if let Some(n) = arg("--transition-iterations").and_then(|v| v.parse().ok()) {
-        opts.transition_iterations = n;
-    }
-    if let Some(n) = arg("--reach-primitives").and_then(|v| v.parse().ok()) {
-        opts.max_reach_primitives = n;
-    }
-    if let Some(n) = arg("--sit-primitives").and_then(|v| v.parse().ok()) {
-        opts.max_sit_primitives = n;
-    }
-    if let Some(n) = arg("--snippet").and_then(|v| v.parse().ok()) {
-        opts.snippet = n;
-    }
-    if let Some(n) = arg("--snippet-iterations").and_then(|v| v.parse().ok()) {
-        opts.snippet_iterations = n;
-    }
-    if let Some(n) = arg("--snippet-commit").and_then(|v| v.parse().ok()) {
-        opts.snippet_commit = n;
-    }
-    if std::env::args().any(|a| a == "--snippet-whole") {
-        opts.snippet_loss = motion_latent::scene::SnippetLoss::Whole;
-    }
     // `--policy FILE` (or `--policy default`): the walks by a locomotion policy.
-    let policy = match arg("--policy") {
+    let policy = match &args.policy {
         None => None,
         Some(p) => {
             let path = if p == "default" { motion_latent::default_model::policy_path()? } else { std::path::PathBuf::from(p) };
@@ -175,7 +183,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     };
     let mut runs = Vec::new();
-    for layout in first..first + layouts as u64 {
+    for layout in args.first..args.first + args.layouts {
         let (cloud, truth) = furnished_room(layout);
         let map = navmap::build(&cloud, &NavParams::default())?;
         let nav = |p: [f64; 3]| map.scene_to_nav.apply_point(glam::DVec3::from_array(p));
@@ -189,7 +197,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!("layout {layout}: no chair seat found by the navmap; skipped");
             continue;
         };
-        let text = if arg("--part").as_deref() == Some("sit") {
+        let text = if args.part.as_deref() == Some("sit") {
             // The sit alone: from the seat's approach, facing the seat (as a walk there ends), sit, stay, stand.
             let s = &map.seats[seat];
             format!(
@@ -211,7 +219,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 continue;
             }
         };
-        for seed in 0..seeds as u64 {
+        for seed in args.seed_from..args.seeds {
             let clock = std::time::Instant::now();
             let o = SceneOptions { seed, ..opts.clone() };
             let mut run = Run {
@@ -232,11 +240,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 None => Controller::Optimise,
             };
             let name = format!("{layout}_{seed}.npz");
-            let made = match arg("--repush") {
-                Some(dir) => repush(&std::path::Path::new(&dir).join(&name), &map, &o, model.fps),
+            let made = match &args.repush {
+                Some(dir) => repush(&dir.join(&name), &map, &o, model.fps),
                 None => synthesise_with(&model, &prompts, &seed_frames, &plan, &map, &o, controller).map_err(|e| e.to_string()).map(|m| {
-                    if arg("--trace").is_some() {
-                        trace(&m, &map);
+                    if let Some(verbs) = &args.trace {
+                        trace(&m, &map, verbs);
                     }
                     (m.to_motion(model.fps), m.frames.clone(), m.labels.clone(), m.push)
                 }),
@@ -244,9 +252,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             match made {
                 Err(e) => run.error = Some(e),
                 Ok((motion, frames, labels, push)) => {
-                    if let Some(dir) = arg("--save") {
-                        std::fs::create_dir_all(&dir)?;
-                        gs_core::write_atomically(&std::path::Path::new(&dir).join(&name), |w| motion.write(w))?;
+                    if let Some(dir) = &args.save {
+                        std::fs::create_dir_all(dir)?;
+                        gs_core::write_atomically(&dir.join(&name), |w| motion.write(w))?;
                     }
                     let m = Made { frames, labels };
                     run.seconds_of_motion = m.frames.len() as f64 / model.fps;
@@ -322,7 +330,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("| walks' skating ratio, DART skate (mean of runs) | {:.3}, {:.3} m/s | |", mean(0), mean(1));
     let failed = runs.iter().filter(|r| r.error.is_some()).count();
     println!("| errors | {failed} | |");
-    if let Some(path) = arg("--json") {
+    if let Some(path) = &args.json {
         let rows: Vec<serde_json::Value> = runs
             .iter()
             .map(|r| {

@@ -69,8 +69,11 @@
 //! walks and transitions), `loss.rs` (the losses on a primitive's world joints with their gradients — progress,
 //! stop, touch, facing, posture, collision — the hand and route geometry), `synth.rs` (the rollout state, Adam on
 //! the start noises, one primitive, a jointly optimised snippet, and the walk, transition and hold that build on
-//! them, and the contacts each frame reaches) and `push.rs` (the push-out).
+//! them, and the contacts each frame reaches), `push.rs` (the push-out) and `args.rs` (with the `clap` feature:
+//! `SceneArgs`, the options a command line sets).
 
+#[cfg(feature = "clap")]
+mod args;
 mod loss;
 pub mod push;
 mod synth;
@@ -89,6 +92,8 @@ use crate::prompts::PromptTable;
 use crate::rollout::{FloorTracking, MotionModel};
 use crate::script::{Hand, Plan, Step};
 
+#[cfg(feature = "clap")]
+pub use args::SceneArgs;
 use loss::length;
 pub use loss::{
     BODY_RADII_M, HAND_CLEARANCE_M, HAND_LIFT_MAX_M, HAND_M, Posture, TOUCH_WEIGHT, Target, elbow_of, hand_goal, hand_point, reach_point,
