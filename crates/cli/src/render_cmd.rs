@@ -51,7 +51,7 @@ pub struct RenderArgs {
     #[arg(long, value_name = "R,G,B", default_value = "0,0,0", value_parser = parse_vec3)]
     pub background: DVec3,
     /// The scene's up axis for orbit/follow cameras: x, -x, y, -y, z or -z (INRIA/COLMAP captures are usually -y)
-    #[arg(long, default_value = "-y", value_parser = parse_axis)]
+    #[arg(long, default_value = "-y", allow_hyphen_values = true, value_parser = parse_axis)]
     pub up: DVec3,
     /// Orbit centre [default: centre of the scene's 2-98% box]
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3)]

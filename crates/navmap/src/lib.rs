@@ -23,11 +23,14 @@
 //! [`pipeline::build`] runs these steps on a scene with [`NavParams`] ([`params`]) into a [`NavMap`] ([`map`]: the
 //! grids and their queries); it is stored as the `aha.navmap` artifact ([`mod@file`], which also reads a map's
 //! `scene_to_nav` alone for the stages that only place things in the scene); [`preview`] draws it. Procedural test
-//! scenes live in `gs_core::procedural`.
+//! scenes live in `gs_core::procedural`. With the `clap` feature, `args` gives `NavArgs`: the build options as the
+//! command line's arguments, turned into [`NavParams`].
 
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
 pub mod align;
+#[cfg(feature = "clap")]
+mod args;
 pub mod ego;
 pub mod file;
 pub mod filter;
@@ -43,6 +46,8 @@ pub mod volume;
 use std::path::PathBuf;
 
 pub use align::{Alignment, UpChoice, align};
+#[cfg(feature = "clap")]
+pub use args::NavArgs;
 pub use filter::FilterCounts;
 pub use grid::GridSpec;
 pub use map::{MAX_FLOATERS_KEPT, NavMap, NavReport};
