@@ -1,6 +1,6 @@
 //! The push-out: small, smooth per-frame translations of the whole body that take every joint out of the scene.
 //!
-//! The latent optimisation pays φ on the joints but cannot forbid it: a walk has [`SceneOptions::iterations`] Adam
+//! The latent optimisation pays φ on the joints but cannot forbid it: a walk has [`super::SceneOptions::iterations`] Adam
 //! steps a primitive, and a swinging foot that clips a chair leg while stepping in to a seat, or a knee that
 //! touches a table top while standing up, stays there. Over layouts 3000-3011 of the scene table every run had a
 //! joint 2.2-5.5 cm inside φ (ankles and feet in walks, stops and turns next to the furniture, knees in stand-ups;
