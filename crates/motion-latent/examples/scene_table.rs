@@ -151,8 +151,12 @@ fn repush(path: &std::path::Path, map: &navmap::NavMap, o: &SceneOptions, fps: f
             joints: j.iter().map(|v| glam::DVec3::from_array(*v)).collect(),
         })
         .collect();
-    let seated: Vec<bool> = motion.contacts.as_ref().map_or(Vec::new(), |(c, v)| v.chunks_exact(*c).map(|r| r[2] > 0.5).collect());
-    let push = o.push.as_ref().map(|p| motion_latent::scene::push::push_out(&mut frames, &seated, map, p, fps));
+    // contact-refine's part order: left sole, right sole, seat, left palm, right palm.
+    let rows: Vec<&[f64]> = motion.contacts.as_ref().map_or(Vec::new(), |(c, v)| v.chunks_exact(*c).collect());
+    let seat: Vec<bool> = rows.iter().map(|r| r[2] > 0.5).collect();
+    let hands: Vec<[bool; 2]> = rows.iter().map(|r| [r[3] > 0.5, r[4] > 0.5]).collect();
+    let reached = motion_latent::scene::Contacts { seat: &seat, hands: &hands };
+    let push = o.push.as_ref().map(|p| motion_latent::scene::push::push_out(&mut frames, &reached, map, p, fps));
     motion.trans = frames.iter().map(|f| f.transl.to_array()).collect();
     motion.joints = Some(frames.iter().flat_map(|f| f.joints.iter().map(|j| j.to_array())).collect());
     let labels = motion.actions.clone().unwrap_or_default();

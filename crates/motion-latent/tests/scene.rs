@@ -377,7 +377,7 @@ fn the_push_out_takes_a_body_clipping_a_table_out_of_it_smoothly() {
     let before = deepest(&frames, &map);
     assert!(before <= 0.08, "{before} m deep at {off} m from the edge");
     let mut pushed = frames.clone();
-    let report = push_out(&mut pushed, &[], &map, &PushOut::default(), 30.0);
+    let report = push_out(&mut pushed, &Default::default(), &map, &PushOut::default(), 30.0);
     eprintln!("{:.2} m from the edge: {report:?}", off);
     assert_eq!(report.deepest_before_m, before);
     let after = deepest(&pushed, &map);
@@ -399,7 +399,7 @@ fn the_push_out_takes_a_body_clipping_a_table_out_of_it_smoothly() {
     }
     // Nothing inside: nothing moves.
     let mut clear = frames[..5].to_vec();
-    let r = push_out(&mut clear, &[], &map, &PushOut::default(), 30.0);
+    let r = push_out(&mut clear, &Default::default(), &map, &PushOut::default(), 30.0);
     assert_eq!((r.frames_moved, r.max_push_m), (0, 0.0));
     assert!(clear.iter().zip(&frames).all(|(a, b)| a.transl == b.transl));
 }

@@ -99,7 +99,7 @@ pub use loss::{
     BODY_RADII_M, HAND_CLEARANCE_M, HAND_LIFT_MAX_M, HAND_M, Posture, TOUCH_WEIGHT, Target, elbow_of, hand_goal, hand_point, reach_point,
     reach_point_of, transition_loss,
 };
-pub use push::{PushOut, PushReport};
+pub use push::{Contacts, PushOut, PushReport};
 use synth::{Synth, Transition};
 
 /// Joints of the 22-joint SMPL body used by the losses.
@@ -597,9 +597,10 @@ pub fn synthesise_with(
         }
         let Synth { state, labels, seat_goal, hand_goal, .. } = s;
         let mut frames = state.frames;
-        // The push-out spares a seated pelvis the seat it reached ([`push::SEATED_MARGIN_M`]).
-        let seated = synth::contacts(&frames, &seat_goal, &hand_goal).0;
-        let push = o.push.as_ref().map(|p| push::push_out(&mut frames, &seated, map, p, model.fps));
+        // The push-out spares the contacts the rollout reached ([`push::CONTACT_MARGIN_M`]).
+        let (seat, hands) = synth::contacts(&frames, &seat_goal, &hand_goal);
+        let reached = push::Contacts { seat: &seat, hands: &hands };
+        let push = o.push.as_ref().map(|p| push::push_out(&mut frames, &reached, map, p, model.fps));
         let (seat_contact, hand_contact) = synth::contacts(&frames, &seat_goal, &hand_goal);
         let mut m = SceneMotion { frames, labels, seat_contact, hand_contact, outcomes, push };
         if push.is_some() {

@@ -11,7 +11,8 @@
 //!        + w_a Σ_t ‖δ_{t+1} − 2δ_t + δ_{t−1}‖² + w_r Σ_t ‖δ_t‖²`
 //!
 //! with `m_j = min(clear_m, r_j)` ([`BODY_RADII_M`]: the feet's joints stand on the floor with margin 0; on frames
-//! whose pelvis rests on its seat the pelvis and hips get [`SEATED_MARGIN_M`]), `T_t = w_t v̂v̂ᵀ` against a push
+//! whose pelvis rests on its seat the pelvis and hips, and on frames whose hand touches its point that wrist, get
+//! [`CONTACT_MARGIN_M`]), `T_t = w_t v̂v̂ᵀ` against a push
 //! along the pelvis's horizontal direction of motion `v̂` (which would hold a walker back and let it catch up: a
 //! stall and a jump), and `φ̃` φ with a way out of thin objects (`phi_out`). Weights (the defaults): the depth
 //! `w_d = 10⁴` nearly a constraint; `√(w_v / w_r) ≈ 11` frames is how far a push spreads before and after the frames
@@ -35,6 +36,7 @@ use glam::{DMat3, DVec3};
 use navmap::NavMap;
 
 use super::loss::BODY_RADII_M;
+use super::{LEFT_WRIST, RIGHT_WRIST};
 use crate::geometry::BodyFrame;
 
 /// How the push-out weighs depth against moving the body (see the module notes).
@@ -102,15 +104,38 @@ fn track(frames: &[BodyFrame], w: f64, fps: f64) -> Vec<DMat3> {
         .collect()
 }
 
-/// How far into φ the pelvis and hips may sit on the frames where they rest on a seat (metres; φ's zero level lies
-/// 1-3 cm above a seat's top, and the sit is judged by the pelvis's height over the top, ±5 cm): a push there would
-/// lift a sitter off the seat it was put on.
-pub const SEATED_MARGIN_M: f64 = -0.015;
+/// How far into φ a contact the rollout reached may stay (metres): the pelvis and hips on the frames where they rest
+/// on a seat, a reaching wrist on the frames where its hand touches its point. φ's zero level lies 1-3 cm above a
+/// seat's or a table's top, and the sit and the reach are judged against the top (the pelvis ±5 cm over its seated
+/// height, the hand within 5 cm of the point): a push there would lift a sitter off the seat it was put on and take
+/// a hand off what it touches.
+pub const CONTACT_MARGIN_M: f64 = -0.015;
 
-/// Each joint's margin, `min(clear_m, r_j)` (none beyond the 22 body joints' radii), and on seated frames
-/// [`SEATED_MARGIN_M`] for the pelvis and hips.
-fn margins(nj: usize, clear_m: f64, seated: bool) -> Vec<f64> {
-    (0..nj).map(|j| if seated && j < 3 { SEATED_MARGIN_M } else { BODY_RADII_M.get(j).map_or(0.0, |r| r.min(clear_m)) }).collect()
+/// The contacts of each frame that the push-out spares ([`CONTACT_MARGIN_M`]): the pelvis on its seat, and each hand
+/// (left, right) at its point; frames beyond a slice have none.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Contacts<'a> {
+    pub seat: &'a [bool],
+    pub hands: &'a [[bool; 2]],
+}
+
+impl Contacts<'_> {
+    /// Frame `t`'s contacts as a code: seat 1, left hand 2, right hand 4.
+    fn code(&self, t: usize) -> usize {
+        let [l, r] = self.hands.get(t).copied().unwrap_or([false; 2]);
+        self.seat.get(t).copied().unwrap_or(false) as usize | (l as usize) << 1 | (r as usize) << 2
+    }
+}
+
+/// Each joint's margin for contact code `code`: `min(clear_m, r_j)` (none beyond the 22 body joints' radii), and
+/// [`CONTACT_MARGIN_M`] for the pelvis and hips on a seat and for a touching hand's wrist.
+fn margins(nj: usize, clear_m: f64, code: usize) -> Vec<f64> {
+    (0..nj)
+        .map(|j| {
+            let spared = (code & 1 != 0 && j < 3) || (code & 2 != 0 && j == LEFT_WRIST) || (code & 4 != 0 && j == RIGHT_WRIST);
+            if spared { CONTACT_MARGIN_M } else { BODY_RADII_M.get(j).map_or(0.0, |r| r.min(clear_m)) }
+        })
+        .collect()
 }
 
 /// φ at `p` as the push-out sees it, with a gradient that leads out of thin objects. Where φ's gradient is at
@@ -154,18 +179,13 @@ fn depth_term(f: &BodyFrame, d: DVec3, map: &NavMap, m: &[f64], w: f64) -> (f64,
     (e, g, h)
 }
 
-fn energy(frames: &[BodyFrame], d: &[DVec3], map: &NavMap, m: &[Vec<f64>; 2], seated: &[bool], p: &PushOut, track: &[DMat3]) -> f64 {
-    let depth: f64 =
-        frames.iter().zip(d).enumerate().map(|(t, (f, d))| depth_term(f, *d, map, &m[is_seated(seated, t)], p.w_depth).0).sum();
+fn energy(frames: &[BodyFrame], d: &[DVec3], map: &NavMap, m: &[Vec<f64>], c: &Contacts, p: &PushOut, track: &[DMat3]) -> f64 {
+    let depth: f64 = frames.iter().zip(d).enumerate().map(|(t, (f, d))| depth_term(f, *d, map, &m[c.code(t)], p.w_depth).0).sum();
     let along: f64 = d.iter().zip(track).map(|(d, a)| d.dot(*a * *d)).sum();
     let smooth: f64 = d.windows(2).map(|w| (w[1] - w[0]).length_squared()).sum();
     let accel: f64 = d.windows(3).map(|w| (w[0] - 2.0 * w[1] + w[2]).length_squared()).sum();
     let rest: f64 = d.iter().map(|v| v.length_squared()).sum();
     depth + along + p.w_smooth * smooth + p.w_accel * accel + p.w_rest * rest
-}
-
-fn is_seated(seated: &[bool], t: usize) -> usize {
-    seated.get(t).copied().unwrap_or(false) as usize
 }
 
 /// Half-bandwidth of the normal equations (3 unknowns a frame, frames coupled two apart by the acceleration term).
@@ -276,18 +296,18 @@ fn quadratic(n: usize, p: &PushOut, track: &[DMat3]) -> Banded {
     q
 }
 
-/// Move `frames` (at `fps`) out of the scene (see the module notes) and say what it did; `seated[t]`: frame `t`'s
-/// pelvis rests on a seat (missing: not). Without φ, or with nothing inside
+/// Move `frames` (at `fps`) out of the scene (see the module notes) and say what it did, sparing the contacts
+/// `contacts` reached. Without φ, or with nothing inside
 /// it, the frames are not touched.
-pub fn push_out(frames: &mut [BodyFrame], seated: &[bool], map: &NavMap, p: &PushOut, fps: f64) -> PushReport {
+pub fn push_out(frames: &mut [BodyFrame], contacts: &Contacts, map: &NavMap, p: &PushOut, fps: f64) -> PushReport {
     let before = deepest(frames, map);
     let mut report = PushReport { deepest_before_m: before, deepest_after_m: before, ..PushReport::default() };
     let n = frames.len();
     let nj = frames.first().map_or(0, |f| f.joints.len());
-    let m = [margins(nj, p.clear_m, false), margins(nj, p.clear_m, true)];
+    let m: Vec<Vec<f64>> = (0..8).map(|code| margins(nj, p.clear_m, code)).collect();
     let mut d = vec![DVec3::ZERO; n];
     let along = track(frames, p.w_track, fps);
-    let mut e = energy(frames, &d, map, &m, seated, p, &along);
+    let mut e = energy(frames, &d, map, &m, contacts, p, &along);
     if n == 0 || e == 0.0 {
         return report;
     }
@@ -299,7 +319,7 @@ pub fn push_out(frames: &mut [BodyFrame], seated: &[bool], map: &NavMap, p: &Pus
         let mut a = Banded { l: q.l.clone() };
         let mut b = vec![0.0; 3 * n];
         for t in 0..n {
-            let (_, g, h) = depth_term(&frames[t], d[t], map, &m[is_seated(seated, t)], p.w_depth);
+            let (_, g, h) = depth_term(&frames[t], d[t], map, &m[contacts.code(t)], p.w_depth);
             for r in 0..3 {
                 b[3 * t + r] = g[r] - qd[3 * t + r];
                 for c in 0..=r {
@@ -318,7 +338,7 @@ pub fn push_out(frames: &mut [BodyFrame], seated: &[bool], map: &NavMap, p: &Pus
         let mut moved = None;
         for scale in [1.0, 2.0, 4.0, 0.5, 0.25, 0.125, 0.0625, 0.03125] {
             let trial: Vec<DVec3> = d.iter().zip(&step).map(|(a, s)| (*a + *s * scale).clamp_length_max(p.max_m)).collect();
-            let et = energy(frames, &trial, map, &m, seated, p, &along);
+            let et = energy(frames, &trial, map, &m, contacts, p, &along);
             if et < e {
                 moved = Some(trial.iter().zip(&d).fold(0.0f64, |a, (x, y)| a.max((*x - *y).length())));
                 (d, e) = (trial, et);
