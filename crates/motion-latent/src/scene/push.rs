@@ -24,10 +24,12 @@
 //! move with the translation, rigidly: poses and the model's history are untouched, so it changes nothing the
 //! rollout chose, only where the body stands.
 //!
-//! Measured on the scene table's layouts 3000-3011 (seed 0): a joint deeper than 2 cm in 12 → 1 of 12 runs, pushes
-//! of 3-9 cm, walks' skating ratio 0.230 → 0.233 and DART skate 0.049 → 0.047 m/s (means of the runs), each action's
-//! successes unchanged. The one left: a foot through the middle of a chair leg, whose φ is a 3.5 cm pit with
-//! gradients under 0.4 that point every way from its centre.
+//! Measured on the scene table's layouts 3000-3011 (seed 0, the set it was tuned on): a joint deeper than 2 cm in
+//! 12 → 1 of 12 runs, pushes of 3-9 cm, walks' skating ratio 0.230 → 0.233 and DART skate 0.049 → 0.047 m/s (means
+//! of the runs), each action's successes unchanged; the one left is a foot through the middle of a chair leg, whose
+//! φ is a 3.5 cm pit with gradients under 0.4 that point every way from its centre. Over seeds 0-2 (36 runs): 32 →
+//! 8 runs with a joint deeper than 2 cm, skating 0.222 → 0.223, and two outcomes at their tolerance's edge lost (a
+//! sit held 1.17 → 0.93 s, a reach 0.049 → 0.053 m).
 //!
 //! It is the motion's counterpart of `contact-refine`'s penetration term (which moves sparse human Gaussians after
 //! posing, against the same φ); on its own it leaves contacts to that stage.
