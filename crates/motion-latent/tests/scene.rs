@@ -403,3 +403,39 @@ fn the_push_out_takes_a_body_clipping_a_table_out_of_it_smoothly() {
     assert_eq!((r.frames_moved, r.max_push_m), (0, 0.0));
     assert!(clear.iter().zip(&frames).all(|(a, b)| a.transl == b.transl));
 }
+
+/// The push-out spares the contacts the rollout reached: a pelvis and hips 1 cm inside a seat's φ stay where they
+/// are on frames flagged as seated (within `CONTACT_MARGIN_M`), and are pushed out (to φ ≥ their 1 cm margin, give
+/// or take the smoothing) when the same frames are not.
+#[test]
+fn the_push_out_leaves_a_seated_pelvis_on_its_seat() {
+    use motion_latent::geometry::BodyFrame;
+    use motion_latent::scene::push::{CONTACT_MARGIN_M, PushOut, push_out};
+    use motion_latent::scene::{Contacts, PushReport};
+    let map = room();
+    let s = map.seats[0];
+    // Coming down onto the seat point from 15 cm above the seat: the first height where φ is below −0.5 cm.
+    let phi = |z: f64| map.phi([s.point[0], s.point[1], z]).unwrap().0;
+    let z = (0..150).map(|k| s.height + 0.15 - 0.002 * k as f64).find(|z| phi(*z) < -0.005).unwrap();
+    assert!(phi(z) < 0.0 && phi(z) > CONTACT_MARGIN_M, "φ {} at {z}", phi(z));
+    // Pelvis and hips (3 joints) side by side over the seat point, 30 still frames.
+    let frame = BodyFrame {
+        transl: glam::DVec3::new(s.point[0], s.point[1], z),
+        global_orient: glam::DMat3::IDENTITY,
+        body_pose: Vec::new(),
+        joints: [0.0, -0.002, 0.002].iter().map(|dx| glam::DVec3::new(s.point[0] + dx, s.point[1], z)).collect(),
+    };
+    let frames = vec![frame; 30];
+    let run = |seated: bool| -> (Vec<BodyFrame>, PushReport) {
+        let mut f = frames.clone();
+        let flags = vec![seated; f.len()];
+        let r = push_out(&mut f, &Contacts { seat: &flags, hands: &[] }, &map, &PushOut::default(), 30.0);
+        (f, r)
+    };
+    let (kept, r) = run(true);
+    assert_eq!(r.max_push_m, 0.0, "{r:?}");
+    assert!(kept.iter().zip(&frames).all(|(a, b)| a.joints == b.joints));
+    let (pushed, r) = run(false);
+    assert!(r.max_push_m > 0.005 && r.deepest_after_m == 0.0, "{r:?}");
+    assert!(pushed.iter().all(|f| f.joints.iter().all(|j| map.phi(j.to_array()).unwrap().0 > 0.0)));
+}
