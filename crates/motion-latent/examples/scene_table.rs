@@ -133,30 +133,22 @@ struct Made {
 }
 
 /// `--repush DIR`: a motion `--save DIR --no-push-out` wrote, pushed out with `o`'s push-out (none: as it is) instead
-/// of synthesised again (the push-out runs after the rollout and changes nothing it chose). Only the frames' joints
-/// and translations are used.
+/// of synthesised again (the push-out runs after the rollout and changes nothing it chose).
 type Repushed = (gs_core::motion::Motion, Vec<motion_latent::geometry::BodyFrame>, Vec<String>, Option<motion_latent::scene::PushReport>);
-fn repush(path: &std::path::Path, map: &navmap::NavMap, o: &SceneOptions, fps: f64) -> Result<Repushed, String> {
+fn repush(
+    path: &std::path::Path,
+    map: &navmap::NavMap,
+    o: &SceneOptions,
+    model: &motion_latent::rollout::MotionModel,
+) -> Result<Repushed, String> {
     let mut motion = gs_core::motion::Motion::read(path, |_| None).map_err(|e| e.to_string())?;
-    let joints = motion.joints.clone().ok_or("no joints")?;
-    let nj = joints.len() / motion.trans.len().max(1);
-    let mut frames: Vec<motion_latent::geometry::BodyFrame> = motion
-        .trans
-        .iter()
-        .zip(joints.chunks_exact(nj))
-        .map(|(t, j)| motion_latent::geometry::BodyFrame {
-            transl: glam::DVec3::from_array(*t),
-            global_orient: glam::DMat3::IDENTITY,
-            body_pose: Vec::new(),
-            joints: j.iter().map(|v| glam::DVec3::from_array(*v)).collect(),
-        })
-        .collect();
+    let mut frames = motion_latent::geometry::frames_from_motion(&motion, model.layout).map_err(|e| e.to_string())?;
     // contact-refine's part order: left sole, right sole, seat, left palm, right palm.
     let rows: Vec<&[f64]> = motion.contacts.as_ref().map_or(Vec::new(), |(c, v)| v.chunks_exact(*c).collect());
     let seat: Vec<bool> = rows.iter().map(|r| r[2] > 0.5).collect();
     let hands: Vec<[bool; 2]> = rows.iter().map(|r| [r[3] > 0.5, r[4] > 0.5]).collect();
     let reached = motion_latent::scene::Contacts { seat: &seat, hands: &hands };
-    let push = o.push.as_ref().map(|p| motion_latent::scene::push::push_out(&mut frames, &reached, map, p, fps));
+    let push = o.push.as_ref().map(|p| motion_latent::scene::push::push_out(&mut frames, &reached, map, p, model.fps));
     motion.trans = frames.iter().map(|f| f.transl.to_array()).collect();
     motion.joints = Some(frames.iter().flat_map(|f| f.joints.iter().map(|j| j.to_array())).collect());
     let labels = motion.actions.clone().unwrap_or_default();
@@ -245,7 +237,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             let name = format!("{layout}_{seed}.npz");
             let made = match &args.repush {
-                Some(dir) => repush(&dir.join(&name), &map, &o, model.fps),
+                Some(dir) => repush(&dir.join(&name), &map, &o, &model),
                 None => synthesise_with(&model, &prompts, &seed_frames, &plan, &map, &o, controller).map_err(|e| e.to_string()).map(|m| {
                     if let Some(verbs) = &args.trace {
                         trace(&m, &map, verbs);

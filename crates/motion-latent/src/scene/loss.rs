@@ -5,6 +5,7 @@
 //! for a [`Target`], and `snippet_loss` scores a snippet's primitives. Also the hand point beyond the wrist and
 //! the route's arc-length helpers the walks steer by.
 
+use crate::geometry::BodyFrame;
 use glam::DVec3;
 use navmap::NavMap;
 
@@ -39,6 +40,11 @@ pub fn reach_point(joints: &[DVec3], joint: usize) -> DVec3 {
         return DVec3::NAN;
     }
     reach_point_of(joint, joints.len(), |i| joints[i])
+}
+
+/// The closest any of `frames` brings joint `joint`'s [`reach_point`] to `point` (metres; infinite without frames).
+pub(super) fn closest_reach(frames: &[BodyFrame], joint: usize, point: DVec3) -> f64 {
+    frames.iter().map(|f| (reach_point(&f.joints, joint) - point).length()).fold(f64::INFINITY, f64::min)
 }
 
 /// [`reach_point`] of joint `joint` (< `n`) of a frame of `n` joints read through `at` (a flat array, a motion's

@@ -622,10 +622,7 @@ impl SceneMotion {
             o.error_m = match o.verb {
                 "walk" => h,
                 "sit" | "stand" => h.max(v),
-                "reach" => self.frames[a..b]
-                    .iter()
-                    .map(|f| (reach_point(&f.joints, j) - DVec3::from_array(g)).length())
-                    .fold(f64::INFINITY, f64::min),
+                "reach" => loss::closest_reach(&self.frames[a..b], j, DVec3::from_array(g)),
                 _ => (x - DVec3::from_array(g)).length(),
             };
         }

@@ -8,7 +8,7 @@ use glam::DVec3;
 use gs_core::linalg::SplitMix64;
 use navmap::NavMap;
 
-use super::loss::{Reach, collision, facing_term, length, point_at, posture, project, radii, reach_and_stop, snippet_loss};
+use super::loss::{Reach, closest_reach, collision, facing_term, length, point_at, posture, project, radii, reach_and_stop, snippet_loss};
 use super::*;
 use crate::diffusion::{Condition, normal};
 use crate::error::{MotionError, Result};
@@ -404,8 +404,7 @@ impl Synth<'_> {
         // A touch: the joint's closest distance to its point (a reach's script point, not the goal lifted out of the
         // surface, so it ends by the rule `aha eval` judges it by).
         let touch_at = DVec3::from_array(hand.map_or(goal, |h| h.1));
-        let closest =
-            |s: &Self| s.state.frames[from..].iter().map(|f| (reach_point(&f.joints, j) - touch_at).length()).fold(f64::INFINITY, f64::min);
+        let closest = |s: &Self| closest_reach(&s.state.frames[from..], j, touch_at);
         // A transition with a facing also has to face it (a turn standing still is otherwise done before it starts).
         let facing_ok = |s: &Self| {
             target.facing.is_none_or(|f| s.state.frames.last().is_some_and(|fr| facing_error_deg(&fr.joints, f) <= FACING_TOL_DEG))
