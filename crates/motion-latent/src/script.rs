@@ -359,6 +359,8 @@ pub struct Plan {
     pub start: [f64; 2],
     pub facing: [f64; 2],
     pub steps: Vec<(usize, Step)>,
+    /// The options the routes were planned with (a walk planned again while it is rolled out uses them too).
+    pub route_options: RouteOptions,
 }
 
 /// How far the body may stand from where an action needs it before a walk is put in.
@@ -578,7 +580,7 @@ impl Script {
                 _ => [0.0, 1.0],
             }
         });
-        Ok(Plan { start, facing, steps })
+        Ok(Plan { start, facing, steps, route_options: *opts })
     }
 }
 

@@ -41,10 +41,12 @@ fn the_transition_loss_gradient_matches_finite_differences_in_joint_space() {
         facing: Some(s.facing),
         pelvis: Some(Posture::standing(s.point, 0.1, 0.5)),
         touch: false,
+        seated: false,
     };
-    // And the seated band of a stay: the pelvis kept between two heights (both bounds active on some frames).
+    // And the seated band of a stay: the pelvis kept between two heights (both bounds active on some frames), the
+    // pelvis and hips with their seated radii.
     let z = s.height + 0.1;
-    let seated = Target { pelvis: Some(Posture { at: s.point, slack: 0.03, min_z: z - 0.03, max_z: z + 0.03 }), ..standing };
+    let seated = Target { pelvis: Some(Posture { at: s.point, slack: 0.03, min_z: z - 0.03, max_z: z + 0.03 }), seated: true, ..standing };
     // And a reach's touch: the right hand's distance (10 cm beyond the wrist along the forearm, so the elbow's
     // coordinates carry gradient too) on its closest frame.
     let touching = Target { joint: 21, goal: [s.point[0], s.point[1], s.height + 0.3], touch: true, ..standing };
@@ -126,6 +128,7 @@ fn the_whole_chain_gradient_matches_finite_differences_on_the_tiny_checkpoint() 
         facing: Some([0.0, 1.0]),
         pelvis: Some(Posture::standing([centre[0], centre[1]], 0.1, 0.5)),
         touch: false,
+        seated: false,
     };
     let cond = Condition { history: &t.history, text: &t.text[..512], guidance: 5.0 };
     // Finite differences of the f32 chain drown in its rounding (see tests/gradients.rs): the loss is taken on the
@@ -183,6 +186,7 @@ fn a_plan_on_the_tiny_checkpoint_converges_identically_twice() {
             (0, Step::Walk { route: route.waypoints.clone(), length_m: route.length_m }),
             (1, Step::Sit { point: s.point, height: s.height, facing: s.facing, from: s.approach }),
         ],
+        route_options: Default::default(),
     };
     // One primitive at a time, and (the second pair) the sit's noises optimised jointly over snippets of 2.
     let greedy = SceneOptions { iterations: 3, max_transition_primitives: 3, max_sit_primitives: 3, snippet: 1, ..SceneOptions::default() };
@@ -240,6 +244,7 @@ fn the_snippet_gradient_through_three_chained_primitives_matches_finite_differen
         facing: Some([0.0, 1.0]),
         pelvis: Some(Posture::standing([pelvis0.x, pelvis0.y], 0.2, pelvis0.z - 0.1)),
         touch: false,
+        seated: false,
     };
     let text = &t.text[..512];
     let k = 3;

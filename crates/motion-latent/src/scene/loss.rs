@@ -124,6 +124,20 @@ pub(super) fn length(route: &[[f64; 2]]) -> f64 {
 pub const BODY_RADII_M: [f64; 22] =
     [0.05, 0.04, 0.04, 0.05, 0.03, 0.03, 0.05, 0.03, 0.03, 0.05, 0.0, 0.0, 0.04, 0.04, 0.04, 0.08, 0.04, 0.04, 0.03, 0.03, 0.03, 0.03];
 
+/// [`BODY_RADII_M`] with the pelvis and the hips at [`super::push::CONTACT_MARGIN_M`]: the radii of a body going
+/// onto a seat ([`Target::seated`]). φ's surface on a seat's top lies up to a voxel above it (the EDT's inside
+/// distances are whole voxels): on the chairs of the scene table's layouts 3000-3011, φ at 0.10 m above the seat top
+/// (the seated pelvis goal) reads 0.050-0.088 m and on the top itself −0.011 to −0.020 m, so the pelvis's 5 cm and
+/// the hips' 4 cm radii held a sitter 1-3 cm above its goal (the stays' median pelvis: 2.9 cm above it), most of
+/// issue 16's ±5 cm.
+pub const SEATED_RADII_M: [f64; 22] = {
+    let mut r = BODY_RADII_M;
+    r[0] = super::push::CONTACT_MARGIN_M;
+    r[1] = super::push::CONTACT_MARGIN_M;
+    r[2] = super::push::CONTACT_MARGIN_M;
+    r
+};
+
 /// [`BODY_RADII_M`] for a model of the 22 SMPL joints, else none.
 pub(super) fn radii(nj: usize) -> &'static [f64] {
     if nj == BODY_RADII_M.len() { &BODY_RADII_M } else { &[] }
@@ -291,6 +305,10 @@ pub struct Target {
     /// A touch (a reach): the joint has to come to the goal on some frame of the primitive, not rest there at the
     /// last one (`touch_term` instead of the reach-and-stop term).
     pub touch: bool,
+    /// The pelvis goes onto a seat (a sit, a seated stay): the pelvis's and the hips' φ term pays only below
+    /// [`super::push::CONTACT_MARGIN_M`], as the push-out's does on seated frames, not below their body radii
+    /// ([`SEATED_RADII_M`]).
+    pub seated: bool,
 }
 
 /// Where a transition or a hold keeps the pelvis: within `slack` metres horizontally of `at` and between `min_z` and
@@ -364,7 +382,8 @@ pub fn transition_loss(joints: &[f32], nj: usize, t: &Target, map: &NavMap, o: &
     if let Some(q) = &t.pelvis {
         l += posture(joints, &mut grad, nj, q, o.w_posture);
     }
-    l += collision(joints, &mut grad, map, o, false, radii(nj));
+    let r = if t.seated && nj == SEATED_RADII_M.len() { &SEATED_RADII_M } else { radii(nj) };
+    l += collision(joints, &mut grad, map, o, false, r);
     (l, grad)
 }
 

@@ -12,7 +12,7 @@
 //! - **transitions** (sit, stand, reach, turn, stay): the paper's `L = L_reach + λ_v L_stop + λ_coll L_coll +
 //!   λ_s L_smooth` with `L_reach = ‖x_F(j*) − g‖²` on the anchor joint (pelvis for sitting and standing, the hand
 //!   for reaching), `L_stop = ‖x_F(j*) − x_{F−1}(j*)‖²`, `L_coll` the φ term above less each joint's body radius,
-//!   `w_φ Σ [r_j − φ(j)]₊²` ([`BODY_RADII_M`]; not the 2D clearance: a sitter and a reaching hand must enter a
+//!   `w_φ Σ [r_j − φ(j)]₊²` ([`BODY_RADII_M`], onto a seat [`SEATED_RADII_M`]; not the 2D clearance: a sitter and a reaching hand must enter a
 //!   footprint the top-down map blocks whole) and `L_smooth` the pelvis's squared
 //!   acceleration over the primitive; labels `sit down` / `seated` / `stand up` when the model has them (else
 //!   `sit-stand`), `turn`, `idle`, and for a reach [`REACH_LABELS`]. `L_start` is implicit: each primitive starts
@@ -33,8 +33,10 @@
 //! the body radius off every footprint, so a route ends 0.5-0.9 m from a seat point and 0.4-0.5 m from a reach point.
 //! A sit first steps in to [`SIT_FRONT_M`] in front of the seat point and a reach to [`REACH_FRONT_M`] from its point
 //! (a walk against φ only), a sit then turns round when the body faces more than [`SIT_TURN_DEG`] from the seat's
-//! facing (a transition with a facing ends only within [`FACING_TOL_DEG`] of it). A seated stay keeps the pelvis
-//! within [`SEATED_HOLD_M`] of its seated goal on every frame (a [`Posture`] band with a lower bound).
+//! facing (a transition with a facing ends only within [`FACING_TOL_DEG`] of it). A sit ends within [`SIT_TOL_M`]
+//! of its seated goal, and a seated stay keeps the pelvis within [`SEATED_HOLD_M`] of where the sit left it (no
+//! farther than [`SEATED_ANCHOR_M`] from the goal) on every frame (a [`Posture`] band with a lower bound). A walk
+//! whose stop runs away from its goal walks again on a new route ([`RUNAWAY_M`]).
 //!
 //! Joint or greedy ([`SceneOptions::snippet`]): by default (`snippet = 3`) a transition optimises the start noises of
 //! 3 chained primitives jointly, the gradient reaching each noise through every later primitive's history and
@@ -96,8 +98,8 @@ use crate::script::{Hand, Plan, Step};
 pub use args::SceneArgs;
 use loss::length;
 pub use loss::{
-    BODY_RADII_M, HAND_CLEARANCE_M, HAND_LIFT_MAX_M, HAND_M, Posture, TOUCH_WEIGHT, Target, elbow_of, hand_goal, hand_point, reach_point,
-    reach_point_of, transition_loss,
+    BODY_RADII_M, HAND_CLEARANCE_M, HAND_LIFT_MAX_M, HAND_M, Posture, SEATED_RADII_M, TOUCH_WEIGHT, Target, elbow_of, hand_goal,
+    hand_point, reach_point, reach_point_of, transition_loss,
 };
 pub use push::{Contacts, PushOut, PushReport};
 use synth::{Synth, Transition};
@@ -146,6 +148,13 @@ pub const STALL_PRIMITIVES: usize = 8;
 pub const STALL_M: f64 = 0.3;
 pub const STALL_TAKEOVER: usize = 6;
 
+/// A walk whose stop ([`STOP_RADIUS_M`]) has carried the pelvis farther than this from the goal walks again, on a
+/// new A* route from where it stands (once per walk): a stop begun at walking speed can run on. Layout 3004 seed 2
+/// of the scene table: the first walk came within 0.54 m of its goal at 1 m/s, its `idle` primitives ran 2.4 m past
+/// it in 1.6 s, and the walk ended 1.47 m from the goal (idle primitives barely walk); the sit after it started from
+/// there. Walking again along the old route instead (before [`STOP_RADIUS_M`] kept the stop) looped behind a sofa.
+pub const RUNAWAY_M: f64 = 1.0;
+
 /// Starts tried per optimised primitive: the warm start and fresh draws, the one of lowest loss optimised
 /// ([`SceneOptions::iterations`] Adam steps from it). With the warm start alone the optimised walks climbed: at the
 /// switch from walking to the idle stop the walking noise, under the idle label, lifted the body 0.4 m in two
@@ -154,8 +163,24 @@ pub const STALL_TAKEOVER: usize = 6;
 /// in 3 of 12 (the ceiling alone, at 1x or 10x its weight, left one); with 4 starts the pelvis stays below 1.01 m in all 12.
 pub const START_CANDIDATES: usize = 4;
 
-/// A seated stay keeps the pelvis this close to its seated goal, horizontally and in height (metres).
+/// A seated stay keeps the pelvis this close to where it holds it, horizontally and in height (metres), at this
+/// many times [`SceneOptions::w_posture`].
 pub const SEATED_HOLD_M: f64 = 0.03;
+pub const SEATED_HOLD_WEIGHT: f64 = 10.0;
+
+/// A seated stay holds the pelvis where the sit left it, no farther than this from the seated goal horizontally
+/// (metres). The default model's sitters settle back toward a backrest: held about the seat point (the middle of
+/// the seat's top) they slid 0.1-0.2 m behind it, a spine joint came to the backrest, and some stood up to get off it
+/// (layout 3009 seed 1). With the sit's tolerance [`SIT_TOL_M`], the band weight [`SEATED_HOLD_WEIGHT`] and this,
+/// the sits held for 1 s (issue 16's rule: 0.10 m and ±5 cm) on `scene_table --part sit` (layouts 3000-3011 × seeds
+/// 0-2, from the seats' approach) went from 23 to 32 of 36 (the stands after them 33 → 31); the band weight alone,
+/// about the seat point, gave 25 (stands 34).
+pub const SEATED_ANCHOR_M: f64 = 0.05;
+
+/// A sit is done when its pelvis is within this of the seated goal (horizontally, in height; metres) and still:
+/// well inside issue 16's 0.10 m and ±5 cm, so that the stay starts with room to move. At 0.10 / 0.05 (before),
+/// sits ended on the rule's edge and the stays' first few centimetres of drift left it.
+pub const SIT_TOL_M: [f64; 2] = [0.06, 0.03];
 
 /// What shapes a motion in a scene.
 #[derive(Clone, Debug, PartialEq)]
@@ -436,6 +461,7 @@ pub fn synthesise_with(
             standing_pelvis,
             start_pelvis: placed.last().map_or(DVec3::ZERO, |f| f.joints[PELVIS]),
             controller,
+            route_options: plan.route_options,
         };
         let mut outcomes = Vec::new();
         // The seated pelvis goal of the last sit (for the stay that follows it).
@@ -466,7 +492,7 @@ pub fn synthesise_with(
                     if s.state.frames.last().is_some_and(|f| facing_error_deg(&f.joints, *facing) > SIT_TURN_DEG) {
                         s.turn(*facing)?;
                     }
-                    let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None, touch: false };
+                    let target = Target { joint: PELVIS, goal, facing: Some(*facing), pelvis: None, touch: false, seated: true };
                     let max = o.max_sit_primitives;
                     (
                         "sit",
@@ -475,7 +501,7 @@ pub fn synthesise_with(
                             settle: &["seated", "sit-stand"],
                             label: "sit",
                             target,
-                            tol: [0.1, 0.05],
+                            tol: SIT_TOL_M,
                             max,
                             seat: Some(goal),
                             hand: None,
@@ -496,7 +522,14 @@ pub fn synthesise_with(
                     let p = s.pelvis();
                     let slack = (p.x - to[0]).hypot(p.y - to[1]) + 0.15;
                     let pelvis = Some(Posture::standing(*to, slack, s.standing_pelvis + STANDING_SLACK_M));
-                    let target = Target { joint: PELVIS, goal: [to[0], to[1], s.standing_pelvis], facing: None, pelvis, touch: false };
+                    let target = Target {
+                        joint: PELVIS,
+                        goal: [to[0], to[1], s.standing_pelvis],
+                        facing: None,
+                        pelvis,
+                        touch: false,
+                        seated: false,
+                    };
                     anchor = Some((PELVIS, target.goal));
                     let max = o.max_transition_primitives;
                     (
@@ -534,7 +567,7 @@ pub fn synthesise_with(
                     let facing = (n > 0.05).then(|| [dx / n, dy / n]);
                     // The feet stay where they are, the pelvis no higher than standing.
                     let pelvis = Some(Posture::standing([p.x, p.y], 0.2, s.standing_pelvis + STANDING_SLACK_M));
-                    let target = Target { joint, goal: hand_goal(map, *point), facing, pelvis, touch: true };
+                    let target = Target { joint, goal: hand_goal(map, *point), facing, pelvis, touch: true, seated: false };
                     let max = o.max_reach_primitives;
                     // A touch transition returns the hand's closest approach to the point itself (its frames only).
                     let e = s.transition(Transition {

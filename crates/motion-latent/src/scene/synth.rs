@@ -152,6 +152,8 @@ pub(super) struct Synth<'a> {
     /// The placed seed's last pelvis: where the body is before the first primitive.
     pub(super) start_pelvis: DVec3,
     pub(super) controller: Controller<'a>,
+    /// The plan's route options, for a walk planned again ([`RUNAWAY_M`]).
+    pub(super) route_options: navmap::RouteOptions,
 }
 
 impl Synth<'_> {
@@ -294,7 +296,7 @@ impl Synth<'_> {
     pub(super) fn standing_still(&self, slack: f64) -> Target {
         let p = self.pelvis();
         let pelvis = Some(Posture::standing([p.x, p.y], slack, self.standing_pelvis + STANDING_SLACK_M));
-        Target { joint: PELVIS, goal: [p.x, p.y, self.standing_pelvis], facing: None, pelvis, touch: false }
+        Target { joint: PELVIS, goal: [p.x, p.y, self.standing_pelvis], facing: None, pelvis, touch: false, seated: false }
     }
 
     fn pelvis_speed(&self) -> f64 {
@@ -313,7 +315,8 @@ impl Synth<'_> {
     /// walkable cells, up to a seat's front).
     fn walk_with(&mut self, route: &[[f64; 2]], clearance: bool) -> Result<f64> {
         let nj = self.model.layout.joints;
-        let total = length(route);
+        let mut route = route.to_vec();
+        let mut total = length(&route);
         let goal = route.last().copied().unwrap_or([0.0, 0.0]);
         let walk = self.text(&["walk"])?;
         let idle = self.text(&["idle"])?;
@@ -324,7 +327,9 @@ impl Synth<'_> {
             Controller::Policy(p) if clearance => Some(p),
             _ => None,
         };
-        let waypoints = crate::locomotion::resample(route, crate::locomotion::WAYPOINT_M);
+        let mut waypoints = crate::locomotion::resample(&route, crate::locomotion::WAYPOINT_M);
+        // A stop that ran away is walked again on a new route, once (see [`RUNAWAY_M`]).
+        let mut rerouted = false;
         let ceiling = Posture::ceiling(self.standing_pelvis + WALKING_SLACK_M);
         let mut next = 0;
         // The pelvis after each policy primitive since the last takeover, and how many primitives the optimiser
@@ -336,8 +341,19 @@ impl Synth<'_> {
         while used < budget {
             used += 1;
             let p = self.pelvis();
-            let s = project(route, [p.x, p.y]);
-            let on_route = point_at(route, s);
+            if near && clearance && !rerouted && (p.x - goal[0]).hypot(p.y - goal[1]) > RUNAWAY_M {
+                let from = if map.is_walkable(p.x, p.y) { Some([p.x, p.y]) } else { map.nearest_walkable(p.x, p.y) };
+                if let Some(r) = from.and_then(|f| map.route(f, goal, &self.route_options).ok()) {
+                    rerouted = true;
+                    route = r.waypoints;
+                    total = length(&route);
+                    waypoints = crate::locomotion::resample(&route, crate::locomotion::WAYPOINT_M);
+                    (near, next, trail, takeover) = (false, 0, Vec::new(), 0);
+                    budget = (used + (total / 0.15).ceil() as usize + 12).min(most);
+                }
+            }
+            let s = project(&route, [p.x, p.y]);
+            let on_route = point_at(&route, s);
             let left = (total - s).max(0.0) + (p.x - on_route[0]).hypot(p.y - on_route[1]);
             near |= left < o.goal_m + STOP_RADIUS_M;
             if near && self.pelvis_speed() < 0.2 && (p.x - goal[0]).hypot(p.y - goal[1]) < o.goal_m {
@@ -361,10 +377,10 @@ impl Synth<'_> {
                 continue;
             }
             takeover = takeover.saturating_sub(1);
-            let target = if near { goal } else { point_at(route, s + o.step_m) };
+            let target = if near { goal } else { point_at(&route, s + o.step_m) };
             let g = [target[0], target[1], 0.0];
             // Heading: toward the route 0.8 m ahead (turns start before the corner), while walking.
-            let ahead = point_at(route, s + 0.8);
+            let ahead = point_at(&route, s + 0.8);
             let (dx, dy) = (ahead[0] - p.x, ahead[1] - p.y);
             let n = dx.hypot(dy);
             let heading = (!near && n > 0.1).then(|| [dx / n, dy / n]);
@@ -457,22 +473,31 @@ impl Synth<'_> {
         })
     }
 
-    /// Stay seated for `seconds`: every primitive's pelvis within [`SEATED_HOLD_M`] of the seated `goal` on every
-    /// frame (horizontally and in height), facing `facing`, optimised with the transition budget. The free hold
-    /// below, which pulls only the last frame toward where the pelvis was, let the `seated` primitives drift 0.3-0.9 m
-    /// off the seat and stand up within 2-3 s (layouts 3000/3001 of the scene table).
+    /// Stay seated for `seconds`: every primitive's pelvis within [`SEATED_HOLD_M`] on every frame (horizontally and
+    /// in height) of where the sit left it, moved to within [`SEATED_ANCHOR_M`] of the seated `goal` when farther,
+    /// at the seated height, facing `facing`, the band at [`SEATED_HOLD_WEIGHT`] times the posture weight, optimised
+    /// with the transition budget. The free hold below, which pulls only the last frame toward where the pelvis was,
+    /// let the `seated` primitives drift 0.3-0.9 m off the seat and stand up within 2-3 s (layouts 3000/3001 of the
+    /// scene table); held about the seat point itself at the posture weight, the sitters slid back toward the
+    /// backrest, 0.1-0.2 m behind the point, and stood up to get off it (see [`SEATED_ANCHOR_M`]).
     pub(super) fn hold_seated(&mut self, seconds: f64, goal: [f64; 3], facing: [f64; 2]) -> Result<f64> {
         let nj = self.model.layout.joints;
         let text = self.text(&["seated", "idle"])?;
         let f = self.model.vae.cfg.future as f64 / self.model.fps;
-        let (map, o) = (self.map, self.o);
-        let pelvis =
-            Some(Posture { at: [goal[0], goal[1]], slack: SEATED_HOLD_M, min_z: goal[2] - SEATED_HOLD_M, max_z: goal[2] + SEATED_HOLD_M });
-        let target = Target { joint: PELVIS, goal, facing: Some(facing), pelvis, touch: false };
+        let map = self.map;
+        let p = self.pelvis();
+        let (dx, dy) = (p.x - goal[0], p.y - goal[1]);
+        let r = dx.hypot(dy);
+        let k = if r > SEATED_ANCHOR_M { SEATED_ANCHOR_M / r } else { 1.0 };
+        let at = [goal[0] + k * dx, goal[1] + k * dy, goal[2]];
+        let pelvis = Some(Posture { at: [at[0], at[1]], slack: SEATED_HOLD_M, min_z: at[2] - SEATED_HOLD_M, max_z: at[2] + SEATED_HOLD_M });
+        let target = Target { joint: PELVIS, goal: at, facing: Some(facing), pelvis, touch: false, seated: true };
+        let held = SceneOptions { w_posture: SEATED_HOLD_WEIGHT * self.o.w_posture, ..self.o.clone() };
         let n = (seconds / f).ceil().max(1.0) as usize;
         for _ in 0..n {
-            let loss = move |x: &[f32]| transition_loss(x, nj, &target, map, o);
-            self.primitive(o.transition_iterations, &loss, Emit { text: &text, label: "stay seated", seat: Some(goal), hand: None })?;
+            let loss = |x: &[f32]| transition_loss(x, nj, &target, map, &held);
+            let emit = Emit { text: &text, label: "stay seated", seat: Some(goal), hand: None };
+            self.primitive(held.transition_iterations, &loss, emit)?;
         }
         Ok((self.pelvis() - DVec3::from_array(goal)).length())
     }
