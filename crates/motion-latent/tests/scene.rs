@@ -444,3 +444,44 @@ fn the_push_out_leaves_a_seated_pelvis_on_its_seat() {
     assert!(r.max_push_m > 0.005 && r.deepest_after_m == 0.0, "{r:?}");
     assert!(pushed.iter().all(|f| f.joints.iter().all(|j| map.phi(j.to_array()).unwrap().0 > 0.0)));
 }
+
+/// On a found chair seat of the held-out layouts, φ at the seated hips (2 cm under the seated pelvis goal) reads less
+/// than their body radius (φ's surface lies up to a voxel above the seat top), so a sitter at its goal paid the φ
+/// term, which pushes it up; with the seated radii (`Target::seated`) a pelvis and hips at the goal pay nothing, and the same body
+/// inside the seat's φ beyond the contact margin still pays.
+#[test]
+fn a_seated_pelvis_at_its_goal_pays_no_phi_on_a_found_seat() {
+    use motion_latent::scene::{BODY_RADII_M, LEFT_HIP, RIGHT_HIP, SEATED_PELVIS_OFFSET, SEATED_RADII_M};
+    let o = SceneOptions::default();
+    let mut biased = 0;
+    for layout in [3000u64, 3006, 3009] {
+        let (cloud, _) = furnished_room(layout);
+        let map = navmap::build(&cloud, &NavParams::default()).unwrap();
+        for s in map.seats.iter().filter(|s| s.backrest) {
+            let goal = [s.point[0], s.point[1], s.height + SEATED_PELVIS_OFFSET];
+            let phi = |z: f64| map.phi([s.point[0], s.point[1], z]).unwrap().0;
+            biased += (phi(goal[2] - 0.02) < BODY_RADII_M[LEFT_HIP]) as usize;
+            // Three still frames: the pelvis at `z`, the hips 2 cm lower beside it, every other joint 1.4 m above it.
+            let frames = |z: f64| -> Vec<f32> {
+                let one = (0..22).flat_map(|j| match j {
+                    PELVIS => [goal[0], goal[1], z],
+                    LEFT_HIP | RIGHT_HIP => [goal[0] + if j == LEFT_HIP { 0.08 } else { -0.08 }, goal[1], z - 0.02],
+                    _ => [goal[0], goal[1], z + 1.4],
+                });
+                one.map(|v| v as f32).collect::<Vec<_>>().repeat(3)
+            };
+            let target = |seated| Target { joint: PELVIS, goal, facing: None, pelvis: None, touch: false, seated };
+            let loss = |z: f64, seated| transition_loss(&frames(z), 22, &target(seated), &map, &o).0;
+            let (standing, seated) = (loss(goal[2], false), loss(goal[2], true));
+            assert!(seated < 1e-9, "layout {layout}: a seated pelvis at its goal pays {seated:.4}");
+            assert!(standing >= seated, "layout {layout}");
+            // Inside the seat's φ beyond the contact margin the seated radii still pay.
+            let mut z = goal[2];
+            while phi(z) >= SEATED_RADII_M[PELVIS] && z > s.height - 0.05 {
+                z -= 0.002;
+            }
+            assert!(phi(z) < SEATED_RADII_M[PELVIS] && loss(z, true) > 0.0, "layout {layout}: φ {:.3} at z {z:.3}", phi(z));
+        }
+    }
+    assert!(biased >= 1, "φ at the seated hips read at least their radius on every seat; the test shows nothing");
+}

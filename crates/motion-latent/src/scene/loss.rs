@@ -127,9 +127,10 @@ pub const BODY_RADII_M: [f64; 22] =
 /// [`BODY_RADII_M`] with the pelvis and the hips at [`super::push::CONTACT_MARGIN_M`]: the radii of a body going
 /// onto a seat ([`Target::seated`]). φ's surface on a seat's top lies up to a voxel above it (the EDT's inside
 /// distances are whole voxels): on the chairs of the scene table's layouts 3000-3011, φ at 0.10 m above the seat top
-/// (the seated pelvis goal) reads 0.050-0.088 m and on the top itself −0.011 to −0.020 m, so the pelvis's 5 cm and
-/// the hips' 4 cm radii held a sitter 1-3 cm above its goal (the stays' median pelvis: 2.9 cm above it), most of
-/// issue 16's ±5 cm.
+/// (the seated pelvis goal) reads 0.050-0.088 m and on the top itself −0.011 to −0.020 m, so hips 2 cm under a
+/// pelvis at its goal cross their 4 cm radius (φ 0.031-0.039 m) on 5 of the 12 chairs the table sits on, and the φ
+/// term lifts the sitter (the seated stays' pelvis was a median 2.9 cm above its goal on the 36 runs of layouts
+/// 3000-3011 × seeds 0-2: most of issue 16's ±5 cm).
 pub const SEATED_RADII_M: [f64; 22] = {
     let mut r = BODY_RADII_M;
     r[0] = super::push::CONTACT_MARGIN_M;
