@@ -130,6 +130,11 @@ pub(super) fn contacts(
     (seat, hand)
 }
 
+/// A walk's primitives for a route of `route_m` metres: one per 0.15 m and 12 more for the stop.
+fn walk_budget(route_m: f64) -> usize {
+    (route_m / 0.15).ceil() as usize + 12
+}
+
 /// Rolls a plan out.
 pub(super) struct Synth<'a> {
     pub(super) model: &'a MotionModel,
@@ -320,7 +325,7 @@ impl Synth<'_> {
         let goal = route.last().copied().unwrap_or([0.0, 0.0]);
         let walk = self.text(&["walk"])?;
         let idle = self.text(&["idle"])?;
-        let mut budget = (total / 0.15).ceil() as usize + 12;
+        let mut budget = walk_budget(total);
         let most = 2 * budget;
         let (map, o) = (self.map, self.o);
         let policy = match self.controller {
@@ -349,7 +354,7 @@ impl Synth<'_> {
                     total = length(&route);
                     waypoints = crate::locomotion::resample(&route, crate::locomotion::WAYPOINT_M);
                     (near, next, trail, takeover) = (false, 0, Vec::new(), 0);
-                    budget = (used + (total / 0.15).ceil() as usize + 12).min(most);
+                    budget = (used + walk_budget(total)).min(most);
                 }
             }
             let s = project(&route, [p.x, p.y]);
