@@ -172,14 +172,8 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     let policy = match args.controller {
         ControllerChoice::Optimise => None,
         ControllerChoice::Policy => {
-            let path = match &args.policy {
-                Some(p) => p.clone(),
-                None if args.model.is_none() && args.dart_vae.is_none() => motion_latent::default_model::policy_path()?,
-                None => bail!(
-                    "--controller policy with --model or a DART model needs --policy FILE (the default policy drives the default model)"
-                ),
-            };
-            Some(motion_latent::policy::Policy::read(&path, model.vae.cfg.history)?)
+            let default_model = args.model.is_none() && args.dart_vae.is_none();
+            Some(motion_latent::default_model::policy(args.policy.as_deref(), default_model, model.vae.cfg.history)?)
         }
     };
     if let Some((map, plan)) = &scene {

@@ -60,6 +60,22 @@ pub fn policy_path() -> Result<PathBuf> {
     if p.exists() { Ok(p) } else { Err(MotionError::file(&p, "this build ships no default policy; give --policy FILE")) }
 }
 
+/// The locomotion policy that drives a model of `history` history frames: `file`, or without one the shipped
+/// default policy ([`policy_path`]), which drives the default model only (`default_model`: the model is the
+/// embedded default).
+pub fn policy(file: Option<&Path>, default_model: bool, history: usize) -> Result<crate::policy::Policy> {
+    let path = match file {
+        Some(p) => p.to_path_buf(),
+        None if default_model => policy_path()?,
+        None => {
+            return Err(MotionError::Invalid(
+                "--controller policy with --model or a DART model needs --policy FILE (the default policy drives the default model)".into(),
+            ));
+        }
+    };
+    crate::policy::Policy::read(&path, history)
+}
+
 /// A model folder ready for rollouts: its files, the model built from them, its label table (`labels.json`) and its
 /// standing seed (`seed.npz`), what `aha train-policy`, `aha evaluate-policy` and `aha evaluate-model` start from.
 pub struct Loaded {
